@@ -1,0 +1,21 @@
+//! ellipdem: a discrete element method engine for ellipsoidal particles in hoppers,
+//! with an f64 CPU reference engine and WGSL GPU kernels implementing one spec
+//! (`SPEC.md`, kept beside the repository as `../shared/SPEC.md`).
+//!
+//! Data flows one way: [`config`] -> scene -> [`engine::EngineSetup`] -> engine
+//! ([`cpu`] or `gpu`) -> observers -> writers.
+
+// `!(x > 0.0)` is deliberate throughout: it is true for NaN, so invalid input and
+// failed solves are rejected, which `x <= 0.0` would let through.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+pub mod cli;
+pub mod config;
+pub mod contact;
+pub mod cpu;
+pub mod engine;
+pub mod error;
+pub mod linalg;
+pub mod shape;
+
+pub use error::{Error, Result};

@@ -1,0 +1,12 @@
+use clap::Parser;
+
+fn main() {
+    let cli = ellipdem::cli::Cli::parse();
+    if let Err(e) = ellipdem::cli::run(cli) {
+        eprintln!("error: {e}");
+        std::process::exit(match e {
+            ellipdem::Error::Config { .. } | ellipdem::Error::Input { .. } => 2,
+            _ => 1,
+        });
+    }
+}
