@@ -1,0 +1,413 @@
+//! Deepest points by the geometric potential method (SPEC §2; Lin & Ng 1995, 1997).
+//!
+//! `C_i` is the point of the surface of ellipsoid `i` where the other body's potential
+//! `G` is smallest. With `x` measured from the centre of `i`, it solves the Lagrange
+//! system in four unknowns `(x, lambda)`:
+//!
+//! ```text
+//!   grad G(x) + lambda grad F_i(x) = 0,    F_i(x) = x^T Q_i x - 1 = 0
+//! ```
+//!
+//! which Newton's method solves from a warm start (the previous step's point, carried
+//! in the body frame). The cold start, and the fallback whenever Newton leaves the
+//! `lambda > 0` branch or hits its iteration cap, solves the same problem exactly in
+//! the unit-sphere coordinates `x = R_i diag(a_i) u`: minimising a quadratic on the unit
+//! sphere is the trust-region subproblem, whose global minimum is the unique root of the
+//! secular equation `|(M + mu I)^-1 b| = 1` with `M + mu I` positive semidefinite
+//! (Moré & Sorensen 1983). Newton on `1 - 1/|u(mu)|` converges monotonically there, so
+//! the fallback cannot miss. Any Newton answer with `lambda > 0` against an ellipsoid is
+//! the global minimum too (then `M + lambda I` is positive definite), so a converged warm
+//! start never lands on the wrong critical point.
+//!
+//! `G` is any quadric: another ellipsoid's shape function, a plane, or the inside of a
+//! cylinder, so one solver serves pairs and walls. Mirrored by `shaders/contact_detect.wgsl`.
+
+use crate::linalg::{solve_spd, symmetric_eigenvalues, symmetric_eigenvector};
+use crate::shape::Ellipsoid;
+use glam::{DMat3, DVec3};
+
+/// Iteration caps and tolerance of the deepest-point solve.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SolverSettings {
+    /// Newton stops when the step is below `tolerance` times the body's largest
+    /// semi-axis. 1e-12 in f64 leaves the answer at machine precision, since the step
+    /// after it would be of order 1e-24.
+    pub tolerance: f64,
+    /// Newton iterations from a warm start before falling back to the exact cold solve.
+    pub max_newton_iterations: u32,
+    /// Safeguarded secular-equation iterations of the cold solve.
+    pub max_secular_iterations: u32,
+}
+
+impl SolverSettings {
+    /// The reference: converged to near machine precision (issue 2, item 3).
+    pub const REFERENCE: SolverSettings = SolverSettings {
+        tolerance: 1e-12,
+        max_newton_iterations: 30,
+        max_secular_iterations: 100,
+    };
+}
+
+impl Default for SolverSettings {
+    fn default() -> Self {
+        Self::REFERENCE
+    }
+}
+
+/// A quadric potential `G(x) = x^T Q x + 2 l . x + k`, with `x` measured from the
+/// centre of the body whose deepest point is sought. Negative inside the other body
+/// (or inside the wall material).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Quadric {
+    pub q: DMat3,
+    pub l: DVec3,
+    pub k: f64,
+}
+
+impl Quadric {
+    /// Shape function of an ellipsoid with shape matrix `shape_matrix` centred at
+    /// `offset` from the origin: `(x - d)^T Q (x - d) - 1`.
+    pub fn ellipsoid(shape_matrix: DMat3, offset: DVec3) -> Self {
+        let qd = shape_matrix * offset;
+        Self {
+            q: shape_matrix,
+            l: -qd,
+            k: offset.dot(qd) - 1.0,
+        }
+    }
+
+    /// Half-space wall: `(x - p) . m / scale`, negative on the wall side of the plane
+    /// through `p` (relative to the origin) with unit normal `m` pointing out of the wall.
+    pub fn half_space(point: DVec3, normal: DVec3, scale: f64) -> Self {
+        Self {
+            q: DMat3::ZERO,
+            l: 0.5 * normal / scale,
+            k: -point.dot(normal) / scale,
+        }
+    }
+
+    /// Inside of a cylinder of radius `radius` about the axis through `axis_point`
+    /// (relative to the origin) along unit `axis`: `1 - |P (x - a)|^2 / R^2`, negative
+    /// in the wall material beyond the radius. `P = I - axis axis^T`.
+    pub fn cylinder_inside(axis_point: DVec3, axis: DVec3, radius: f64) -> Self {
+        let p = DMat3::IDENTITY - crate::linalg::outer(axis, axis);
+        let inv_r2 = 1.0 / (radius * radius);
+        let w = p * (-axis_point); // P (0 - a): radial offset of the origin
+        Self {
+            q: p * (-inv_r2),
+            l: w * (-inv_r2),
+            k: 1.0 - w.length_squared() * inv_r2,
+        }
+    }
+
+    pub fn value(&self, x: DVec3) -> f64 {
+        x.dot(self.q * x) + 2.0 * self.l.dot(x) + self.k
+    }
+
+    /// Half the gradient, `Q x + l`.
+    pub fn half_gradient(&self, x: DVec3) -> DVec3 {
+        self.q * x + self.l
+    }
+}
+
+/// The solved deepest point of one body.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DeepestPoint {
+    /// Surface point of the body, relative to its centre, world axes.
+    pub offset: DVec3,
+    /// Lagrange multiplier `lambda` (positive at the minimum).
+    pub multiplier: f64,
+    /// Potential of the other body at the point: negative means contact.
+    pub potential: f64,
+    /// Newton plus secular iterations spent.
+    pub iterations: u32,
+    /// Whether the solve met its tolerance.
+    pub converged: bool,
+    /// Whether the exact cold solve ran (no warm start, or the warm start failed).
+    pub cold_start: bool,
+}
+
+/// Warm start for one deepest point: the previous answer in the body frame.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct WarmPoint {
+    pub body_offset: DVec3,
+    pub multiplier: f64,
+}
+
+/// Deepest point of ellipsoid `shape` (rotation `rotation`, centred at the origin)
+/// with respect to the potential `other`.
+pub fn deepest_point(
+    shape: &Ellipsoid,
+    rotation: &DMat3,
+    other: &Quadric,
+    warm: Option<WarmPoint>,
+    settings: &SolverSettings,
+) -> DeepestPoint {
+    let shape_matrix =
+        *rotation * DMat3::from_diagonal(shape.inverse_square_axes()) * rotation.transpose();
+    let scale = shape.bounding_radius();
+    if let Some(w) = warm {
+        if w.multiplier > 0.0 {
+            let start = *rotation * w.body_offset;
+            let newton =
+                newton_lagrange(&shape_matrix, other, start, w.multiplier, scale, settings);
+            if newton.converged && newton.multiplier > 0.0 {
+                return newton;
+            }
+            let mut cold =
+                cold_deepest_point(shape, rotation, &shape_matrix, other, scale, settings);
+            cold.iterations += newton.iterations;
+            return cold;
+        }
+    }
+    cold_deepest_point(shape, rotation, &shape_matrix, other, scale, settings)
+}
+
+/// Newton on the four Lagrange unknowns. The 4x4 KKT system
+/// `[[H, g], [2 g^T, 0]] (dx, dlambda) = -(r1, r2)` with `H = Q_G + lambda Q_i`,
+/// `g = Q_i x` is solved by its Schur complement, so only `H` is factorised.
+fn newton_lagrange(
+    shape_matrix: &DMat3,
+    other: &Quadric,
+    start: DVec3,
+    start_multiplier: f64,
+    scale: f64,
+    settings: &SolverSettings,
+) -> DeepestPoint {
+    let mut x = start;
+    let mut lambda = start_multiplier;
+    let mut converged = false;
+    let mut iterations = 0;
+    while iterations < settings.max_newton_iterations {
+        iterations += 1;
+        let g = *shape_matrix * x;
+        let r1 = other.half_gradient(x) + lambda * g;
+        let r2 = x.dot(g) - 1.0;
+        let h = other.q + *shape_matrix * lambda;
+        let (Some(a), Some(b)) = (solve_spd(&h, r1), solve_spd(&h, g)) else {
+            break;
+        };
+        let d_lambda = (0.5 * r2 - g.dot(a)) / g.dot(b);
+        let dx = -(a + b * d_lambda);
+        x += dx;
+        lambda += d_lambda;
+        if !(x.is_finite() && lambda.is_finite()) {
+            break;
+        }
+        if dx.length() <= settings.tolerance * scale {
+            converged = true;
+            break;
+        }
+    }
+    DeepestPoint {
+        offset: x,
+        multiplier: lambda,
+        potential: other.value(x),
+        iterations,
+        converged,
+        cold_start: false,
+    }
+}
+
+/// Exact cold solve in unit-sphere coordinates, then one Newton polish in the
+/// original unknowns so that warm and cold answers carry the same rounding.
+fn cold_deepest_point(
+    shape: &Ellipsoid,
+    rotation: &DMat3,
+    shape_matrix: &DMat3,
+    other: &Quadric,
+    scale: f64,
+    settings: &SolverSettings,
+) -> DeepestPoint {
+    let t = *rotation * DMat3::from_diagonal(shape.semi_axes);
+    let m = t.transpose() * other.q * t;
+    let b = t.transpose() * other.l;
+    let secular = minimize_quadratic_on_unit_sphere(&m, b, settings);
+    let x = t * secular.u;
+    // In these coordinates grad_u F_i = 2u, so the multiplier is the same mu.
+    let polished = newton_lagrange(shape_matrix, other, x, secular.mu, scale, settings);
+    let iterations = secular.iterations + polished.iterations;
+    if polished.converged && polished.multiplier > 0.0 {
+        return DeepestPoint {
+            iterations,
+            cold_start: true,
+            ..polished
+        };
+    }
+    DeepestPoint {
+        offset: x,
+        multiplier: secular.mu,
+        potential: other.value(x),
+        iterations,
+        converged: secular.converged,
+        cold_start: true,
+    }
+}
+
+/// Result of the trust-region subproblem on the unit sphere.
+#[derive(Clone, Copy, Debug)]
+pub struct SphereMinimum {
+    pub u: DVec3,
+    pub mu: f64,
+    pub iterations: u32,
+    pub converged: bool,
+}
+
+/// Global minimum of `u^T M u + 2 b . u` on `|u| = 1` (`M` symmetric). Solves
+/// `(M + mu I) u = -b` for the unique `mu >= -lambda_min(M)` with `|u| = 1` by Newton on
+/// `psi(mu) = 1 - 1/|u(mu)|`, safeguarded by bisection on the bracket
+/// `(-lambda_min, |b| - lambda_min]`, and handles the "hard case" where `b` has no
+/// component along the lowest eigenvector.
+pub fn minimize_quadratic_on_unit_sphere(
+    m: &DMat3,
+    b: DVec3,
+    settings: &SolverSettings,
+) -> SphereMinimum {
+    let eig = symmetric_eigenvalues(m);
+    let lambda_min = eig[0];
+    let spread = (eig[2] - eig[0])
+        .abs()
+        .max(b.length())
+        .max(f64::MIN_POSITIVE);
+    let mut lo = -lambda_min;
+    let mut hi = b.length() - lambda_min;
+    let solve = |mu: f64| solve_spd(&(*m + DMat3::from_diagonal(DVec3::splat(mu))), -b);
+    // Start where |u| >= 1 if we can: mu = max(0, lo) is left of the root whenever the
+    // unconstrained minimum lies outside the sphere (the usual contact case).
+    let mut mu = if lo < 0.0 {
+        0.0
+    } else {
+        hi.min(lo + 0.5 * (hi - lo))
+    };
+    let mut iterations = 0;
+    let mut best: Option<(DVec3, f64)> = None;
+    while iterations < settings.max_secular_iterations {
+        iterations += 1;
+        let Some(u) = (if mu > lo { solve(mu) } else { None }) else {
+            // Not positive definite: mu is at or left of the pole.
+            lo = lo.max(mu);
+            mu = 0.5 * (lo + hi);
+            continue;
+        };
+        let norm = u.length();
+        // 1e-13 is enough: the Newton polish in the original unknowns that follows
+        // converges quadratically from here to machine precision.
+        if (norm - 1.0).abs() <= 1e-13 {
+            return SphereMinimum {
+                u: u / norm,
+                mu,
+                iterations,
+                converged: true,
+            };
+        }
+        if norm > 1.0 {
+            lo = mu;
+        } else {
+            hi = mu;
+        }
+        best = Some((u, mu));
+        let w = solve_spd(&(*m + DMat3::from_diagonal(DVec3::splat(mu))), u).unwrap_or(u);
+        let newton = mu + (norm - 1.0) * norm * norm / u.dot(w);
+        mu = if newton > lo && newton < hi {
+            newton
+        } else {
+            0.5 * (lo + hi)
+        };
+        if hi - lo <= 1e-15 * spread {
+            break;
+        }
+    }
+    // Either the bracket collapsed onto the pole (hard case) or the cap was hit.
+    let (u, mu_best) = best.unwrap_or((DVec3::ZERO, hi));
+    let norm = u.length();
+    if norm < 1.0 && (mu_best - (-lambda_min)).abs() <= 1e-8 * spread {
+        let e = symmetric_eigenvector(m, lambda_min);
+        let along = (1.0 - norm * norm).max(0.0).sqrt();
+        let cand = [u + e * along, u - e * along];
+        let value = |v: DVec3| v.dot(*m * v) + 2.0 * b.dot(v);
+        let pick = if value(cand[0]) <= value(cand[1]) {
+            cand[0]
+        } else {
+            cand[1]
+        };
+        return SphereMinimum {
+            u: pick.normalize(),
+            mu: -lambda_min,
+            iterations,
+            converged: true,
+        };
+    }
+    SphereMinimum {
+        u: if norm > 0.0 { u / norm } else { DVec3::Z },
+        mu: mu_best,
+        iterations,
+        converged: (norm - 1.0).abs() < 1e-10,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::DQuat;
+
+    #[test]
+    fn secular_solver_finds_global_minimum_against_brute_force() {
+        let m = DMat3::from_cols(
+            DVec3::new(2.0, 0.3, -0.4),
+            DVec3::new(0.3, -1.0, 0.2),
+            DVec3::new(-0.4, 0.2, 0.5),
+        );
+        for b in [
+            DVec3::new(0.1, -0.2, 0.3),
+            DVec3::new(3.0, 1.0, -2.0),
+            DVec3::ZERO,
+        ] {
+            let s = minimize_quadratic_on_unit_sphere(&m, b, &SolverSettings::REFERENCE);
+            let f = |u: DVec3| u.dot(m * u) + 2.0 * b.dot(u);
+            let mut best = f64::INFINITY;
+            for i in 0..400 {
+                for j in 0..200 {
+                    let th = std::f64::consts::PI * (j as f64 + 0.5) / 200.0;
+                    let ph = 2.0 * std::f64::consts::PI * i as f64 / 400.0;
+                    let u = DVec3::new(th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos());
+                    best = best.min(f(u));
+                }
+            }
+            assert!(s.converged);
+            assert!(
+                f(s.u) <= best + 1e-9,
+                "b={b:?}: {} vs brute {}",
+                f(s.u),
+                best
+            );
+            assert!((s.u.length() - 1.0).abs() < 1e-14);
+        }
+    }
+
+    #[test]
+    fn warm_and_cold_starts_agree() {
+        let a = Ellipsoid::new(DVec3::new(0.003, 0.002, 0.001));
+        let b = Ellipsoid::new(DVec3::new(0.002, 0.002, 0.004));
+        let ra = DMat3::from_quat(DQuat::from_euler(glam::EulerRot::XYZ, 0.2, 0.4, -0.3));
+        let rb = DMat3::from_quat(DQuat::from_euler(glam::EulerRot::XYZ, -1.0, 0.1, 0.7));
+        let d = DVec3::new(0.0045, 0.001, 0.0005);
+        let qb = rb * DMat3::from_diagonal(b.inverse_square_axes()) * rb.transpose();
+        let other = Quadric::ellipsoid(qb, d);
+        let s = SolverSettings::REFERENCE;
+        let cold = deepest_point(&a, &ra, &other, None, &s);
+        assert!(cold.converged && cold.cold_start && cold.multiplier > 0.0);
+        let body = ra.transpose() * (cold.offset * 1.01 + DVec3::new(1e-5, 0.0, 0.0));
+        let warm = deepest_point(
+            &a,
+            &ra,
+            &other,
+            Some(WarmPoint {
+                body_offset: body,
+                multiplier: cold.multiplier * 0.9,
+            }),
+            &s,
+        );
+        assert!(warm.converged && !warm.cold_start);
+        assert!((warm.offset - cold.offset).length() < 1e-15);
+    }
+}

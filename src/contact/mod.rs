@@ -1,0 +1,283 @@
+//! Contact detection and the contact law (SPEC §2–3).
+//!
+//! - [`geometry`]: the deepest-point solver shared by pairs and walls.
+//! - [`walls`]: plane, cylinder inside, flat bottom plate with orifice rim.
+//! - [`law`]: Hertz–Mindlin forces with damping, Coulomb limit and rolling friction.
+//! - [`material`]: material properties, pair mixing, restitution calibration.
+//!
+//! Mirrored by `shaders/contact_detect.wgsl` and `shaders/contact_force.wgsl`.
+
+pub mod geometry;
+pub mod law;
+pub mod material;
+pub mod walls;
+
+use crate::shape::{Curvature, Ellipsoid, Pose};
+use geometry::{deepest_point, DeepestPoint, Quadric, SolverSettings, WarmPoint};
+use glam::{DMat3, DVec3};
+
+/// Which quantity is the normal overlap `delta_n` (SPEC §2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OverlapDefinition {
+    /// `(C_i - C_j) . n`, as modern superquadric codes use. The default.
+    #[default]
+    Projected,
+    /// `|C_i - C_j|`, the source paper's literal definition.
+    DeepestDistance,
+}
+
+impl OverlapDefinition {
+    pub fn name(self) -> &'static str {
+        match self {
+            OverlapDefinition::Projected => "projected",
+            OverlapDefinition::DeepestDistance => "deepest_distance",
+        }
+    }
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "projected" => Some(Self::Projected),
+            "deepest_distance" => Some(Self::DeepestDistance),
+            _ => None,
+        }
+    }
+
+    fn overlap(self, deepest_i: DVec3, deepest_j: DVec3, normal: DVec3) -> f64 {
+        match self {
+            OverlapDefinition::Projected => (deepest_i - deepest_j).dot(normal),
+            OverlapDefinition::DeepestDistance => (deepest_i - deepest_j).length(),
+        }
+    }
+}
+
+/// The geometry of one contact: what the contact law needs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactGeometry {
+    pub in_contact: bool,
+    /// Unit normal from `i` into `j` (for walls: from the particle into the wall).
+    pub normal: DVec3,
+    /// Normal overlap `delta_n` (m), positive in contact.
+    pub overlap: f64,
+    /// Contact point: midpoint of the deepest points (world, m).
+    pub point: DVec3,
+    /// Deepest point of `i` (surface of `i`, deepest inside `j`), world.
+    pub deepest_i: DVec3,
+    /// Deepest point of `j` (or its wall counterpart), world.
+    pub deepest_j: DVec3,
+    /// Hertz reduced radius `R*` (m).
+    pub reduced_radius: f64,
+    /// Solver iterations spent on this contact (both deepest points).
+    pub iterations: u32,
+    pub converged: bool,
+    /// Whether any deepest point needed the exact cold solve.
+    pub cold_start: bool,
+}
+
+impl ContactGeometry {
+    pub fn none(iterations: u32, converged: bool) -> Self {
+        Self {
+            in_contact: false,
+            normal: DVec3::ZERO,
+            overlap: 0.0,
+            point: DVec3::ZERO,
+            deepest_i: DVec3::ZERO,
+            deepest_j: DVec3::ZERO,
+            reduced_radius: 0.0,
+            iterations,
+            converged,
+            cold_start: false,
+        }
+    }
+}
+
+/// Warm start of a pair: both deepest points in their own body frames.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct PairWarmStart {
+    pub i: WarmPoint,
+    pub j: WarmPoint,
+}
+
+/// Hertz reduced radius from the principal curvatures of the two surfaces
+/// (Johnson, Contact Mechanics, §4.1):
+/// `A'+B' = (k1i+k2i+k1j+k2j)/2`,
+/// `B'-A' = 1/2 sqrt((k1i-k2i)^2 + (k1j-k2j)^2 + 2(k1i-k2i)(k1j-k2j) cos 2phi)`,
+/// `R* = 1/(2 sqrt(A'B'))`, with `phi` the angle between the `k1` directions in the
+/// contact plane. Conforming contacts (`A'B' <= 0`: a particle flatter than the concave
+/// wall it touches, never the case in a hopper) have no Hertz radius; they get the
+/// largest principal radius of `i`.
+pub fn reduced_radius(ci: &Curvature, cj: &Curvature, normal: DVec3) -> f64 {
+    // Grouped so that swapping i and j gives bitwise the same R*.
+    let sum = 0.5 * ((ci.k1 + ci.k2) + (cj.k1 + cj.k2));
+    let di = ci.k1 - ci.k2;
+    let dj = cj.k1 - cj.k2;
+    let cos_2phi = {
+        let pi = ci.dir1 - normal * ci.dir1.dot(normal);
+        let pj = cj.dir1 - normal * cj.dir1.dot(normal);
+        let denom = (pi.length_squared() * pj.length_squared()).sqrt();
+        if denom > 0.0 {
+            let c = pi.dot(pj) / denom;
+            2.0 * c * c - 1.0
+        } else {
+            1.0
+        }
+    };
+    let diff = 0.5
+        * ((di * di + dj * dj) + 2.0 * (di * dj) * cos_2phi)
+            .max(0.0)
+            .sqrt();
+    let a_prime = 0.5 * (sum - diff);
+    let b_prime = 0.5 * (sum + diff);
+    let product = a_prime * b_prime;
+    if product > 0.0 {
+        0.5 / product.sqrt()
+    } else {
+        1.0 / ci.k2.max(f64::MIN_POSITIVE)
+    }
+}
+
+/// Contact between two ellipsoids. Spheres take the closed form; others solve both
+/// deepest points (warm-started when `warm` is given). Returns the geometry and the
+/// warm start for the next step (`None` when the bounding spheres are apart).
+pub fn pair_contact(
+    shape_i: &Ellipsoid,
+    pose_i: &Pose,
+    shape_j: &Ellipsoid,
+    pose_j: &Pose,
+    warm: Option<PairWarmStart>,
+    overlap_definition: OverlapDefinition,
+    settings: &SolverSettings,
+) -> (ContactGeometry, Option<PairWarmStart>) {
+    let separation = pose_j.center - pose_i.center;
+    let reach = shape_i.bounding_radius() + shape_j.bounding_radius();
+    if separation.length_squared() >= reach * reach {
+        return (ContactGeometry::none(0, true), None);
+    }
+    if shape_i.is_sphere() && shape_j.is_sphere() {
+        return (
+            sphere_pair(shape_i.semi_axes.x, pose_i, shape_j.semi_axes.x, pose_j),
+            None,
+        );
+    }
+    ellipsoid_pair(
+        shape_i,
+        pose_i,
+        shape_j,
+        pose_j,
+        warm,
+        overlap_definition,
+        settings,
+    )
+}
+
+/// Sphere–sphere closed form: `delta_n = r_i + r_j - |c_j - c_i|`, `R* = r_i r_j/(r_i + r_j)`.
+pub fn sphere_pair(radius_i: f64, pose_i: &Pose, radius_j: f64, pose_j: &Pose) -> ContactGeometry {
+    let separation = pose_j.center - pose_i.center;
+    let distance = separation.length();
+    let overlap = radius_i + radius_j - distance;
+    if overlap <= 0.0 || distance == 0.0 {
+        return ContactGeometry::none(0, true);
+    }
+    let normal = separation / distance;
+    let deepest_i = pose_i.center + normal * radius_i;
+    let deepest_j = pose_j.center - normal * radius_j;
+    ContactGeometry {
+        in_contact: true,
+        normal,
+        overlap,
+        point: 0.5 * (deepest_i + deepest_j),
+        deepest_i,
+        deepest_j,
+        reduced_radius: radius_i * radius_j / (radius_i + radius_j),
+        iterations: 0,
+        converged: true,
+        cold_start: false,
+    }
+}
+
+/// The two deepest points of an ellipsoid pair, each relative to its own centre.
+pub fn pair_deepest_points(
+    shape_i: &Ellipsoid,
+    pose_i: &Pose,
+    shape_j: &Ellipsoid,
+    pose_j: &Pose,
+    warm: Option<PairWarmStart>,
+    settings: &SolverSettings,
+) -> (DeepestPoint, DeepestPoint) {
+    let rot_i = pose_i.rotation();
+    let rot_j = pose_j.rotation();
+    let separation = pose_j.center - pose_i.center;
+    // Each solve works relative to its own body's centre, so the swapped call of the
+    // pair sees exactly negated offsets and returns bitwise-mirrored points.
+    let potential_j = Quadric::ellipsoid(shape_j.shape_matrix(pose_j), separation);
+    let potential_i = Quadric::ellipsoid(shape_i.shape_matrix(pose_i), -separation);
+    let point_i = deepest_point(shape_i, &rot_i, &potential_j, warm.map(|w| w.i), settings);
+    let point_j = deepest_point(shape_j, &rot_j, &potential_i, warm.map(|w| w.j), settings);
+    (point_i, point_j)
+}
+
+/// The general ellipsoid path (two deepest-point solves), also for spheres; the
+/// scene normally takes [`pair_contact`], which routes sphere pairs to [`sphere_pair`].
+pub fn ellipsoid_pair(
+    shape_i: &Ellipsoid,
+    pose_i: &Pose,
+    shape_j: &Ellipsoid,
+    pose_j: &Pose,
+    warm: Option<PairWarmStart>,
+    overlap_definition: OverlapDefinition,
+    settings: &SolverSettings,
+) -> (ContactGeometry, Option<PairWarmStart>) {
+    let (point_i, point_j) = pair_deepest_points(shape_i, pose_i, shape_j, pose_j, warm, settings);
+    let rot_i = pose_i.rotation();
+    let rot_j = pose_j.rotation();
+    let next_warm = PairWarmStart {
+        i: WarmPoint {
+            body_offset: rot_i.transpose() * point_i.offset,
+            multiplier: point_i.multiplier,
+        },
+        j: WarmPoint {
+            body_offset: rot_j.transpose() * point_j.offset,
+            multiplier: point_j.multiplier,
+        },
+    };
+    let iterations = point_i.iterations + point_j.iterations;
+    let converged = point_i.converged && point_j.converged;
+    // Contact iff the deepest point of i lies inside j (SPEC §2).
+    if !(point_i.potential < 0.0 && point_j.potential < 0.0) {
+        return (
+            ContactGeometry::none(iterations, converged),
+            Some(next_warm),
+        );
+    }
+    let deepest_i = pose_i.center + point_i.offset;
+    let deepest_j = pose_j.center + point_j.offset;
+    let outward_i = (shape_i.shape_matrix(pose_i) * point_i.offset).normalize();
+    let outward_j = (shape_j.shape_matrix(pose_j) * point_j.offset).normalize();
+    // Mean of i's outward normal at C_i and j's inward normal at C_j (never C_i - C_j).
+    let normal = (outward_i - outward_j).normalize();
+    let overlap = overlap_definition.overlap(deepest_i, deepest_j, normal);
+    let curvature_i = shape_i.principal_curvatures(pose_i, deepest_i);
+    let curvature_j = shape_j.principal_curvatures(pose_j, deepest_j);
+    (
+        ContactGeometry {
+            in_contact: overlap > 0.0,
+            normal,
+            overlap,
+            point: 0.5 * (deepest_i + deepest_j),
+            deepest_i,
+            deepest_j,
+            reduced_radius: reduced_radius(&curvature_i, &curvature_j, normal),
+            iterations,
+            converged,
+            cold_start: point_i.cold_start || point_j.cold_start,
+        },
+        Some(next_warm),
+    )
+}
+
+/// Residual of the Lagrange condition at a deepest point: the sine of the angle
+/// between `grad G` and `-grad F_i` (zero at an exact solution).
+pub fn lagrange_residual(shape_matrix_i: &DMat3, other: &Quadric, offset: DVec3) -> f64 {
+    let gi = (*shape_matrix_i * offset).normalize();
+    let gj = other.half_gradient(offset).normalize();
+    gi.cross(gj).length()
+}
