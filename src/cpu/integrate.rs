@@ -1,0 +1,71 @@
+//! Motion (SPEC §4): velocity Verlet for translation and, for rotation, the
+//! symplectic splitting of Dullweber, Leimkuhler & McLachlan (J. Chem. Phys. 107,
+//! 5840, 1997): half kicks of the body-frame angular momentum by the torque, and the
+//! free rigid-body flow split into exact rotations about the principal axes,
+//! `R1(h/2) R2(h/2) R3(h) R2(h/2) R1(h/2)`. Each sub-rotation keeps the world angular
+//! momentum exactly and the composition is time-reversible and second order, so
+//! energy errors stay bounded (no drift) and the quaternion stays unit up to
+//! rounding; it is renormalised anyway. Mirrored by `shaders/integrate.wgsl`.
+
+use glam::{DQuat, DVec3};
+
+/// Exact flow of `H_k = pi_k^2 / (2 I_k)` for time `h`: the body turns about its axis
+/// `k` by `theta = h pi_k / I_k`, and the body-frame momentum turns back by `-theta`.
+fn rotate_about_body_axis(
+    orientation: DQuat,
+    momentum: DVec3,
+    inertia: DVec3,
+    axis: usize,
+    h: f64,
+) -> (DQuat, DVec3) {
+    let theta = h * momentum[axis] / inertia[axis];
+    let (s, c) = theta.sin_cos();
+    let (s2, c2) = (0.5 * theta).sin_cos();
+    let mut m = momentum;
+    let mut q_axis = DVec3::ZERO;
+    q_axis[axis] = s2;
+    let (a, b) = ((axis + 1) % 3, (axis + 2) % 3);
+    // pi' = Rot_k(-theta) pi.
+    m[a] = c * momentum[a] + s * momentum[b];
+    m[b] = -s * momentum[a] + c * momentum[b];
+    let turn = DQuat::from_xyzw(q_axis.x, q_axis.y, q_axis.z, c2);
+    (orientation * turn, m)
+}
+
+/// Free rigid-body rotation over `dt` by the symmetric splitting above.
+pub fn free_rotation(
+    orientation: DQuat,
+    momentum: DVec3,
+    inertia: DVec3,
+    dt: f64,
+) -> (DQuat, DVec3) {
+    let (q, m) = rotate_about_body_axis(orientation, momentum, inertia, 0, 0.5 * dt);
+    let (q, m) = rotate_about_body_axis(q, m, inertia, 1, 0.5 * dt);
+    let (q, m) = rotate_about_body_axis(q, m, inertia, 2, dt);
+    let (q, m) = rotate_about_body_axis(q, m, inertia, 1, 0.5 * dt);
+    let (q, m) = rotate_about_body_axis(q, m, inertia, 0, 0.5 * dt);
+    (q.normalize(), m)
+}
+
+/// World angular velocity from body angular momentum: `R (I^-1 pi)`.
+pub fn angular_velocity(orientation: DQuat, momentum: DVec3, inertia: DVec3) -> DVec3 {
+    orientation * (momentum / inertia)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn free_rotation_keeps_world_momentum_and_norm() {
+        let inertia = DVec3::new(1.0, 2.0, 3.0);
+        let mut q = DQuat::from_rotation_x(0.3);
+        let mut m = DVec3::new(0.4, 1.0, -0.7) * inertia;
+        let l0 = q * m;
+        for _ in 0..10_000 {
+            (q, m) = free_rotation(q, m, inertia, 1e-2);
+        }
+        assert!(((q * m) - l0).length() < 1e-12);
+        assert!((q.length() - 1.0).abs() < 1e-14);
+    }
+}

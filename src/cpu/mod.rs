@@ -1,0 +1,617 @@
+//! The f64 CPU reference engine: readable and obviously right, the yardstick the
+//! GPU engine is checked against.
+//!
+//! One step (velocity Verlet with the rotational splitting of [`integrate`]):
+//! 1. half kick of velocity and body angular momentum with last step's forces, drift
+//!    of positions, free rotation of orientations;
+//! 2. particles whose centre fell below the sink plane are parked and reported;
+//! 3. contacts at the new positions, with velocities predicted to the end of the step
+//!    (`v + dt/2 a_old`), so damping and the tangential spring see second-order
+//!    velocities;
+//! 4. second half kick with the new forces.
+//!
+//! Pairs are visited in the broad phase's canonical order and each pair's force is
+//! added to `i` and subtracted from `j`, so action equals reaction bitwise and a run
+//! is bitwise repeatable.
+
+pub mod broadphase;
+pub mod integrate;
+
+use crate::contact::geometry::{SolverSettings, WarmPoint};
+use crate::contact::law::{contact_force, BodyMotion, PairParams};
+use crate::contact::walls::{cylinder_contact, plane_contact, plate_contacts};
+use crate::contact::{pair_contact, ContactGeometry, OverlapDefinition, PairWarmStart};
+use crate::engine::{
+    Discharge, Engine, EngineSetup, PairLoad, SolverStats, Wall, WallLoad, WallSpec,
+};
+use crate::error::{Error, Result};
+use crate::shape::{Ellipsoid, Pose};
+use broadphase::{CellList, GridSpec};
+use glam::{DMat3, DQuat, DVec3};
+use integrate::{angular_velocity, free_rotation};
+
+/// History of a particle pair, kept by the lower id.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PairHistory {
+    pub partner: u32,
+    /// Accumulated tangential displacement (m), in the current tangent plane.
+    pub tangential: DVec3,
+    pub warm: Option<PairWarmStart>,
+}
+
+/// History of a particle–wall contact.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WallHistory {
+    pub wall: u32,
+    /// Contact point (world) when last seen: plate contacts (face or rim) are matched
+    /// to their history by it, so history survives the face-to-rim handover.
+    pub point: DVec3,
+    pub tangential: DVec3,
+    pub warm: Option<WarmPoint>,
+}
+
+/// The CPU engine's complete state (what a checkpoint must hold).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CpuState {
+    pub step: u64,
+    pub position: Vec<DVec3>,
+    pub velocity: Vec<DVec3>,
+    pub orientation: Vec<DQuat>,
+    /// Body-frame angular momentum `pi = I omega_body`.
+    pub momentum: Vec<DVec3>,
+    pub force: Vec<DVec3>,
+    pub torque: Vec<DVec3>,
+    pub active: Vec<bool>,
+    pub pair_history: Vec<Vec<PairHistory>>,
+    pub wall_history: Vec<Vec<WallHistory>>,
+    pub walls: Vec<WallSpec>,
+    pub stats: SolverStats,
+}
+
+pub struct CpuEngine {
+    shapes: Vec<Ellipsoid>,
+    bounding_radius: Vec<f64>,
+    min_semi_axis: Vec<f64>,
+    mass: Vec<f64>,
+    inertia: Vec<DVec3>,
+    particle_params: PairParams,
+    gravity: DVec3,
+    dt: f64,
+    overlap: OverlapDefinition,
+    solver: SolverSettings,
+    sink_height: Option<f64>,
+    grid: GridSpec,
+    state: CpuState,
+    discharged: Vec<Discharge>,
+    wall_loads: Vec<WallLoad>,
+    pair_loads: Vec<PairLoad>,
+}
+
+/// Overlaps beyond this fraction of the smaller minimum semi-axis mean the run has
+/// left the regime the contact model (and the deepest-point solver's uniqueness
+/// argument) holds in.
+pub const MAX_OVERLAP_FRACTION: f64 = 0.5;
+
+impl CpuEngine {
+    pub fn new(setup: &EngineSetup) -> Result<Self> {
+        let n = setup.particles.len();
+        let shapes: Vec<Ellipsoid> = setup.particles.iter().map(|p| p.shape).collect();
+        let mass: Vec<f64> = setup
+            .particles
+            .iter()
+            .map(|p| p.shape.mass(p.density))
+            .collect();
+        let inertia: Vec<DVec3> = shapes
+            .iter()
+            .zip(&mass)
+            .map(|(s, &m)| s.principal_inertia(m))
+            .collect();
+        let bounding_radius: Vec<f64> = shapes.iter().map(|s| s.bounding_radius()).collect();
+        let largest = bounding_radius.iter().cloned().fold(0.0, f64::max);
+        let grid = GridSpec::covering(
+            setup.domain_min,
+            setup.domain_max,
+            (2.0 * largest).max(f64::MIN_POSITIVE),
+            (4 * n as u64).max(64),
+        );
+        let orientation: Vec<DQuat> = setup
+            .particles
+            .iter()
+            .map(|p| p.orientation.normalize())
+            .collect();
+        let momentum = setup
+            .particles
+            .iter()
+            .zip(&orientation)
+            .zip(&inertia)
+            .map(|((p, q), i)| (q.inverse() * p.angular_velocity) * *i)
+            .collect();
+        let mut engine = Self {
+            min_semi_axis: shapes.iter().map(|s| s.semi_axes.min_element()).collect(),
+            shapes,
+            bounding_radius,
+            mass,
+            inertia,
+            particle_params: setup.particle_params,
+            gravity: setup.gravity,
+            dt: setup.dt,
+            overlap: setup.overlap,
+            solver: setup.solver,
+            sink_height: setup.sink_height,
+            grid,
+            state: CpuState {
+                step: 0,
+                position: setup.particles.iter().map(|p| p.position).collect(),
+                velocity: setup.particles.iter().map(|p| p.velocity).collect(),
+                orientation,
+                momentum,
+                force: vec![DVec3::ZERO; n],
+                torque: vec![DVec3::ZERO; n],
+                active: vec![true; n],
+                pair_history: vec![Vec::new(); n],
+                wall_history: vec![Vec::new(); n],
+                walls: setup.walls.clone(),
+                stats: SolverStats::default(),
+            },
+            discharged: Vec::new(),
+            wall_loads: Vec::new(),
+            pair_loads: Vec::new(),
+        };
+        // Forces at t = 0 for the first half kick; no tangential displacement accrues.
+        let motions = engine.current_motions();
+        engine.evaluate_contacts(&motions, 0.0)?;
+        Ok(engine)
+    }
+
+    /// Restores a saved state (checkpoint) into an engine built from the same setup.
+    pub fn restore(&mut self, state: CpuState) -> Result<()> {
+        if state.position.len() != self.shapes.len() {
+            return Err(Error::Input {
+                context: "checkpoint".into(),
+                message: format!(
+                    "holds {} particles, the scene has {}",
+                    state.position.len(),
+                    self.shapes.len()
+                ),
+            });
+        }
+        self.state = state;
+        Ok(())
+    }
+
+    pub fn state(&self) -> &CpuState {
+        &self.state
+    }
+
+    pub fn mass(&self, i: usize) -> f64 {
+        self.mass[i]
+    }
+
+    pub fn inertia(&self, i: usize) -> DVec3 {
+        self.inertia[i]
+    }
+
+    pub fn shape(&self, i: usize) -> &Ellipsoid {
+        &self.shapes[i]
+    }
+
+    /// Contact force (excluding gravity) on particle `i` at the last step.
+    pub fn contact_force_on(&self, i: usize) -> DVec3 {
+        self.state.force[i]
+    }
+
+    pub fn contact_torque_on(&self, i: usize) -> DVec3 {
+        self.state.torque[i]
+    }
+
+    /// World angular velocity of particle `i`.
+    pub fn angular_velocity(&self, i: usize) -> DVec3 {
+        angular_velocity(
+            self.state.orientation[i],
+            self.state.momentum[i],
+            self.inertia[i],
+        )
+    }
+
+    /// Overrides a particle's motion (for tests that set up impacts).
+    pub fn set_motion(&mut self, i: usize, velocity: DVec3, angular_velocity: DVec3) {
+        self.state.velocity[i] = velocity;
+        let q = self.state.orientation[i];
+        self.state.momentum[i] = (q.inverse() * angular_velocity) * self.inertia[i];
+    }
+
+    fn inverse_inertia_world(&self, i: usize) -> DMat3 {
+        let r = DMat3::from_quat(self.state.orientation[i]);
+        r * DMat3::from_diagonal(DVec3::ONE / self.inertia[i]) * r.transpose()
+    }
+
+    fn motion(&self, i: usize, velocity: DVec3, momentum: DVec3) -> BodyMotion {
+        BodyMotion {
+            center: self.state.position[i],
+            velocity,
+            angular_velocity: angular_velocity(
+                self.state.orientation[i],
+                momentum,
+                self.inertia[i],
+            ),
+            inverse_mass: 1.0 / self.mass[i],
+            inverse_inertia: self.inverse_inertia_world(i),
+        }
+    }
+
+    fn current_motions(&self) -> Vec<BodyMotion> {
+        (0..self.shapes.len())
+            .map(|i| self.motion(i, self.state.velocity[i], self.state.momentum[i]))
+            .collect()
+    }
+
+    /// Velocities predicted to the end of the step from the half-step values and the
+    /// previous forces: `v + dt/2 a_old`, `pi + dt/2 R^T tau_old`.
+    fn predicted_motions(&self) -> Vec<BodyMotion> {
+        let half = 0.5 * self.dt;
+        (0..self.shapes.len())
+            .map(|i| {
+                let s = &self.state;
+                let v = s.velocity[i] + half * (s.force[i] / self.mass[i] + self.gravity);
+                let pi = s.momentum[i] + half * (s.orientation[i].inverse() * s.torque[i]);
+                self.motion(i, v, pi)
+            })
+            .collect()
+    }
+
+    fn pose(&self, i: usize) -> Pose {
+        Pose::new(self.state.position[i], self.state.orientation[i])
+    }
+
+    fn record_solve(stats: &mut SolverStats, g: &ContactGeometry) {
+        if g.iterations == 0 {
+            return;
+        }
+        stats.solves += 1;
+        stats.total_iterations += g.iterations as u64;
+        stats.max_iterations = stats.max_iterations.max(g.iterations);
+        if !g.converged {
+            stats.not_converged += 1;
+        }
+        if g.cold_start {
+            stats.cold_starts += 1;
+        }
+    }
+
+    fn check_overlap(&self, i: usize, j: Option<usize>, overlap: f64) -> Result<()> {
+        let scale = j.map_or(self.min_semi_axis[i], |j| {
+            self.min_semi_axis[i].min(self.min_semi_axis[j])
+        });
+        if overlap > MAX_OVERLAP_FRACTION * scale {
+            return Err(Error::Unstable {
+                step: self.state.step,
+                particle: i as u32,
+                cause: format!(
+                    "overlap {overlap:.3e} m {} exceeds {:.0}% of the smallest semi-axis ({scale:.3e} m), \
+                     beyond the contact model's range: the time step dt = {:.3e} s is likely too large \
+                     for the stiffness or impact speed (try dt \"auto\" or a smaller dt_fraction)",
+                    j.map_or("with a wall".to_string(), |j| format!("with particle {j}")),
+                    MAX_OVERLAP_FRACTION * 100.0,
+                    self.dt
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// Contact forces and torques at the current positions, from `motions`;
+    /// `history_dt` is the time over which tangential displacement accrues.
+    fn evaluate_contacts(&mut self, motions: &[BodyMotion], history_dt: f64) -> Result<()> {
+        let n = self.shapes.len();
+        let mut force = vec![DVec3::ZERO; n];
+        let mut torque = vec![DVec3::ZERO; n];
+        let mut stats = self.state.stats;
+        stats.pair_contacts = 0;
+        stats.wall_contacts = 0;
+        self.pair_loads.clear();
+        self.wall_loads.clear();
+
+        let cells = CellList::build(&self.grid, &self.state.position, &self.state.active);
+        let mut candidates = Vec::new();
+        cells.for_each_candidate(
+            &self.grid,
+            &self.state.position,
+            &self.bounding_radius,
+            |i, j| candidates.push((i, j)),
+        );
+        let mut pair_history: Vec<Vec<PairHistory>> = vec![Vec::new(); n];
+        for &(i, j) in &candidates {
+            let old = self.state.pair_history[i]
+                .iter()
+                .find(|h| h.partner == j as u32)
+                .copied();
+            let (geometry, warm) = pair_contact(
+                &self.shapes[i],
+                &self.pose(i),
+                &self.shapes[j],
+                &self.pose(j),
+                old.and_then(|h| h.warm),
+                self.overlap,
+                &self.solver,
+            );
+            Self::record_solve(&mut stats, &geometry);
+            let mut tangential = DVec3::ZERO;
+            if geometry.in_contact {
+                self.check_overlap(i, Some(j), geometry.overlap)?;
+                let (f, history) = contact_force(
+                    &geometry,
+                    &self.particle_params,
+                    &motions[i],
+                    &motions[j],
+                    old.map_or(DVec3::ZERO, |h| h.tangential),
+                    history_dt,
+                );
+                tangential = history;
+                force[i] += f.force_on_i;
+                force[j] -= f.force_on_i;
+                torque[i] += f.torque_on_i;
+                torque[j] += f.torque_on_j;
+                stats.pair_contacts += 1;
+                self.pair_loads.push(PairLoad {
+                    i: i as u32,
+                    j: j as u32,
+                    point: geometry.point,
+                    force_on_i: f.force_on_i,
+                    normal: geometry.normal,
+                    overlap: geometry.overlap,
+                });
+            }
+            if geometry.in_contact || warm.is_some() {
+                pair_history[i].push(PairHistory {
+                    partner: j as u32,
+                    tangential,
+                    warm,
+                });
+            }
+        }
+
+        let mut wall_history: Vec<Vec<WallHistory>> = vec![Vec::new(); n];
+        for i in 0..n {
+            if !self.state.active[i] {
+                continue;
+            }
+            let pose = self.pose(i);
+            for (w, spec) in self.state.walls.iter().enumerate() {
+                let old: Vec<&WallHistory> = self.state.wall_history[i]
+                    .iter()
+                    .filter(|h| h.wall == w as u32)
+                    .collect();
+                let mut found: Vec<(ContactGeometry, Option<WarmPoint>)> = Vec::new();
+                match &spec.wall {
+                    Wall::Plane(plane) => {
+                        found.push((plane_contact(&self.shapes[i], &pose, plane), None))
+                    }
+                    Wall::Cylinder(cyl) => {
+                        let (g, warm) = cylinder_contact(
+                            &self.shapes[i],
+                            &pose,
+                            cyl,
+                            old.first().and_then(|h| h.warm),
+                            self.overlap,
+                            &self.solver,
+                        );
+                        found.push((g, warm));
+                    }
+                    Wall::Plate(plate) => {
+                        for c in plate_contacts(&self.shapes[i], &pose, plate) {
+                            found.push((c.geometry, None));
+                        }
+                    }
+                }
+                for (geometry, warm) in found {
+                    Self::record_solve(&mut stats, &geometry);
+                    let mut history = WallHistory {
+                        wall: w as u32,
+                        point: geometry.point,
+                        tangential: DVec3::ZERO,
+                        warm,
+                    };
+                    if geometry.in_contact {
+                        self.check_overlap(i, None, geometry.overlap)?;
+                        // Nearest previous contact with this wall within the particle size.
+                        let previous = old
+                            .iter()
+                            .filter(|h| {
+                                (h.point - geometry.point).length() < self.bounding_radius[i]
+                            })
+                            .min_by(|a, b| {
+                                (a.point - geometry.point)
+                                    .length()
+                                    .total_cmp(&(b.point - geometry.point).length())
+                            });
+                        let (f, tangential) = contact_force(
+                            &geometry,
+                            &spec.params,
+                            &motions[i],
+                            &BodyMotion::WALL,
+                            previous.map_or(DVec3::ZERO, |h| h.tangential),
+                            history_dt,
+                        );
+                        history.tangential = tangential;
+                        force[i] += f.force_on_i;
+                        torque[i] += f.torque_on_i;
+                        stats.wall_contacts += 1;
+                        self.wall_loads.push(WallLoad {
+                            wall: w as u32,
+                            particle: i as u32,
+                            point: geometry.point,
+                            force: -f.force_on_i,
+                            normal: geometry.normal,
+                        });
+                    }
+                    if geometry.in_contact || warm.is_some() {
+                        wall_history[i].push(history);
+                    }
+                }
+            }
+        }
+        self.state.force = force;
+        self.state.torque = torque;
+        self.state.pair_history = pair_history;
+        self.state.wall_history = wall_history;
+        self.state.stats = stats;
+        Ok(())
+    }
+
+    /// One time step.
+    pub fn step(&mut self) -> Result<()> {
+        let dt = self.dt;
+        let half = 0.5 * dt;
+        let n = self.shapes.len();
+        for i in 0..n {
+            if !self.state.active[i] {
+                continue;
+            }
+            let s = &mut self.state;
+            s.velocity[i] += half * (s.force[i] / self.mass[i] + self.gravity);
+            s.position[i] += dt * s.velocity[i];
+            s.momentum[i] += half * (s.orientation[i].inverse() * s.torque[i]);
+            let (q, pi) = free_rotation(s.orientation[i], s.momentum[i], self.inertia[i], dt);
+            s.orientation[i] = q;
+            s.momentum[i] = pi;
+        }
+        if let Some(sink) = self.sink_height {
+            for i in 0..n {
+                if self.state.active[i] && self.state.position[i].z < sink {
+                    self.state.active[i] = false;
+                    self.state.force[i] = DVec3::ZERO;
+                    self.state.torque[i] = DVec3::ZERO;
+                    self.discharged.push(Discharge {
+                        particle: i as u32,
+                        step: self.state.step + 1,
+                    });
+                }
+            }
+        }
+        let motions = self.predicted_motions();
+        self.evaluate_contacts(&motions, dt)?;
+        for i in 0..n {
+            if !self.state.active[i] {
+                continue;
+            }
+            let s = &mut self.state;
+            s.velocity[i] += half * (s.force[i] / self.mass[i] + self.gravity);
+            s.momentum[i] += half * (s.orientation[i].inverse() * s.torque[i]);
+            if !(s.position[i].is_finite()
+                && s.velocity[i].is_finite()
+                && s.momentum[i].is_finite())
+            {
+                return Err(Error::Unstable {
+                    step: s.step + 1,
+                    particle: i as u32,
+                    cause: format!(
+                        "position or velocity is no longer finite: the time step dt = {dt:.3e} s is \
+                         likely too large for the stiffness (use dt \"auto\" or a smaller dt_fraction)"
+                    ),
+                });
+            }
+        }
+        self.state.step += 1;
+        Ok(())
+    }
+
+    /// Kinetic energy (translational + rotational) of the active particles (J).
+    pub fn kinetic_energy(&self) -> f64 {
+        (0..self.shapes.len())
+            .filter(|&i| self.state.active[i])
+            .map(|i| {
+                let s = &self.state;
+                let omega_body = s.momentum[i] / self.inertia[i];
+                0.5 * self.mass[i] * s.velocity[i].length_squared()
+                    + 0.5 * s.momentum[i].dot(omega_body)
+            })
+            .sum()
+    }
+}
+
+impl Engine for CpuEngine {
+    fn describe(&self) -> String {
+        "cpu (f64 reference)".to_string()
+    }
+
+    fn advance(&mut self, steps: u64) -> Result<()> {
+        for _ in 0..steps {
+            self.step()?;
+        }
+        Ok(())
+    }
+
+    fn step_count(&self) -> u64 {
+        self.state.step
+    }
+
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    fn particle_count(&self) -> usize {
+        self.shapes.len()
+    }
+
+    fn snapshot(&mut self) -> Result<crate::engine::Snapshot> {
+        let s = &self.state;
+        Ok(crate::engine::Snapshot {
+            step: s.step,
+            time: s.step as f64 * self.dt,
+            position: s.position.clone(),
+            velocity: s.velocity.clone(),
+            orientation: s.orientation.clone(),
+            angular_velocity: (0..self.shapes.len())
+                .map(|i| self.angular_velocity(i))
+                .collect(),
+            active: s.active.clone(),
+        })
+    }
+
+    fn take_discharged(&mut self) -> Result<Vec<Discharge>> {
+        Ok(std::mem::take(&mut self.discharged))
+    }
+
+    fn place(&mut self, id: u32, position: DVec3, orientation: DQuat) -> Result<()> {
+        let i = id as usize;
+        let s = &mut self.state;
+        s.position[i] = position;
+        s.orientation[i] = orientation.normalize();
+        s.velocity[i] = DVec3::ZERO;
+        s.momentum[i] = DVec3::ZERO;
+        s.force[i] = DVec3::ZERO;
+        s.torque[i] = DVec3::ZERO;
+        s.active[i] = true;
+        s.wall_history[i].clear();
+        for list in s.pair_history.iter_mut() {
+            list.retain(|h| h.partner != id);
+        }
+        s.pair_history[i].clear();
+        Ok(())
+    }
+
+    fn remove(&mut self, id: u32) -> Result<()> {
+        let i = id as usize;
+        self.state.active[i] = false;
+        self.state.force[i] = DVec3::ZERO;
+        self.state.torque[i] = DVec3::ZERO;
+        Ok(())
+    }
+
+    fn set_wall(&mut self, index: usize, wall: Wall) -> Result<()> {
+        self.state.walls[index].wall = wall;
+        Ok(())
+    }
+
+    fn solver_stats(&self) -> SolverStats {
+        self.state.stats
+    }
+
+    fn wall_loads(&mut self) -> Result<Vec<WallLoad>> {
+        Ok(self.wall_loads.clone())
+    }
+
+    fn pair_loads(&mut self) -> Result<Vec<PairLoad>> {
+        Ok(self.pair_loads.clone())
+    }
+}

@@ -1,0 +1,156 @@
+//! What every engine (CPU reference, GPU) takes and gives. Data flows one way:
+//! config -> scene -> [`EngineSetup`] -> engine -> [`Snapshot`]s and events ->
+//! observers. Observers never reach into an engine's internals.
+
+use crate::contact::geometry::SolverSettings;
+use crate::contact::law::PairParams;
+use crate::contact::walls::{Cylinder, Plane, Plate};
+use crate::contact::OverlapDefinition;
+use crate::error::Result;
+use crate::shape::Ellipsoid;
+use glam::{DQuat, DVec3};
+
+/// A wall of the scene.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Wall {
+    Plane(Plane),
+    Cylinder(Cylinder),
+    Plate(Plate),
+}
+
+/// A wall with its particle–wall contact parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WallSpec {
+    pub wall: Wall,
+    pub params: PairParams,
+}
+
+/// Initial state of one particle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ParticleInit {
+    pub shape: Ellipsoid,
+    /// kg/m^3
+    pub density: f64,
+    pub position: DVec3,
+    pub orientation: DQuat,
+    pub velocity: DVec3,
+    /// World frame, rad/s.
+    pub angular_velocity: DVec3,
+}
+
+/// Everything an engine needs to run a scene.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EngineSetup {
+    pub particles: Vec<ParticleInit>,
+    pub walls: Vec<WallSpec>,
+    pub particle_params: PairParams,
+    /// m/s^2
+    pub gravity: DVec3,
+    /// s
+    pub dt: f64,
+    pub overlap: OverlapDefinition,
+    pub solver: SolverSettings,
+    /// Box the broad-phase grid covers (particles outside still collide correctly).
+    pub domain_min: DVec3,
+    pub domain_max: DVec3,
+    /// Particles whose centre falls below this height have discharged: they leave the
+    /// simulation (parked) and are reported by [`Engine::take_discharged`].
+    pub sink_height: Option<f64>,
+}
+
+/// Read-back state for observers and writers.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Snapshot {
+    pub step: u64,
+    pub time: f64,
+    pub position: Vec<DVec3>,
+    pub velocity: Vec<DVec3>,
+    pub orientation: Vec<DQuat>,
+    pub angular_velocity: Vec<DVec3>,
+    pub active: Vec<bool>,
+}
+
+/// A particle whose centre passed the sink plane, and the step at which it did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Discharge {
+    pub particle: u32,
+    pub step: u64,
+}
+
+/// A contact force on a wall, for stress probes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WallLoad {
+    pub wall: u32,
+    pub particle: u32,
+    pub point: DVec3,
+    /// Force the particle exerts on the wall (N).
+    pub force: DVec3,
+    /// Unit normal from the particle into the wall.
+    pub normal: DVec3,
+}
+
+/// A particle–particle contact, for coordination numbers and stress fields.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PairLoad {
+    pub i: u32,
+    pub j: u32,
+    pub point: DVec3,
+    pub force_on_i: DVec3,
+    pub normal: DVec3,
+    pub overlap: f64,
+}
+
+/// Deepest-point solver statistics since the engine started.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct SolverStats {
+    /// Ellipsoid contact solves (pairs count once, each with two deepest points).
+    pub solves: u64,
+    pub total_iterations: u64,
+    pub max_iterations: u32,
+    /// Solves that missed the tolerance within the iteration caps.
+    pub not_converged: u64,
+    /// Solves that needed the exact cold start (no warm start or warm start failed).
+    pub cold_starts: u64,
+    /// Contacts in the last evaluated step.
+    pub pair_contacts: u64,
+    pub wall_contacts: u64,
+}
+
+impl SolverStats {
+    pub fn mean_iterations(&self) -> f64 {
+        if self.solves == 0 {
+            0.0
+        } else {
+            self.total_iterations as f64 / self.solves as f64
+        }
+    }
+}
+
+/// A DEM engine. Both backends implement the same spec (SPEC.md).
+pub trait Engine {
+    /// Backend and adapter, for reports ("cpu", or "gpu: <adapter> (<backend>)").
+    fn describe(&self) -> String;
+    /// Runs `steps` time steps.
+    fn advance(&mut self, steps: u64) -> Result<()>;
+    fn step_count(&self) -> u64;
+    fn dt(&self) -> f64;
+    fn time(&self) -> f64 {
+        self.step_count() as f64 * self.dt()
+    }
+    fn particle_count(&self) -> usize;
+    /// Current state of every particle.
+    fn snapshot(&mut self) -> Result<Snapshot>;
+    /// Particles that passed the sink plane since the last call.
+    fn take_discharged(&mut self) -> Result<Vec<Discharge>>;
+    /// Puts particle `id` back in play at a new place, at rest, with fresh contact history.
+    fn place(&mut self, id: u32, position: DVec3, orientation: DQuat) -> Result<()>;
+    /// Takes particle `id` out of the simulation.
+    fn remove(&mut self, id: u32) -> Result<()>;
+    /// Replaces wall `index` (opening the orifice, say).
+    fn set_wall(&mut self, index: usize, wall: Wall) -> Result<()>;
+    fn solver_stats(&self) -> SolverStats;
+    /// Contact forces on walls at the last step.
+    fn wall_loads(&mut self) -> Result<Vec<WallLoad>>;
+    /// Particle contacts at the last step.
+    fn pair_loads(&mut self) -> Result<Vec<PairLoad>>;
+}
