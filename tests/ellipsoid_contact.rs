@@ -1,0 +1,303 @@
+//! Contact geometry of ellipsoid pairs (SPEC §2; issue 2 item 3): sphere special
+//! case, swap symmetry, rigid-motion invariance, analytic coaxial overlaps from 1e-6
+//! to 10% of the minor axis, and 1e5 random pairs with AR 0.2–5.
+
+mod common;
+
+use common::Rng;
+use ellipdem::contact::geometry::{Quadric, SolverSettings};
+use ellipdem::contact::{
+    ellipsoid_pair, lagrange_residual, pair_contact, pair_deepest_points, sphere_pair,
+    ContactGeometry, OverlapDefinition,
+};
+use ellipdem::shape::{Ellipsoid, Pose};
+use glam::{DQuat, DVec3};
+
+const REF: SolverSettings = SolverSettings::REFERENCE;
+
+fn angle(a: DVec3, b: DVec3) -> f64 {
+    a.cross(b).length().atan2(a.dot(b))
+}
+
+#[test]
+fn ellipsoid_path_on_spheres_equals_sphere_formula() {
+    let mut rng = Rng(1);
+    for _ in 0..200 {
+        let (ri, rj) = (rng.range(1e-3, 5e-3), rng.range(1e-3, 5e-3));
+        let dir = rng.unit_vector();
+        let overlap = rng.range(1e-6, 0.1) * ri.min(rj);
+        let pi = Pose::new(DVec3::new(0.1, -0.2, 0.3), rng.rotation());
+        let pj = Pose::new(pi.center + dir * (ri + rj - overlap), rng.rotation());
+        let (si, sj) = (Ellipsoid::sphere(ri), Ellipsoid::sphere(rj));
+        let exact = sphere_pair(ri, &pi, rj, &pj);
+        for def in [
+            OverlapDefinition::Projected,
+            OverlapDefinition::DeepestDistance,
+        ] {
+            let (g, _) = ellipsoid_pair(&si, &pi, &sj, &pj, None, def, &REF);
+            assert!(g.in_contact && g.converged);
+            assert!(
+                (g.overlap - exact.overlap).abs() < 1e-10 * ri.max(rj),
+                "{def:?}"
+            );
+            assert!(angle(g.normal, exact.normal) < 1e-8);
+            assert!((g.point - exact.point).length() < 1e-10 * ri.max(rj));
+            assert!((g.reduced_radius / exact.reduced_radius - 1.0).abs() < 1e-10);
+        }
+    }
+}
+
+fn random_spheroid(rng: &mut Rng) -> Ellipsoid {
+    let ar = (rng.range(0.2f64.ln(), 5f64.ln())).exp();
+    Ellipsoid::spheroid(rng.range(2e-3, 1.2e-2), ar)
+}
+
+fn random_ellipsoid(rng: &mut Rng) -> Ellipsoid {
+    // Triaxial with every ratio between 0.2 and 5 of the first axis.
+    let a = rng.range(1e-3, 6e-3);
+    let r1 = (rng.range(0.2f64.ln(), 5f64.ln())).exp();
+    let r2 = (rng.range(0.2f64.ln(), 5f64.ln())).exp();
+    let max = 1f64.max(r1).max(r2);
+    let min = 1f64.min(r1).min(r2);
+    if max / min > 5.0 {
+        return Ellipsoid::new(DVec3::new(a, a * r1.sqrt(), a / r2.sqrt().max(1.0)));
+    }
+    Ellipsoid::new(DVec3::new(a, a * r1, a * r2))
+}
+
+/// Two bodies touching at a random surface point of `i` with common normal `n`,
+/// then pushed together by `push` along `n`.
+fn tangent_pair(rng: &mut Rng, si: &Ellipsoid, sj: &Ellipsoid, push: f64) -> (Pose, Pose) {
+    let pi = Pose::new(
+        DVec3::new(
+            rng.range(-0.1, 0.1),
+            rng.range(-0.1, 0.1),
+            rng.range(0.0, 0.3),
+        ),
+        rng.rotation(),
+    );
+    let n = rng.unit_vector();
+    let touch_i = si.support_point(&pi, n);
+    let qj = rng.rotation();
+    let offset_j = sj.support_point(&Pose::new(DVec3::ZERO, qj), -n);
+    let pj = Pose::new(touch_i - offset_j - n * push, qj);
+    (pi, pj)
+}
+
+/// Coaxial pairs with a principal axis along the centre line: the deepest points are
+/// the axis tips, so delta = a_i + a_j - d exactly, the normal is the axis and the
+/// contact point is the midpoint of the tips, for overlaps from 1e-6 to 10% of the
+/// minor axis. Gates: overlap and contact point within 1e-10 of the particle size,
+/// normal within 1e-8 rad, under a random rigid motion of the whole pair.
+#[test]
+fn coaxial_pairs_match_closed_form_across_overlap_range() {
+    let mut rng = Rng(7);
+    for _ in 0..300 {
+        let si = random_ellipsoid(&mut rng);
+        let sj = random_ellipsoid(&mut rng);
+        // Both turned about the x axis by a random angle: x stays a principal axis.
+        let (qi, qj) = (
+            DQuat::from_rotation_x(rng.range(0.0, std::f64::consts::TAU)),
+            DQuat::from_rotation_x(rng.range(0.0, std::f64::consts::TAU)),
+        );
+        let minor = si.semi_axes.min_element().min(sj.semi_axes.min_element());
+        let size = si.bounding_radius().max(sj.bounding_radius());
+        let motion = rng.rotation();
+        let shift = DVec3::new(
+            rng.range(-0.2, 0.2),
+            rng.range(-0.2, 0.2),
+            rng.range(0.0, 0.4),
+        );
+        for frac in [1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 5e-2, 0.1] {
+            let delta = frac * minor;
+            let d = si.semi_axes.x + sj.semi_axes.x - delta;
+            let pi = Pose::new(shift, motion * qi);
+            let pj = Pose::new(shift + motion * (DVec3::X * d), motion * qj);
+            for def in [
+                OverlapDefinition::Projected,
+                OverlapDefinition::DeepestDistance,
+            ] {
+                let (g, _) = pair_contact(&si, &pi, &sj, &pj, None, def, &REF);
+                assert!(g.in_contact && g.converged, "frac {frac}");
+                assert!(
+                    (g.overlap - delta).abs() < 1e-10 * size,
+                    "frac {frac}: {} vs {delta}",
+                    g.overlap
+                );
+                assert!(angle(g.normal, motion * DVec3::X) < 1e-8, "frac {frac}");
+                let tip_i = shift + motion * (DVec3::X * si.semi_axes.x);
+                let tip_j = shift + motion * (DVec3::X * (d - sj.semi_axes.x));
+                assert!(
+                    (g.point - 0.5 * (tip_i + tip_j)).length() < 1e-10 * size,
+                    "frac {frac}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn swapping_bodies_flips_normal_keeps_overlap() {
+    let mut rng = Rng(11);
+    for _ in 0..2000 {
+        let (si, sj) = (random_spheroid(&mut rng), random_spheroid(&mut rng));
+        let push =
+            rng.range(1e-6, 0.05) * si.semi_axes.min_element().min(sj.semi_axes.min_element());
+        let (pi, pj) = tangent_pair(&mut rng, &si, &sj, push);
+        let (a, _) = pair_contact(&si, &pi, &sj, &pj, None, OverlapDefinition::Projected, &REF);
+        let (b, _) = pair_contact(&sj, &pj, &si, &pi, None, OverlapDefinition::Projected, &REF);
+        assert!(a.in_contact && b.in_contact);
+        // Each deepest point is solved relative to its own centre with exactly negated
+        // offsets, so the mirror is bitwise.
+        assert_eq!(a.overlap, b.overlap);
+        assert_eq!(a.normal, -b.normal);
+        assert_eq!(a.deepest_i, b.deepest_j);
+        assert_eq!(a.reduced_radius, b.reduced_radius);
+    }
+}
+
+#[test]
+fn rigid_motion_of_both_bodies_changes_nothing() {
+    let mut rng = Rng(13);
+    for _ in 0..2000 {
+        let (si, sj) = (random_ellipsoid(&mut rng), random_ellipsoid(&mut rng));
+        let minor = si.semi_axes.min_element().min(sj.semi_axes.min_element());
+        let push = rng.range(1e-5, 0.05) * minor;
+        let (pi, pj) = tangent_pair(&mut rng, &si, &sj, push);
+        let rot = rng.rotation();
+        let shift = rng.unit_vector() * rng.range(0.0, 0.3);
+        let moved = |p: &Pose| Pose::new(rot * p.center + shift, rot * p.orientation);
+        let (a, _) = pair_contact(&si, &pi, &sj, &pj, None, OverlapDefinition::Projected, &REF);
+        let (b, _) = pair_contact(
+            &si,
+            &moved(&pi),
+            &sj,
+            &moved(&pj),
+            None,
+            OverlapDefinition::Projected,
+            &REF,
+        );
+        let size = si.bounding_radius().max(sj.bounding_radius());
+        assert!(a.in_contact && b.in_contact);
+        // Rounding of positions ~0.3 m in f64 is ~6e-17 m; 1e-10 of a 1e-3 m body is ample.
+        assert!((a.overlap - b.overlap).abs() < 1e-10 * size);
+        assert!(angle(rot * a.normal, b.normal) < 1e-8);
+        assert!((rot * a.point + shift - b.point).length() < 1e-10 * size);
+        assert!((a.reduced_radius / b.reduced_radius - 1.0).abs() < 1e-8);
+    }
+}
+
+struct Stats {
+    solves: u64,
+    iterations: u64,
+    max_iterations: u32,
+    histogram: [u64; 8],
+}
+
+/// 1e5 random pairs, AR 0.2 to 5 (spheroids and triaxial), overlaps log-uniform from
+/// 1e-6 to 5% of the minor axis: every solve converges, the Lagrange condition holds
+/// at both deepest points (gradients antiparallel to 1e-9 rad), each deepest point
+/// lies on its surface and inside the other body, and a warm start from a perturbed
+/// point lands on the same answer. Prints iteration statistics.
+#[test]
+fn hundred_thousand_random_pairs_converge() {
+    let mut rng = Rng(2026);
+    let mut cold = Stats {
+        solves: 0,
+        iterations: 0,
+        max_iterations: 0,
+        histogram: [0; 8],
+    };
+    let mut warm_stats = Stats {
+        solves: 0,
+        iterations: 0,
+        max_iterations: 0,
+        histogram: [0; 8],
+    };
+    let record = |s: &mut Stats, it: u32| {
+        s.solves += 1;
+        s.iterations += it as u64;
+        s.max_iterations = s.max_iterations.max(it);
+        s.histogram[(it as usize / 4).min(7)] += 1;
+    };
+    for k in 0..100_000 {
+        let (si, sj) = if k % 2 == 0 {
+            (random_spheroid(&mut rng), random_spheroid(&mut rng))
+        } else {
+            (random_ellipsoid(&mut rng), random_ellipsoid(&mut rng))
+        };
+        let minor = si.semi_axes.min_element().min(sj.semi_axes.min_element());
+        let push = (rng.range(1e-6f64.ln(), 0.05f64.ln())).exp() * minor;
+        let (pi, pj) = tangent_pair(&mut rng, &si, &sj, push);
+        let (a, b) = pair_deepest_points(&si, &pi, &sj, &pj, None, &REF);
+        for (p, shape, pose, other_shape, other_pose) in
+            [(a, &si, &pi, &sj, &pj), (b, &sj, &pj, &si, &pi)]
+        {
+            assert!(p.converged && p.multiplier > 0.0, "pair {k}: {p:?}");
+            record(&mut cold, p.iterations);
+            let q_other = Quadric::ellipsoid(
+                other_shape.shape_matrix(other_pose),
+                other_pose.center - pose.center,
+            );
+            let residual = lagrange_residual(&shape.shape_matrix(pose), &q_other, p.offset);
+            assert!(residual < 1e-9, "pair {k}: Lagrange residual {residual}");
+            let on_surface = shape.shape_function(pose, pose.center + p.offset);
+            assert!(on_surface.abs() < 1e-12, "pair {k}: F_i = {on_surface}");
+            assert!(
+                p.potential < 0.0,
+                "pair {k}: deepest point not inside the other body"
+            );
+        }
+        // Warm start from the answer perturbed by 1% of the body size, rotated into body frames.
+        let perturb = |p: &ellipdem::contact::geometry::DeepestPoint,
+                       pose: &Pose,
+                       shape: &Ellipsoid,
+                       rng: &mut Rng| {
+            ellipdem::contact::geometry::WarmPoint {
+                body_offset: pose.orientation.inverse()
+                    * (p.offset + rng.unit_vector() * 0.01 * shape.bounding_radius()),
+                multiplier: p.multiplier * rng.range(0.8, 1.2),
+            }
+        };
+        let warm = ellipdem::contact::PairWarmStart {
+            i: perturb(&a, &pi, &si, &mut rng),
+            j: perturb(&b, &pj, &sj, &mut rng),
+        };
+        let (wa, wb) = pair_deepest_points(&si, &pi, &sj, &pj, Some(warm), &REF);
+        for (w, c, size) in [(wa, a, si.bounding_radius()), (wb, b, sj.bounding_radius())] {
+            record(&mut warm_stats, w.iterations);
+            assert!(w.converged);
+            assert!(
+                (w.offset - c.offset).length() < 1e-10 * size,
+                "pair {k}: warm and cold disagree"
+            );
+        }
+    }
+    for (name, s) in [
+        ("cold (secular + Newton polish)", &cold),
+        ("warm (Newton, 1% perturbed start)", &warm_stats),
+    ] {
+        eprintln!(
+            "{name}: {} solves, mean {:.2} iterations, max {}, histogram by 4s {:?}",
+            s.solves,
+            s.iterations as f64 / s.solves as f64,
+            s.max_iterations,
+            s.histogram
+        );
+    }
+}
+
+/// Bodies far apart report no contact without solving; bodies whose bounding spheres
+/// overlap but surfaces do not report no contact.
+#[test]
+fn separated_bodies_are_not_in_contact() {
+    let mut rng = Rng(5);
+    for _ in 0..2000 {
+        let (si, sj) = (random_ellipsoid(&mut rng), random_ellipsoid(&mut rng));
+        let gap = rng.range(1e-6, 0.5) * si.semi_axes.min_element();
+        let (pi, pj) = tangent_pair(&mut rng, &si, &sj, -gap);
+        let (g, _): (ContactGeometry, _) =
+            pair_contact(&si, &pi, &sj, &pj, None, OverlapDefinition::Projected, &REF);
+        assert!(!g.in_contact, "gap {gap}: {g:?}");
+    }
+}
