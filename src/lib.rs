@@ -15,6 +15,7 @@ pub mod contact;
 pub mod cpu;
 pub mod engine;
 pub mod error;
+pub mod gpu;
 pub mod linalg;
 pub mod shape;
 

@@ -1,0 +1,63 @@
+// Resource bindings of the engine kernels. Mirrors gpu::pipelines::{STATE_BINDINGS,
+// HISTORY_BINDINGS, STEP_BINDINGS}: one table there builds the explicit bind-group layouts, and
+// tests/layout.rs checks every group/binding/access here against it. Every engine kernel
+// includes this file, so all share one pipeline layout.
+
+@group(0) @binding(0) var<uniform> params: SimParams;
+@group(0) @binding(1) var<uniform> walls: array<Wall, MAX_WALLS>;
+@group(0) @binding(2) var<uniform> chunk: ChunkInfo;
+@group(0) @binding(3) var<storage, read> bodies: array<Body>;
+@group(0) @binding(4) var<storage, read_write> particles: array<Particle>;
+@group(0) @binding(5) var<storage, read_write> motion: array<Motion>;
+@group(0) @binding(6) var<storage, read_write> cell_rank: array<vec2<u32>>;
+@group(0) @binding(7) var<storage, read_write> cell_counts: array<atomic<u32>>;
+@group(0) @binding(8) var<storage, read_write> cell_start: array<u32>;
+@group(0) @binding(9) var<storage, read_write> block_sums: array<u32>;
+@group(0) @binding(10) var<storage, read_write> sorted_ids: array<u32>;
+@group(0) @binding(11) var<storage, read_write> neighbours: array<u32>;
+@group(0) @binding(12) var<storage, read_write> neighbour_count: array<u32>;
+@group(0) @binding(13) var<storage, read_write> pair_force: array<PairForce>;
+@group(0) @binding(14) var<storage, read_write> wall_force: array<WallForce>;
+@group(0) @binding(15) var<storage, read_write> status: Status;
+@group(0) @binding(16) var<storage, read_write> discharge: DischargeLog;
+
+// Contact histories, ping-ponged: step s reads what step s - 1 wrote.
+@group(1) @binding(0) var<storage, read> pair_prev: array<PairState>;
+@group(1) @binding(1) var<storage, read_write> pair_cur: array<PairState>;
+@group(1) @binding(2) var<storage, read> wall_prev: array<WallState>;
+@group(1) @binding(3) var<storage, read_write> wall_cur: array<WallState>;
+
+@group(2) @binding(0) var<uniform> step_info: StepInfo;
+
+// Records an instability: the first failing step wins; at that step the smallest particle and
+// every cause are kept (atomicMin returns the previous value, so later steps see it smaller).
+fn record_failure(step: u32, particle: u32, cause: u32) {
+    let first = atomicMin(&status.fail_step, step);
+    if first >= step {
+        atomicMin(&status.fail_particle, particle);
+        atomicOr(&status.fail_cause, cause);
+    }
+}
+
+// mirrors cpu::CpuEngine::record_solve: integer counters, so totals do not depend on order.
+fn record_solve(g: ContactGeom) {
+    let iterations = g.solve.x;
+    if iterations == 0u {
+        return;
+    }
+    let solves = atomicAdd(&status.solves_lo, 1u);
+    if solves == 0xffffffffu {
+        atomicAdd(&status.solves_hi, 1u);
+    }
+    let total = atomicAdd(&status.iterations_lo, iterations);
+    if total > 0xffffffffu - iterations {
+        atomicAdd(&status.iterations_hi, 1u);
+    }
+    atomicMax(&status.max_iterations, iterations);
+    if g.solve.y == 0u {
+        atomicAdd(&status.not_converged, 1u);
+    }
+    if g.solve.z != 0u {
+        atomicAdd(&status.cold_starts, 1u);
+    }
+}

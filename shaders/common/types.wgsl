@@ -1,0 +1,224 @@
+// Structs shared with Rust. Mirrors src/gpu/layout.rs: every struct here has a #[repr(C)]
+// bytemuck::Pod twin there with the same name, field order and byte offsets, checked by
+// tests/layout.rs through naga's reflection. Rules (ARCHITECTURE.md): only 4-byte scalars and
+// 16-byte vectors, no vec3 in buffers (vec4 with a stated `w`), explicit padding, enums and
+// bools as u32 with the same constants on both sides.
+
+// --- enum and flag constants (mirrored by gpu::layout consts, checked by tests/layout.rs) ---
+const NO_CELL: u32 = 0xffffffffu;
+const NONE: u32 = 0xffffffffu;
+const WALL_PLANE: u32 = 0u;
+const WALL_CYLINDER: u32 = 1u;
+const WALL_PLATE: u32 = 2u;
+// Wall direction along a coordinate axis (0, 1, 2) or not (3): aligned walls get the precise
+// integer-anchored distance (anchor.wgsl), tilted ones plain f32.
+const AXIS_NONE: u32 = 3u;
+const STATE_VALID: u32 = 1u;
+const STATE_WARM: u32 = 2u;
+const CAUSE_NON_FINITE: u32 = 1u;
+const CAUSE_OVERLAP: u32 = 2u;
+const OVERLAP_PROJECTED: u32 = 0u;
+const OVERLAP_DEEPEST_DISTANCE: u32 = 1u;
+const PROBE_PAIR: u32 = 0u;
+const PROBE_PLANE: u32 = 1u;
+const PROBE_CYLINDER: u32 = 2u;
+const MAX_WALLS: u32 = 8u;
+const PLATE_SLOTS: u32 = 3u;
+
+// Contact-law parameters of one pair type. Mirrors contact::law::PairParams.
+struct ContactParams {
+    effective_modulus: f32,   // E* (Pa)
+    sliding_friction: f32,    // mu_s
+    rolling_friction: f32,    // mu_r (m)
+    normal_damping: f32,      // c_n, fraction of critical
+    tangential_damping: f32,  // c_t
+    poisson_ratio: f32,       // nu of the particle, for delta_t,max
+    _pad0: u32,
+    _pad1: u32,
+}
+
+// Scene constants that are data, not code shape (uniform).
+struct SimParams {
+    gravity_dt: vec4<f32>,       // xyz gravity (m/s^2); w time step dt (s)
+    grid_origin: vec4<i32>,      // xyz grid origin in position quanta; w unused
+    grid_origin_rem: vec4<f32>,  // xyz remainder of the grid origin (m); w 1/cell_size (1/m)
+    grid_dims: vec4<u32>,        // xyz cells per axis; w total cells
+    sink_quanta: i32,            // sink plane height z in quanta
+    sink_rem: f32,               // remainder (m)
+    has_sink: u32,
+    n_particles: u32,
+    n_walls: u32,
+    scan_blocks: u32,            // blocks of SCAN_WORKGROUP_SIZE*4 cell counts
+    events_capacity: u32,        // capacity of the discharge event list
+    _pad0: u32,
+    particle_params: ContactParams,
+}
+
+// Static per-particle data.
+struct Body {
+    semi_axes: vec4<f32>,         // xyz semi-axes a1, a2, a3 (m); w bounding radius (m)
+    inertia_inv_mass: vec4<f32>,  // xyz principal moments of inertia (kg m^2); w 1/m (1/kg)
+    radius_quanta: i32,           // sphere radius = radius_quanta * QUANTUM + radius_rem, split
+    radius_rem: f32,              //   exactly from the f64 radius (anchor.wgsl)
+    is_sphere: u32,               // 1 when the three semi-axes are exactly equal
+    min_semi_axis: f32,           // (m), for the overlap sanity limit
+}
+
+// Dynamic per-particle state. Position = anchor * QUANTUM + offset (anchor.wgsl).
+struct Particle {
+    anchor: vec4<i32>,       // xyz position in quanta; w unused
+    offset: vec4<f32>,       // xyz remainder (m), |offset| <= QUANTUM/2 after each drift; w unused
+    velocity: vec4<f32>,     // xyz (m/s); w unused
+    orientation: vec4<f32>,  // unit quaternion xyzw, body to world
+    momentum: vec4<f32>,     // xyz body-frame angular momentum I omega_body (kg m^2/s); w unused
+    force: vec4<f32>,        // xyz contact force of the last evaluation (N); w unused
+    torque: vec4<f32>,       // xyz contact torque (N m), world; w unused
+    in_play: u32,             // 0: parked or removed (no contacts, no motion)
+    generation: u32,         // bumped by place(): histories carry only between equal generations
+    _pad0: u32,
+    _pad1: u32,
+}
+
+// Velocities the contact law sees (predicted to the end of the step, SPEC §4 / cpu/mod.rs).
+struct Motion {
+    velocity: vec4<f32>,          // xyz (m/s); w 1/m
+    angular_velocity: vec4<f32>,  // xyz world (rad/s); w unused
+}
+
+// Contact history of an owned pair (i < j), at i * NEIGHBOUR_CAPACITY + slot.
+struct PairState {
+    partner: u32,
+    generation_i: u32,
+    generation_j: u32,
+    flags: u32,              // STATE_VALID | STATE_WARM
+    tangential: vec4<f32>,   // xyz accumulated tangential displacement (m), world; w unused
+    warm_i: vec4<f32>,       // xyz deepest point of i in its body frame (m); w multiplier
+    warm_j: vec4<f32>,       // same for j
+}
+
+// Force of an owned pair; j receives -force_on_i exactly and torque_on_j.
+struct PairForce {
+    force_on_i: vec4<f32>,   // xyz (N); w normal overlap (m), 0 when apart
+    torque_on_i: vec4<f32>,  // xyz (N m); w unused
+    torque_on_j: vec4<f32>,  // xyz (N m); w unused
+    lever_i: vec4<f32>,      // xyz contact point relative to the centre of i (m); w 1 in contact
+    normal: vec4<f32>,       // xyz unit normal from i into j; w unused
+}
+
+// Contact history of one particle-wall contact slot.
+struct WallState {
+    tangential: vec4<f32>,   // xyz tangential displacement (m); w unused
+    point: vec4<f32>,        // xyz contact point relative to the wall's reference point (m), to
+                             //   match plate contacts across face/rim handovers; w unused
+    warm: vec4<f32>,         // xyz cylinder warm start, body frame (m); w multiplier
+    flags: u32,              // STATE_VALID | STATE_WARM
+    generation: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+// Force of one particle-wall contact slot.
+struct WallForce {
+    force: vec4<f32>,   // xyz force on the particle (N); w normal overlap (m)
+    torque: vec4<f32>,  // xyz (N m); w unused
+    lever: vec4<f32>,   // xyz contact point relative to the centre (m); w 1 in contact
+    normal: vec4<f32>,  // xyz unit normal from the particle into the wall; w unused
+}
+
+// A wall (uniform array). Mirrors engine::Wall with its contact parameters.
+struct Wall {
+    kind: u32,                // WALL_PLANE, WALL_CYLINDER, WALL_PLATE
+    slot: u32,                // first contact slot of this wall in a particle's wall slots
+    aligned_axis: u32,        // 0, 1, 2 when `direction` is +-e_k exactly; AXIS_NONE otherwise
+    _pad0: u32,
+    anchor: vec4<i32>,        // reference point in quanta: plane point, axis point, plate centre
+    anchor_rem: vec4<f32>,    // xyz remainder (m); w unused
+    direction: vec4<f32>,     // xyz plane normal (out of the wall), cylinder axis, plate normal (up)
+    radius_quanta: i32,       // cylinder radius or orifice radius, split like positions
+    radius_rem: f32,
+    radius: f32,              // the same radius as f32 (m)
+    _pad1: u32,
+    params: ContactParams,
+}
+
+// Contact geometry (contact::ContactGeometry), relative to the centre of i.
+struct ContactGeom {
+    normal_overlap: vec4<f32>,  // xyz unit normal i -> j (into the wall); w normal overlap (m)
+    point_radius: vec4<f32>,    // xyz contact point (m); w reduced radius R* (m)
+    deepest_i: vec4<f32>,       // xyz deepest point of i (m); w unused
+    deepest_j: vec4<f32>,       // xyz deepest point of j or the wall point (m); w unused
+    solve: vec4<u32>,           // x iterations; y converged; z cold start; w in contact
+}
+
+// First failure, overflow and solver counters of one submit (atomics on the GPU side).
+struct Status {
+    fail_step: atomic<u32>,          // first local step with an instability (NONE: none)
+    fail_particle: atomic<u32>,      // smallest failing particle at that step
+    fail_cause: atomic<u32>,         // CAUSE_* bits seen at that step
+    overflow_step: atomic<u32>,      // first local step whose neighbour list overflowed
+    overflow_particle: atomic<u32>,  // smallest overflowing particle at that step
+    overflow_needed: atomic<u32>,    // largest candidate count seen in the submit
+    solves_lo: atomic<u32>,          // deepest-point solves, 64-bit as lo/hi
+    solves_hi: atomic<u32>,
+    iterations_lo: atomic<u32>,      // their iterations, 64-bit
+    iterations_hi: atomic<u32>,
+    max_iterations: atomic<u32>,
+    not_converged: atomic<u32>,
+    cold_starts: atomic<u32>,
+    _pad0: u32,
+    pair_contacts: array<atomic<u32>, 2>,  // contacts per step, by step parity
+    wall_contacts: array<atomic<u32>, 2>,
+}
+
+// A particle that passed the sink plane.
+struct DischargeEvent {
+    particle: u32,
+    step_lo: u32,   // absolute step count after the step in which it discharged, 64-bit
+    step_hi: u32,
+    _pad0: u32,
+}
+
+// Per-submit and per-step values (uniforms; StepInfo with a dynamic offset per step).
+struct ChunkInfo {
+    base_step_lo: u32,  // absolute step count before the submit, 64-bit
+    base_step_hi: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+struct StepInfo {
+    step: u32,     // step index within the submit
+    initial: u32,  // 1: the evaluation at t = 0 (no kick, no drift, no history growth)
+    _pad0: u32,
+    _pad1: u32,
+}
+
+// Where a body is, for the contact probe (same representation as Particle).
+struct Pose {
+    anchor: vec4<i32>,
+    offset: vec4<f32>,
+    orientation: vec4<f32>,
+}
+
+// One case of `ellipdem contact --backend gpu`.
+struct ProbeCase {
+    kind: u32,   // PROBE_PAIR, PROBE_PLANE, PROBE_CYLINDER
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+    body_i: Body,
+    body_j: Body,
+    pose_i: Pose,
+    pose_j: Pose,
+    wall: Wall,
+}
+
+// Discharge events appended by kick_drift; `count` may exceed the capacity (then the host
+// reports the loss). Rust mirrors the header as DischargeLog and the entries as DischargeEvent.
+struct DischargeLog {
+    count: atomic<u32>,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+    events: array<DischargeEvent>,
+}

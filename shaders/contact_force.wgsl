@@ -1,0 +1,171 @@
+// The contact law of SPEC §3 (the paper's Table 1, signs fixed). Mirrors src/contact/law.rs
+// function for function: stateless expressions over a parameter struct, in f32. Everything is
+// relative to the centre of i; `lever_i`, `lever_j` are the contact point relative to each centre.
+
+// mirrors contact::law::BodyMotion (walls: zero inverse mass and inertia, zero velocity).
+struct BodyMotion {
+    velocity: vec3<f32>,
+    angular_velocity: vec3<f32>,
+    inverse_mass: f32,
+    orientation: vec4<f32>,
+    inverse_inertia: vec3<f32>,  // principal 1/I (body frame); the world tensor is R diag R^T
+}
+
+fn wall_motion() -> BodyMotion {
+    return BodyMotion(vec3<f32>(0.0), vec3<f32>(0.0), 0.0, vec4<f32>(0.0, 0.0, 0.0, 1.0), vec3<f32>(0.0));
+}
+
+// mirrors contact::law::hertz_normal_force (Hertz 1882): (4/3) E* sqrt(R*) delta^(3/2).
+fn hertz_normal_force(effective_modulus: f32, reduced_radius: f32, normal_overlap: f32) -> f32 {
+    return 4.0 / 3.0 * effective_modulus * sqrt(reduced_radius) * normal_overlap * sqrt(normal_overlap);
+}
+
+// mirrors contact::law::normal_damping_coefficient (Tsuji et al. 1992): c_n sqrt(8 m E* sqrt(R* delta)).
+fn normal_damping_coefficient(normal_damping: f32, reduced_mass: f32, effective_modulus: f32, reduced_radius: f32, normal_overlap: f32) -> f32 {
+    return normal_damping * sqrt(8.0 * reduced_mass * effective_modulus * sqrt(reduced_radius * normal_overlap));
+}
+
+// mirrors contact::law::tangential_slip_limit: mu_s (2 - nu)/(2 (1 - nu)) delta_n.
+fn tangential_slip_limit(sliding_friction: f32, poisson_ratio: f32, normal_overlap: f32) -> f32 {
+    return sliding_friction * (2.0 - poisson_ratio) / (2.0 * (1.0 - poisson_ratio)) * normal_overlap;
+}
+
+// mirrors contact::law::rotate_tangential_history: carried into the current tangent plane with
+// its length kept, then v_t dt added.
+fn rotate_tangential_history(history: vec3<f32>, normal: vec3<f32>, tangential_velocity: vec3<f32>, dt: f32) -> vec3<f32> {
+    let len = length(history);
+    let projected = history - normal * dot(history, normal);
+    let projected_length = length(projected);
+    var carried = vec3<f32>(0.0);
+    if projected_length > 0.0 {
+        carried = projected * (len / projected_length);
+    }
+    return carried + tangential_velocity * dt;
+}
+
+struct TangentialForce {
+    force: vec3<f32>,
+    history: vec3<f32>,
+    sliding: bool,
+}
+
+// mirrors contact::law::mindlin_tangential_force: the Walton–Braun / Langston curve below the
+// slip limit with its damping, Coulomb sliding with the history held at the limit beyond it.
+fn mindlin_tangential_force(
+    params: ContactParams,
+    elastic_normal_force: f32,
+    reduced_mass: f32,
+    slip_limit: f32,
+    history: vec3<f32>,
+    tangential_velocity: vec3<f32>,
+) -> TangentialForce {
+    let mu = params.sliding_friction;
+    let displacement = length(history);
+    if mu <= 0.0 || slip_limit <= 0.0 || displacement == 0.0 {
+        var damping = vec3<f32>(0.0);
+        if mu > 0.0 && slip_limit > 0.0 {
+            let c = params.tangential_damping * sqrt(6.0 * mu * reduced_mass * elastic_normal_force / slip_limit);
+            damping = tangential_velocity * c;
+        }
+        return TangentialForce(damping, select(vec3<f32>(0.0), history, mu > 0.0), false);
+    }
+    let direction = history / displacement;
+    if displacement < slip_limit {
+        let remaining = 1.0 - displacement / slip_limit;
+        let elastic = mu * elastic_normal_force * (1.0 - remaining * sqrt(remaining));
+        let damping = params.tangential_damping
+            * sqrt(6.0 * mu * reduced_mass * elastic_normal_force * sqrt(remaining) / slip_limit);
+        return TangentialForce(direction * elastic + tangential_velocity * damping, history, false);
+    }
+    return TangentialForce(direction * (mu * elastic_normal_force), direction * slip_limit, true);
+}
+
+// w_hat . I^-1_world w_hat = (R^T w_hat) . diag(1/I) (R^T w_hat).
+fn inverse_inertia_along(body: BodyMotion, axis: vec3<f32>) -> f32 {
+    let b = quat_rotate_inverse(body.orientation, axis);
+    return dot(b * body.inverse_inertia, b);
+}
+
+// mirrors contact::law::rolling_torque: -mu_r |f_n| w_hat, capped so that it can stop the relative
+// rotation within one step but never reverse it.
+fn rolling_torque(rolling_friction: f32, normal_force: f32, body_i: BodyMotion, body_j: BodyMotion, dt: f32) -> vec3<f32> {
+    if rolling_friction <= 0.0 {
+        return vec3<f32>(0.0);
+    }
+    let relative = body_i.angular_velocity - body_j.angular_velocity;
+    let rate = length(relative);
+    if rate == 0.0 {
+        return vec3<f32>(0.0);
+    }
+    let axis = relative / rate;
+    let mobility = inverse_inertia_along(body_i, axis) + inverse_inertia_along(body_j, axis);
+    var size = rolling_friction * normal_force;
+    // With dt = 0 (the evaluation at t = 0) or a wall pair of zero mobility there is no cap.
+    if mobility > 0.0 && dt > 0.0 {
+        size = min(size, rate / (dt * mobility));
+    }
+    return -axis * size;
+}
+
+// mirrors contact::law::ContactForce plus the new history.
+struct ContactForceResult {
+    force_on_i: vec3<f32>,
+    torque_on_i: vec3<f32>,
+    torque_on_j: vec3<f32>,
+    normal_force_on_i: vec3<f32>,
+    history: vec3<f32>,
+    sliding: bool,
+}
+
+// mirrors contact::law::contact_force
+fn contact_force(
+    geom: ContactGeom,
+    params: ContactParams,
+    body_i: BodyMotion,
+    lever_i: vec3<f32>,
+    body_j: BodyMotion,
+    lever_j: vec3<f32>,
+    history: vec3<f32>,
+    dt: f32,
+) -> ContactForceResult {
+    let n = geom.normal_overlap.xyz;
+    let overlap = geom.normal_overlap.w;
+    let reduced = geom.point_radius.w;
+    let relative_velocity = body_j.velocity + cross(body_j.angular_velocity, lever_j)
+        - body_i.velocity - cross(body_i.angular_velocity, lever_i);
+    let normal_speed = dot(relative_velocity, n);
+    let tangential_velocity = relative_velocity - n * normal_speed;
+    let reduced_mass = 1.0 / (body_i.inverse_mass + body_j.inverse_mass);
+
+    let elastic = hertz_normal_force(params.effective_modulus, reduced, overlap);
+    let damping = normal_damping_coefficient(params.normal_damping, reduced_mass, params.effective_modulus, reduced, overlap);
+    // Along n, on i: elastic pushes i back, damping opposes approach; never attractive.
+    let normal_component = min(-elastic + damping * normal_speed, 0.0);
+    let normal_force = n * normal_component;
+
+    let slip_limit = tangential_slip_limit(params.sliding_friction, params.poisson_ratio, overlap);
+    let trial = rotate_tangential_history(history, n, tangential_velocity, dt);
+    let tangential = mindlin_tangential_force(params, elastic, reduced_mass, slip_limit, trial, tangential_velocity);
+
+    let force_on_i = normal_force + tangential.force;
+    var rolling = vec3<f32>(0.0);
+    if HAS_ROLLING {
+        rolling = rolling_torque(params.rolling_friction, -normal_component, body_i, body_j, dt);
+    }
+    return ContactForceResult(
+        force_on_i,
+        cross(lever_i, force_on_i) + rolling,
+        cross(lever_j, -force_on_i) - rolling,
+        normal_force,
+        tangential.history,
+        tangential.sliding,
+    );
+}
+
+// The motion of particle i as the law sees it (engine kernels: reads bindings.wgsl).
+fn body_motion(i: u32) -> BodyMotion {
+    let m = motion[i];
+    let b = bodies[i];
+    return BodyMotion(m.velocity.xyz, m.angular_velocity.xyz, m.velocity.w, particles[i].orientation,
+        1.0 / b.inertia_inv_mass.xyz);
+}

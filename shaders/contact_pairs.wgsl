@@ -1,0 +1,75 @@
+// Particle pairs: narrow phase and contact law for every owned list entry (i < j), one thread per
+// list slot. Mirrors the pair loop of cpu::CpuEngine::evaluate_contacts: the history of the pair
+// (tangential displacement, both deepest points as warm starts) is carried from the previous
+// step's state by partner id and generation; the pair's force is computed once and stored in the
+// owner's slot, so j later receives exactly -force_on_i (gather.wgsl).
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn pair_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let slot = linear_index(gid, nwg);
+    if slot >= params.n_particles * NEIGHBOUR_CAPACITY {
+        return;
+    }
+    let i = slot / NEIGHBOUR_CAPACITY;
+    let empty = PairState(0u, 0u, 0u, 0u, vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    if slot % NEIGHBOUR_CAPACITY >= neighbour_count[i] {
+        pair_cur[slot] = empty;
+        return;
+    }
+    let j = neighbours[slot];
+    if j < i {
+        pair_cur[slot] = empty;
+        return;
+    }
+    let pi = particles[i];
+    let pj = particles[j];
+    let body_i = bodies[i];
+    let body_j = bodies[j];
+
+    // History from the previous step, matched by partner id and both generations.
+    var old = empty;
+    for (var t = 0u; t < NEIGHBOUR_CAPACITY; t++) {
+        let s = pair_prev[i * NEIGHBOUR_CAPACITY + t];
+        if (s.flags & STATE_VALID) != 0u && s.partner == j && s.generation_i == pi.generation
+            && s.generation_j == pj.generation {
+            old = s;
+            break;
+        }
+    }
+    var warm_i = vec4<f32>(0.0);
+    var warm_j = vec4<f32>(0.0);
+    if (old.flags & STATE_WARM) != 0u {
+        warm_i = old.warm_i;
+        warm_j = old.warm_j;
+    }
+
+    let separation = qvec_difference(pi.anchor.xyz, pi.offset.xyz, pj.anchor.xyz, pj.offset.xyz);
+    let pair = pair_geometry(body_i, quat_to_mat3(pi.orientation), body_j, quat_to_mat3(pj.orientation),
+        separation, warm_i, warm_j);
+    let geom = pair.geom;
+    record_solve(geom);
+
+    var out: PairForce;
+    var tangential = vec3<f32>(0.0);
+    if in_contact(geom) {
+        let overlap = geom.normal_overlap.w;
+        if overlap > MAX_OVERLAP_FRACTION * min(body_i.min_semi_axis, body_j.min_semi_axis) {
+            record_failure(step_info.step, i, CAUSE_OVERLAP);
+        }
+        let history_dt = select(params.gravity_dt.w, 0.0, step_info.initial != 0u);
+        let point = geom.point_radius.xyz;
+        let f = contact_force(geom, params.particle_params, body_motion(i), point, body_motion(j),
+            point - qvec_value(separation), old.tangential.xyz, history_dt);
+        tangential = f.history;
+        out = PairForce(vec4<f32>(f.force_on_i, overlap), vec4<f32>(f.torque_on_i, 0.0),
+            vec4<f32>(f.torque_on_j, 0.0), vec4<f32>(point, 1.0), vec4<f32>(geom.normal_overlap.xyz, 0.0));
+        atomicAdd(&status.pair_contacts[step_info.step & 1u], 1u);
+    }
+    pair_force[slot] = out;
+    var state = empty;
+    if in_contact(geom) || pair.has_warm {
+        state = PairState(j, pi.generation, pj.generation, STATE_VALID | select(0u, STATE_WARM, pair.has_warm),
+            vec4<f32>(tangential, 0.0), pair.warm_i, pair.warm_j);
+    }
+    pair_cur[slot] = state;
+}

@@ -1,0 +1,64 @@
+// Forces and torques per particle by gathering, then the second half kick (SPEC §4;
+// cpu::CpuEngine::step). No float atomics: each particle sums its own list in list order (the
+// canonical neighbour order), taking +force_on_i from the slots it owns and exactly -force_on_i
+// (and torque_on_j) from its partners' slots, then its wall slots in wall order. Every sum has a
+// fixed order, so runs repeat bit for bit, and the two sides of a contact get negated f32 values.
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn gather_kick(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let p = linear_index(gid, nwg);
+    if p == 0u {
+        // The next step counts its contacts from zero (this step's counters are complete).
+        atomicStore(&status.pair_contacts[(step_info.step + 1u) & 1u], 0u);
+        atomicStore(&status.wall_contacts[(step_info.step + 1u) & 1u], 0u);
+    }
+    if p >= params.n_particles {
+        return;
+    }
+    var part = particles[p];
+    if part.in_play == 0u {
+        particles[p].force = vec4<f32>(0.0);
+        particles[p].torque = vec4<f32>(0.0);
+        return;
+    }
+    var force = vec3<f32>(0.0);
+    var torque = vec3<f32>(0.0);
+    let count = neighbour_count[p];
+    for (var s = 0u; s < count; s++) {
+        let j = neighbours[p * NEIGHBOUR_CAPACITY + s];
+        if j > p {
+            let f = pair_force[p * NEIGHBOUR_CAPACITY + s];
+            force += f.force_on_i.xyz;
+            torque += f.torque_on_i.xyz;
+        } else {
+            let count_j = neighbour_count[j];
+            for (var t = 0u; t < count_j; t++) {
+                if neighbours[j * NEIGHBOUR_CAPACITY + t] == p {
+                    let f = pair_force[j * NEIGHBOUR_CAPACITY + t];
+                    force -= f.force_on_i.xyz;
+                    torque += f.torque_on_j.xyz;
+                    break;
+                }
+            }
+        }
+    }
+    for (var w = 0u; w < WALL_SLOTS; w++) {
+        let f = wall_force[p * WALL_SLOTS + w];
+        force += f.force.xyz;
+        torque += f.torque.xyz;
+    }
+    part.force = vec4<f32>(force, 0.0);
+    part.torque = vec4<f32>(torque, 0.0);
+    if step_info.initial == 0u {
+        let body = bodies[p];
+        let half = 0.5 * params.gravity_dt.w;
+        let velocity = part.velocity.xyz + half * (force * body.inertia_inv_mass.w + params.gravity_dt.xyz);
+        let momentum = part.momentum.xyz + half * quat_rotate_inverse(part.orientation, torque);
+        part.velocity = vec4<f32>(velocity, 0.0);
+        part.momentum = vec4<f32>(momentum, 0.0);
+        if !(is_finite_vec3(part.offset.xyz) && is_finite_vec3(velocity) && is_finite_vec3(momentum)) {
+            record_failure(step_info.step, p, CAUSE_NON_FINITE);
+        }
+    }
+    particles[p] = part;
+}

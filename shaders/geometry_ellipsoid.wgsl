@@ -1,0 +1,110 @@
+// Shape variant for scenes with ellipsoids: the deepest-point solver (deepest_point.wgsl) for
+// pairs and the cylinder, the sampled rim search (rim.wgsl); sphere pairs and spheres in a
+// cylinder still take the closed forms, as on the CPU.
+
+// mirrors contact::ellipsoid_pair (and contact::pair_contact's sphere shortcut). Each deepest
+// point is solved relative to its own body's centre, as on the CPU.
+fn pair_geometry(
+    body_i: Body,
+    rot_i: mat3x3<f32>,
+    body_j: Body,
+    rot_j: mat3x3<f32>,
+    separation: QVec,
+    warm_i: vec4<f32>,
+    warm_j: vec4<f32>,
+) -> PairGeometry {
+    if body_i.is_sphere != 0u && body_j.is_sphere != 0u {
+        return PairGeometry(sphere_pair(body_i, body_j, separation), vec4<f32>(0.0), vec4<f32>(0.0), false);
+    }
+    let d = qvec_value(separation);
+    let axes_i = body_i.semi_axes.xyz;
+    let axes_j = body_j.semi_axes.xyz;
+    let shape_i = shape_matrix(rot_i, axes_i);
+    let shape_j = shape_matrix(rot_j, axes_j);
+    let point_i = deepest_point(axes_i, rot_i, quadric_ellipsoid(shape_j, d), warm_i);
+    let point_j = deepest_point(axes_j, rot_j, quadric_ellipsoid(shape_i, -d), warm_j);
+    let next_i = vec4<f32>(transpose(rot_i) * point_i.offset, point_i.multiplier);
+    let next_j = vec4<f32>(transpose(rot_j) * point_j.offset, point_j.multiplier);
+    let iterations = point_i.iterations + point_j.iterations;
+    let converged = point_i.converged && point_j.converged;
+    // Contact iff the deepest point of each lies inside the other (SPEC §2).
+    if !(point_i.potential < 0.0 && point_j.potential < 0.0) {
+        return PairGeometry(contact_none(iterations, converged), next_i, next_j, true);
+    }
+    let deepest_i = point_i.offset;
+    let deepest_j = d + point_j.offset;
+    let outward_i = normalize(shape_i * point_i.offset);
+    let outward_j = normalize(shape_j * point_j.offset);
+    // Mean of i's outward normal at C_i and j's inward normal at C_j (never C_i - C_j).
+    let normal = normalize(outward_i - outward_j);
+    // C_i - C_j (world) as (C_i - d) - C_j: along the normal both subtractions are of nearly equal
+    // numbers, hence exact (Sterbenz), where C_i - (d + C_j) would round at the particle's size;
+    // minus what the f32 separation d rounded away (the points were solved for the rounded d,
+    // and moving j by e changes the overlap by -e.n to first order).
+    let gap = (deepest_i - d) - point_j.offset - qvec_rounding(separation);
+    var overlap = dot(gap, normal);
+    if OVERLAP_DEFINITION == OVERLAP_DEEPEST_DISTANCE {
+        overlap = length(gap);
+    }
+    let curvature_i = principal_curvatures(rot_i, axes_i, point_i.offset);
+    let curvature_j = principal_curvatures(rot_j, axes_j, point_j.offset);
+    let geom = contact_some(normal, overlap, 0.5 * (deepest_i + deepest_j),
+        reduced_radius(curvature_i, curvature_j, normal), deepest_i, deepest_j, iterations, converged,
+        point_i.cold_start || point_j.cold_start, overlap > 0.0);
+    return PairGeometry(geom, next_i, next_j, true);
+}
+
+// mirrors contact::walls::cylinder_contact. The quadric 1 - |P(x - a)|^2/R^2 is rewritten around
+// the particle centre with the radial offset rho rho_hat of the centre from the axis:
+//   G(x) = (R^2 - rho^2)/R^2 - 2 rho/R^2 rho_hat.x - x^T P x / R^2,
+// whose constant (R - rho)(R + rho)/R^2 comes from the precise gap R - rho (anchor.wgsl); the
+// excess |radial| - R at the solved point is (|P x|^2 + 2 rho rho_hat.x - (R^2 - rho^2)) / (|radial| + R).
+fn cylinder_geometry(
+    body: Body,
+    rot: mat3x3<f32>,
+    rho: QScalar,
+    rho_hat: vec3<f32>,
+    axis: vec3<f32>,
+    radius: QScalar,
+    radius_f: f32,
+    warm: vec4<f32>,
+) -> WallGeometry {
+    if body.is_sphere != 0u {
+        return WallGeometry(sphere_cylinder_geometry(body, rho, rho_hat, axis, radius, radius_f), vec4<f32>(0.0), false);
+    }
+    let gap = qscalar_value(qscalar_sub(radius, rho));
+    if gap >= body.semi_axes.w {
+        return WallGeometry(contact_none(0u, true), vec4<f32>(0.0), false);
+    }
+    let rho_f = qscalar_value(rho);
+    let inv_r2 = 1.0 / (radius_f * radius_f);
+    let projector = mat3x3<f32>(vec3<f32>(1.0, 0.0, 0.0), vec3<f32>(0.0, 1.0, 0.0), vec3<f32>(0.0, 0.0, 1.0)) - outer3(axis, axis);
+    let r2_minus_rho2 = gap * (radius_f + rho_f);
+    let potential = quadric_general(projector * (-inv_r2), rho_hat * (-rho_f * inv_r2), r2_minus_rho2 * inv_r2);
+    let axes = body.semi_axes.xyz;
+    let solved = deepest_point(axes, rot, potential, warm);
+    let next_warm = vec4<f32>(transpose(rot) * solved.offset, solved.multiplier);
+    let x = solved.offset;
+    let px = x - axis * dot(axis, x);
+    let radial = px + rho_f * rho_hat;
+    let radius_at_point = length(radial);
+    let square_excess = dot(px, px) + 2.0 * rho_f * dot(rho_hat, x) - r2_minus_rho2;
+    let excess = square_excess / (radius_at_point + radius_f);
+    if !(-square_excess * inv_r2 < 0.0) || !(excess > 0.0) {
+        return WallGeometry(contact_none(solved.iterations, solved.converged), next_warm, true);
+    }
+    let outward_radial = radial / radius_at_point;
+    let wall_point = x - outward_radial * excess;
+    let normal = normalize(outward_normal(rot, axes, x) + outward_radial);
+    let overlap = overlap_by_definition(x, wall_point, normal);
+    let hoop = cross(axis, outward_radial);
+    let wall_curvature = Curvature(0.0, -1.0 / radius_f, axis, hoop);
+    let geom = contact_some(normal, overlap, 0.5 * (x + wall_point),
+        reduced_radius(principal_curvatures(rot, axes, x), wall_curvature, normal), x, wall_point,
+        solved.iterations, solved.converged, solved.cold_start, overlap > 0.0);
+    return WallGeometry(geom, next_warm, true);
+}
+
+fn rim_contacts(body: Body, rot: mat3x3<f32>, frame: RimFrame) -> RimContacts {
+    return sampled_rim_contacts(body, rot, frame);
+}

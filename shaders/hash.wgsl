@@ -1,0 +1,77 @@
+// Spatial hashing (SPEC §2 broad phase). Mirrors src/cpu/broadphase.rs: cell index per particle
+// (positions outside the grid clamp onto its boundary cells), a counting sort (counts here, the
+// prefix scan in scan.wgsl, then the scatter) and a per-cell sort so that ids ascend within each
+// cell exactly as CellList::build leaves them, whatever order the atomics ran in.
+
+// mirrors cpu::broadphase::GridSpec::cell_coords (relative to the anchored grid origin).
+fn cell_coords(anchor: vec3<i32>, offset: vec3<f32>) -> vec3<u32> {
+    let rel = (vec3<f32>(anchor - params.grid_origin.xyz) * QUANTUM + (offset - params.grid_origin_rem.xyz))
+        * params.grid_origin_rem.w;
+    var c = vec3<u32>(0u);
+    for (var k = 0u; k < 3u; k++) {
+        let top = f32(params.grid_dims[k] - 1u);
+        if rel[k] >= 0.0 {
+            c[k] = u32(min(floor(rel[k]), top));
+        }
+    }
+    return c;
+}
+
+// mirrors cpu::broadphase::GridSpec::linear_index
+fn linear_cell(c: vec3<u32>) -> u32 {
+    return c.x + params.grid_dims.x * (c.y + params.grid_dims.y * c.z);
+}
+
+// Cell of each active particle and its arrival rank in that cell (NO_CELL when inactive).
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn hash_count(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg);
+    if i >= params.n_particles {
+        return;
+    }
+    let p = particles[i];
+    if p.in_play == 0u {
+        cell_rank[i] = vec2<u32>(NO_CELL, 0u);
+        return;
+    }
+    let cell = linear_cell(cell_coords(p.anchor.xyz, p.offset.xyz));
+    cell_rank[i] = vec2<u32>(cell, atomicAdd(&cell_counts[cell], 1u));
+}
+
+// Scatter into the cell ranges that the scan produced.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn hash_scatter(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg);
+    if i >= params.n_particles {
+        return;
+    }
+    let cr = cell_rank[i];
+    if cr.x != NO_CELL {
+        sorted_ids[cell_start[cr.x] + cr.y] = i;
+    }
+}
+
+// Ids ascending within each cell (insertion sort: cells hold a handful of particles), and the
+// counts cleared for the next step's hash_count.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn cell_sort(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let c = linear_index(gid, nwg);
+    if c >= params.grid_dims.w {
+        return;
+    }
+    let start = cell_start[c];
+    let end = cell_start[c + 1u];
+    for (var k = start + 1u; k < end; k++) {
+        let id = sorted_ids[k];
+        var m = k;
+        loop {
+            if m <= start || sorted_ids[m - 1u] <= id {
+                break;
+            }
+            sorted_ids[m] = sorted_ids[m - 1u];
+            m -= 1u;
+        }
+        sorted_ids[m] = id;
+    }
+    atomicStore(&cell_counts[c], 0u);
+}

@@ -1,0 +1,91 @@
+// Motion (SPEC §4), first half of the step. Mirrors cpu::CpuEngine::step and src/cpu/integrate.rs:
+// half kick of velocity and body angular momentum with last step's forces, drift of the anchored
+// position, free rotation by the Dullweber–Leimkuhler–McLachlan splitting, sink parking, and the
+// velocities predicted to the end of the step for the contact law.
+
+struct RotationState {
+    orientation: vec4<f32>,
+    momentum: vec3<f32>,
+}
+
+// mirrors cpu::integrate::rotate_about_body_axis: exact flow of pi_k^2/(2 I_k) for time h.
+fn rotate_about_body_axis(orientation: vec4<f32>, momentum: vec3<f32>, inertia: vec3<f32>, axis: u32, h: f32) -> RotationState {
+    let theta = h * momentum[axis] / inertia[axis];
+    let s = sin(theta);
+    let c = cos(theta);
+    let s2 = sin(0.5 * theta);
+    let c2 = cos(0.5 * theta);
+    var m = momentum;
+    let a = (axis + 1u) % 3u;
+    let b = (axis + 2u) % 3u;
+    m[a] = c * momentum[a] + s * momentum[b];
+    m[b] = -s * momentum[a] + c * momentum[b];
+    var q_axis = vec3<f32>(0.0);
+    q_axis[axis] = s2;
+    return RotationState(quat_mul(orientation, vec4<f32>(q_axis, c2)), m);
+}
+
+// mirrors cpu::integrate::free_rotation: R1(h/2) R2(h/2) R3(h) R2(h/2) R1(h/2), renormalised.
+fn free_rotation(orientation: vec4<f32>, momentum: vec3<f32>, inertia: vec3<f32>, dt: f32) -> RotationState {
+    var r = rotate_about_body_axis(orientation, momentum, inertia, 0u, 0.5 * dt);
+    r = rotate_about_body_axis(r.orientation, r.momentum, inertia, 1u, 0.5 * dt);
+    r = rotate_about_body_axis(r.orientation, r.momentum, inertia, 2u, dt);
+    r = rotate_about_body_axis(r.orientation, r.momentum, inertia, 1u, 0.5 * dt);
+    r = rotate_about_body_axis(r.orientation, r.momentum, inertia, 0u, 0.5 * dt);
+    return RotationState(normalize(r.orientation), r.momentum);
+}
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn kick_drift(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg);
+    if i >= params.n_particles {
+        return;
+    }
+    var p = particles[i];
+    let body = bodies[i];
+    let dt = params.gravity_dt.w;
+    let half = 0.5 * dt;
+    let gravity = params.gravity_dt.xyz;
+    let inverse_mass = body.inertia_inv_mass.w;
+    let inertia = body.inertia_inv_mass.xyz;
+    if p.in_play != 0u && step_info.initial == 0u {
+        let velocity = p.velocity.xyz + half * (p.force.xyz * inverse_mass + gravity);
+        let drifted = QVec(p.anchor.xyz, p.offset.xyz + dt * velocity);
+        if is_finite_vec3(drifted.rem) {
+            let anchored = qvec_normalize(drifted);
+            p.anchor = vec4<i32>(anchored.quanta, 0);
+            p.offset = vec4<f32>(anchored.rem, 0.0);
+        } else {
+            // Left for gather_kick to report; converting a NaN to i32 would be undefined.
+            p.offset = vec4<f32>(drifted.rem, 0.0);
+        }
+        p.velocity = vec4<f32>(velocity, 0.0);
+        let kicked = p.momentum.xyz + half * quat_rotate_inverse(p.orientation, p.torque.xyz);
+        let turned = free_rotation(p.orientation, kicked, inertia, dt);
+        p.orientation = turned.orientation;
+        p.momentum = vec4<f32>(turned.momentum, 0.0);
+        // Sink: a centre below the sink plane has discharged (exact anchored comparison).
+        let below = qscalar_value(QScalar(p.anchor.z - params.sink_quanta, p.offset.z - params.sink_rem));
+        if params.has_sink != 0u && below < 0.0 {
+            p.in_play = 0u;
+            p.force = vec4<f32>(0.0);
+            p.torque = vec4<f32>(0.0);
+            let index = atomicAdd(&discharge.count, 1u);
+            if index < params.events_capacity {
+                let step_lo = chunk.base_step_lo + step_info.step + 1u;
+                let step_hi = chunk.base_step_hi + select(0u, 1u, step_lo < chunk.base_step_lo);
+                discharge.events[index] = DischargeEvent(i, step_lo, step_hi, 0u);
+            }
+        }
+        particles[i] = p;
+    }
+    // Velocities for the contact law: at t = 0 the current ones; otherwise predicted to the end of
+    // the step from last step's forces, v + dt/2 a_old, pi + dt/2 R^T tau_old (cpu::predicted_motions).
+    var velocity = p.velocity.xyz;
+    var momentum = p.momentum.xyz;
+    if step_info.initial == 0u {
+        velocity += half * (p.force.xyz * inverse_mass + gravity);
+        momentum += half * quat_rotate_inverse(p.orientation, p.torque.xyz);
+    }
+    motion[i] = Motion(vec4<f32>(velocity, inverse_mass), vec4<f32>(quat_rotate(p.orientation, momentum / inertia), 0.0));
+}

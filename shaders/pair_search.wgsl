@@ -1,0 +1,61 @@
+// Pair search (SPEC §2 broad phase). Mirrors cpu::broadphase::CellList::for_each_neighbour_of:
+// every active j != i whose bounding sphere overlaps that of i, in the canonical order (neighbour
+// cells (dz, dy, dx) from -1 to 1, ids ascending within a cell), into i's list of fixed capacity
+// NEIGHBOUR_CAPACITY. Lists hold partners on both sides: the lower id owns the pair's state and
+// force (contact_pairs.wgsl), the higher id finds them in gather.wgsl. A list that would exceed
+// its capacity is reported in the status buffer (the run then stops with an error naming the
+// capacity); no candidate is ever dropped silently.
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn pair_search(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg);
+    if i >= params.n_particles {
+        return;
+    }
+    let cell = cell_rank[i].x;
+    if cell == NO_CELL {
+        neighbour_count[i] = 0u;
+        return;
+    }
+    let dims = params.grid_dims.xyz;
+    let c = vec3<i32>(vec3<u32>(cell % dims.x, (cell / dims.x) % dims.y, cell / (dims.x * dims.y)));
+    let pi = particles[i];
+    let reach_i = bodies[i].semi_axes.w;
+    var count = 0u;
+    for (var dz = -1; dz <= 1; dz++) {
+        for (var dy = -1; dy <= 1; dy++) {
+            for (var dx = -1; dx <= 1; dx++) {
+                let n = c + vec3<i32>(dx, dy, dz);
+                if any(n < vec3<i32>(0)) || any(n >= vec3<i32>(dims)) {
+                    continue;
+                }
+                let other = u32(n.x) + dims.x * (u32(n.y) + dims.y * u32(n.z));
+                let end = cell_start[other + 1u];
+                for (var k = cell_start[other]; k < end; k++) {
+                    let j = sorted_ids[k];
+                    if j == i {
+                        continue;
+                    }
+                    let pj = particles[j];
+                    // Symmetric in i and j bit for bit (negation is exact), so j's list holds i.
+                    let d = qvec_value(qvec_difference(pi.anchor.xyz, pi.offset.xyz, pj.anchor.xyz, pj.offset.xyz));
+                    let reach = reach_i + bodies[j].semi_axes.w;
+                    if dot(d, d) < reach * reach {
+                        if count < NEIGHBOUR_CAPACITY {
+                            neighbours[i * NEIGHBOUR_CAPACITY + count] = j;
+                        }
+                        count += 1u;
+                    }
+                }
+            }
+        }
+    }
+    neighbour_count[i] = min(count, NEIGHBOUR_CAPACITY);
+    if count > NEIGHBOUR_CAPACITY {
+        atomicMax(&status.overflow_needed, count);
+        let first = atomicMin(&status.overflow_step, step_info.step);
+        if first >= step_info.step {
+            atomicMin(&status.overflow_particle, i);
+        }
+    }
+}

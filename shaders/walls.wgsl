@@ -1,0 +1,141 @@
+// Particle–wall contacts (SPEC §3 "Walls", §5), one thread per particle. Mirrors the wall loop of
+// cpu::CpuEngine::evaluate_contacts with contact::walls: a plane, the inside of a cylinder, the
+// bottom plate (face contact plus up to two rim contacts). Each wall owns consecutive contact
+// slots (1 for planes and cylinders, PLATE_SLOTS for plates); a contact takes its tangential
+// history from the previous contact of the same wall nearest to it within the bounding radius, as
+// on the CPU, so history survives the face-to-rim handover. HAS_PLANE / HAS_CYLINDER / HAS_PLATE
+// are override constants: the kinds a scene lacks compile away.
+
+fn empty_wall_state() -> WallState {
+    return WallState(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), 0u, 0u, 0u, 0u);
+}
+
+fn empty_wall_force() -> WallForce {
+    return WallForce(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+}
+
+// Contact law and history of one wall contact, written to slot `slot` of particle i. The wall's
+// previous contacts are slots [first, first + count).
+fn finish_wall_contact(
+    i: u32,
+    p: Particle,
+    body: Body,
+    wall: Wall,
+    first: u32,
+    count: u32,
+    slot: u32,
+    geom: ContactGeom,
+    warm: vec4<f32>,
+    has_warm: bool,
+    to_centre: vec3<f32>,
+) {
+    record_solve(geom);
+    let base = i * WALL_SLOTS;
+    let point = geom.point_radius.xyz;
+    // The contact point relative to the wall's reference point, for matching (f32 is ample:
+    // matches are decided against the bounding radius).
+    let wall_point = to_centre + point;
+    var tangential = vec3<f32>(0.0);
+    var force = empty_wall_force();
+    if in_contact(geom) {
+        let overlap = geom.normal_overlap.w;
+        if overlap > MAX_OVERLAP_FRACTION * body.min_semi_axis {
+            record_failure(step_info.step, i, CAUSE_OVERLAP);
+        }
+        var previous = vec3<f32>(0.0);
+        var best = body.semi_axes.w;
+        for (var t = first; t < first + count; t++) {
+            let s = wall_prev[base + t];
+            if (s.flags & STATE_VALID) != 0u && s.generation == p.generation {
+                let d = length(s.point.xyz - wall_point);
+                if d < best {
+                    best = d;
+                    previous = s.tangential.xyz;
+                }
+            }
+        }
+        let history_dt = select(params.gravity_dt.w, 0.0, step_info.initial != 0u);
+        let f = contact_force(geom, wall.params, body_motion(i), point, wall_motion(), vec3<f32>(0.0), previous, history_dt);
+        tangential = f.history;
+        force = WallForce(vec4<f32>(f.force_on_i, overlap), vec4<f32>(f.torque_on_i, 0.0), vec4<f32>(point, 1.0),
+            vec4<f32>(geom.normal_overlap.xyz, 0.0));
+        atomicAdd(&status.wall_contacts[step_info.step & 1u], 1u);
+    }
+    var state = empty_wall_state();
+    if in_contact(geom) || has_warm {
+        state = WallState(vec4<f32>(tangential, 0.0), vec4<f32>(wall_point, 0.0), warm,
+            STATE_VALID | select(0u, STATE_WARM, has_warm), p.generation, 0u, 0u);
+    }
+    wall_cur[base + slot] = state;
+    wall_force[base + slot] = force;
+}
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg);
+    if i >= params.n_particles {
+        return;
+    }
+    let base = i * WALL_SLOTS;
+    for (var s = 0u; s < WALL_SLOTS; s++) {
+        wall_cur[base + s] = empty_wall_state();
+        wall_force[base + s] = empty_wall_force();
+    }
+    let p = particles[i];
+    if p.in_play == 0u {
+        return;
+    }
+    let body = bodies[i];
+    let rot = quat_to_mat3(p.orientation);
+    for (var w = 0u; w < params.n_walls; w++) {
+        let wall = walls[w];
+        let direction = wall.direction.xyz;
+        let to_centre = qvec_difference(wall.anchor.xyz, wall.anchor_rem.xyz, p.anchor.xyz, p.offset.xyz);
+        let to_centre_f = qvec_value(to_centre);
+        if HAS_PLANE && wall.kind == WALL_PLANE {
+            let height = qvec_along(to_centre, direction, wall.aligned_axis);
+            let g = plane_geometry(body, rot, height, direction);
+            finish_wall_contact(i, p, body, wall, wall.slot, 1u, wall.slot, g, vec4<f32>(0.0), false, to_centre_f);
+        }
+        if HAS_CYLINDER && wall.kind == WALL_CYLINDER {
+            let radial = qvec_perpendicular(to_centre, direction, wall.aligned_axis);
+            let rho = precise_length(radial);
+            var warm = vec4<f32>(0.0);
+            let old = wall_prev[base + wall.slot];
+            if (old.flags & STATE_WARM) != 0u && old.generation == p.generation {
+                warm = old.warm;
+            }
+            let wg = cylinder_geometry(body, rot, rho, radial_direction(radial, direction), direction,
+                QScalar(wall.radius_quanta, wall.radius_rem), wall.radius, warm);
+            finish_wall_contact(i, p, body, wall, wall.slot, 1u, wall.slot, wg.geom, wg.warm, wg.has_warm, to_centre_f);
+        }
+        if HAS_PLATE && wall.kind == WALL_PLATE {
+            let height = qvec_along(to_centre, direction, wall.aligned_axis);
+            let h = qscalar_value(height);
+            if abs(h) < body.semi_axes.w {
+                let radial = qvec_perpendicular(to_centre, direction, wall.aligned_axis);
+                let orifice = QScalar(wall.radius_quanta, wall.radius_rem);
+                var k = 0u;
+                let face = plate_face_geometry(body, rot, height, direction, radial, wall.aligned_axis, orifice);
+                if in_contact(face) {
+                    finish_wall_contact(i, p, body, wall, wall.slot, PLATE_SLOTS, wall.slot, face, vec4<f32>(0.0), false, to_centre_f);
+                    k = 1u;
+                }
+                if wall.radius > 0.0 {
+                    let rho = precise_length(radial);
+                    let rho_hat = radial_direction(radial, direction);
+                    let frame = RimFrame(direction, rho_hat, cross(direction, rho_hat), h,
+                        qscalar_value(qscalar_sub(orifice, rho)), qscalar_value(rho), wall.radius);
+                    let rims = rim_contacts(body, rot, frame);
+                    if rims.count > 0u {
+                        finish_wall_contact(i, p, body, wall, wall.slot, PLATE_SLOTS, wall.slot + k, rims.first, vec4<f32>(0.0), false, to_centre_f);
+                        k += 1u;
+                    }
+                    if rims.count > 1u {
+                        finish_wall_contact(i, p, body, wall, wall.slot, PLATE_SLOTS, wall.slot + k, rims.second, vec4<f32>(0.0), false, to_centre_f);
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,111 @@
+//! Integer-anchored positions, the host side of `shaders/common/anchor.wgsl` (which explains the
+//! error budget). A coordinate `x` (f64) becomes `k QUANTUM + r` with `k: i32` and `r: f32`;
+//! the split is exact up to the f32 rounding of `r`, i.e. to `ulp(QUANTUM/2)`.
+
+use crate::error::{Error, Result};
+use glam::{DQuat, DVec3};
+
+/// Positions are resolved to quanta of `2^exponent` metres.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Quantum {
+    pub exponent: i32,
+}
+
+/// The quantum is about `2^-QUANTA_PER_DIAMETER_BITS` of the largest bounding diameter: fine
+/// enough that the f32 remainder resolves `2^-38` of a diameter, coarse enough that a domain of
+/// `2^16` diameters stays far inside the i32 range and that `precise_length` (valid to
+/// `2^24` quanta) covers every candidate pair and a hopper radius of several hundred diameters.
+pub const QUANTA_PER_DIAMETER_BITS: i32 = 13;
+
+/// Anchors stay below this many quanta (headroom for the i32 arithmetic of anchor.wgsl).
+pub const MAX_ANCHOR: f64 = (1u64 << 30) as f64;
+
+impl Quantum {
+    /// The quantum for a scene whose largest bounding diameter is `diameter` (m).
+    pub fn for_diameter(diameter: f64) -> Self {
+        let exponent =
+            diameter.max(f64::MIN_POSITIVE).log2().floor() as i32 - QUANTA_PER_DIAMETER_BITS;
+        Self { exponent }
+    }
+
+    /// Quantum size (m).
+    pub fn size(&self) -> f64 {
+        2f64.powi(self.exponent)
+    }
+
+    /// `x = k q + r` with `|r| <= q/2`.
+    pub fn split(&self, x: f64) -> (i32, f32) {
+        let q = self.size();
+        let k = (x / q).round();
+        (k as i32, (x - k * q) as f32)
+    }
+
+    pub fn split_vec(&self, v: DVec3) -> ([i32; 4], [f32; 4]) {
+        let (kx, rx) = self.split(v.x);
+        let (ky, ry) = self.split(v.y);
+        let (kz, rz) = self.split(v.z);
+        ([kx, ky, kz, 0], [rx, ry, rz, 0.0])
+    }
+
+    pub fn join(&self, k: i32, r: f32) -> f64 {
+        k as f64 * self.size() + r as f64
+    }
+
+    pub fn join_vec(&self, k: [i32; 4], r: [f32; 4]) -> DVec3 {
+        DVec3::new(
+            self.join(k[0], r[0]),
+            self.join(k[1], r[1]),
+            self.join(k[2], r[2]),
+        )
+    }
+
+    /// Fails with a named field when `x` lies beyond the anchored range.
+    pub fn check_range(&self, field: &str, v: DVec3) -> Result<()> {
+        let limit = MAX_ANCHOR * self.size();
+        if !(v.abs().max_element() < limit) {
+            return Err(Error::config(
+                field,
+                format!("{v:?} m"),
+                format!(
+                    "coordinates within +-{limit:.3e} m (2^30 position quanta of {:.3e} m, set by the \
+                     largest particle)",
+                    self.size()
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+pub fn vec4(v: DVec3, w: f32) -> [f32; 4] {
+    [v.x as f32, v.y as f32, v.z as f32, w]
+}
+
+pub fn quat4(q: DQuat) -> [f32; 4] {
+    [q.x as f32, q.y as f32, q.z as f32, q.w as f32]
+}
+
+pub fn dvec3(v: [f32; 4]) -> DVec3 {
+    DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64)
+}
+
+pub fn dquat(q: [f32; 4]) -> DQuat {
+    DQuat::from_xyzw(q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn split_is_exact_to_the_remainder_rounding() {
+        let q = Quantum::for_diameter(0.002);
+        assert_eq!(q.exponent, -9 - QUANTA_PER_DIAMETER_BITS);
+        for x in [0.0, 0.3, -0.15, 0.123456789012345, 1e-9, 12.5] {
+            let (k, r) = q.split(x);
+            assert!(r.abs() as f64 <= 0.5 * q.size());
+            // f32 rounding of |r| <= q/2 is at most q 2^-26.
+            assert!((q.join(k, r) - x).abs() <= q.size() * 2f64.powi(-26), "{x}");
+        }
+    }
+}

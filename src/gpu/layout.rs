@@ -1,0 +1,302 @@
+//! `#[repr(C)]` Pod mirrors of `shaders/common/types.wgsl`: same names, field order and byte
+//! offsets (checked against naga's reflection by `tests/layout.rs`, no GPU needed). Rules from
+//! ARCHITECTURE.md: only 4-byte scalars and 16-byte vectors (`[f32; 4]` where WGSL has
+//! `vec4<f32>`, with `w` given a meaning), explicit padding, enums and bools as `u32` with the
+//! constants below defined on both sides.
+
+use bytemuck::{Pod, Zeroable};
+
+/// No cell: the particle is inactive (hash.wgsl).
+pub const NO_CELL: u32 = u32::MAX;
+/// "None" in status fields (no failing step, no overflow).
+pub const NONE: u32 = u32::MAX;
+pub const WALL_PLANE: u32 = 0;
+pub const WALL_CYLINDER: u32 = 1;
+pub const WALL_PLATE: u32 = 2;
+/// A wall direction that is not a coordinate axis.
+pub const AXIS_NONE: u32 = 3;
+pub const STATE_VALID: u32 = 1;
+pub const STATE_WARM: u32 = 2;
+pub const CAUSE_NON_FINITE: u32 = 1;
+pub const CAUSE_OVERLAP: u32 = 2;
+pub const OVERLAP_PROJECTED: u32 = 0;
+pub const OVERLAP_DEEPEST_DISTANCE: u32 = 1;
+pub const PROBE_PAIR: u32 = 0;
+pub const PROBE_PLANE: u32 = 1;
+pub const PROBE_CYLINDER: u32 = 2;
+/// Walls a scene may have (the uniform array in bindings.wgsl).
+pub const MAX_WALLS: u32 = 8;
+/// Contact slots of a plate: one face and two rim contacts (contact::walls::MAX_PLATE_CONTACTS).
+pub const PLATE_SLOTS: u32 = 3;
+
+/// Every WGSL constant above, for the mirror check in `tests/layout.rs`.
+pub const MIRRORED_CONSTANTS: &[(&str, u32)] = &[
+    ("NO_CELL", NO_CELL),
+    ("NONE", NONE),
+    ("WALL_PLANE", WALL_PLANE),
+    ("WALL_CYLINDER", WALL_CYLINDER),
+    ("WALL_PLATE", WALL_PLATE),
+    ("AXIS_NONE", AXIS_NONE),
+    ("STATE_VALID", STATE_VALID),
+    ("STATE_WARM", STATE_WARM),
+    ("CAUSE_NON_FINITE", CAUSE_NON_FINITE),
+    ("CAUSE_OVERLAP", CAUSE_OVERLAP),
+    ("OVERLAP_PROJECTED", OVERLAP_PROJECTED),
+    ("OVERLAP_DEEPEST_DISTANCE", OVERLAP_DEEPEST_DISTANCE),
+    ("PROBE_PAIR", PROBE_PAIR),
+    ("PROBE_PLANE", PROBE_PLANE),
+    ("PROBE_CYLINDER", PROBE_CYLINDER),
+    ("MAX_WALLS", MAX_WALLS),
+    ("PLATE_SLOTS", PLATE_SLOTS),
+];
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct ContactParams {
+    pub effective_modulus: f32,
+    pub sliding_friction: f32,
+    pub rolling_friction: f32,
+    pub normal_damping: f32,
+    pub tangential_damping: f32,
+    pub poisson_ratio: f32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct SimParams {
+    pub gravity_dt: [f32; 4],
+    pub grid_origin: [i32; 4],
+    pub grid_origin_rem: [f32; 4],
+    pub grid_dims: [u32; 4],
+    pub sink_quanta: i32,
+    pub sink_rem: f32,
+    pub has_sink: u32,
+    pub n_particles: u32,
+    pub n_walls: u32,
+    pub scan_blocks: u32,
+    pub events_capacity: u32,
+    pub _pad0: u32,
+    pub particle_params: ContactParams,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Body {
+    pub semi_axes: [f32; 4],
+    pub inertia_inv_mass: [f32; 4],
+    pub radius_quanta: i32,
+    pub radius_rem: f32,
+    pub is_sphere: u32,
+    pub min_semi_axis: f32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Particle {
+    pub anchor: [i32; 4],
+    pub offset: [f32; 4],
+    pub velocity: [f32; 4],
+    pub orientation: [f32; 4],
+    pub momentum: [f32; 4],
+    pub force: [f32; 4],
+    pub torque: [f32; 4],
+    pub in_play: u32,
+    pub generation: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Motion {
+    pub velocity: [f32; 4],
+    pub angular_velocity: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct PairState {
+    pub partner: u32,
+    pub generation_i: u32,
+    pub generation_j: u32,
+    pub flags: u32,
+    pub tangential: [f32; 4],
+    pub warm_i: [f32; 4],
+    pub warm_j: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct PairForce {
+    pub force_on_i: [f32; 4],
+    pub torque_on_i: [f32; 4],
+    pub torque_on_j: [f32; 4],
+    pub lever_i: [f32; 4],
+    pub normal: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct WallState {
+    pub tangential: [f32; 4],
+    pub point: [f32; 4],
+    pub warm: [f32; 4],
+    pub flags: u32,
+    pub generation: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct WallForce {
+    pub force: [f32; 4],
+    pub torque: [f32; 4],
+    pub lever: [f32; 4],
+    pub normal: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Wall {
+    pub kind: u32,
+    pub slot: u32,
+    pub aligned_axis: u32,
+    pub _pad0: u32,
+    pub anchor: [i32; 4],
+    pub anchor_rem: [f32; 4],
+    pub direction: [f32; 4],
+    pub radius_quanta: i32,
+    pub radius_rem: f32,
+    pub radius: f32,
+    pub _pad1: u32,
+    pub params: ContactParams,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct ContactGeom {
+    pub normal_overlap: [f32; 4],
+    pub point_radius: [f32; 4],
+    pub deepest_i: [f32; 4],
+    pub deepest_j: [f32; 4],
+    pub solve: [u32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Status {
+    pub fail_step: u32,
+    pub fail_particle: u32,
+    pub fail_cause: u32,
+    pub overflow_step: u32,
+    pub overflow_particle: u32,
+    pub overflow_needed: u32,
+    pub solves_lo: u32,
+    pub solves_hi: u32,
+    pub iterations_lo: u32,
+    pub iterations_hi: u32,
+    pub max_iterations: u32,
+    pub not_converged: u32,
+    pub cold_starts: u32,
+    pub _pad0: u32,
+    pub pair_contacts: [u32; 2],
+    pub wall_contacts: [u32; 2],
+}
+
+impl Status {
+    /// The state before a submit: no failure, no overflow, counters at zero.
+    pub fn cleared() -> Self {
+        Self {
+            fail_step: NONE,
+            fail_particle: NONE,
+            overflow_step: NONE,
+            overflow_particle: NONE,
+            ..Self::default()
+        }
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct DischargeEvent {
+    pub particle: u32,
+    pub step_lo: u32,
+    pub step_hi: u32,
+    pub _pad0: u32,
+}
+
+/// The header of WGSL `DischargeLog`; its `events` array follows at `size_of::<DischargeLog>()`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct DischargeLog {
+    pub count: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+    pub _pad2: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct ChunkInfo {
+    pub base_step_lo: u32,
+    pub base_step_hi: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct StepInfo {
+    pub step: u32,
+    pub initial: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Pose {
+    pub anchor: [i32; 4],
+    pub offset: [f32; 4],
+    pub orientation: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct ProbeCase {
+    pub kind: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+    pub _pad2: u32,
+    pub body_i: Body,
+    pub body_j: Body,
+    pub pose_i: Pose,
+    pub pose_j: Pose,
+    pub wall: Wall,
+}
+
+/// Names of every struct in types.wgsl that has a mirror here (the reverse check of
+/// `tests/layout.rs`: a WGSL struct missing from this list fails it).
+pub const MIRRORED_STRUCTS: &[&str] = &[
+    "ContactParams",
+    "SimParams",
+    "Body",
+    "Particle",
+    "Motion",
+    "PairState",
+    "PairForce",
+    "WallState",
+    "WallForce",
+    "Wall",
+    "ContactGeom",
+    "Status",
+    "DischargeEvent",
+    "DischargeLog",
+    "ChunkInfo",
+    "StepInfo",
+    "Pose",
+    "ProbeCase",
+];

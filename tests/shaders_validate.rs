@@ -1,0 +1,123 @@
+//! Every pipeline module as the engine assembles it parses and validates with naga, and then
+//! specialises with the engine's override constants, with no GPU (vello-style). The sphere
+//! variant is checked to contain no deepest-point Newton code at all.
+
+use ellipdem::gpu::shaders::{kernel_source, Kernel, ShapeVariant, Specialization};
+use wgpu::naga;
+
+const VARIANTS: [ShapeVariant; 2] = [ShapeVariant::Spheres, ShapeVariant::Ellipsoids];
+
+fn kernels() -> impl Iterator<Item = Kernel> {
+    Kernel::ENGINE.into_iter().chain([Kernel::ContactProbe])
+}
+
+fn specialization(variant: ShapeVariant) -> Specialization {
+    Specialization {
+        variant,
+        workgroup_size: 64,
+        quantum: 2f64.powi(-22),
+        neighbour_capacity: 24,
+        wall_slots: 5,
+        has_rolling: true,
+        has_plane: true,
+        has_cylinder: true,
+        has_plate: true,
+        overlap_definition: 0,
+        newton_tolerance: 1e-5,
+        max_newton_iterations: 30,
+        secular_tolerance: 1e-5,
+        max_secular_iterations: 100,
+        max_overlap_fraction: 0.5,
+    }
+}
+
+fn module(kernel: Kernel, variant: ShapeVariant) -> naga::Module {
+    let src = kernel_source(kernel, variant);
+    naga::front::wgsl::parse_str(&src)
+        .unwrap_or_else(|e| panic!("{kernel:?} {variant:?}: {}", e.emit_to_string(&src)))
+}
+
+#[test]
+fn every_pipeline_parses_validates_and_specialises() {
+    for variant in VARIANTS {
+        let constants: naga::back::PipelineConstants = specialization(variant)
+            .constants()
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect();
+        for kernel in kernels() {
+            let src = kernel_source(kernel, variant);
+            let m = module(kernel, variant);
+            let info = naga::valid::Validator::new(
+                naga::valid::ValidationFlags::all(),
+                naga::valid::Capabilities::empty(),
+            )
+            .validate(&m)
+            .unwrap_or_else(|e| panic!("{kernel:?} {variant:?}: {}", e.emit_to_string(&src)));
+            assert!(
+                m.entry_points
+                    .iter()
+                    .any(|e| e.name == kernel.entry_point()),
+                "{kernel:?} lacks entry point {}",
+                kernel.entry_point()
+            );
+            naga::back::pipeline_constants::process_overrides(
+                &m,
+                &info,
+                Some((naga::ShaderStage::Compute, kernel.entry_point())),
+                &constants,
+            )
+            .unwrap_or_else(|e| panic!("{kernel:?} {variant:?}: overrides: {e}"));
+        }
+    }
+}
+
+/// The deepest-point solver's functions (deepest_point.wgsl) and the sampled rim search built on
+/// the nearest-point iteration (rim.wgsl).
+const NEWTON_FUNCTIONS: [&str; 6] = [
+    "deepest_point",
+    "newton_lagrange",
+    "cold_deepest_point",
+    "minimize_quadratic_on_unit_sphere",
+    "nearest_surface_point",
+    "sampled_rim_contacts",
+];
+
+fn function_names(m: &naga::Module) -> Vec<String> {
+    m.functions
+        .iter()
+        .filter_map(|(_, f)| f.name.clone())
+        .collect()
+}
+
+/// SPEC §2: a sphere-only scene never runs the Newton solver. Its pipelines are assembled
+/// without it, so no function of the solver, hence no call to one, exists in their modules;
+/// the ellipsoid variant has them (so this test would notice a change of assembly).
+#[test]
+fn sphere_pipelines_have_no_newton_path() {
+    for kernel in [
+        Kernel::PairContacts,
+        Kernel::WallContacts,
+        Kernel::ContactProbe,
+    ] {
+        let spheres = function_names(&module(kernel, ShapeVariant::Spheres));
+        let ellipsoids = function_names(&module(kernel, ShapeVariant::Ellipsoids));
+        for f in NEWTON_FUNCTIONS {
+            assert!(
+                !spheres.iter().any(|n| n == f),
+                "{kernel:?} sphere variant contains `{f}`"
+            );
+            assert!(
+                ellipsoids.iter().any(|n| n == f),
+                "{kernel:?} ellipsoid variant lacks `{f}`"
+            );
+        }
+        let src = kernel_source(kernel, ShapeVariant::Spheres);
+        for f in NEWTON_FUNCTIONS {
+            assert!(
+                !src.contains(&format!("{f}(")),
+                "{kernel:?} sphere source mentions `{f}`"
+            );
+        }
+    }
+}
