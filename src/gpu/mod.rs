@@ -1,12 +1,1146 @@
 //! The GPU engine: the whole time step in WGSL (wgpu 30), mirroring the f64 CPU reference
 //! ([`crate::cpu`]) kernel for kernel, in f32 with integer-anchored positions.
 //!
+//! - [`device`]: adapter choice (hardware, else the software adapter), real limits, listing.
 //! - [`layout`]: Pod mirrors of `shaders/common/types.wgsl`.
 //! - [`shaders`]: WGSL sources, module assembly, scene specialisation.
 //! - [`pipelines`]: the binding table, explicit layouts, pipelines.
+//! - [`buffers`]: sizes (checked against the limits), creation, read-back.
+//! - [`passes`]: recording of steps.
 //! - [`anchor`]: positions as integer quanta plus an f32 remainder (the precision scheme).
+//! - [`probe`]: contact geometry of independent cases through the WGSL kernel.
+//!
+//! Determinism without float atomics: per-cell order by id (a per-cell sort after the atomic
+//! scatter), each pair's force computed once by the lower id and gathered by both in list order,
+//! walls in wall order; integer atomics only for counters. Runs repeat bit for bit on one adapter
+//! and the two sides of a contact receive exactly negated f32 forces.
 
 pub mod anchor;
+pub mod buffers;
+pub mod device;
 pub mod layout;
+pub mod passes;
 pub mod pipelines;
+pub mod probe;
 pub mod shaders;
+
+use crate::contact::OverlapDefinition;
+use crate::cpu::broadphase::GridSpec;
+use crate::engine::{
+    Discharge, Engine, EngineSetup, PairLoad, SolverStats, Wall as SceneWall, WallLoad, WallSpec,
+};
+use crate::error::{Error, Result};
+use crate::shape::Ellipsoid;
+use anchor::{dquat, dvec3, quat4, vec4, Quantum};
+use buffers::{map_read, read_pod, Sizes};
+pub use device::{list_adapters, AdapterSummary, GpuContext};
+use glam::{DQuat, DVec3};
+use layout::*;
+use passes::StepShape;
+use pipelines::{binding, EnginePipelines};
+use shaders::{ShapeVariant, Specialization};
+use std::mem::{offset_of, size_of};
+use std::sync::Arc;
+
+/// GPU-specific settings; the physics comes from [`EngineSetup`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GpuOptions {
+    /// Candidate partners (bounding-sphere overlaps) per particle. `None`: from the shapes, see
+    /// [`default_neighbour_capacity`]. A step that needs more stops the run with an error.
+    pub neighbour_capacity: Option<u32>,
+    /// Threads per workgroup of the per-particle kernels. 64: a multiple of every vendor's
+    /// SIMD width (32 NVIDIA, 64 AMD, 8 lavapipe) that keeps occupancy high for small N.
+    pub workgroup_size: u32,
+    /// Newton stops at |dx| <= tolerance x the bounding radius. 1e-5 (about 84 f32 eps): the
+    /// rounding floor of the step is a few eps times the Hessian's condition number (up to ~25
+    /// at aspect ratio 5), and quadratic convergence leaves the point at that floor after a step
+    /// of this size.
+    pub newton_tolerance: f32,
+    /// `| |u| - 1 |` at which the secular cold start hands over to the Newton polish
+    /// (the CPU's 1e-13 is ~450 f64 eps; 1e-5 is ~84 f32 eps).
+    pub secular_tolerance: f32,
+    /// Iteration caps; `None`: the setup's [`crate::contact::geometry::SolverSettings`] caps,
+    /// the same as the CPU reference.
+    pub max_newton_iterations: Option<u32>,
+    pub max_secular_iterations: Option<u32>,
+    /// Steps recorded into one command buffer and submit. 256: long enough to amortise the
+    /// submit and status read-back, short enough to keep one submit well under the watchdog
+    /// limits of desktop drivers (seconds) at a million particles.
+    pub steps_per_submit: u32,
+}
+
+impl Default for GpuOptions {
+    fn default() -> Self {
+        Self {
+            neighbour_capacity: None,
+            workgroup_size: 64,
+            newton_tolerance: 1e-5,
+            secular_tolerance: 1e-5,
+            max_newton_iterations: None,
+            max_secular_iterations: None,
+            steps_per_submit: 256,
+        }
+    }
+}
+
+/// Candidate capacity for a set of shapes: the bounding spheres within reach of a particle in a
+/// dense packing (solid fraction 0.7) number about `0.7 (r_b + r_b,max)^3 / (a1 a2 a3)_min`;
+/// twice that covers the fluctuations of a random packing, and at least 16 (12 touching equal
+/// spheres plus margin). 16 for spheres, about 45 at aspect ratio 2, 280 at 5.
+pub fn default_neighbour_capacity(shapes: &[Ellipsoid]) -> u32 {
+    let r_max = shapes
+        .iter()
+        .map(|s| s.bounding_radius())
+        .fold(0.0, f64::max);
+    let v_min = shapes
+        .iter()
+        .map(|s| s.semi_axes.element_product())
+        .fold(f64::INFINITY, f64::min);
+    let worst = shapes
+        .iter()
+        .map(|s| 0.7 * (s.bounding_radius() + r_max).powi(3) / v_min)
+        .fold(0.0, f64::max);
+    ((2.0 * worst).ceil() as u32).clamp(16, 1024)
+}
+
+/// Contact slots of a wall kind.
+fn slots_of(wall: &SceneWall) -> u32 {
+    match wall {
+        SceneWall::Plane(_) | SceneWall::Cylinder(_) => 1,
+        SceneWall::Plate(_) => PLATE_SLOTS,
+    }
+}
+
+/// `direction` along a coordinate axis exactly: its index, else `AXIS_NONE`.
+fn aligned_axis(direction: DVec3) -> u32 {
+    let d = direction.to_array();
+    for k in 0..3 {
+        if d[k].abs() == 1.0 && d[(k + 1) % 3] == 0.0 && d[(k + 2) % 3] == 0.0 {
+            return k as u32;
+        }
+    }
+    AXIS_NONE
+}
+
+fn contact_params(p: &crate::contact::law::PairParams) -> ContactParams {
+    ContactParams {
+        effective_modulus: p.effective_modulus as f32,
+        sliding_friction: p.sliding_friction as f32,
+        rolling_friction: p.rolling_friction as f32,
+        normal_damping: p.normal_damping as f32,
+        tangential_damping: p.tangential_damping as f32,
+        poisson_ratio: p.poisson_ratio as f32,
+        _pad0: 0,
+        _pad1: 0,
+    }
+}
+
+/// The GPU mirror of a scene wall, with its first contact slot.
+pub fn wall_record(quantum: &Quantum, spec: &WallSpec, slot: u32) -> Wall {
+    let (kind, point, direction, radius) = match &spec.wall {
+        SceneWall::Plane(p) => (WALL_PLANE, p.point, p.normal, 0.0),
+        SceneWall::Cylinder(c) => (WALL_CYLINDER, c.axis_point, c.axis, c.radius),
+        SceneWall::Plate(p) => (WALL_PLATE, p.center, p.normal, p.orifice_radius),
+    };
+    let (anchor, anchor_rem) = quantum.split_vec(point);
+    let (radius_quanta, radius_rem) = quantum.split(radius);
+    Wall {
+        kind,
+        slot,
+        aligned_axis: aligned_axis(direction),
+        _pad0: 0,
+        anchor,
+        anchor_rem,
+        direction: vec4(direction, 0.0),
+        radius_quanta,
+        radius_rem,
+        radius: radius as f32,
+        _pad1: 0,
+        params: contact_params(&spec.params),
+    }
+}
+
+/// The static GPU record of a particle's shape and mass.
+pub fn body_record(quantum: &Quantum, shape: &Ellipsoid, mass: f64) -> Body {
+    let inertia = shape.principal_inertia(mass);
+    let (radius_quanta, radius_rem) = quantum.split(shape.semi_axes.x);
+    Body {
+        semi_axes: vec4(shape.semi_axes, shape.bounding_radius() as f32),
+        inertia_inv_mass: vec4(inertia, (1.0 / mass) as f32),
+        radius_quanta,
+        radius_rem,
+        is_sphere: shape.is_sphere() as u32,
+        min_semi_axis: shape.semi_axes.min_element() as f32,
+    }
+}
+
+/// A particle's dynamic record at a pose and motion.
+pub fn particle_record(
+    quantum: &Quantum,
+    position: DVec3,
+    orientation: DQuat,
+    velocity: DVec3,
+    momentum: DVec3,
+    generation: u32,
+) -> Particle {
+    let (anchor, offset) = quantum.split_vec(position);
+    Particle {
+        anchor,
+        offset,
+        velocity: vec4(velocity, 0.0),
+        orientation: quat4(orientation),
+        momentum: vec4(momentum, 0.0),
+        force: [0.0; 4],
+        torque: [0.0; 4],
+        in_play: 1,
+        generation,
+        _pad0: 0,
+        _pad1: 0,
+    }
+}
+
+fn whole(b: &wgpu::Buffer) -> wgpu::BindingResource<'_> {
+    b.as_entire_binding()
+}
+
+/// Wall-dependent resources: rebuilt when a wall changes kind.
+struct WallResources {
+    records: Vec<Wall>,
+    /// First slot and slot count of each wall.
+    slots: Vec<(u32, u32)>,
+    total_slots: u32,
+    force: wgpu::Buffer,
+    state: [wgpu::Buffer; 2],
+}
+
+pub struct GpuEngine {
+    context: Arc<GpuContext>,
+    options: GpuOptions,
+    quantum: Quantum,
+    n: usize,
+    capacity: u32,
+    dt: f64,
+    mass: Vec<f64>,
+    inertia: Vec<DVec3>,
+    generation: Vec<u32>,
+    scene_walls: Vec<WallSpec>,
+    walls: WallResources,
+    grid: GridSpec,
+    cells: u64,
+    events_capacity: u64,
+    step_stride: u64,
+    specialization: Specialization,
+    pipelines: EnginePipelines,
+    // Buffers of group 0 (state), by binding.
+    params: wgpu::Buffer,
+    wall_uniform: wgpu::Buffer,
+    chunk: wgpu::Buffer,
+    bodies: wgpu::Buffer,
+    particles: wgpu::Buffer,
+    motion: wgpu::Buffer,
+    cell_rank: wgpu::Buffer,
+    cell_counts: wgpu::Buffer,
+    cell_start: wgpu::Buffer,
+    block_sums: wgpu::Buffer,
+    sorted_ids: wgpu::Buffer,
+    neighbours: wgpu::Buffer,
+    neighbour_count: wgpu::Buffer,
+    pair_force: wgpu::Buffer,
+    status: wgpu::Buffer,
+    discharge: wgpu::Buffer,
+    pair_state: [wgpu::Buffer; 2],
+    status_staging: wgpu::Buffer,
+    state_group: wgpu::BindGroup,
+    history_groups: [wgpu::BindGroup; 2],
+    step_group: wgpu::BindGroup,
+    /// History buffer the next step reads (`pair_state[parity]`).
+    parity: usize,
+    step: u64,
+    stats: SolverStats,
+    /// Events read from the device but not yet taken.
+    pending_events: Vec<Discharge>,
+    /// Events in the device log.
+    device_events: u64,
+    /// The last step whose state was read back (for the device-loss message).
+    last_read: Option<u64>,
+}
+
+impl GpuEngine {
+    pub fn new(setup: &EngineSetup, context: Arc<GpuContext>, options: GpuOptions) -> Result<Self> {
+        let n = setup.particles.len();
+        if n == 0 {
+            return Err(Error::config("particles", 0, "at least one particle"));
+        }
+        if setup.walls.len() > MAX_WALLS as usize {
+            return Err(Error::config(
+                "walls",
+                setup.walls.len(),
+                format!("at most {MAX_WALLS} walls on the GPU engine"),
+            ));
+        }
+        if !(options.workgroup_size >= 1
+            && options.workgroup_size <= context.limits.max_compute_invocations_per_workgroup
+            && options.workgroup_size <= context.limits.max_compute_workgroup_size_x)
+        {
+            return Err(Error::config(
+                "workgroup_size",
+                options.workgroup_size,
+                format!(
+                    "1 to {} (the adapter's max_compute_invocations_per_workgroup)",
+                    context.limits.max_compute_invocations_per_workgroup
+                ),
+            ));
+        }
+        let shapes: Vec<Ellipsoid> = setup.particles.iter().map(|p| p.shape).collect();
+        let largest = shapes
+            .iter()
+            .map(|s| s.bounding_radius())
+            .fold(0.0, f64::max);
+        let quantum = Quantum::for_diameter(2.0 * largest);
+        for (i, p) in setup.particles.iter().enumerate() {
+            quantum.check_range(&format!("particles[{i}].position"), p.position)?;
+        }
+        quantum.check_range("domain_min", setup.domain_min)?;
+        quantum.check_range("domain_max", setup.domain_max)?;
+        // The same grid as the CPU reference (cpu::CpuEngine::new).
+        let grid = GridSpec::covering(
+            setup.domain_min,
+            setup.domain_max,
+            (2.0 * largest).max(f64::MIN_POSITIVE),
+            (4 * n as u64).max(64),
+        );
+        let cells = grid.cell_count() as u64;
+        let capacity = options
+            .neighbour_capacity
+            .unwrap_or_else(|| default_neighbour_capacity(&shapes));
+        if capacity == 0 {
+            return Err(Error::config("neighbour_capacity", 0, "at least 1"));
+        }
+        let wall_slots: u32 = setup.walls.iter().map(|w| slots_of(&w.wall)).sum();
+        let events_capacity = 2 * n as u64;
+        let sizes = Sizes {
+            particles: n as u64,
+            cells,
+            neighbour_capacity: capacity as u64,
+            wall_slots: wall_slots as u64,
+            events_capacity,
+        };
+        let limits = &context.limits;
+        if limits.max_storage_buffers_per_shader_stage < pipelines::storage_bindings() {
+            return Err(Error::Gpu(format!(
+                "the adapter {} offers max_storage_buffers_per_shader_stage = {}, the engine binds {}",
+                context.describe(),
+                limits.max_storage_buffers_per_shader_stage,
+                pipelines::storage_bindings()
+            )));
+        }
+        sizes.check(limits)?;
+
+        let mass: Vec<f64> = setup
+            .particles
+            .iter()
+            .map(|p| p.shape.mass(p.density))
+            .collect();
+        let inertia: Vec<DVec3> = shapes
+            .iter()
+            .zip(&mass)
+            .map(|(s, &m)| s.principal_inertia(m))
+            .collect();
+        let specialization =
+            Self::build_specialization(setup, &shapes, &options, quantum, capacity, wall_slots);
+        let pipelines = EnginePipelines::new(&context.device, specialization)?;
+
+        let device = &context.device;
+        let sb = sizes.storage_buffers();
+        let size_of_buffer =
+            |name: &str| sb.iter().find(|(b, _)| *b == name).map_or(16, |(_, s)| *s);
+        let storage = |name: &'static str| buffers::storage(device, name, size_of_buffer(name));
+        let params = buffers::uniform(device, "params", size_of::<SimParams>() as u64);
+        let wall_uniform = buffers::uniform(
+            device,
+            "walls",
+            (size_of::<Wall>() * MAX_WALLS as usize) as u64,
+        );
+        let chunk = buffers::uniform(device, "chunk", size_of::<ChunkInfo>() as u64);
+        let step_stride = (size_of::<StepInfo>() as u64)
+            .next_multiple_of(limits.min_uniform_buffer_offset_alignment as u64);
+        let steps_per_submit = options.steps_per_submit.max(1) as u64;
+        let step_info = buffers::uniform(device, "step info", step_stride * (steps_per_submit + 1));
+        let status_bytes = (size_of::<Status>() + size_of::<DischargeLog>()) as u64;
+        let walls = Self::wall_resources(device, &quantum, &setup.walls, &sizes);
+        let bodies = storage("bodies");
+        let particles = storage("particles");
+        let motion = storage("motion");
+        let cell_rank = storage("cell_rank");
+        let cell_counts = storage("cell_counts");
+        let cell_start = storage("cell_start");
+        let block_sums = storage("block_sums");
+        let sorted_ids = storage("sorted_ids");
+        let neighbours = storage("neighbours");
+        let neighbour_count = storage("neighbour_count");
+        let pair_force = storage("pair_force");
+        let status = storage("status");
+        let discharge = storage("discharge");
+        let pair_state = [
+            storage("pair_prev / pair_cur"),
+            storage("pair_prev / pair_cur"),
+        ];
+        let status_staging = buffers::staging(device, "status staging", status_bytes);
+
+        let (sink_quanta, sink_rem) = quantum.split(setup.sink_height.unwrap_or(0.0));
+        let (origin, origin_rem) = quantum.split_vec(grid.origin);
+        let sim = SimParams {
+            gravity_dt: [
+                setup.gravity.x as f32,
+                setup.gravity.y as f32,
+                setup.gravity.z as f32,
+                setup.dt as f32,
+            ],
+            grid_origin: origin,
+            grid_origin_rem: [
+                origin_rem[0],
+                origin_rem[1],
+                origin_rem[2],
+                (1.0 / grid.cell_size) as f32,
+            ],
+            grid_dims: [grid.dims[0], grid.dims[1], grid.dims[2], cells as u32],
+            sink_quanta,
+            sink_rem,
+            has_sink: setup.sink_height.is_some() as u32,
+            n_particles: n as u32,
+            n_walls: setup.walls.len() as u32,
+            scan_blocks: sizes.scan_blocks() as u32,
+            events_capacity: events_capacity as u32,
+            _pad0: 0,
+            particle_params: contact_params(&setup.particle_params),
+        };
+        let queue = &context.queue;
+        queue.write_buffer(&params, 0, bytemuck::bytes_of(&sim));
+        let body_records: Vec<Body> = shapes
+            .iter()
+            .zip(&mass)
+            .map(|(s, &m)| body_record(&quantum, s, m))
+            .collect();
+        queue.write_buffer(&bodies, 0, bytemuck::cast_slice(&body_records));
+        let particle_records: Vec<Particle> = setup
+            .particles
+            .iter()
+            .zip(&inertia)
+            .map(|(p, i)| {
+                let q = p.orientation.normalize();
+                particle_record(
+                    &quantum,
+                    p.position,
+                    q,
+                    p.velocity,
+                    (q.inverse() * p.angular_velocity) * *i,
+                    0,
+                )
+            })
+            .collect();
+        queue.write_buffer(&particles, 0, bytemuck::cast_slice(&particle_records));
+        let mut infos = vec![0u8; (step_stride * (steps_per_submit + 1)) as usize];
+        for k in 0..=steps_per_submit {
+            let info = StepInfo {
+                step: if k == steps_per_submit { 0 } else { k as u32 },
+                initial: (k == steps_per_submit) as u32,
+                _pad0: 0,
+                _pad1: 0,
+            };
+            let at = (k * step_stride) as usize;
+            infos[at..at + size_of::<StepInfo>()].copy_from_slice(bytemuck::bytes_of(&info));
+        }
+        queue.write_buffer(&step_info, 0, &infos);
+
+        let step_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("step"),
+            layout: &pipelines.step_layout,
+            entries: &[wgpu::BindGroupEntry {
+                binding: binding::STEP_INFO,
+                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: &step_info,
+                    offset: 0,
+                    size: wgpu::BufferSize::new(size_of::<StepInfo>() as u64),
+                }),
+            }],
+        });
+        // Bind groups are placeholders until `bind` below builds them from the final buffers.
+        let placeholder = step_group.clone();
+        let mut engine = Self {
+            context,
+            options,
+            quantum,
+            n,
+            capacity,
+            dt: setup.dt,
+            mass,
+            inertia,
+            generation: vec![0; n],
+            scene_walls: setup.walls.clone(),
+            walls,
+            grid,
+            cells,
+            events_capacity,
+            step_stride,
+            specialization,
+            pipelines,
+            params,
+            wall_uniform,
+            chunk,
+            bodies,
+            particles,
+            motion,
+            cell_rank,
+            cell_counts,
+            cell_start,
+            block_sums,
+            sorted_ids,
+            neighbours,
+            neighbour_count,
+            pair_force,
+            status,
+            discharge,
+            pair_state,
+            status_staging,
+            state_group: placeholder.clone(),
+            history_groups: [placeholder.clone(), placeholder],
+            step_group,
+            parity: 0,
+            step: 0,
+            stats: SolverStats::default(),
+            pending_events: Vec::new(),
+            device_events: 0,
+            last_read: None,
+        };
+        engine.write_walls();
+        engine.bind();
+        // Forces at t = 0 for the first half kick; no tangential displacement accrues
+        // (cpu::CpuEngine::new).
+        engine.run(1, true)?;
+        engine.last_read = Some(0);
+        Ok(engine)
+    }
+
+    fn build_specialization(
+        setup: &EngineSetup,
+        shapes: &[Ellipsoid],
+        options: &GpuOptions,
+        quantum: Quantum,
+        capacity: u32,
+        wall_slots: u32,
+    ) -> Specialization {
+        let has = |f: fn(&SceneWall) -> bool| setup.walls.iter().any(|w| f(&w.wall));
+        Specialization {
+            variant: if shapes.iter().all(|s| s.is_sphere()) {
+                ShapeVariant::Spheres
+            } else {
+                ShapeVariant::Ellipsoids
+            },
+            workgroup_size: options.workgroup_size,
+            quantum: quantum.size(),
+            neighbour_capacity: capacity,
+            wall_slots,
+            has_rolling: setup.particle_params.rolling_friction > 0.0
+                || setup.walls.iter().any(|w| w.params.rolling_friction > 0.0),
+            has_plane: has(|w| matches!(w, SceneWall::Plane(_))),
+            has_cylinder: has(|w| matches!(w, SceneWall::Cylinder(_))),
+            has_plate: has(|w| matches!(w, SceneWall::Plate(_))),
+            overlap_definition: match setup.overlap {
+                OverlapDefinition::Projected => OVERLAP_PROJECTED,
+                OverlapDefinition::DeepestDistance => OVERLAP_DEEPEST_DISTANCE,
+            },
+            newton_tolerance: options.newton_tolerance,
+            max_newton_iterations: options
+                .max_newton_iterations
+                .unwrap_or(setup.solver.max_newton_iterations),
+            secular_tolerance: options.secular_tolerance,
+            max_secular_iterations: options
+                .max_secular_iterations
+                .unwrap_or(setup.solver.max_secular_iterations),
+            max_overlap_fraction: crate::cpu::MAX_OVERLAP_FRACTION,
+        }
+    }
+
+    fn wall_resources(
+        device: &wgpu::Device,
+        quantum: &Quantum,
+        specs: &[WallSpec],
+        sizes: &Sizes,
+    ) -> WallResources {
+        let mut slots = Vec::new();
+        let mut records = Vec::new();
+        let mut next = 0;
+        for spec in specs {
+            let count = slots_of(&spec.wall);
+            records.push(wall_record(quantum, spec, next));
+            slots.push((next, count));
+            next += count;
+        }
+        let sized = Sizes {
+            wall_slots: next as u64,
+            ..*sizes
+        };
+        let sb = sized.storage_buffers();
+        let size = |name: &str| sb.iter().find(|(b, _)| *b == name).map_or(16, |(_, s)| *s);
+        WallResources {
+            records,
+            slots,
+            total_slots: next,
+            force: buffers::storage(device, "wall_force", size("wall_force")),
+            state: [
+                buffers::storage(device, "wall state", size("wall_prev / wall_cur")),
+                buffers::storage(device, "wall state", size("wall_prev / wall_cur")),
+            ],
+        }
+    }
+
+    fn write_walls(&self) {
+        let mut records = [Wall::default(); MAX_WALLS as usize];
+        records[..self.walls.records.len()].copy_from_slice(&self.walls.records);
+        self.context
+            .queue
+            .write_buffer(&self.wall_uniform, 0, bytemuck::cast_slice(&records));
+    }
+
+    /// (Re)builds the bind groups from the current buffers.
+    fn bind(&mut self) {
+        let device = &self.context.device;
+        let state_entries = [
+            (binding::PARAMS, whole(&self.params)),
+            (binding::WALLS, whole(&self.wall_uniform)),
+            (binding::CHUNK, whole(&self.chunk)),
+            (binding::BODIES, whole(&self.bodies)),
+            (binding::PARTICLES, whole(&self.particles)),
+            (binding::MOTION, whole(&self.motion)),
+            (binding::CELL_RANK, whole(&self.cell_rank)),
+            (binding::CELL_COUNTS, whole(&self.cell_counts)),
+            (binding::CELL_START, whole(&self.cell_start)),
+            (binding::BLOCK_SUMS, whole(&self.block_sums)),
+            (binding::SORTED_IDS, whole(&self.sorted_ids)),
+            (binding::NEIGHBOURS, whole(&self.neighbours)),
+            (binding::NEIGHBOUR_COUNT, whole(&self.neighbour_count)),
+            (binding::PAIR_FORCE, whole(&self.pair_force)),
+            (binding::WALL_FORCE, whole(&self.walls.force)),
+            (binding::STATUS, whole(&self.status)),
+            (binding::DISCHARGE, whole(&self.discharge)),
+        ];
+        let entries: Vec<wgpu::BindGroupEntry> = state_entries
+            .into_iter()
+            .map(|(binding, resource)| wgpu::BindGroupEntry { binding, resource })
+            .collect();
+        self.state_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("state"),
+            layout: &self.pipelines.state_layout,
+            entries: &entries,
+        });
+        let history = |prev: usize| {
+            device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("history"),
+                layout: &self.pipelines.history_layout,
+                entries: &[
+                    wgpu::BindGroupEntry {
+                        binding: binding::PAIR_PREV,
+                        resource: whole(&self.pair_state[prev]),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: binding::PAIR_CUR,
+                        resource: whole(&self.pair_state[1 - prev]),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: binding::WALL_PREV,
+                        resource: whole(&self.walls.state[prev]),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: binding::WALL_CUR,
+                        resource: whole(&self.walls.state[1 - prev]),
+                    },
+                ],
+            })
+        };
+        self.history_groups = [history(0), history(1)];
+    }
+
+    fn shape(&self) -> StepShape {
+        StepShape {
+            particles: self.n as u64,
+            cells: self.cells,
+            neighbour_capacity: self.capacity as u64,
+            has_walls: !self.scene_walls.is_empty(),
+            workgroup_size: self.options.workgroup_size,
+            max_per_dimension: self.context.limits.max_compute_workgroups_per_dimension,
+        }
+    }
+
+    /// Records `count` steps (or the initial evaluation) into one encoder and pass, submits once,
+    /// reads the status back and turns it into errors and statistics.
+    fn run(&mut self, count: u32, initial: bool) -> Result<()> {
+        let queue = &self.context.queue;
+        queue.write_buffer(&self.status, 0, bytemuck::bytes_of(&Status::cleared()));
+        let base = self.step;
+        let chunk = ChunkInfo {
+            base_step_lo: base as u32,
+            base_step_hi: (base >> 32) as u32,
+            _pad0: 0,
+            _pad1: 0,
+        };
+        queue.write_buffer(&self.chunk, 0, bytemuck::bytes_of(&chunk));
+        let shape = self.shape();
+        let mut encoder =
+            self.context
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("steps"),
+                });
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("steps"),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, &self.state_group, &[]);
+            for k in 0..count as u64 {
+                let entry = if initial {
+                    self.options.steps_per_submit.max(1) as u64
+                } else {
+                    k
+                };
+                shape.record(
+                    &mut pass,
+                    &self.pipelines,
+                    &self.history_groups[self.parity],
+                    &self.step_group,
+                    (entry * self.step_stride) as u32,
+                );
+                self.parity = 1 - self.parity;
+            }
+        }
+        let status_size = size_of::<Status>() as u64;
+        encoder.copy_buffer_to_buffer(&self.status, 0, &self.status_staging, 0, status_size);
+        encoder.copy_buffer_to_buffer(
+            &self.discharge,
+            0,
+            &self.status_staging,
+            status_size,
+            size_of::<DischargeLog>() as u64,
+        );
+        queue.submit([encoder.finish()]);
+        let bytes = map_read(
+            &self.context,
+            &self.status_staging,
+            status_size + size_of::<DischargeLog>() as u64,
+            self.last_read,
+        )?;
+        let status: Status = bytemuck::pod_read_unaligned(&bytes[..status_size as usize]);
+        let log: DischargeLog = bytemuck::pod_read_unaligned(&bytes[status_size as usize..]);
+        self.absorb_stats(&status, count, initial);
+        self.device_events = log.count as u64;
+        if self.device_events > self.events_capacity {
+            return Err(Error::Gpu(format!(
+                "{} discharge events overflowed the event list of {} (take_discharged was not \
+                 called often enough)",
+                self.device_events, self.events_capacity
+            )));
+        }
+        self.status_error(&status, base)?;
+        if !initial {
+            self.step += count as u64;
+        }
+        // Keep room for the next submit: it can add at most one event per particle.
+        if self.device_events > self.events_capacity - self.n as u64 {
+            self.flush_events()?;
+        }
+        Ok(())
+    }
+
+    fn absorb_stats(&mut self, status: &Status, count: u32, initial: bool) {
+        let wide = |lo: u32, hi: u32| lo as u64 | ((hi as u64) << 32);
+        let s = &mut self.stats;
+        s.solves += wide(status.solves_lo, status.solves_hi);
+        s.total_iterations += wide(status.iterations_lo, status.iterations_hi);
+        s.max_iterations = s.max_iterations.max(status.max_iterations);
+        s.not_converged += status.not_converged as u64;
+        s.cold_starts += status.cold_starts as u64;
+        let last = if initial { 0 } else { (count - 1) as usize & 1 };
+        s.pair_contacts = status.pair_contacts[last] as u64;
+        s.wall_contacts = status.wall_contacts[last] as u64;
+    }
+
+    /// The first failure of a submit as the CPU reference would report it.
+    fn status_error(&mut self, status: &Status, base: u64) -> Result<()> {
+        let overflow = (status.overflow_step != NONE).then_some(status.overflow_step);
+        let failure = (status.fail_step != NONE).then_some(status.fail_step);
+        if let Some(local) = overflow {
+            if failure.is_none_or(|f| local <= f) {
+                self.step = base + local as u64;
+                return Err(Error::Gpu(format!(
+                    "neighbour list overflow at step {}: particle {} has more than {} candidate \
+                     partners (up to {} seen); raise GpuOptions::neighbour_capacity to at least {}",
+                    base + local as u64,
+                    status.overflow_particle,
+                    self.capacity,
+                    status.overflow_needed,
+                    status
+                        .overflow_needed
+                        .max(self.capacity + 1)
+                        .next_multiple_of(4)
+                )));
+            }
+        }
+        if let Some(local) = failure {
+            let dt = self.dt;
+            let (step, cause) = if status.fail_cause & CAUSE_OVERLAP != 0 {
+                (
+                    base + local as u64,
+                    format!(
+                        "overlap exceeds {:.0}% of the smallest semi-axis, beyond the contact model's \
+                         range: the time step dt = {dt:.3e} s is likely too large for the stiffness \
+                         or impact speed (try dt \"auto\" or a smaller dt_fraction)",
+                        crate::cpu::MAX_OVERLAP_FRACTION * 100.0
+                    ),
+                )
+            } else {
+                (
+                    base + local as u64 + 1,
+                    format!(
+                        "position or velocity is no longer finite: the time step dt = {dt:.3e} s is \
+                         likely too large for the stiffness (use dt \"auto\" or a smaller dt_fraction)"
+                    ),
+                )
+            };
+            self.step = step;
+            return Err(Error::Unstable {
+                step,
+                particle: status.fail_particle,
+                cause,
+            });
+        }
+        Ok(())
+    }
+
+    /// Moves the device's discharge events to the host list and empties the device log.
+    fn flush_events(&mut self) -> Result<()> {
+        if self.device_events == 0 {
+            return Ok(());
+        }
+        let header = size_of::<DischargeLog>() as u64;
+        let bytes = buffers::read_back(
+            &self.context,
+            &self.discharge,
+            header,
+            self.device_events * size_of::<DischargeEvent>() as u64,
+            self.last_read,
+        )?;
+        let events: Vec<DischargeEvent> = bytemuck::pod_collect_to_vec(&bytes);
+        self.pending_events.extend(events.iter().map(|e| Discharge {
+            particle: e.particle,
+            step: e.step_lo as u64 | ((e.step_hi as u64) << 32),
+        }));
+        self.context.queue.write_buffer(
+            &self.discharge,
+            0,
+            bytemuck::bytes_of(&DischargeLog::default()),
+        );
+        self.device_events = 0;
+        Ok(())
+    }
+
+    fn read_particles(&mut self) -> Result<Vec<Particle>> {
+        let records = read_pod(&self.context, &self.particles, self.n, self.last_read)?;
+        self.last_read = Some(self.step);
+        Ok(records)
+    }
+
+    fn position_of(&self, p: &Particle) -> DVec3 {
+        self.quantum.join_vec(p.anchor, p.offset)
+    }
+
+    pub fn context(&self) -> &Arc<GpuContext> {
+        &self.context
+    }
+
+    pub fn quantum(&self) -> Quantum {
+        self.quantum
+    }
+
+    pub fn neighbour_capacity(&self) -> u32 {
+        self.capacity
+    }
+
+    pub fn specialization(&self) -> &Specialization {
+        &self.specialization
+    }
+
+    pub fn mass(&self, i: usize) -> f64 {
+        self.mass[i]
+    }
+
+    pub fn inertia(&self, i: usize) -> DVec3 {
+        self.inertia[i]
+    }
+
+    pub fn grid(&self) -> &GridSpec {
+        &self.grid
+    }
+
+    /// Contact forces and torques (world) of every particle at the last evaluation (N, N m).
+    pub fn contact_forces(&mut self) -> Result<(Vec<DVec3>, Vec<DVec3>)> {
+        let records = self.read_particles()?;
+        Ok((
+            records.iter().map(|p| dvec3(p.force)).collect(),
+            records.iter().map(|p| dvec3(p.torque)).collect(),
+        ))
+    }
+
+    /// The broad phase of the last evaluation: cell of each particle (`NO_CELL` when inactive),
+    /// `cell_start` and the particle ids sorted by cell, as `cpu::broadphase::CellList`.
+    pub fn cell_list(&mut self) -> Result<crate::cpu::broadphase::CellList> {
+        let ranks: Vec<[u32; 2]> =
+            read_pod(&self.context, &self.cell_rank, self.n, self.last_read)?;
+        let cell_start: Vec<u32> = read_pod(
+            &self.context,
+            &self.cell_start,
+            self.cells as usize + 1,
+            self.last_read,
+        )?;
+        let total = cell_start[self.cells as usize] as usize;
+        let sorted: Vec<u32> = read_pod(&self.context, &self.sorted_ids, total, self.last_read)?;
+        Ok(crate::cpu::broadphase::CellList {
+            cell_of: ranks.iter().map(|r| r[0]).collect(),
+            cell_start,
+            sorted,
+        })
+    }
+
+    /// Each particle's candidate partners of the last evaluation, in list order.
+    pub fn neighbour_lists(&mut self) -> Result<Vec<Vec<u32>>> {
+        let counts: Vec<u32> =
+            read_pod(&self.context, &self.neighbour_count, self.n, self.last_read)?;
+        let lists: Vec<u32> = read_pod(
+            &self.context,
+            &self.neighbours,
+            self.n * self.capacity as usize,
+            self.last_read,
+        )?;
+        let k = self.capacity as usize;
+        Ok(counts
+            .iter()
+            .enumerate()
+            .map(|(i, &c)| lists[i * k..i * k + c as usize].to_vec())
+            .collect())
+    }
+}
+
+impl Engine for GpuEngine {
+    fn describe(&self) -> String {
+        format!("gpu: {}", self.context.describe())
+    }
+
+    fn advance(&mut self, steps: u64) -> Result<()> {
+        let per_submit = self.options.steps_per_submit.max(1) as u64;
+        let mut remaining = steps;
+        while remaining > 0 {
+            let count = remaining.min(per_submit);
+            self.run(count as u32, false)?;
+            remaining -= count;
+        }
+        Ok(())
+    }
+
+    fn step_count(&self) -> u64 {
+        self.step
+    }
+
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    fn particle_count(&self) -> usize {
+        self.n
+    }
+
+    fn snapshot(&mut self) -> Result<crate::engine::Snapshot> {
+        let records = self.read_particles()?;
+        Ok(crate::engine::Snapshot {
+            step: self.step,
+            time: self.step as f64 * self.dt,
+            position: records.iter().map(|p| self.position_of(p)).collect(),
+            velocity: records.iter().map(|p| dvec3(p.velocity)).collect(),
+            orientation: records.iter().map(|p| dquat(p.orientation)).collect(),
+            angular_velocity: records
+                .iter()
+                .zip(&self.inertia)
+                .map(|(p, i)| dquat(p.orientation) * (dvec3(p.momentum) / *i))
+                .collect(),
+            active: records.iter().map(|p| p.in_play != 0).collect(),
+        })
+    }
+
+    fn take_discharged(&mut self) -> Result<Vec<Discharge>> {
+        self.flush_events()?;
+        let mut events = std::mem::take(&mut self.pending_events);
+        events.sort_by_key(|e| (e.step, e.particle));
+        Ok(events)
+    }
+
+    fn place(&mut self, id: u32, position: DVec3, orientation: DQuat) -> Result<()> {
+        let i = id as usize;
+        if i >= self.n {
+            return Err(Error::config(
+                "particle",
+                id,
+                format!("an id below {}", self.n),
+            ));
+        }
+        self.quantum.check_range("position", position)?;
+        // A new generation: every history of this particle, its own and its partners', stops
+        // matching (contact_pairs.wgsl, walls.wgsl), as cpu::CpuEngine::place clears them.
+        self.generation[i] = self.generation[i].wrapping_add(1);
+        let record = particle_record(
+            &self.quantum,
+            position,
+            orientation.normalize(),
+            DVec3::ZERO,
+            DVec3::ZERO,
+            self.generation[i],
+        );
+        self.context.queue.write_buffer(
+            &self.particles,
+            (i * size_of::<Particle>()) as u64,
+            bytemuck::bytes_of(&record),
+        );
+        Ok(())
+    }
+
+    fn remove(&mut self, id: u32) -> Result<()> {
+        let i = id as usize;
+        if i >= self.n {
+            return Err(Error::config(
+                "particle",
+                id,
+                format!("an id below {}", self.n),
+            ));
+        }
+        let base = (i * size_of::<Particle>()) as u64;
+        let zero = [0.0f32; 8];
+        let queue = &self.context.queue;
+        queue.write_buffer(
+            &self.particles,
+            base + offset_of!(Particle, force) as u64,
+            bytemuck::cast_slice(&zero),
+        );
+        queue.write_buffer(
+            &self.particles,
+            base + offset_of!(Particle, in_play) as u64,
+            bytemuck::bytes_of(&0u32),
+        );
+        Ok(())
+    }
+
+    fn set_wall(&mut self, index: usize, wall: SceneWall) -> Result<()> {
+        if index >= self.scene_walls.len() {
+            return Err(Error::config(
+                "wall",
+                index,
+                format!("an index below {}", self.scene_walls.len()),
+            ));
+        }
+        let same_kind =
+            std::mem::discriminant(&self.scene_walls[index].wall) == std::mem::discriminant(&wall);
+        self.scene_walls[index].wall = wall;
+        if same_kind {
+            let slot = self.walls.slots[index].0;
+            self.walls.records[index] = wall_record(&self.quantum, &self.scene_walls[index], slot);
+            self.write_walls();
+            return Ok(());
+        }
+        // Another kind: new slot layout and specialisation. Wall histories restart.
+        let sizes = Sizes {
+            particles: self.n as u64,
+            cells: self.cells,
+            neighbour_capacity: self.capacity as u64,
+            wall_slots: self
+                .scene_walls
+                .iter()
+                .map(|w| slots_of(&w.wall))
+                .sum::<u32>() as u64,
+            events_capacity: self.events_capacity,
+        };
+        sizes.check(&self.context.limits)?;
+        self.walls = Self::wall_resources(
+            &self.context.device,
+            &self.quantum,
+            &self.scene_walls,
+            &sizes,
+        );
+        let mut specialization = self.specialization;
+        let has = |f: fn(&SceneWall) -> bool| self.scene_walls.iter().any(|w| f(&w.wall));
+        specialization.wall_slots = self.walls.total_slots;
+        specialization.has_plane = has(|w| matches!(w, SceneWall::Plane(_)));
+        specialization.has_cylinder = has(|w| matches!(w, SceneWall::Cylinder(_)));
+        specialization.has_plate = has(|w| matches!(w, SceneWall::Plate(_)));
+        self.pipelines = EnginePipelines::new(&self.context.device, specialization)?;
+        self.specialization = specialization;
+        self.write_walls();
+        self.bind();
+        Ok(())
+    }
+
+    fn solver_stats(&self) -> SolverStats {
+        self.stats
+    }
+
+    fn wall_loads(&mut self) -> Result<Vec<WallLoad>> {
+        let records = self.read_particles()?;
+        let slots = self.walls.total_slots as usize;
+        let forces: Vec<WallForce> = read_pod(
+            &self.context,
+            &self.walls.force,
+            self.n * slots,
+            self.last_read,
+        )?;
+        let mut loads = Vec::new();
+        for (i, p) in records.iter().enumerate() {
+            let centre = self.position_of(p);
+            for (w, &(first, count)) in self.walls.slots.iter().enumerate() {
+                for s in first..first + count {
+                    let f = &forces[i * slots + s as usize];
+                    if f.lever[3] == 1.0 {
+                        loads.push(WallLoad {
+                            wall: w as u32,
+                            particle: i as u32,
+                            point: centre + dvec3(f.lever),
+                            force: -dvec3(f.force),
+                            normal: dvec3(f.normal),
+                        });
+                    }
+                }
+            }
+        }
+        Ok(loads)
+    }
+
+    fn pair_loads(&mut self) -> Result<Vec<PairLoad>> {
+        let records = self.read_particles()?;
+        let lists = self.neighbour_lists()?;
+        let k = self.capacity as usize;
+        let forces: Vec<PairForce> =
+            read_pod(&self.context, &self.pair_force, self.n * k, self.last_read)?;
+        let mut loads = Vec::new();
+        for (i, list) in lists.iter().enumerate() {
+            let centre = self.position_of(&records[i]);
+            for (s, &j) in list.iter().enumerate() {
+                let f = &forces[i * k + s];
+                if j as usize > i && f.lever_i[3] == 1.0 {
+                    loads.push(PairLoad {
+                        i: i as u32,
+                        j,
+                        point: centre + dvec3(f.lever_i),
+                        force_on_i: dvec3(f.force_on_i),
+                        normal: dvec3(f.normal),
+                        overlap: f.force_on_i[3] as f64,
+                    });
+                }
+            }
+        }
+        Ok(loads)
+    }
+}

@@ -1,0 +1,202 @@
+//! Buffer sizes of a scene (checked against the device limits before anything is allocated),
+//! buffer creation, and read-back through staging buffers.
+
+use super::device::GpuContext;
+use super::layout::*;
+use super::shaders::SCAN_BLOCK;
+use crate::error::{Error, Result};
+use std::mem::size_of;
+
+/// What the buffer sizes depend on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Sizes {
+    pub particles: u64,
+    pub cells: u64,
+    pub neighbour_capacity: u64,
+    pub wall_slots: u64,
+    pub events_capacity: u64,
+}
+
+impl Sizes {
+    pub fn scan_blocks(&self) -> u64 {
+        (self.cells + 1).div_ceil(SCAN_BLOCK as u64)
+    }
+
+    /// Every storage buffer the engine binds: (name as in bindings.wgsl, bytes). Zero-sized
+    /// arrays get one element so that every binding is valid.
+    pub fn storage_buffers(&self) -> Vec<(&'static str, u64)> {
+        let n = self.particles.max(1);
+        let slots = n * self.neighbour_capacity.max(1);
+        let wall_slots = n * self.wall_slots.max(1);
+        vec![
+            ("bodies", n * size_of::<Body>() as u64),
+            ("particles", n * size_of::<Particle>() as u64),
+            ("motion", n * size_of::<Motion>() as u64),
+            ("cell_rank", n * 8),
+            ("cell_counts", (self.cells + 1) * 4),
+            ("cell_start", (self.cells + 1) * 4),
+            ("block_sums", self.scan_blocks() * 4),
+            ("sorted_ids", n * 4),
+            ("neighbours", slots * 4),
+            ("neighbour_count", n * 4),
+            ("pair_force", slots * size_of::<PairForce>() as u64),
+            ("wall_force", wall_slots * size_of::<WallForce>() as u64),
+            ("status", size_of::<Status>() as u64),
+            (
+                "discharge",
+                (size_of::<DischargeLog>() + size_of::<DischargeEvent>()) as u64
+                    * self.events_capacity.max(1),
+            ),
+            (
+                "pair_prev / pair_cur",
+                slots * size_of::<PairState>() as u64,
+            ),
+            (
+                "wall_prev / wall_cur",
+                wall_slots * size_of::<WallState>() as u64,
+            ),
+        ]
+    }
+
+    /// The first buffer that exceeds the device's limits, as (name, bytes, limit name, limit).
+    pub fn first_excess(
+        &self,
+        limits: &wgpu::Limits,
+    ) -> Option<(&'static str, u64, &'static str, u64)> {
+        let binding = limits.max_storage_buffer_binding_size;
+        let buffer = limits.max_buffer_size;
+        for (name, bytes) in self.storage_buffers() {
+            if bytes > binding {
+                return Some((name, bytes, "max_storage_buffer_binding_size", binding));
+            }
+            if bytes > buffer {
+                return Some((name, bytes, "max_buffer_size", buffer));
+            }
+        }
+        if self.scan_blocks() > limits.max_compute_workgroups_per_dimension as u64 {
+            return Some((
+                "block_sums (scan workgroups)",
+                self.scan_blocks(),
+                "max_compute_workgroups_per_dimension",
+                limits.max_compute_workgroups_per_dimension as u64,
+            ));
+        }
+        None
+    }
+
+    /// Fails, before any allocation, when a buffer would exceed the limits; the error names the
+    /// buffer, the limit and the largest particle count that fits (with cells growing as the
+    /// CPU grid does, at most 4 per particle, and the same capacities).
+    pub fn check(&self, limits: &wgpu::Limits) -> Result<()> {
+        let Some((name, bytes, limit_name, limit)) = self.first_excess(limits) else {
+            return Ok(());
+        };
+        let fits = |n: u64| {
+            Sizes {
+                particles: n,
+                cells: self.cells.min(4 * n).max(64),
+                events_capacity: 2 * n,
+                ..*self
+            }
+            .first_excess(limits)
+            .is_none()
+        };
+        let (mut lo, mut hi) = (0u64, self.particles);
+        while hi - lo > 1 {
+            let mid = lo + (hi - lo) / 2;
+            if fits(mid) {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        Err(Error::Gpu(format!(
+            "the scene does not fit the GPU: buffer `{name}` needs {bytes} B but the adapter's \
+             {limit_name} is {limit}; with neighbour_capacity {} and {} wall slots per particle the \
+             largest particle count that fits is {lo} (this scene has {})",
+            self.neighbour_capacity, self.wall_slots, self.particles
+        )))
+    }
+}
+
+pub fn storage(device: &wgpu::Device, label: &str, bytes: u64) -> wgpu::Buffer {
+    device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: bytes.max(16).next_multiple_of(16),
+        usage: wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_DST
+            | wgpu::BufferUsages::COPY_SRC,
+        mapped_at_creation: false,
+    })
+}
+
+pub fn uniform(device: &wgpu::Device, label: &str, bytes: u64) -> wgpu::Buffer {
+    device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: bytes.max(16).next_multiple_of(16),
+        usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    })
+}
+
+pub fn staging(device: &wgpu::Device, label: &str, bytes: u64) -> wgpu::Buffer {
+    device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: bytes.max(16).next_multiple_of(16),
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    })
+}
+
+/// Maps `staging` (after the copies into it were submitted), returns its first `bytes`.
+pub fn map_read(
+    context: &GpuContext,
+    staging: &wgpu::Buffer,
+    bytes: u64,
+    last_good: Option<u64>,
+) -> Result<Vec<u8>> {
+    let slice = staging.slice(..bytes.next_multiple_of(4).max(4));
+    slice.map_async(wgpu::MapMode::Read, |_| {});
+    context.wait(last_good)?;
+    let data = slice
+        .get_mapped_range()
+        .map_err(|e| Error::Gpu(format!("reading back from the GPU failed: {e}")))?
+        .to_vec();
+    staging.unmap();
+    Ok(data[..bytes as usize].to_vec())
+}
+
+/// Copies `bytes` of `buffer` from `offset` into a fresh staging buffer and reads them.
+pub fn read_back(
+    context: &GpuContext,
+    buffer: &wgpu::Buffer,
+    offset: u64,
+    bytes: u64,
+    last_good: Option<u64>,
+) -> Result<Vec<u8>> {
+    let size = bytes.next_multiple_of(4).max(4);
+    let stage = staging(&context.device, "read back", size);
+    let mut encoder = context
+        .device
+        .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("read back"),
+        });
+    encoder.copy_buffer_to_buffer(buffer, offset, &stage, 0, size);
+    context.queue.submit([encoder.finish()]);
+    map_read(context, &stage, bytes, last_good)
+}
+
+/// Reads `count` elements of type `T`.
+pub fn read_pod<T: bytemuck::Pod>(
+    context: &GpuContext,
+    buffer: &wgpu::Buffer,
+    count: usize,
+    last_good: Option<u64>,
+) -> Result<Vec<T>> {
+    let bytes = (count * size_of::<T>()) as u64;
+    if bytes == 0 {
+        return Ok(Vec::new());
+    }
+    let data = read_back(context, buffer, 0, bytes, last_good)?;
+    Ok(bytemuck::pod_collect_to_vec(&data))
+}

@@ -1,0 +1,218 @@
+//! Adapter choice, the device with the adapter's real limits, adapter listing, and device-loss
+//! and validation-error tracking.
+//!
+//! Policy: a hardware adapter (discrete, then integrated, then virtual GPU) when present, else the
+//! software adapter (Mesa lavapipe, `DeviceType::Cpu`). `WGPU_BACKEND` restricts the backends
+//! (CI sets `vulkan`, because without a Vulkan driver wgpu silently falls back to a GL adapter
+//! that lacks most features). The device is created with `adapter.limits()`: wgpu's defaults
+//! would cap storage bindings and buffer sizes far below what the hardware offers.
+
+use crate::error::{Error, Result};
+use std::sync::{Arc, Mutex, OnceLock};
+
+/// A device, its queue, and what is known about the adapter behind it.
+pub struct GpuContext {
+    pub adapter: wgpu::Adapter,
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: wgpu::AdapterInfo,
+    /// The limits the device was created with (the adapter's own).
+    pub limits: wgpu::Limits,
+    lost: Arc<Mutex<Option<String>>>,
+    errors: Arc<Mutex<Vec<String>>>,
+}
+
+/// One adapter as `ellipdem adapters` lists it.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct AdapterSummary {
+    pub name: String,
+    pub backend: String,
+    pub device_type: String,
+    pub driver: String,
+    pub driver_info: String,
+    pub max_storage_buffer_binding_size: u64,
+    pub max_buffer_size: u64,
+    pub max_storage_buffers_per_shader_stage: u32,
+    pub max_compute_workgroups_per_dimension: u32,
+    pub max_compute_invocations_per_workgroup: u32,
+    /// Whether `--backend gpu` would pick this adapter.
+    pub preferred: bool,
+}
+
+fn instance() -> wgpu::Instance {
+    wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env())
+}
+
+fn backends() -> wgpu::Backends {
+    wgpu::Backends::from_env().unwrap_or(wgpu::Backends::all())
+}
+
+/// Rank of a device type: lower is preferred (hardware before software).
+fn preference(device_type: wgpu::DeviceType) -> u32 {
+    match device_type {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Other => 3,
+        wgpu::DeviceType::Cpu => 4,
+    }
+}
+
+fn enumerate() -> Vec<wgpu::Adapter> {
+    let instance = instance();
+    let mut adapters = pollster::block_on(instance.enumerate_adapters(backends()));
+    // Stable: equal ranks keep wgpu's order (Vulkan before GL on Linux).
+    adapters.sort_by_key(|a| preference(a.get_info().device_type));
+    adapters
+}
+
+fn no_adapter_message() -> String {
+    format!(
+        "no GPU adapter found (backends {:?}); install a GPU driver, or the software adapter \
+         (Debian/Ubuntu: apt-get install mesa-vulkan-drivers libvulkan1) and set WGPU_BACKEND=vulkan",
+        backends()
+    )
+}
+
+/// Every adapter, preferred first.
+pub fn list_adapters() -> Vec<AdapterSummary> {
+    enumerate()
+        .iter()
+        .enumerate()
+        .map(|(k, a)| {
+            let info = a.get_info();
+            let limits = a.limits();
+            AdapterSummary {
+                name: info.name.clone(),
+                backend: format!("{:?}", info.backend),
+                device_type: format!("{:?}", info.device_type),
+                driver: info.driver.clone(),
+                driver_info: info.driver_info.clone(),
+                max_storage_buffer_binding_size: limits.max_storage_buffer_binding_size,
+                max_buffer_size: limits.max_buffer_size,
+                max_storage_buffers_per_shader_stage: limits.max_storage_buffers_per_shader_stage,
+                max_compute_workgroups_per_dimension: limits.max_compute_workgroups_per_dimension,
+                max_compute_invocations_per_workgroup: limits.max_compute_invocations_per_workgroup,
+                preferred: k == 0,
+            }
+        })
+        .collect()
+}
+
+impl GpuContext {
+    /// The preferred adapter (see the module docs) with a device at its real limits.
+    pub fn new() -> Result<Self> {
+        let adapter = enumerate()
+            .into_iter()
+            .next()
+            .ok_or_else(|| Error::Gpu(no_adapter_message()))?;
+        Self::from_adapter(adapter)
+    }
+
+    pub fn from_adapter(adapter: wgpu::Adapter) -> Result<Self> {
+        let info = adapter.get_info();
+        let limits = adapter.limits();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("ellipdem"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits.clone(),
+            ..Default::default()
+        }))
+        .map_err(|e| {
+            Error::Gpu(format!(
+                "{} ({:?}): cannot create a device: {e}",
+                info.name, info.backend
+            ))
+        })?;
+        let lost = Arc::new(Mutex::new(None));
+        let lost_in = lost.clone();
+        device.set_device_lost_callback(move |reason, message| {
+            if let Ok(mut l) = lost_in.lock() {
+                *l = Some(format!("{reason:?}: {message}"));
+            }
+        });
+        let errors = Arc::new(Mutex::new(Vec::new()));
+        let errors_in = errors.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            if let Ok(mut list) = errors_in.lock() {
+                list.push(e.to_string());
+            }
+        }));
+        Ok(Self {
+            adapter,
+            device,
+            queue,
+            info,
+            limits,
+            lost,
+            errors,
+        })
+    }
+
+    /// One context per process, for tests and tools that would otherwise create dozens of
+    /// devices. `Err` (cached) when no adapter exists.
+    pub fn shared() -> Result<Arc<GpuContext>> {
+        static SHARED: OnceLock<std::result::Result<Arc<GpuContext>, Error>> = OnceLock::new();
+        SHARED
+            .get_or_init(|| GpuContext::new().map(Arc::new))
+            .clone()
+    }
+
+    /// "<adapter name> (<backend>)".
+    pub fn describe(&self) -> String {
+        format!("{} ({:?})", self.info.name, self.info.backend)
+    }
+
+    /// One line on the adapter and the limits the engine relies on, for `--backend gpu`.
+    pub fn report(&self) -> String {
+        let l = &self.limits;
+        format!(
+            "GPU adapter: {} ({:?}, {:?}, driver {} {}); limits used: max_storage_buffer_binding_size \
+             {} B, max_buffer_size {} B, max_storage_buffers_per_shader_stage {}, \
+             max_compute_workgroups_per_dimension {}",
+            self.info.name,
+            self.info.backend,
+            self.info.device_type,
+            self.info.driver,
+            self.info.driver_info,
+            l.max_storage_buffer_binding_size,
+            l.max_buffer_size,
+            l.max_storage_buffers_per_shader_stage,
+            l.max_compute_workgroups_per_dimension
+        )
+    }
+
+    /// An error when the device was lost or a wgpu validation error happened since the last
+    /// check. `last_good` names the last step whose state was read back, for the message.
+    pub fn check(&self, last_good: Option<u64>) -> Result<()> {
+        if let Some(reason) = self.lost.lock().ok().and_then(|l| l.clone()) {
+            return Err(Error::Gpu(format!(
+                "the GPU device ({}) was lost ({reason}); its state is gone and this run cannot \
+                 continue: restart from the last checkpoint{}",
+                self.describe(),
+                last_good.map_or(String::new(), |s| format!(
+                    " (the last state read from the device was at step {s})"
+                ))
+            )));
+        }
+        let errors: Vec<String> = self
+            .errors
+            .lock()
+            .map(|mut e| std::mem::take(&mut *e))
+            .unwrap_or_default();
+        if !errors.is_empty() {
+            return Err(Error::Gpu(format!("wgpu reported: {}", errors.join("; "))));
+        }
+        Ok(())
+    }
+
+    /// Waits for all submitted work; a poll failure is reported like a lost device.
+    pub fn wait(&self, last_good: Option<u64>) -> Result<()> {
+        if let Err(e) = self.device.poll(wgpu::PollType::wait_indefinitely()) {
+            if let Ok(mut l) = self.lost.lock() {
+                l.get_or_insert_with(|| format!("poll failed: {e}"));
+            }
+        }
+        self.check(last_good)
+    }
+}

@@ -1,0 +1,142 @@
+//! Errors of the GPU backend: scenes too large for the adapter's limits fail before the run,
+//! naming the limit and the largest particle count that fits; an overflowing neighbour list and
+//! an unstable time step stop the run with the step, the particle and the remedy; a lost device
+//! is a clear error that points to the last checkpoint.
+
+mod common;
+mod gpu_support;
+
+use ellipdem::engine::Engine;
+use ellipdem::error::Error;
+use ellipdem::gpu::buffers::Sizes;
+use ellipdem::gpu::{GpuContext, GpuEngine, GpuOptions};
+use gpu_support::*;
+
+/// No GPU needed: the size check against given limits.
+#[test]
+fn limits_check_names_the_limit_and_the_largest_count_that_fits() {
+    let limits = wgpu::Limits {
+        max_storage_buffer_binding_size: 1 << 20,
+        ..wgpu::Limits::default()
+    };
+    let sizes = Sizes {
+        particles: 100_001,
+        cells: 400_004,
+        neighbour_capacity: 16,
+        wall_slots: 5,
+        events_capacity: 200_002,
+    };
+    let err = sizes.check(&limits).unwrap_err();
+    let text = err.to_string();
+    eprintln!("{text}");
+    assert!(
+        text.contains("max_storage_buffer_binding_size") && text.contains("1048576"),
+        "{text}"
+    );
+    let largest: u64 = text
+        .split("largest particle count that fits is ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{text}"));
+    // The largest pair-force buffer that fits: 16 slots x 80 B per particle.
+    assert_eq!(largest, (1u64 << 20) / (16 * 80));
+    let fits = |n: u64| {
+        Sizes {
+            particles: n,
+            cells: 4 * n,
+            events_capacity: 2 * n,
+            ..sizes
+        }
+        .check(&limits)
+        .is_ok()
+    };
+    assert!(fits(largest) && !fits(largest + 1));
+}
+
+#[test]
+fn a_scene_too_large_for_the_adapter_fails_before_the_run() {
+    let Some(ctx) = context() else { return };
+    let (setup, _) = dense_packing(1, [3, 3, 3], 0.2, 1e8);
+    let binding = ctx.limits.max_storage_buffer_binding_size;
+    // A capacity that makes the pair-force buffer (80 B per slot) exceed the binding limit.
+    let capacity = (binding / 80 / 27 + 1) as u32;
+    let err = GpuEngine::new(
+        &setup,
+        ctx.clone(),
+        GpuOptions {
+            neighbour_capacity: Some(capacity),
+            ..Default::default()
+        },
+    )
+    .err()
+    .expect("must not fit");
+    let text = err.to_string();
+    eprintln!("{text}");
+    assert!(
+        text.contains("max_storage_buffer_binding_size")
+            && text.contains("largest particle count that fits"),
+        "{text}"
+    );
+}
+
+#[test]
+fn neighbour_list_overflow_names_the_capacity() {
+    let Some(ctx) = context() else { return };
+    let (setup, _) = dense_packing(2, [5, 5, 3], 0.2, 1e8);
+    // The packing compresses into ~6 candidates per particle; a capacity of 2 overflows.
+    let mut gpu = GpuEngine::new(
+        &setup,
+        ctx,
+        GpuOptions {
+            neighbour_capacity: Some(2),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let err = gpu.advance(400).unwrap_err();
+    let text = err.to_string();
+    eprintln!("{text}");
+    assert!(matches!(err, Error::Gpu(_)), "{text}");
+    assert!(
+        text.contains("overflow")
+            && text.contains("more than 2 candidate")
+            && text.contains("neighbour_capacity"),
+        "{text}"
+    );
+}
+
+/// As the CPU reference (tests/cpu_engine.rs): a time step far above the critical one stops the
+/// run with the step, the particle and the cause instead of producing NaN.
+#[test]
+fn oversized_time_step_stops_with_a_named_cause() {
+    let Some(ctx) = context() else { return };
+    let (setup, _) = dense_packing(3, [5, 5, 3], 20.0, 1e8);
+    let mut gpu = GpuEngine::new(&setup, ctx, GpuOptions::default()).unwrap();
+    let err = gpu.advance(2000).unwrap_err();
+    match &err {
+        Error::Unstable { cause, .. } => assert!(cause.contains("time step"), "{err}"),
+        other => panic!("expected Unstable, got {other}"),
+    }
+}
+
+#[test]
+fn a_lost_device_points_to_the_last_checkpoint() {
+    if context().is_none() {
+        return;
+    }
+    // A device of its own: destroying the shared one would break the other tests.
+    let ctx = std::sync::Arc::new(GpuContext::new().unwrap());
+    let (setup, _) = dense_packing(4, [3, 3, 3], 0.2, 1e8);
+    let mut gpu = GpuEngine::new(&setup, ctx.clone(), GpuOptions::default()).unwrap();
+    gpu.advance(5).unwrap();
+    gpu.snapshot().unwrap();
+    ctx.device.destroy();
+    let err = gpu.advance(5).unwrap_err();
+    let text = err.to_string();
+    eprintln!("{text}");
+    assert!(
+        text.contains("lost") && text.contains("checkpoint") && text.contains("step 5"),
+        "{text}"
+    );
+}

@@ -1,0 +1,695 @@
+//! Per-kernel cross-checks of the WGSL engine (f32, lavapipe in CI) against the f64 CPU
+//! reference. Integer stages (cells, sorted order, candidate lists) must match exactly, on inputs
+//! that f32 and f64 represent identically; float stages within tolerances derived from f32
+//! rounding, stated at each test. Odd particle counts throughout (no accidental power-of-two
+//! alignment with workgroups).
+
+mod common;
+mod gpu_support;
+
+use common::{material, pair_params};
+use ellipdem::config::contact_cases::{CaseBody, CaseKind, ContactCase};
+use ellipdem::contact::geometry::SolverSettings;
+use ellipdem::contact::walls::{cylinder_contact, plane_contact, Cylinder, Plane};
+use ellipdem::contact::{pair_contact, ContactGeometry, OverlapDefinition};
+use ellipdem::cpu::broadphase::CellList;
+use ellipdem::cpu::CpuEngine;
+use ellipdem::engine::{Engine, EngineSetup, ParticleInit};
+use ellipdem::gpu::probe::contact_geometries;
+use ellipdem::gpu::{GpuEngine, GpuOptions};
+use ellipdem::shape::{Ellipsoid, Pose};
+use glam::{DQuat, DVec3};
+use gpu_support::*;
+
+/// f32 machine epsilon.
+const EPS: f64 = f32::EPSILON as f64;
+
+fn angle(a: DVec3, b: DVec3) -> f64 {
+    a.cross(b).length().atan2(a.dot(b))
+}
+
+fn aspect(s: &Ellipsoid) -> f64 {
+    s.semi_axes.max_element() / s.semi_axes.min_element()
+}
+
+/// Compares GPU and CPU geometry of one contact case with the f32 tolerances derived in
+/// `contact_geometry_of_random_pairs`; returns the overlap error in units of eps x size.
+fn check_geometry(
+    label: &str,
+    g: &ContactGeometry,
+    r: &ContactGeometry,
+    size: f64,
+    ar: f64,
+) -> Option<f64> {
+    // Overlap: both deepest points are f32 offsets of about `size` from the centre of i, each
+    // solved to a few ulp (Newton stops at the rounding floor): 8 eps x size. A contact flag may
+    // differ only where the overlap itself is below that floor.
+    let overlap_tol = 8.0 * EPS * size;
+    if g.in_contact != r.in_contact {
+        assert!(
+            r.overlap.max(g.overlap) < overlap_tol,
+            "{label}: contact flag cpu {} gpu {} with overlaps {} / {}",
+            r.in_contact,
+            g.in_contact,
+            r.overlap,
+            g.overlap
+        );
+        return None;
+    }
+    if !r.in_contact {
+        return None;
+    }
+    assert!(
+        (g.overlap - r.overlap).abs() <= overlap_tol,
+        "{label}: overlap {} vs {} (tolerance {overlap_tol:e})",
+        g.overlap,
+        r.overlap
+    );
+    // Normal and R* come from gradients and curvatures at the deepest points: a position error of
+    // 8 eps size turns them by up to that times the largest curvature, a_max/a_min^2, i.e.
+    // 8 eps ar^2 (ar = a_max/a_min over both bodies).
+    let turn_tol = 8.0 * EPS * ar * ar;
+    assert!(
+        angle(g.normal, r.normal) <= turn_tol,
+        "{label}: normal off by {}",
+        angle(g.normal, r.normal)
+    );
+    assert!(
+        (g.reduced_radius / r.reduced_radius - 1.0).abs() <= turn_tol,
+        "{label}: R* {} vs {}",
+        g.reduced_radius,
+        r.reduced_radius
+    );
+    assert!(
+        (g.point - r.point).length() <= overlap_tol,
+        "{label}: contact point off by {:e}",
+        (g.point - r.point).length()
+    );
+    Some((g.overlap - r.overlap).abs() / (EPS * size))
+}
+
+fn summary(name: &str, mut errors: Vec<f64>) {
+    errors.sort_by(f64::total_cmp);
+    let n = errors.len();
+    assert!(n > 0);
+    eprintln!(
+        "{name}: {n} contacts, overlap error in eps x size: median {:.2}, p99 {:.2}, max {:.2}",
+        errors[n / 2],
+        errors[n * 99 / 100],
+        errors[n - 1]
+    );
+}
+
+/// 1e4 random pairs, AR 0.2 to 5 (spheroids and triaxial ellipsoids), overlaps log-uniform from
+/// 1e-6 to 5% of the minor axis, placed anywhere in a 0.3 m hopper: overlap within 8 eps x size
+/// (the f32 floor of surface points relative to the centre of i; measured max about 6), normal
+/// and R* within 8 eps ar^2, every solve converged.
+#[test]
+fn contact_geometry_of_random_pairs() {
+    let Some(ctx) = context() else { return };
+    let mut rng = Rng(4);
+    let mut cases = Vec::new();
+    for k in 0..10_001 {
+        let (si, sj) = if k % 2 == 0 {
+            (random_spheroid(&mut rng), random_spheroid(&mut rng))
+        } else {
+            (random_ellipsoid(&mut rng), random_ellipsoid(&mut rng))
+        };
+        let minor = si.semi_axes.min_element().min(sj.semi_axes.min_element());
+        let push = (rng.range(1e-6f64.ln(), 0.05f64.ln())).exp() * minor;
+        let (pi, pj) = tangent_pair(&mut rng, &si, &sj, push);
+        cases.push(ContactCase {
+            id: serde_json::Value::from(k),
+            body_i: CaseBody {
+                shape: si,
+                pose: pi,
+            },
+            kind: CaseKind::Pair(CaseBody {
+                shape: sj,
+                pose: pj,
+            }),
+        });
+    }
+    let settings = SolverSettings::REFERENCE;
+    let gpu = contact_geometries(
+        &ctx,
+        &cases,
+        OverlapDefinition::Projected,
+        &settings,
+        &GpuOptions::default(),
+    )
+    .unwrap();
+    let mut errors = Vec::new();
+    for (k, (c, g)) in cases.iter().zip(&gpu).enumerate() {
+        let CaseKind::Pair(j) = &c.kind else {
+            unreachable!()
+        };
+        let (r, _) = pair_contact(
+            &c.body_i.shape,
+            &c.body_i.pose,
+            &j.shape,
+            &j.pose,
+            None,
+            OverlapDefinition::Projected,
+            &settings,
+        );
+        assert!(g.converged, "pair {k}: not converged");
+        let size = c
+            .body_i
+            .shape
+            .bounding_radius()
+            .max(j.shape.bounding_radius());
+        let ar = aspect(&c.body_i.shape).max(aspect(&j.shape));
+        if let Some(e) = check_geometry(&format!("pair {k}"), g, &r, size, ar) {
+            errors.push(e);
+        }
+    }
+    assert!(
+        errors.len() > 9_500,
+        "most pairs are in contact: {}",
+        errors.len()
+    );
+    summary("random pairs", errors);
+}
+
+/// Spheres take the closed form with anchored lengths and split radii (anchor.wgsl): their
+/// overlap does not have the f32 floor of ellipsoids. 2001 pairs of 1-6 mm spheres anywhere in a
+/// 0.3 m box, overlaps from 1e-10 to 1e-3 of the radius. Error budget: each coordinate's and
+/// radius's remainder rounds to ulp(quantum/2) = 2^-25 quanta, about 2^-38 of the diameter;
+/// `precise_length` adds about 1e-7 quanta; the final f32 sum adds eps x overlap. Tolerance
+/// 4 (eps overlap + 2^-36 diameter): 6e-14 m for 2 mm spheres (measured max about 2 units).
+#[test]
+fn sphere_pairs_keep_anchored_precision() {
+    let Some(ctx) = context() else { return };
+    let mut rng = Rng(8);
+    let mut cases = Vec::new();
+    for k in 0..2001 {
+        let (ri, rj) = (rng.range(1e-3, 6e-3), rng.range(1e-3, 6e-3));
+        let overlap = (rng.range(1e-10f64.ln(), 1e-3f64.ln())).exp() * ri.min(rj);
+        let ci = DVec3::new(
+            rng.range(-0.15, 0.15),
+            rng.range(-0.15, 0.15),
+            rng.range(0.0, 0.3),
+        );
+        let cj = ci + rng.unit_vector() * (ri + rj - overlap);
+        cases.push(ContactCase {
+            id: serde_json::Value::from(k),
+            body_i: CaseBody {
+                shape: Ellipsoid::sphere(ri),
+                pose: Pose::new(ci, DQuat::IDENTITY),
+            },
+            kind: CaseKind::Pair(CaseBody {
+                shape: Ellipsoid::sphere(rj),
+                pose: Pose::new(cj, DQuat::IDENTITY),
+            }),
+        });
+    }
+    let settings = SolverSettings::REFERENCE;
+    let gpu = contact_geometries(
+        &ctx,
+        &cases,
+        OverlapDefinition::Projected,
+        &settings,
+        &GpuOptions::default(),
+    )
+    .unwrap();
+    let mut worst = 0.0f64;
+    for (k, (c, g)) in cases.iter().zip(&gpu).enumerate() {
+        let CaseKind::Pair(j) = &c.kind else {
+            unreachable!()
+        };
+        let (r, _) = pair_contact(
+            &c.body_i.shape,
+            &c.body_i.pose,
+            &j.shape,
+            &j.pose,
+            None,
+            OverlapDefinition::Projected,
+            &settings,
+        );
+        assert!(g.in_contact && r.in_contact, "pair {k}");
+        let diameter = 2.0
+            * c.body_i
+                .shape
+                .bounding_radius()
+                .max(j.shape.bounding_radius());
+        let tol = 4.0 * (EPS * r.overlap + diameter * 2f64.powi(-36));
+        assert!(
+            (g.overlap - r.overlap).abs() <= tol,
+            "pair {k}: {} vs {}",
+            g.overlap,
+            r.overlap
+        );
+        worst = worst
+            .max((g.overlap - r.overlap).abs() / (EPS * r.overlap + diameter * 2f64.powi(-36)));
+    }
+    eprintln!(
+        "sphere pairs: worst overlap error in units of (eps overlap + 2^-36 diameter): {worst:.3}"
+    );
+}
+
+/// Plane and cylinder walls of a 0.3 m hopper (floor z = 0, side wall R = 0.15 m): 2001 random
+/// ellipsoids against each. The wall's distance comes from anchored arithmetic, so the
+/// tolerances are those of pairs (8 eps x particle size), not the 1e-8 m an f32 coordinate of
+/// 0.15 m would carry.
+#[test]
+fn contact_geometry_against_walls() {
+    let Some(ctx) = context() else { return };
+    let mut rng = Rng(6);
+    let plane = Plane {
+        point: DVec3::ZERO,
+        normal: DVec3::Z,
+    };
+    let cylinder = Cylinder {
+        axis_point: DVec3::ZERO,
+        axis: DVec3::Z,
+        radius: 0.15,
+    };
+    let mut cases = Vec::new();
+    for k in 0..4002 {
+        let shape = if k % 4 < 2 {
+            random_spheroid(&mut rng)
+        } else {
+            random_ellipsoid(&mut rng)
+        };
+        let q = rng.rotation();
+        let probe = Pose::new(DVec3::ZERO, q);
+        let push = (rng.range(1e-6f64.ln(), 0.05f64.ln())).exp() * shape.semi_axes.min_element();
+        let (pose, kind) = if k % 2 == 0 {
+            let reach = -shape.support_point(&probe, -DVec3::Z).z;
+            let c = DVec3::new(rng.range(-0.14, 0.14), rng.range(-0.14, 0.14), reach - push);
+            (Pose::new(c, q), CaseKind::Plane(plane))
+        } else {
+            let phi = rng.range(0.0, std::f64::consts::TAU);
+            let dir = DVec3::new(phi.cos(), phi.sin(), 0.0);
+            let reach = shape.support_point(&probe, dir).dot(dir);
+            let c = dir * (0.15 - reach + push) + DVec3::Z * rng.range(0.0, 0.3);
+            (Pose::new(c, q), CaseKind::Cylinder(cylinder))
+        };
+        cases.push(ContactCase {
+            id: serde_json::Value::from(k),
+            body_i: CaseBody { shape, pose },
+            kind,
+        });
+    }
+    let settings = SolverSettings::REFERENCE;
+    let gpu = contact_geometries(
+        &ctx,
+        &cases,
+        OverlapDefinition::Projected,
+        &settings,
+        &GpuOptions::default(),
+    )
+    .unwrap();
+    let (mut planes, mut cylinders) = (Vec::new(), Vec::new());
+    for (k, (c, g)) in cases.iter().zip(&gpu).enumerate() {
+        let s = &c.body_i.shape;
+        let (r, errors) = match &c.kind {
+            CaseKind::Plane(p) => (plane_contact(s, &c.body_i.pose, p), &mut planes),
+            CaseKind::Cylinder(cyl) => (
+                cylinder_contact(
+                    s,
+                    &c.body_i.pose,
+                    cyl,
+                    None,
+                    OverlapDefinition::Projected,
+                    &settings,
+                )
+                .0,
+                &mut cylinders,
+            ),
+            CaseKind::Pair(_) => unreachable!(),
+        };
+        assert!(g.converged, "wall case {k}: not converged");
+        if let Some(e) = check_geometry(
+            &format!("wall case {k}"),
+            g,
+            &r,
+            s.bounding_radius(),
+            aspect(s),
+        ) {
+            errors.push(e);
+        }
+    }
+    summary("plane", planes);
+    summary("cylinder", cylinders);
+}
+
+/// A scene of 2001 spheres on a dyadic lattice, where every quantity of the broad phase (cell
+/// coordinates, squared distances, reaches) is exact in f32 and in f64, with radii, cells and the
+/// grid origin powers of two: some particles outside the grid (clamped onto its boundary cells),
+/// most in a corner of it (dense, but still with empty cells)
+/// and some removed. E = 0, so nothing moves in the step that rebuilds the lists.
+fn lattice_scene(rng: &mut Rng) -> EngineSetup {
+    let m = material(0.0, 0.3);
+    let unit = 2f64.powi(-14);
+    let mut particles: Vec<ParticleInit> = Vec::new();
+    while particles.len() < 2001 {
+        // Radii k 2^-14 in [2^-9, 2^-8]; particle 0 has the largest, so cells are 2^-7.
+        let r = if particles.is_empty() {
+            2f64.powi(-8)
+        } else {
+            rng.range(32.0, 64.0).floor() * unit
+        };
+        let c = DVec3::new(
+            (rng.range(-0.005, 0.09) / unit).round() * unit,
+            (rng.range(-0.005, 0.09) / unit).round() * unit,
+            (rng.range(-0.005, 0.09) / unit).round() * unit,
+        );
+        // Overlaps below 30% of the smaller radius (inside the contact model's range).
+        let fits = particles.iter().all(|p| {
+            let rp = p.shape.bounding_radius();
+            (p.position - c).length() > r + rp - 0.3 * r.min(rp)
+        });
+        if fits {
+            particles.push(common::sphere_at(r, 2500.0, c, DVec3::ZERO));
+        }
+    }
+    EngineSetup {
+        particles,
+        walls: vec![],
+        particle_params: pair_params(&m),
+        gravity: DVec3::ZERO,
+        dt: 1e-6,
+        overlap: OverlapDefinition::Projected,
+        solver: SolverSettings::REFERENCE,
+        domain_min: DVec3::ZERO,
+        domain_max: DVec3::splat(0.125),
+        sink_height: None,
+    }
+}
+
+/// Hashing and sort equal the CPU order exactly: the cell of every particle, the cell ranges,
+/// the ids ascending within each cell; and the candidate lists equal the CPU's canonical order
+/// (neighbour cells (dz, dy, dx), ids ascending), with removed particles in no cell and no list.
+#[test]
+fn hashing_sort_and_pair_lists_equal_the_cpu_exactly() {
+    let Some(ctx) = context() else { return };
+    let mut rng = Rng(12);
+    let setup = lattice_scene(&mut rng);
+    let mut gpu = GpuEngine::new(
+        &setup,
+        ctx,
+        GpuOptions {
+            neighbour_capacity: Some(64),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let removed: Vec<u32> = (0..setup.particles.len() as u32)
+        .filter(|k| k % 17 == 3)
+        .collect();
+    for &k in &removed {
+        gpu.remove(k).unwrap();
+    }
+    gpu.advance(1).unwrap();
+    let snapshot = gpu.snapshot().unwrap();
+    let positions: Vec<DVec3> = setup.particles.iter().map(|p| p.position).collect();
+    assert_eq!(
+        snapshot.position, positions,
+        "E = 0: nothing moved, positions are exact"
+    );
+    let active: Vec<bool> = (0..positions.len() as u32)
+        .map(|k| !removed.contains(&k))
+        .collect();
+    let grid = *gpu.grid();
+    assert_eq!(grid.cell_size, 2f64.powi(-7));
+    let cpu = CellList::build(&grid, &positions, &active);
+    let lists = gpu.cell_list().unwrap();
+    assert_eq!(lists.cell_of, cpu.cell_of, "cell of each particle");
+    assert_eq!(lists.cell_start, cpu.cell_start, "cell ranges");
+    assert_eq!(
+        lists.sorted, cpu.sorted,
+        "ids sorted by cell, ascending within cells"
+    );
+    let radii: Vec<f64> = setup
+        .particles
+        .iter()
+        .map(|p| p.shape.bounding_radius())
+        .collect();
+    let neighbours = gpu.neighbour_lists().unwrap();
+    let mut candidates = 0;
+    for i in 0..positions.len() {
+        let mut expected = Vec::new();
+        if active[i] {
+            cpu.for_each_neighbour_of(&grid, i, &positions, &radii, |j| expected.push(j as u32));
+        }
+        candidates += expected.len();
+        assert_eq!(neighbours[i], expected, "candidates of particle {i}");
+    }
+    assert!(
+        candidates > 1000,
+        "the scene must have candidate pairs: {candidates}"
+    );
+    assert!(
+        cpu.cell_of
+            .iter()
+            .filter(|&&c| c == ellipdem::cpu::broadphase::NO_CELL)
+            .count()
+            == removed.len()
+    );
+}
+
+/// One step of forces and torques on a dense random packing of 75 spheroids (friction, damping,
+/// rolling friction, normal-offset torques), per particle. The packing is compressed by the CPU
+/// reference first; both engines then start from that state (fresh histories on both) and are
+/// compared at t = 0, after 1 step (tangential springs loaded) and after 20.
+/// Tolerance, per contact c of the CPU's list with overlap delta_c, force f_c and lever l_c:
+/// the overlap is good to 8 eps x size (see contact_geometry_of_random_pairs), so the Hertz force
+/// to 1.5 x 8 eps size / delta_c relative, and the normal turns by up to 8 eps ar^2; summed over
+/// the contacts of a particle, |dF_i| <= sum_c |f_c| (12 eps size/delta_c + 8 eps ar^2) + 1e-6
+/// sum |f_c| for the f32 sums and velocities, and |dT_i| the same bound times |l_c| plus
+/// |f_c| 8 eps size for the lever. After 20 steps the trajectories themselves have separated
+/// by f32 rounding (see tests/gpu_trajectories.rs), so the bound is taken 10x wider.
+#[test]
+fn one_step_forces_and_torques_on_a_dense_packing() {
+    let Some(ctx) = context() else { return };
+    let (loose, _) = dense_packing(21, [5, 5, 3], 0.2, 1e8);
+    let mut compress = CpuEngine::new(&loose).unwrap();
+    compress.advance(300).unwrap();
+    let state = compress.snapshot().unwrap();
+    let mut setup = loose.clone();
+    for (i, p) in setup.particles.iter_mut().enumerate() {
+        p.position = state.position[i];
+        p.velocity = state.velocity[i];
+        p.orientation = state.orientation[i];
+        p.angular_velocity = state.angular_velocity[i];
+    }
+    let mut cpu = CpuEngine::new(&setup).unwrap();
+    let mut gpu = GpuEngine::new(&setup, ctx, GpuOptions::default()).unwrap();
+    let mut contacts_seen = 0;
+    for (steps, widen) in [(0u64, 1.0), (1, 1.0), (19, 10.0)] {
+        cpu.advance(steps).unwrap();
+        gpu.advance(steps).unwrap();
+        let (force, torque) = gpu.contact_forces().unwrap();
+        let loads = cpu.pair_loads().unwrap();
+        contacts_seen = contacts_seen.max(loads.len());
+        let n = setup.particles.len();
+        let (mut f_bound, mut t_bound) = (vec![0.0; n], vec![0.0; n]);
+        let mut worst = 0.0f64;
+        for l in &loads {
+            let (si, sj) = (
+                &setup.particles[l.i as usize].shape,
+                &setup.particles[l.j as usize].shape,
+            );
+            let size = si.bounding_radius().max(sj.bounding_radius());
+            let ar = aspect(si).max(aspect(sj));
+            let f = l.force_on_i.length();
+            let rel = 12.0 * EPS * size / l.overlap + 8.0 * EPS * ar * ar + 1e-6;
+            for (k, lever) in [
+                (l.i, l.point - cpu.state().position[l.i as usize]),
+                (l.j, l.point - cpu.state().position[l.j as usize]),
+            ] {
+                f_bound[k as usize] += f * rel;
+                t_bound[k as usize] += f * (rel * lever.length() + 8.0 * EPS * size);
+            }
+        }
+        for i in 0..n {
+            let df = (force[i] - cpu.contact_force_on(i)).length();
+            let dt = (torque[i] - cpu.contact_torque_on(i)).length();
+            assert!(
+                df <= widen * f_bound[i] + 1e-30,
+                "step {}: particle {i} force off by {df:e} (bound {:e})",
+                cpu.step_count(),
+                widen * f_bound[i]
+            );
+            assert!(
+                dt <= widen * t_bound[i] + 1e-30,
+                "step {}: particle {i} torque off by {dt:e} (bound {:e})",
+                cpu.step_count(),
+                widen * t_bound[i]
+            );
+            if f_bound[i] > 0.0 {
+                worst = worst.max(df / f_bound[i]);
+            }
+        }
+        eprintln!(
+            "step {}: {} contacts, worst force error {worst:.3} of its bound",
+            cpu.step_count(),
+            loads.len()
+        );
+    }
+    assert!(
+        contacts_seen > 40,
+        "the packing must be dense: {contacts_seen} contacts"
+    );
+}
+
+/// The bottom plate with its orifice rim and the side wall through the engine's wall kernel:
+/// 121 ellipsoids (AR 0.3 to 3, 4 mm) at rest in a 0.3 m hopper (cylinder R = 0.15 m, plate at
+/// z = 0 with an 8 cm orifice radius), over the rim (face and/or one or two rim contacts),
+/// dipping into the plate face, or into the side wall. The wall loads at t = 0 (pure Hertz: no velocity, no
+/// history) must be the CPU's, contact for contact: same particle, wall and count; point and
+/// normal within the geometry tolerances; force within 12 eps size/delta + 8 eps ar^2 relative
+/// (1.5 x the overlap error plus the R* error), where delta is the CPU's overlap of that contact.
+#[test]
+fn wall_contacts_match_the_cpu() {
+    use ellipdem::contact::walls::{plate_contacts, Plate};
+    use ellipdem::engine::{Wall, WallSpec};
+    let Some(ctx) = context() else { return };
+    let mut rng = Rng(31);
+    let m = rough_material(1e8);
+    let wall_params = ellipdem::contact::material::wall_pair_params(&m, &m);
+    let plate = Plate {
+        center: DVec3::ZERO,
+        normal: DVec3::Z,
+        orifice_radius: 0.08,
+    };
+    let cylinder = Cylinder {
+        axis_point: DVec3::ZERO,
+        axis: DVec3::Z,
+        radius: 0.15,
+    };
+    let walls = vec![
+        WallSpec {
+            wall: Wall::Cylinder(cylinder),
+            params: wall_params,
+        },
+        WallSpec {
+            wall: Wall::Plate(plate),
+            params: wall_params,
+        },
+    ];
+    let mut particles = Vec::new();
+    while particles.len() < 121 {
+        let k = particles.len();
+        let shape = Ellipsoid::spheroid(0.004, (rng.range(0.3f64.ln(), 3f64.ln())).exp());
+        let q = rng.rotation();
+        let probe = Pose::new(DVec3::ZERO, q);
+        let push = (rng.range(1e-5f64.ln(), 0.05f64.ln())).exp() * shape.semi_axes.min_element();
+        let phi = rng.range(0.0, std::f64::consts::TAU);
+        let dir = DVec3::new(phi.cos(), phi.sin(), 0.0);
+        let position = if k % 4 == 3 {
+            let reach = shape.support_point(&probe, dir).dot(dir);
+            dir * (0.15 - reach + push) + DVec3::Z * rng.range(0.05, 0.3)
+        } else {
+            let lowest = shape.support_point(&probe, -DVec3::Z);
+            // Rim cases: the lowest point within the footprint's size (about sqrt(a push)) of the
+            // rim, on either side; face cases: well out on the plate.
+            let radial = if k % 4 < 2 {
+                0.08 + rng.range(-2.0, 2.0) * (shape.semi_axes.max_element() * push).sqrt()
+            } else {
+                rng.range(0.09, 0.14)
+            };
+            dir * radial - DVec3::new(lowest.x, lowest.y, 0.0) + DVec3::Z * (-lowest.z - push)
+        };
+        // Keep the particles apart (this test is about walls).
+        if particles.iter().all(|p: &ParticleInit| {
+            (p.position - position).length() > p.shape.bounding_radius() + shape.bounding_radius()
+        }) {
+            particles.push(ParticleInit {
+                shape,
+                density: 2500.0,
+                position,
+                orientation: q,
+                velocity: DVec3::ZERO,
+                angular_velocity: DVec3::ZERO,
+            });
+        }
+    }
+    let mut scene = gpu_support::setup(particles, &m, walls, DVec3::ZERO, 1e-6);
+    scene.domain_min = DVec3::new(-0.16, -0.16, -0.01);
+    scene.domain_max = DVec3::new(0.16, 0.16, 0.31);
+    let mut cpu = CpuEngine::new(&scene).unwrap();
+    let mut gpu = GpuEngine::new(&scene, ctx, GpuOptions::default()).unwrap();
+    let expected = cpu.wall_loads().unwrap();
+    let got = gpu.wall_loads().unwrap();
+    let key = |l: &ellipdem::engine::WallLoad| (l.particle, l.wall);
+    let mut cpu_keys: Vec<_> = expected.iter().map(key).collect();
+    let mut gpu_keys: Vec<_> = got.iter().map(key).collect();
+    cpu_keys.sort();
+    gpu_keys.sort();
+    assert_eq!(
+        gpu_keys, cpu_keys,
+        "which particles touch which walls, how often"
+    );
+    let (mut rims, mut faces, mut sides) = (0, 0, 0);
+    let mut worst_point = 0.0f64;
+    for e in &expected {
+        let p = &scene.particles[e.particle as usize];
+        let pose = Pose::new(p.position, p.orientation);
+        let geometry = if e.wall == 1 {
+            let found = plate_contacts(&p.shape, &pose, &plate);
+            let c = found
+                .iter()
+                .min_by(|a, b| {
+                    (a.geometry.point - e.point)
+                        .length()
+                        .total_cmp(&(b.geometry.point - e.point).length())
+                })
+                .unwrap();
+            if c.feature == ellipdem::contact::walls::PlateFeature::Rim {
+                rims += 1
+            } else {
+                faces += 1
+            }
+            c.geometry
+        } else {
+            sides += 1;
+            cylinder_contact(
+                &p.shape,
+                &pose,
+                &cylinder,
+                None,
+                OverlapDefinition::Projected,
+                &SolverSettings::REFERENCE,
+            )
+            .0
+        };
+        let g = got
+            .iter()
+            .filter(|l| key(l) == key(e))
+            .min_by(|a, b| {
+                (a.point - e.point)
+                    .length()
+                    .total_cmp(&(b.point - e.point).length())
+            })
+            .unwrap();
+        let size = p.shape.bounding_radius();
+        let ar = aspect(&p.shape);
+        let label = format!("particle {} wall {}", e.particle, e.wall);
+        assert!(
+            (g.point - e.point).length() <= 8.0 * EPS * size,
+            "{label}: point off by {:e}",
+            (g.point - e.point).length()
+        );
+        worst_point = worst_point.max((g.point - e.point).length() / (EPS * size));
+        assert!(
+            angle(g.normal, e.normal) <= 8.0 * EPS * ar * ar,
+            "{label}: normal off by {:e}",
+            angle(g.normal, e.normal)
+        );
+        let rel = 12.0 * EPS * size / geometry.overlap + 8.0 * EPS * ar * ar;
+        assert!(
+            (g.force - e.force).length() <= rel * e.force.length(),
+            "{label}: force {:?} vs {:?}",
+            g.force,
+            e.force
+        );
+    }
+    eprintln!("wall contacts: {faces} face, {rims} rim, {sides} side; worst point error {worst_point:.2} eps x size");
+    assert!(
+        rims > 20 && faces > 20 && sides > 20,
+        "{faces} face, {rims} rim, {sides} side"
+    );
+}
