@@ -5,6 +5,8 @@ use crate::contact::geometry::SolverSettings;
 use crate::contact::walls::{cylinder_contact, plane_contact};
 use crate::contact::{pair_contact, ContactGeometry, OverlapDefinition};
 use crate::error::{Error, Result};
+use crate::gpu::probe::contact_geometries;
+use crate::gpu::{list_adapters, GpuContext, GpuOptions};
 use clap::{Parser, Subcommand, ValueEnum};
 use serde_json::{json, Value};
 use std::path::PathBuf;
@@ -38,7 +40,10 @@ impl From<OverlapArg> for OverlapDefinition {
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum ContactBackend {
+    /// The f64 CPU reference.
     Cpu,
+    /// The WGSL contact kernel (f32): a hardware adapter if present, else the software adapter.
+    Gpu,
 }
 
 #[derive(Subcommand, Debug)]
@@ -53,6 +58,9 @@ pub enum Command {
         #[arg(long, value_enum, default_value = "cpu")]
         backend: ContactBackend,
     },
+    /// Lists the GPU adapters (name, backend, device type, key limits); the first is the one
+    /// `--backend gpu` takes. `WGPU_BACKEND` restricts the backends searched.
+    Adapters,
 }
 
 pub fn run(cli: Cli) -> Result<()> {
@@ -60,23 +68,62 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Contact {
             file,
             overlap,
-            backend: _,
+            backend,
         } => {
             let text = std::fs::read_to_string(&file).map_err(|e| Error::io(&file, e))?;
             let cases = contact_cases::parse(&text)?;
+            let settings = SolverSettings::REFERENCE;
+            let geometries: Vec<ContactGeometry> = match backend {
+                ContactBackend::Cpu => cases
+                    .iter()
+                    .map(|c| evaluate_case(c, overlap.into(), &settings))
+                    .collect(),
+                ContactBackend::Gpu => {
+                    let context = GpuContext::new()?;
+                    eprintln!("{}", context.report());
+                    contact_geometries(
+                        &context,
+                        &cases,
+                        overlap.into(),
+                        &settings,
+                        &GpuOptions::default(),
+                    )?
+                }
+            };
             let results: Vec<Value> = cases
                 .iter()
-                .map(|c| {
-                    case_result(
-                        c,
-                        &evaluate_case(c, overlap.into(), &SolverSettings::REFERENCE),
-                    )
-                })
+                .zip(&geometries)
+                .map(|(c, g)| case_result(c, g))
                 .collect();
             println!(
                 "{}",
                 serde_json::to_string_pretty(&json!({ "results": results })).unwrap_or_default()
             );
+            Ok(())
+        }
+        Command::Adapters => {
+            let adapters = list_adapters();
+            if adapters.is_empty() {
+                println!("no GPU adapters found");
+            }
+            for a in adapters {
+                println!(
+                    "{}{} ({}, {}, driver {} {})\n    max_storage_buffer_binding_size {} B, \
+                     max_buffer_size {} B, max_storage_buffers_per_shader_stage {}, \
+                     max_compute_workgroups_per_dimension {}, max_compute_invocations_per_workgroup {}",
+                    if a.preferred { "* " } else { "  " },
+                    a.name,
+                    a.backend,
+                    a.device_type,
+                    a.driver,
+                    a.driver_info,
+                    a.max_storage_buffer_binding_size,
+                    a.max_buffer_size,
+                    a.max_storage_buffers_per_shader_stage,
+                    a.max_compute_workgroups_per_dimension,
+                    a.max_compute_invocations_per_workgroup
+                );
+            }
             Ok(())
         }
     }
