@@ -1,38 +1,30 @@
-// Particle pairs: narrow phase and contact law for every owned list entry (i < j), one thread per
-// list slot. Mirrors the pair loop of cpu::CpuEngine::evaluate_contacts: the history of the pair
-// (tangential displacement, both deepest points as warm starts) is carried from the previous
-// step's state by partner id and generation; the pair's force is computed once and stored in the
-// owner's slot, so j later receives exactly -force_on_i (gather.wgsl).
+// Particle pairs: narrow phase and contact law for every owned list entry (i < j). Mirrors the
+// pair loop of cpu::CpuEngine::evaluate_contacts: the history of the pair (tangential
+// displacement, both deepest points as warm starts) is carried from the previous step's state by
+// partner id and generation; the pair's force is computed once and stored in the owner's slot,
+// so j later receives exactly -force_on_i (gather.wgsl).
+//
+// One thread per particle walks its list: a thread per list slot would pay the (large, on
+// software adapters dominant) entry cost of this kernel for every empty slot.
 
-@compute @workgroup_size(WORKGROUP_SIZE)
-fn pair_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let slot = linear_index(gid, nwg);
-    if slot >= params.n_particles * NEIGHBOUR_CAPACITY {
-        return;
-    }
-    let i = slot / NEIGHBOUR_CAPACITY;
-    let empty = PairState(0u, 0u, 0u, 0u, vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
-    if slot % NEIGHBOUR_CAPACITY >= neighbour_count[i] {
-        pair_cur[slot] = empty;
-        return;
-    }
-    let j = neighbours[slot];
-    if j < i {
-        pair_cur[slot] = empty;
-        return;
-    }
-    let pi = particles[i];
+// The contact of list slot `slot` of particle i with its partner j > i.
+fn owned_pair_contact(i: u32, slot: u32, j: u32, pi: Particle, body_i: Body, rot_i: mat3x3<f32>) {
     let pj = particles[j];
-    let body_i = bodies[i];
     let body_j = bodies[j];
-
-    // History from the previous step, matched by partner id and both generations.
-    var old = empty;
+    // History from the previous step, matched by partner id and both generations; the search
+    // reads headers only and stops at the end of the previous list (partner NONE).
+    var old = PairState(j, 0u, 0u, 0u, vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
     for (var t = 0u; t < NEIGHBOUR_CAPACITY; t++) {
-        let s = pair_prev[i * NEIGHBOUR_CAPACITY + t];
-        if (s.flags & STATE_VALID) != 0u && s.partner == j && s.generation_i == pi.generation
-            && s.generation_j == pj.generation {
-            old = s;
+        let at = i * NEIGHBOUR_CAPACITY + t;
+        let partner = pair_prev[at].partner;
+        if partner == NONE {
+            break;
+        }
+        if partner == j && (pair_prev[at].flags & STATE_VALID) != 0u {
+            let s = pair_prev[at];
+            if s.generation_i == pi.generation && s.generation_j == pj.generation {
+                old = s;
+            }
             break;
         }
     }
@@ -44,8 +36,7 @@ fn pair_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     }
 
     let separation = qvec_difference(pi.anchor.xyz, pi.offset.xyz, pj.anchor.xyz, pj.offset.xyz);
-    let pair = pair_geometry(body_i, quat_to_mat3(pi.orientation), body_j, quat_to_mat3(pj.orientation),
-        separation, warm_i, warm_j);
+    let pair = pair_geometry(body_i, rot_i, body_j, quat_to_mat3(pj.orientation), separation, warm_i, warm_j);
     let geom = pair.geom;
     record_solve(geom);
 
@@ -66,10 +57,42 @@ fn pair_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
         atomicAdd(&status.pair_contacts[step_info.step & 1u], 1u);
     }
     pair_force[slot] = out;
-    var state = empty;
     if in_contact(geom) || pair.has_warm {
-        state = PairState(j, pi.generation, pj.generation, STATE_VALID | select(0u, STATE_WARM, pair.has_warm),
+        pair_cur[slot] = PairState(j, pi.generation, pj.generation, STATE_VALID | select(0u, STATE_WARM, pair.has_warm),
             vec4<f32>(tangential, 0.0), pair.warm_i, pair.warm_j);
+    } else {
+        pair_cur[slot].partner = j;
+        pair_cur[slot].flags = 0u;
     }
-    pair_cur[slot] = state;
+}
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn pair_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg);
+    if i >= params.n_particles {
+        return;
+    }
+    let count = neighbour_count[i];
+    let base = i * NEIGHBOUR_CAPACITY;
+    // The end of the list for next step's history search. Entries of pairs owned by the partner
+    // carry no state: only the header is written (flags 0 marks the rest stale).
+    if count < NEIGHBOUR_CAPACITY {
+        pair_cur[base + count].partner = NONE;
+        pair_cur[base + count].flags = 0u;
+    }
+    if count == 0u {
+        return;
+    }
+    let pi = particles[i];
+    let body_i = bodies[i];
+    let rot_i = quat_to_mat3(pi.orientation);
+    for (var s = 0u; s < count; s++) {
+        let j = neighbours[base + s];
+        if j < i {
+            pair_cur[base + s].partner = j;
+            pair_cur[base + s].flags = 0u;
+        } else {
+            owned_pair_contact(i, base + s, j, pi, body_i, rot_i);
+        }
+    }
 }

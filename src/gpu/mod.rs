@@ -664,7 +664,6 @@ impl GpuEngine {
         StepShape {
             particles: self.n as u64,
             cells: self.cells,
-            neighbour_capacity: self.capacity as u64,
             has_walls: !self.scene_walls.is_empty(),
             workgroup_size: self.options.workgroup_size,
             max_per_dimension: self.context.limits.max_compute_workgroups_per_dimension,

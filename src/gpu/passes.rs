@@ -2,7 +2,8 @@
 //! per pass and one submit (GPU-NOTES.md: per-dispatch costs, no read-back inside a run).
 //!
 //! Per step: kick_drift → hash_count → scan (3) → hash_scatter → cell_sort → pair_search →
-//! pair_contacts → wall_contacts (only with walls) → gather_kick.
+//! pair_contacts → wall_contacts (only with walls) → gather_kick. Every kernel runs one thread
+//! per particle (per cell for cell_sort, per block for the scan).
 
 use super::pipelines::EnginePipelines;
 use super::shaders::{Kernel, SCAN_BLOCK};
@@ -23,7 +24,6 @@ pub fn workgroups(threads: u64, workgroup_size: u32, max_per_dimension: u32) -> 
 pub struct StepShape {
     pub particles: u64,
     pub cells: u64,
-    pub neighbour_capacity: u64,
     pub has_walls: bool,
     pub workgroup_size: u32,
     pub max_per_dimension: u32,
@@ -67,12 +67,7 @@ impl StepShape {
         self.dispatch(pass, pipelines, Kernel::HashScatter, n);
         self.dispatch(pass, pipelines, Kernel::CellSort, self.cells);
         self.dispatch(pass, pipelines, Kernel::PairSearch, n);
-        self.dispatch(
-            pass,
-            pipelines,
-            Kernel::PairContacts,
-            n * self.neighbour_capacity,
-        );
+        self.dispatch(pass, pipelines, Kernel::PairContacts, n);
         if self.has_walls {
             self.dispatch(pass, pipelines, Kernel::WallContacts, n);
         }
