@@ -1,9 +1,9 @@
 // Particle–wall contacts (SPEC §3 "Walls", §5), one thread per particle. Mirrors the wall loop of
 // cpu::CpuEngine::evaluate_contacts with contact::walls: a plane, the inside of a cylinder, the
 // bottom plate (face contact plus up to two rim contacts). Each wall owns consecutive contact
-// slots (1 for planes and cylinders, PLATE_SLOTS for plates); a contact takes its tangential
+// slots (1 for planes and cylinders, SLOTS_PER_WALL for plates); a contact takes its tangential
 // history from the previous contact of the same wall nearest to it within the bounding radius, as
-// on the CPU, so history survives the face-to-rim handover. HAS_PLANE / HAS_CYLINDER / HAS_PLATE
+// on the CPU, so history survives the face-to-rim handover and a change of the wall (set_wall). HAS_PLANE / HAS_CYLINDER / HAS_PLATE
 // are override constants: the kinds a scene lacks compile away.
 
 fn empty_wall_state() -> WallState {
@@ -15,26 +15,25 @@ fn empty_wall_force() -> WallForce {
 }
 
 // Contact law and history of one wall contact, written to slot `slot` of particle i. The wall's
-// previous contacts are slots [first, first + count).
+// previous contacts are its SLOTS_PER_WALL slots from wall.slot. `centre` is the particle centre
+// relative to the grid origin.
 fn finish_wall_contact(
     i: u32,
     p: Particle,
     body: Body,
     wall: Wall,
-    first: u32,
-    count: u32,
     slot: u32,
     geom: ContactGeom,
     warm: vec4<f32>,
     has_warm: bool,
-    to_centre: vec3<f32>,
+    centre: vec3<f32>,
 ) {
     record_solve(geom);
     let base = i * WALL_SLOTS;
     let point = geom.point_radius.xyz;
-    // The contact point relative to the wall's reference point, for matching (f32 is ample:
-    // matches are decided against the bounding radius).
-    let wall_point = to_centre + point;
+    // The contact point relative to the grid origin, for matching (f32 is ample: matches are
+    // decided against the bounding radius).
+    let wall_point = centre + point;
     var tangential = vec3<f32>(0.0);
     var force = empty_wall_force();
     if in_contact(geom) {
@@ -44,7 +43,7 @@ fn finish_wall_contact(
         }
         var previous = vec3<f32>(0.0);
         var best = body.semi_axes.w;
-        for (var t = first; t < first + count; t++) {
+        for (var t = wall.slot; t < wall.slot + SLOTS_PER_WALL; t++) {
             let s = wall_prev[base + t];
             if (s.flags & STATE_VALID) != 0u && s.generation == p.generation {
                 let d = length(s.point.xyz - wall_point);
@@ -87,15 +86,15 @@ fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     }
     let body = bodies[i];
     let rot = quat_to_mat3(p.orientation);
+    let centre = qvec_value(qvec_difference(params.grid_origin.xyz, params.grid_origin_rem.xyz, p.anchor.xyz, p.offset.xyz));
     for (var w = 0u; w < params.n_walls; w++) {
         let wall = walls[w];
         let direction = wall.direction.xyz;
         let to_centre = qvec_difference(wall.anchor.xyz, wall.anchor_rem.xyz, p.anchor.xyz, p.offset.xyz);
-        let to_centre_f = qvec_value(to_centre);
         if HAS_PLANE && wall.kind == WALL_PLANE {
             let height = qvec_along(to_centre, direction, wall.aligned_axis);
             let g = plane_geometry(body, rot, height, direction);
-            finish_wall_contact(i, p, body, wall, wall.slot, 1u, wall.slot, g, vec4<f32>(0.0), false, to_centre_f);
+            finish_wall_contact(i, p, body, wall, wall.slot, g, vec4<f32>(0.0), false, centre);
         }
         if HAS_CYLINDER && wall.kind == WALL_CYLINDER {
             let radial = qvec_perpendicular(to_centre, direction, wall.aligned_axis);
@@ -107,7 +106,7 @@ fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
             }
             let wg = cylinder_geometry(body, rot, rho, radial_direction(radial, direction), direction,
                 QScalar(wall.radius_quanta, wall.radius_rem), wall.radius, warm);
-            finish_wall_contact(i, p, body, wall, wall.slot, 1u, wall.slot, wg.geom, wg.warm, wg.has_warm, to_centre_f);
+            finish_wall_contact(i, p, body, wall, wall.slot, wg.geom, wg.warm, wg.has_warm, centre);
         }
         if HAS_PLATE && wall.kind == WALL_PLATE {
             let height = qvec_along(to_centre, direction, wall.aligned_axis);
@@ -118,7 +117,7 @@ fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
                 var k = 0u;
                 let face = plate_face_geometry(body, rot, height, direction, radial, wall.aligned_axis, orifice);
                 if in_contact(face) {
-                    finish_wall_contact(i, p, body, wall, wall.slot, PLATE_SLOTS, wall.slot, face, vec4<f32>(0.0), false, to_centre_f);
+                    finish_wall_contact(i, p, body, wall, wall.slot, face, vec4<f32>(0.0), false, centre);
                     k = 1u;
                 }
                 if wall.radius > 0.0 {
@@ -128,11 +127,11 @@ fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
                         qscalar_value(qscalar_sub(orifice, rho)), qscalar_value(rho), wall.radius);
                     let rims = rim_contacts(body, rot, frame);
                     if rims.count > 0u {
-                        finish_wall_contact(i, p, body, wall, wall.slot, PLATE_SLOTS, wall.slot + k, rims.first, vec4<f32>(0.0), false, to_centre_f);
+                        finish_wall_contact(i, p, body, wall, wall.slot + k, rims.first, vec4<f32>(0.0), false, centre);
                         k += 1u;
                     }
                     if rims.count > 1u {
-                        finish_wall_contact(i, p, body, wall, wall.slot, PLATE_SLOTS, wall.slot + k, rims.second, vec4<f32>(0.0), false, to_centre_f);
+                        finish_wall_contact(i, p, body, wall, wall.slot + k, rims.second, vec4<f32>(0.0), false, centre);
                     }
                 }
             }

@@ -23,7 +23,9 @@ const PROBE_PAIR: u32 = 0u;
 const PROBE_PLANE: u32 = 1u;
 const PROBE_CYLINDER: u32 = 2u;
 const MAX_WALLS: u32 = 8u;
-const PLATE_SLOTS: u32 = 3u;
+// Contact slots of every wall (a plate: face and two rim contacts); planes and cylinders use the
+// first, and a wall can change kind without moving histories.
+const SLOTS_PER_WALL: u32 = 3u;
 
 // Contact-law parameters of one pair type. Mirrors contact::law::PairParams.
 struct ContactParams {
@@ -108,8 +110,8 @@ struct PairForce {
 // Contact history of one particle-wall contact slot.
 struct WallState {
     tangential: vec4<f32>,   // xyz tangential displacement (m); w unused
-    point: vec4<f32>,        // xyz contact point relative to the wall's reference point (m), to
-                             //   match plate contacts across face/rim handovers; w unused
+    point: vec4<f32>,        // xyz contact point relative to the grid origin (m), to match plate
+                             //   contacts across face/rim handovers and wall changes; w unused
     warm: vec4<f32>,         // xyz cylinder warm start, body frame (m); w multiplier
     flags: u32,              // STATE_VALID | STATE_WARM
     generation: u32,
@@ -128,7 +130,7 @@ struct WallForce {
 // A wall (uniform array). Mirrors engine::Wall with its contact parameters.
 struct Wall {
     kind: u32,                // WALL_PLANE, WALL_CYLINDER, WALL_PLATE
-    slot: u32,                // first contact slot of this wall in a particle's wall slots
+    slot: u32,                // first of the wall's SLOTS_PER_WALL contact slots of a particle
     aligned_axis: u32,        // 0, 1, 2 when `direction` is +-e_k exactly; AXIS_NONE otherwise
     _pad0: u32,
     anchor: vec4<i32>,        // reference point in quanta: plane point, axis point, plate centre

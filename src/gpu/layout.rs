@@ -26,8 +26,10 @@ pub const PROBE_PLANE: u32 = 1;
 pub const PROBE_CYLINDER: u32 = 2;
 /// Walls a scene may have (the uniform array in bindings.wgsl).
 pub const MAX_WALLS: u32 = 8;
-/// Contact slots of a plate: one face and two rim contacts (contact::walls::MAX_PLATE_CONTACTS).
-pub const PLATE_SLOTS: u32 = 3;
+/// Contact slots of every wall: as many as a plate needs, one face and two rim contacts
+/// (contact::walls::MAX_PLATE_CONTACTS), so that a wall can change kind (Engine::set_wall)
+/// without moving any history; planes and cylinders use the first.
+pub const SLOTS_PER_WALL: u32 = 3;
 
 /// Every WGSL constant above, for the mirror check in `tests/layout.rs`.
 pub const MIRRORED_CONSTANTS: &[(&str, u32)] = &[
@@ -47,7 +49,7 @@ pub const MIRRORED_CONSTANTS: &[(&str, u32)] = &[
     ("PROBE_PLANE", PROBE_PLANE),
     ("PROBE_CYLINDER", PROBE_CYLINDER),
     ("MAX_WALLS", MAX_WALLS),
-    ("PLATE_SLOTS", PLATE_SLOTS),
+    ("SLOTS_PER_WALL", SLOTS_PER_WALL),
 ];
 
 #[repr(C)]

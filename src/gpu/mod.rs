@@ -103,14 +103,6 @@ pub fn default_neighbour_capacity(shapes: &[Ellipsoid]) -> u32 {
     ((2.0 * worst).ceil() as u32).clamp(16, 1024)
 }
 
-/// Contact slots of a wall kind.
-fn slots_of(wall: &SceneWall) -> u32 {
-    match wall {
-        SceneWall::Plane(_) | SceneWall::Cylinder(_) => 1,
-        SceneWall::Plate(_) => PLATE_SLOTS,
-    }
-}
-
 /// `direction` along a coordinate axis exactly: its index, else `AXIS_NONE`.
 fn aligned_axis(direction: DVec3) -> u32 {
     let d = direction.to_array();
@@ -203,11 +195,10 @@ fn whole(b: &wgpu::Buffer) -> wgpu::BindingResource<'_> {
     b.as_entire_binding()
 }
 
-/// Wall-dependent resources: rebuilt when a wall changes kind.
+/// The walls on the device: their records (uniform), contact forces and histories, with
+/// `SLOTS_PER_WALL` contact slots per wall and particle.
 struct WallResources {
     records: Vec<Wall>,
-    /// First slot and slot count of each wall.
-    slots: Vec<(u32, u32)>,
     total_slots: u32,
     force: wgpu::Buffer,
     state: [wgpu::Buffer; 2],
@@ -316,7 +307,7 @@ impl GpuEngine {
         if capacity == 0 {
             return Err(Error::config("neighbour_capacity", 0, "at least 1"));
         }
-        let wall_slots: u32 = setup.walls.iter().map(|w| slots_of(&w.wall)).sum();
+        let wall_slots = SLOTS_PER_WALL * setup.walls.len() as u32;
         let events_capacity = 2 * n as u64;
         let sizes = Sizes {
             particles: n as u64,
@@ -567,25 +558,16 @@ impl GpuEngine {
         specs: &[WallSpec],
         sizes: &Sizes,
     ) -> WallResources {
-        let mut slots = Vec::new();
-        let mut records = Vec::new();
-        let mut next = 0;
-        for spec in specs {
-            let count = slots_of(&spec.wall);
-            records.push(wall_record(quantum, spec, next));
-            slots.push((next, count));
-            next += count;
-        }
-        let sized = Sizes {
-            wall_slots: next as u64,
-            ..*sizes
-        };
-        let sb = sized.storage_buffers();
+        let records = specs
+            .iter()
+            .enumerate()
+            .map(|(w, spec)| wall_record(quantum, spec, w as u32 * SLOTS_PER_WALL))
+            .collect();
+        let sb = sizes.storage_buffers();
         let size = |name: &str| sb.iter().find(|(b, _)| *b == name).map_or(16, |(_, s)| *s);
         WallResources {
             records,
-            slots,
-            total_slots: next,
+            total_slots: sizes.wall_slots as u32,
             force: buffers::storage(device, "wall_force", size("wall_force")),
             state: [
                 buffers::storage(device, "wall state", size("wall_prev / wall_cur")),
@@ -1045,41 +1027,25 @@ impl Engine for GpuEngine {
         let same_kind =
             std::mem::discriminant(&self.scene_walls[index].wall) == std::mem::discriminant(&wall);
         self.scene_walls[index].wall = wall;
-        if same_kind {
-            let slot = self.walls.slots[index].0;
-            self.walls.records[index] = wall_record(&self.quantum, &self.scene_walls[index], slot);
-            self.write_walls();
-            return Ok(());
-        }
-        // Another kind: new slot layout and specialisation. Wall histories restart.
-        let sizes = Sizes {
-            particles: self.n as u64,
-            cells: self.cells,
-            neighbour_capacity: self.capacity as u64,
-            wall_slots: self
-                .scene_walls
-                .iter()
-                .map(|w| slots_of(&w.wall))
-                .sum::<u32>() as u64,
-            events_capacity: self.events_capacity,
-        };
-        sizes.check(&self.context.limits)?;
-        self.walls = Self::wall_resources(
-            &self.context.device,
+        self.walls.records[index] = wall_record(
             &self.quantum,
-            &self.scene_walls,
-            &sizes,
+            &self.scene_walls[index],
+            index as u32 * SLOTS_PER_WALL,
         );
-        let mut specialization = self.specialization;
-        let has = |f: fn(&SceneWall) -> bool| self.scene_walls.iter().any(|w| f(&w.wall));
-        specialization.wall_slots = self.walls.total_slots;
-        specialization.has_plane = has(|w| matches!(w, SceneWall::Plane(_)));
-        specialization.has_cylinder = has(|w| matches!(w, SceneWall::Cylinder(_)));
-        specialization.has_plate = has(|w| matches!(w, SceneWall::Plate(_)));
-        self.pipelines = EnginePipelines::new(&self.context.device, specialization)?;
-        self.specialization = specialization;
         self.write_walls();
-        self.bind();
+        if !same_kind {
+            // Another kind: the pipelines' wall-kind specialisation changes. Contact slots and
+            // histories stay where they are, matched by contact point as on the CPU.
+            let has = |f: fn(&SceneWall) -> bool| self.scene_walls.iter().any(|w| f(&w.wall));
+            let mut specialization = self.specialization;
+            specialization.has_plane = has(|w| matches!(w, SceneWall::Plane(_)));
+            specialization.has_cylinder = has(|w| matches!(w, SceneWall::Cylinder(_)));
+            specialization.has_plate = has(|w| matches!(w, SceneWall::Plate(_)));
+            self.pipelines = EnginePipelines::new(&self.context.device, specialization)?;
+            self.specialization = specialization;
+            // The pipelines share the layouts' structure but not their objects: rebind.
+            self.bind();
+        }
         Ok(())
     }
 
@@ -1099,8 +1065,9 @@ impl Engine for GpuEngine {
         let mut loads = Vec::new();
         for (i, p) in records.iter().enumerate() {
             let centre = self.position_of(p);
-            for (w, &(first, count)) in self.walls.slots.iter().enumerate() {
-                for s in first..first + count {
+            for w in 0..self.walls.records.len() {
+                let first = w as u32 * SLOTS_PER_WALL;
+                for s in first..first + SLOTS_PER_WALL {
                     let f = &forces[i * slots + s as usize];
                     if f.lever[3] == 1.0 {
                         loads.push(WallLoad {
