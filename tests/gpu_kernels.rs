@@ -103,7 +103,7 @@ fn summary(name: &str, mut errors: Vec<f64>) {
 /// 1e4 random pairs, AR 0.2 to 5 (spheroids and triaxial ellipsoids), overlaps log-uniform from
 /// 1e-6 to 5% of the minor axis, placed anywhere in a 0.3 m hopper: overlap within 8 eps x size
 /// (the f32 floor of surface points relative to the centre of i; measured max about 6), normal
-/// and R* within 8 eps ar^2, every solve converged.
+/// and R* within 8 eps ar^2, every solve converged; for both overlap definitions of SPEC §2.
 #[test]
 fn contact_geometry_of_random_pairs() {
     let Some(ctx) = context() else { return };
@@ -131,45 +131,44 @@ fn contact_geometry_of_random_pairs() {
         });
     }
     let settings = SolverSettings::REFERENCE;
-    let gpu = contact_geometries(
-        &ctx,
-        &cases,
+    for definition in [
         OverlapDefinition::Projected,
-        &settings,
-        &GpuOptions::default(),
-    )
-    .unwrap();
-    let mut errors = Vec::new();
-    for (k, (c, g)) in cases.iter().zip(&gpu).enumerate() {
-        let CaseKind::Pair(j) = &c.kind else {
-            unreachable!()
-        };
-        let (r, _) = pair_contact(
-            &c.body_i.shape,
-            &c.body_i.pose,
-            &j.shape,
-            &j.pose,
-            None,
-            OverlapDefinition::Projected,
-            &settings,
-        );
-        assert!(g.converged, "pair {k}: not converged");
-        let size = c
-            .body_i
-            .shape
-            .bounding_radius()
-            .max(j.shape.bounding_radius());
-        let ar = aspect(&c.body_i.shape).max(aspect(&j.shape));
-        if let Some(e) = check_geometry(&format!("pair {k}"), g, &r, size, ar) {
-            errors.push(e);
+        OverlapDefinition::DeepestDistance,
+    ] {
+        let gpu = contact_geometries(&ctx, &cases, definition, &settings, &GpuOptions::default())
+            .unwrap();
+        let mut errors = Vec::new();
+        for (k, (c, g)) in cases.iter().zip(&gpu).enumerate() {
+            let CaseKind::Pair(j) = &c.kind else {
+                unreachable!()
+            };
+            let (r, _) = pair_contact(
+                &c.body_i.shape,
+                &c.body_i.pose,
+                &j.shape,
+                &j.pose,
+                None,
+                definition,
+                &settings,
+            );
+            assert!(g.converged, "pair {k}: not converged");
+            let size = c
+                .body_i
+                .shape
+                .bounding_radius()
+                .max(j.shape.bounding_radius());
+            let ar = aspect(&c.body_i.shape).max(aspect(&j.shape));
+            if let Some(e) = check_geometry(&format!("pair {k}"), g, &r, size, ar) {
+                errors.push(e);
+            }
         }
+        assert!(
+            errors.len() > 9_500,
+            "most pairs are in contact: {}",
+            errors.len()
+        );
+        summary(&format!("random pairs, {}", definition.name()), errors);
     }
-    assert!(
-        errors.len() > 9_500,
-        "most pairs are in contact: {}",
-        errors.len()
-    );
-    summary("random pairs", errors);
 }
 
 /// Spheres take the closed form with anchored lengths and split radii (anchor.wgsl): their
@@ -333,6 +332,89 @@ fn contact_geometry_against_walls() {
     }
     summary("plane", planes);
     summary("cylinder", cylinders);
+}
+
+/// Walls whose direction is no coordinate axis take plain f32 for the distance from the wall's
+/// reference point (anchor.wgsl): the tolerance is then 8 eps x (size + that distance), the
+/// rounding of an f32 coordinate of the wall (here up to 0.25 m: 3e-8 m). A tilted plane through
+/// a point 0.1 m away and a cylinder of radius 0.15 m with a tilted axis, 1001 cases each.
+#[test]
+fn contact_geometry_against_tilted_walls() {
+    let Some(ctx) = context() else { return };
+    let mut rng = Rng(16);
+    let plane = Plane {
+        point: DVec3::new(0.1, -0.05, 0.02),
+        normal: DVec3::new(0.2, -0.1, 1.0).normalize(),
+    };
+    let axis = DVec3::new(0.1, 0.2, 1.0).normalize();
+    let cylinder = Cylinder {
+        axis_point: DVec3::new(0.01, 0.0, 0.0),
+        axis,
+        radius: 0.15,
+    };
+    let (e1, e2) = ellipdem::shape::tangent_basis(axis);
+    let mut cases = Vec::new();
+    for k in 0..2002 {
+        let shape = random_spheroid(&mut rng);
+        let q = rng.rotation();
+        let probe = Pose::new(DVec3::ZERO, q);
+        let push = (rng.range(1e-4f64.ln(), 0.05f64.ln())).exp() * shape.semi_axes.min_element();
+        let (pose, kind) = if k % 2 == 0 {
+            let reach = -shape.support_point(&probe, -plane.normal).dot(plane.normal);
+            let (t1, t2) = ellipdem::shape::tangent_basis(plane.normal);
+            let c = plane.point
+                + t1 * rng.range(-0.1, 0.1)
+                + t2 * rng.range(-0.1, 0.1)
+                + plane.normal * (reach - push);
+            (Pose::new(c, q), CaseKind::Plane(plane))
+        } else {
+            let phi = rng.range(0.0, std::f64::consts::TAU);
+            let dir = e1 * phi.cos() + e2 * phi.sin();
+            let reach = shape.support_point(&probe, dir).dot(dir);
+            let c = cylinder.axis_point + dir * (0.15 - reach + push) + axis * rng.range(0.0, 0.2);
+            (Pose::new(c, q), CaseKind::Cylinder(cylinder))
+        };
+        cases.push(ContactCase {
+            id: serde_json::Value::from(k),
+            body_i: CaseBody { shape, pose },
+            kind,
+        });
+    }
+    let settings = SolverSettings::REFERENCE;
+    let gpu = contact_geometries(
+        &ctx,
+        &cases,
+        OverlapDefinition::Projected,
+        &settings,
+        &GpuOptions::default(),
+    )
+    .unwrap();
+    let mut errors = Vec::new();
+    for (k, (c, g)) in cases.iter().zip(&gpu).enumerate() {
+        let s = &c.body_i.shape;
+        let (r, reference) = match &c.kind {
+            CaseKind::Plane(p) => (plane_contact(s, &c.body_i.pose, p), p.point),
+            CaseKind::Cylinder(cyl) => (
+                cylinder_contact(
+                    s,
+                    &c.body_i.pose,
+                    cyl,
+                    None,
+                    OverlapDefinition::Projected,
+                    &settings,
+                )
+                .0,
+                cyl.axis_point,
+            ),
+            CaseKind::Pair(_) => unreachable!(),
+        };
+        assert!(g.converged, "tilted wall case {k}: not converged");
+        let scale = s.bounding_radius() + (c.body_i.pose.center - reference).length();
+        if let Some(e) = check_geometry(&format!("tilted wall case {k}"), g, &r, scale, aspect(s)) {
+            errors.push(e);
+        }
+    }
+    summary("tilted walls (in eps x (size + distance))", errors);
 }
 
 /// A scene of 2001 spheres on a dyadic lattice, where every quantity of the broad phase (cell
@@ -535,25 +617,19 @@ fn one_step_forces_and_torques_on_a_dense_packing() {
     );
 }
 
-/// The bottom plate with its orifice rim and the side wall through the engine's wall kernel:
 /// 121 ellipsoids (AR 0.3 to 3, 4 mm) at rest in a 0.3 m hopper (cylinder R = 0.15 m, plate at
-/// z = 0 with an 8 cm orifice radius), over the rim (face and/or one or two rim contacts),
-/// dipping into the plate face, or into the side wall. The wall loads at t = 0 (pure Hertz: no velocity, no
-/// history) must be the CPU's, contact for contact: same particle, wall and count; point and
-/// normal within the geometry tolerances; force within 12 eps size/delta + 8 eps ar^2 relative
-/// (1.5 x the overlap error plus the R* error), where delta is the CPU's overlap of that contact.
-#[test]
-fn wall_contacts_match_the_cpu() {
-    use ellipdem::contact::walls::{plate_contacts, Plate};
+/// z = 0 with a rim at 8 cm radius): half straddling the rim, a quarter on the plate face, a
+/// quarter dipping into the side wall. `orifice` is the plate's orifice radius (0: closed).
+fn wall_scene(orifice: f64) -> EngineSetup {
+    use ellipdem::contact::walls::Plate;
     use ellipdem::engine::{Wall, WallSpec};
-    let Some(ctx) = context() else { return };
     let mut rng = Rng(31);
     let m = rough_material(1e8);
     let wall_params = ellipdem::contact::material::wall_pair_params(&m, &m);
     let plate = Plate {
         center: DVec3::ZERO,
         normal: DVec3::Z,
-        orifice_radius: 0.08,
+        orifice_radius: orifice,
     };
     let cylinder = Cylinder {
         axis_point: DVec3::ZERO,
@@ -593,7 +669,7 @@ fn wall_contacts_match_the_cpu() {
             };
             dir * radial - DVec3::new(lowest.x, lowest.y, 0.0) + DVec3::Z * (-lowest.z - push)
         };
-        // Keep the particles apart (this test is about walls).
+        // Keep the particles apart (these tests are about walls).
         if particles.iter().all(|p: &ParticleInit| {
             (p.position - position).length() > p.shape.bounding_radius() + shape.bounding_radius()
         }) {
@@ -610,8 +686,29 @@ fn wall_contacts_match_the_cpu() {
     let mut scene = gpu_support::setup(particles, &m, walls, DVec3::ZERO, 1e-6);
     scene.domain_min = DVec3::new(-0.16, -0.16, -0.01);
     scene.domain_max = DVec3::new(0.16, 0.16, 0.31);
-    let mut cpu = CpuEngine::new(&scene).unwrap();
-    let mut gpu = GpuEngine::new(&scene, ctx, GpuOptions::default()).unwrap();
+    scene
+}
+
+/// Counts of wall contacts by feature.
+#[derive(Debug, Default)]
+struct WallContactKinds {
+    faces: usize,
+    rims: usize,
+    sides: usize,
+    planes: usize,
+}
+
+/// The GPU's wall loads are the CPU's, contact for contact: same particle, wall and count; point
+/// and normal within the geometry tolerances (8 eps x size, 8 eps ar^2); force within
+/// 12 eps size/delta + 8 eps ar^2 relative (1.5 x the overlap error plus the R* error), with
+/// delta the CPU's overlap of that contact, recomputed from the CPU's state and walls.
+fn check_wall_loads(
+    cpu: &mut CpuEngine,
+    gpu: &mut GpuEngine,
+    scene: &EngineSetup,
+) -> WallContactKinds {
+    use ellipdem::contact::walls::{plate_contacts, PlateFeature};
+    use ellipdem::engine::Wall;
     let expected = cpu.wall_loads().unwrap();
     let got = gpu.wall_loads().unwrap();
     let key = |l: &ellipdem::engine::WallLoad| (l.particle, l.wall);
@@ -623,38 +720,46 @@ fn wall_contacts_match_the_cpu() {
         gpu_keys, cpu_keys,
         "which particles touch which walls, how often"
     );
-    let (mut rims, mut faces, mut sides) = (0, 0, 0);
+    let mut kinds = WallContactKinds::default();
     let mut worst_point = 0.0f64;
     for e in &expected {
-        let p = &scene.particles[e.particle as usize];
-        let pose = Pose::new(p.position, p.orientation);
-        let geometry = if e.wall == 1 {
-            let found = plate_contacts(&p.shape, &pose, &plate);
-            let c = found
-                .iter()
-                .min_by(|a, b| {
-                    (a.geometry.point - e.point)
-                        .length()
-                        .total_cmp(&(b.geometry.point - e.point).length())
-                })
-                .unwrap();
-            if c.feature == ellipdem::contact::walls::PlateFeature::Rim {
-                rims += 1
-            } else {
-                faces += 1
+        let i = e.particle as usize;
+        let shape = scene.particles[i].shape;
+        let pose = Pose::new(cpu.state().position[i], cpu.state().orientation[i]);
+        let geometry = match &cpu.state().walls[e.wall as usize].wall {
+            Wall::Plate(plate) => {
+                let found = plate_contacts(&shape, &pose, plate);
+                let c = found
+                    .iter()
+                    .min_by(|a, b| {
+                        (a.geometry.point - e.point)
+                            .length()
+                            .total_cmp(&(b.geometry.point - e.point).length())
+                    })
+                    .unwrap();
+                if c.feature == PlateFeature::Rim {
+                    kinds.rims += 1
+                } else {
+                    kinds.faces += 1
+                }
+                c.geometry
             }
-            c.geometry
-        } else {
-            sides += 1;
-            cylinder_contact(
-                &p.shape,
-                &pose,
-                &cylinder,
-                None,
-                OverlapDefinition::Projected,
-                &SolverSettings::REFERENCE,
-            )
-            .0
+            Wall::Cylinder(cylinder) => {
+                kinds.sides += 1;
+                cylinder_contact(
+                    &shape,
+                    &pose,
+                    cylinder,
+                    None,
+                    OverlapDefinition::Projected,
+                    &SolverSettings::REFERENCE,
+                )
+                .0
+            }
+            Wall::Plane(plane) => {
+                kinds.planes += 1;
+                plane_contact(&shape, &pose, plane)
+            }
         };
         let g = got
             .iter()
@@ -665,8 +770,8 @@ fn wall_contacts_match_the_cpu() {
                     .total_cmp(&(b.point - e.point).length())
             })
             .unwrap();
-        let size = p.shape.bounding_radius();
-        let ar = aspect(&p.shape);
+        let size = shape.bounding_radius();
+        let ar = aspect(&shape);
         let label = format!("particle {} wall {}", e.particle, e.wall);
         assert!(
             (g.point - e.point).length() <= 8.0 * EPS * size,
@@ -687,9 +792,61 @@ fn wall_contacts_match_the_cpu() {
             e.force
         );
     }
-    eprintln!("wall contacts: {faces} face, {rims} rim, {sides} side; worst point error {worst_point:.2} eps x size");
+    eprintln!("wall contacts: {kinds:?}; worst point error {worst_point:.2} eps x size");
+    kinds
+}
+
+/// The bottom plate with its orifice rim and the side wall through the engine's wall kernel, at
+/// t = 0 (pure Hertz: no velocity, no history): face contacts, one or two rim contacts, side wall.
+#[test]
+fn wall_contacts_match_the_cpu() {
+    let Some(ctx) = context() else { return };
+    let scene = wall_scene(0.08);
+    let mut cpu = CpuEngine::new(&scene).unwrap();
+    let mut gpu = GpuEngine::new(&scene, ctx, GpuOptions::default()).unwrap();
+    let kinds = check_wall_loads(&mut cpu, &mut gpu, &scene);
     assert!(
-        rims > 20 && faces > 20 && sides > 20,
-        "{faces} face, {rims} rim, {sides} side"
+        kinds.rims > 20 && kinds.faces > 20 && kinds.sides > 20,
+        "{kinds:?}"
     );
+}
+
+/// Walls replaced between steps (Engine::set_wall): opening the orifice of a closed plate (same
+/// kind: the wall record changes) and then turning the plate into a plane (another kind: new
+/// contact slots and pipelines) give the CPU's wall loads at the next step.
+#[test]
+fn walls_replaced_between_steps_match_the_cpu() {
+    use ellipdem::contact::walls::Plate;
+    use ellipdem::engine::Wall;
+    let Some(ctx) = context() else { return };
+    let scene = wall_scene(0.0);
+    let mut cpu = CpuEngine::new(&scene).unwrap();
+    let mut gpu = GpuEngine::new(&scene, ctx, GpuOptions::default()).unwrap();
+    let closed = check_wall_loads(&mut cpu, &mut gpu, &scene);
+    assert_eq!(closed.rims, 0, "a closed plate has no rim");
+    let open = Wall::Plate(Plate {
+        center: DVec3::ZERO,
+        normal: DVec3::Z,
+        orifice_radius: 0.08,
+    });
+    cpu.set_wall(1, open).unwrap();
+    gpu.set_wall(1, open).unwrap();
+    cpu.advance(1).unwrap();
+    gpu.advance(1).unwrap();
+    let opened = check_wall_loads(&mut cpu, &mut gpu, &scene);
+    assert!(
+        opened.rims > 20 && opened.faces < closed.faces,
+        "{opened:?} after {closed:?}"
+    );
+    let floor = Wall::Plane(Plane {
+        point: DVec3::ZERO,
+        normal: DVec3::Z,
+    });
+    cpu.set_wall(1, floor).unwrap();
+    gpu.set_wall(1, floor).unwrap();
+    assert!(!gpu.specialization().has_plate && gpu.specialization().has_plane);
+    cpu.advance(1).unwrap();
+    gpu.advance(1).unwrap();
+    let plane = check_wall_loads(&mut cpu, &mut gpu, &scene);
+    assert!(plane.planes > 40 && plane.rims == 0, "{plane:?}");
 }

@@ -32,8 +32,10 @@ fn max_velocity_gap(a: &Snapshot, b: &Snapshot) -> f64 {
 /// integrates to a position error growing as n^2), then exponentially through collisions of
 /// convex bodies. So the bound is not a fixed number but the growth of the same dynamics from the
 /// same kind of error: a reference f64 run whose velocities and angular momenta are rounded to
-/// f32 after every step (what the GPU stores) is run alongside, and at every 50 steps
-///   max |x_gpu - x_cpu| <= 8 max |x_ref - x_cpu| + 1e-12 m,  and the same for velocities.
+/// f32 after every step (what the GPU stores) is run alongside, and at every 50 steps n
+///   max_i |x_gpu - x_cpu| <= 8 E(n) + 1e-12 m,  E(n) = max over m <= n of max_i |x_ref - x_cpu|,
+/// and the same for velocities: E is the reference's growth envelope (the largest gap, carried
+/// by whichever particle collided last, fluctuates from one checkpoint to the next).
 /// The factor 8 covers the GPU's further f32 rounding (forces, rotations: up to 8 eps of the
 /// particle size in overlaps) at the same growth rate; measured ratios are about 2. A sign or
 /// index error in any kernel gives errors of order one after a single collision.
@@ -45,6 +47,7 @@ fn trajectories_of_a_small_hopper_grow_like_f32_rounding() {
     let mut gpu = GpuEngine::new(&setup, ctx, GpuOptions::default()).unwrap();
     let mut reference = CpuEngine::new(&setup).unwrap();
     let (mut pair_contacts, mut wall_contacts) = (0, 0);
+    let (mut envelope, mut velocity_envelope) = (0.0f64, 0.0f64);
     for block in 1..=8 {
         for _ in 0..50 {
             cpu.advance(1).unwrap();
@@ -65,23 +68,49 @@ fn trajectories_of_a_small_hopper_grow_like_f32_rounding() {
         );
         let (gap, ref_gap) = (max_position_gap(&a, &b), max_position_gap(&a, &r));
         let (vgap, ref_vgap) = (max_velocity_gap(&a, &b), max_velocity_gap(&a, &r));
+        envelope = envelope.max(ref_gap);
+        velocity_envelope = velocity_envelope.max(ref_vgap);
         eprintln!(
             "step {}: position gap {gap:.3e} m (f32-rounded reference {ref_gap:.3e}), velocity gap {vgap:.3e} m/s ({ref_vgap:.3e})",
             block * 50
         );
         assert!(
-            gap <= 8.0 * ref_gap + 1e-12,
-            "step {}: positions {gap:e} vs reference {ref_gap:e}",
+            gap <= 8.0 * envelope + 1e-12,
+            "step {}: positions {gap:e} vs reference envelope {envelope:e}",
             block * 50
         );
         assert!(
-            vgap <= 8.0 * ref_vgap + 1e-9,
-            "step {}: velocities {vgap:e} vs reference {ref_vgap:e}",
+            vgap <= 8.0 * velocity_envelope + 1e-9,
+            "step {}: velocities {vgap:e} vs reference envelope {velocity_envelope:e}",
             block * 50
         );
         assert_eq!(a.active, b.active);
     }
     eprintln!("contact-steps seen: {pair_contacts} pair, {wall_contacts} wall");
+    // Warm starts are carried by partner id: the GPU solves the same pairs (bounding spheres
+    // overlap in both or neither, to f32 rounding), converges always, and cold-starts no more
+    // often than the CPU (plus the few pairs whose warm start f32 Newton rejects).
+    let (c, g) = (cpu.solver_stats(), gpu.solver_stats());
+    eprintln!("solver: cpu {c:?}\n        gpu {g:?}");
+    assert!(
+        c.solves > 1000 && g.solves.abs_diff(c.solves) <= c.solves / 100,
+        "solves {} vs {}",
+        g.solves,
+        c.solves
+    );
+    assert_eq!(g.not_converged, 0);
+    assert!(
+        g.cold_starts <= c.cold_starts + g.solves / 1000,
+        "cold starts {} vs {}",
+        g.cold_starts,
+        c.cold_starts
+    );
+    assert!(
+        g.mean_iterations() <= c.mean_iterations() + 1.0,
+        "{} vs {} iterations",
+        g.mean_iterations(),
+        c.mean_iterations()
+    );
     assert!(
         pair_contacts > 500 && wall_contacts > 100,
         "{pair_contacts} pair, {wall_contacts} wall contact-steps"
