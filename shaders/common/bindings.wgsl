@@ -1,6 +1,6 @@
-// Resource bindings of the engine kernels. Mirrors gpu::pipelines::{STATE_BINDINGS,
-// HISTORY_BINDINGS, STEP_BINDINGS}: one table there builds the explicit bind-group layouts, and
-// tests/layout.rs checks every group/binding/access here against it. Every engine kernel
+// Resource bindings of the engine kernels. Mirrors gpu::pipelines::ENGINE_BINDINGS (and the
+// `binding` index constants): that one table builds the explicit bind-group layouts, and
+// tests/layout.rs checks every name, group, binding and access here against it. Every engine kernel
 // includes this file, so all share one pipeline layout.
 
 @group(0) @binding(0) var<uniform> params: SimParams;
