@@ -5,7 +5,7 @@
 
 use ellipdem::gpu::layout::*;
 use ellipdem::gpu::pipelines::{Access, BindingSpec, ENGINE_BINDINGS, PROBE_BINDINGS};
-use ellipdem::gpu::shaders::{self, ShapeVariant, Specialization};
+use ellipdem::gpu::shaders::{self, ShapeVariant};
 use std::collections::BTreeSet;
 use wgpu::naga::{self, front::wgsl, TypeInner};
 
@@ -360,23 +360,12 @@ fn override_names_match_the_specialization() {
         .iter()
         .filter_map(|(_, o)| o.name.clone())
         .collect();
-    let spec = Specialization {
-        variant: ShapeVariant::Spheres,
-        workgroup_size: 64,
-        quantum: 2f64.powi(-22),
-        neighbour_capacity: 16,
-        wall_slots: 0,
-        has_rolling: false,
-        has_plane: false,
-        has_cylinder: false,
-        has_plate: false,
-        overlap_definition: 0,
-        newton_tolerance: 1e-5,
-        max_newton_iterations: 30,
-        secular_tolerance: 1e-5,
-        max_secular_iterations: 100,
-        max_overlap_fraction: 0.5,
-    };
+    let spec = ellipdem::gpu::GpuOptions::default().specialization(
+        &[ellipdem::shape::Ellipsoid::sphere(0.001)],
+        ellipdem::gpu::anchor::Quantum::for_diameter(0.002),
+        ellipdem::contact::OverlapDefinition::Projected,
+        &ellipdem::contact::geometry::SolverSettings::REFERENCE,
+    );
     let rust: BTreeSet<String> = spec
         .constants()
         .iter()

@@ -2,7 +2,12 @@
 //! specialises with the engine's override constants, with no GPU (vello-style). The sphere
 //! variant is checked to contain no deepest-point Newton code at all.
 
+use ellipdem::contact::geometry::SolverSettings;
+use ellipdem::contact::OverlapDefinition;
+use ellipdem::gpu::anchor::Quantum;
 use ellipdem::gpu::shaders::{kernel_source, Kernel, ShapeVariant, Specialization};
+use ellipdem::gpu::GpuOptions;
+use ellipdem::shape::Ellipsoid;
 use wgpu::naga;
 
 const VARIANTS: [ShapeVariant; 2] = [ShapeVariant::Spheres, ShapeVariant::Ellipsoids];
@@ -11,23 +16,27 @@ fn kernels() -> impl Iterator<Item = Kernel> {
     Kernel::ENGINE.into_iter().chain([Kernel::ContactProbe])
 }
 
+/// The engine's specialisation of a scene with every feature: rolling friction and all wall kinds.
 fn specialization(variant: ShapeVariant) -> Specialization {
+    let shape = match variant {
+        ShapeVariant::Spheres => Ellipsoid::sphere(0.001),
+        ShapeVariant::Ellipsoids => Ellipsoid::spheroid(0.002, 2.0),
+    };
+    let base = GpuOptions::default().specialization(
+        &[shape],
+        Quantum::for_diameter(0.002),
+        OverlapDefinition::Projected,
+        &SolverSettings::REFERENCE,
+    );
+    assert_eq!(base.variant, variant);
     Specialization {
-        variant,
-        workgroup_size: 64,
-        quantum: 2f64.powi(-22),
         neighbour_capacity: 24,
-        wall_slots: 5,
+        wall_slots: 6,
         has_rolling: true,
         has_plane: true,
         has_cylinder: true,
         has_plate: true,
-        overlap_definition: 0,
-        newton_tolerance: 1e-5,
-        max_newton_iterations: 30,
-        secular_tolerance: 1e-5,
-        max_secular_iterations: 100,
-        max_overlap_fraction: 0.5,
+        ..base
     }
 }
 

@@ -69,6 +69,60 @@ pub struct GpuOptions {
     pub steps_per_submit: u32,
 }
 
+impl GpuOptions {
+    /// What every pipeline of a scene with `shapes` shares: the shape variant, the position
+    /// quantum, the overlap definition and the solver settings (caps from `solver` unless set
+    /// here). Scene capacities and wall kinds start empty: one neighbour slot, no walls, no
+    /// rolling friction.
+    pub fn specialization(
+        &self,
+        shapes: &[Ellipsoid],
+        quantum: Quantum,
+        overlap: OverlapDefinition,
+        solver: &crate::contact::geometry::SolverSettings,
+    ) -> Specialization {
+        Specialization {
+            variant: if shapes.iter().all(|s| s.is_sphere()) {
+                ShapeVariant::Spheres
+            } else {
+                ShapeVariant::Ellipsoids
+            },
+            workgroup_size: self.workgroup_size,
+            quantum: quantum.size(),
+            neighbour_capacity: 1,
+            wall_slots: 0,
+            has_rolling: false,
+            has_plane: false,
+            has_cylinder: false,
+            has_plate: false,
+            overlap_definition: match overlap {
+                OverlapDefinition::Projected => OVERLAP_PROJECTED,
+                OverlapDefinition::DeepestDistance => OVERLAP_DEEPEST_DISTANCE,
+            },
+            newton_tolerance: self.newton_tolerance,
+            max_newton_iterations: self
+                .max_newton_iterations
+                .unwrap_or(solver.max_newton_iterations),
+            secular_tolerance: self.secular_tolerance,
+            max_secular_iterations: self
+                .max_secular_iterations
+                .unwrap_or(solver.max_secular_iterations),
+            max_overlap_fraction: crate::cpu::MAX_OVERLAP_FRACTION,
+        }
+    }
+}
+
+/// `specialization` with the wall kinds of `walls` present (the others compile away).
+fn with_walls(specialization: Specialization, walls: &[WallSpec]) -> Specialization {
+    let has = |f: fn(&SceneWall) -> bool| walls.iter().any(|w| f(&w.wall));
+    Specialization {
+        has_plane: has(|w| matches!(w, SceneWall::Plane(_))),
+        has_cylinder: has(|w| matches!(w, SceneWall::Cylinder(_))),
+        has_plate: has(|w| matches!(w, SceneWall::Plate(_))),
+        ..specialization
+    }
+}
+
 impl Default for GpuOptions {
     fn default() -> Self {
         Self {
@@ -337,8 +391,16 @@ impl GpuEngine {
             .zip(&mass)
             .map(|(s, &m)| s.principal_inertia(m))
             .collect();
-        let specialization =
-            Self::build_specialization(setup, &shapes, &options, quantum, capacity, wall_slots);
+        let specialization = with_walls(
+            Specialization {
+                neighbour_capacity: capacity,
+                wall_slots,
+                has_rolling: setup.particle_params.rolling_friction > 0.0
+                    || setup.walls.iter().any(|w| w.params.rolling_friction > 0.0),
+                ..options.specialization(&shapes, quantum, setup.overlap, &setup.solver)
+            },
+            &setup.walls,
+        );
         let pipelines = EnginePipelines::new(&context.device, specialization)?;
 
         let device = &context.device;
@@ -510,46 +572,6 @@ impl GpuEngine {
         engine.run(1, true)?;
         engine.last_read = Some(0);
         Ok(engine)
-    }
-
-    fn build_specialization(
-        setup: &EngineSetup,
-        shapes: &[Ellipsoid],
-        options: &GpuOptions,
-        quantum: Quantum,
-        capacity: u32,
-        wall_slots: u32,
-    ) -> Specialization {
-        let has = |f: fn(&SceneWall) -> bool| setup.walls.iter().any(|w| f(&w.wall));
-        Specialization {
-            variant: if shapes.iter().all(|s| s.is_sphere()) {
-                ShapeVariant::Spheres
-            } else {
-                ShapeVariant::Ellipsoids
-            },
-            workgroup_size: options.workgroup_size,
-            quantum: quantum.size(),
-            neighbour_capacity: capacity,
-            wall_slots,
-            has_rolling: setup.particle_params.rolling_friction > 0.0
-                || setup.walls.iter().any(|w| w.params.rolling_friction > 0.0),
-            has_plane: has(|w| matches!(w, SceneWall::Plane(_))),
-            has_cylinder: has(|w| matches!(w, SceneWall::Cylinder(_))),
-            has_plate: has(|w| matches!(w, SceneWall::Plate(_))),
-            overlap_definition: match setup.overlap {
-                OverlapDefinition::Projected => OVERLAP_PROJECTED,
-                OverlapDefinition::DeepestDistance => OVERLAP_DEEPEST_DISTANCE,
-            },
-            newton_tolerance: options.newton_tolerance,
-            max_newton_iterations: options
-                .max_newton_iterations
-                .unwrap_or(setup.solver.max_newton_iterations),
-            secular_tolerance: options.secular_tolerance,
-            max_secular_iterations: options
-                .max_secular_iterations
-                .unwrap_or(setup.solver.max_secular_iterations),
-            max_overlap_fraction: crate::cpu::MAX_OVERLAP_FRACTION,
-        }
     }
 
     fn wall_resources(
@@ -1036,11 +1058,7 @@ impl Engine for GpuEngine {
         if !same_kind {
             // Another kind: the pipelines' wall-kind specialisation changes. Contact slots and
             // histories stay where they are, matched by contact point as on the CPU.
-            let has = |f: fn(&SceneWall) -> bool| self.scene_walls.iter().any(|w| f(&w.wall));
-            let mut specialization = self.specialization;
-            specialization.has_plane = has(|w| matches!(w, SceneWall::Plane(_)));
-            specialization.has_cylinder = has(|w| matches!(w, SceneWall::Cylinder(_)));
-            specialization.has_plate = has(|w| matches!(w, SceneWall::Plate(_)));
+            let specialization = with_walls(self.specialization, &self.scene_walls);
             self.pipelines = EnginePipelines::new(&self.context.device, specialization)?;
             self.specialization = specialization;
             // The pipelines share the layouts' structure but not their objects: rebind.

@@ -10,7 +10,7 @@ use super::anchor::{dvec3, quat4, Quantum};
 use super::device::GpuContext;
 use super::layout::*;
 use super::pipelines::{bind_group_layout, compute_pipeline, PROBE_BINDINGS};
-use super::shaders::{Kernel, ShapeVariant, Specialization};
+use super::shaders::{Kernel, Specialization};
 use super::{body_record, wall_record, GpuOptions};
 use crate::config::contact_cases::{CaseKind, ContactCase};
 use crate::contact::geometry::SolverSettings;
@@ -105,33 +105,12 @@ pub fn contact_geometries(
             record
         })
         .collect();
+    // The probe has plane and cylinder cases; plates are engine-only (their rim search runs
+    // through the engine's wall kernel, tests/gpu_kernels.rs).
     let specialization = Specialization {
-        variant: if shapes.iter().all(|s| s.is_sphere()) {
-            ShapeVariant::Spheres
-        } else {
-            ShapeVariant::Ellipsoids
-        },
-        workgroup_size: options.workgroup_size,
-        quantum: quantum.size(),
-        neighbour_capacity: 1,
-        wall_slots: 1,
-        has_rolling: false,
         has_plane: true,
         has_cylinder: true,
-        has_plate: false,
-        overlap_definition: match overlap {
-            OverlapDefinition::Projected => OVERLAP_PROJECTED,
-            OverlapDefinition::DeepestDistance => OVERLAP_DEEPEST_DISTANCE,
-        },
-        newton_tolerance: options.newton_tolerance,
-        max_newton_iterations: options
-            .max_newton_iterations
-            .unwrap_or(settings.max_newton_iterations),
-        secular_tolerance: options.secular_tolerance,
-        max_secular_iterations: options
-            .max_secular_iterations
-            .unwrap_or(settings.max_secular_iterations),
-        max_overlap_fraction: crate::cpu::MAX_OVERLAP_FRACTION,
+        ..options.specialization(&shapes, quantum, overlap, settings)
     };
     let device = &context.device;
     let group = bind_group_layout(device, PROBE_BINDINGS, 0, "probe");
