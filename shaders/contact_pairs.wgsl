@@ -8,7 +8,7 @@
 // software adapters dominant) entry cost of this kernel for every empty slot.
 
 // The contact of list slot `slot` of particle i with its partner j > i.
-fn owned_pair_contact(i: u32, slot: u32, j: u32, pi: Particle, body_i: Body, rot_i: mat3x3<f32>) {
+fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u32, pi: Particle, body_i: Body, rot_i: mat3x3<f32>) {
     let pj = particles[j];
     let body_j = bodies[j];
     // History from the previous step, matched by partner id and both generations; the search
@@ -38,7 +38,7 @@ fn owned_pair_contact(i: u32, slot: u32, j: u32, pi: Particle, body_i: Body, rot
     let separation = qvec_difference(pi.anchor.xyz, pi.offset.xyz, pj.anchor.xyz, pj.offset.xyz);
     let pair = pair_geometry(body_i, rot_i, body_j, quat_to_mat3(pj.orientation), separation, warm_i, warm_j);
     let geom = pair.geom;
-    record_solve(geom);
+    record_solve(tally, geom);
 
     var out: PairForce;
     var tangential = vec3<f32>(0.0);
@@ -54,7 +54,7 @@ fn owned_pair_contact(i: u32, slot: u32, j: u32, pi: Particle, body_i: Body, rot
         tangential = f.history;
         out = PairForce(vec4<f32>(f.force_on_i, overlap), vec4<f32>(f.torque_on_i, 0.0),
             vec4<f32>(f.torque_on_j, 0.0), vec4<f32>(point, 1.0), vec4<f32>(geom.normal_overlap.xyz, 0.0));
-        atomicAdd(&status.pair_contacts[step_info.step & 1u], 1u);
+        (*tally).contacts += 1u;
     }
     pair_force[slot] = out;
     if in_contact(geom) || pair.has_warm {
@@ -86,13 +86,15 @@ fn pair_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     let pi = particles[i];
     let body_i = bodies[i];
     let rot_i = quat_to_mat3(pi.orientation);
+    var tally: SolveTally;
     for (var s = 0u; s < count; s++) {
         let j = neighbours[base + s];
         if j < i {
             pair_cur[base + s].partner = j;
             pair_cur[base + s].flags = 0u;
         } else {
-            owned_pair_contact(i, base + s, j, pi, body_i, rot_i);
+            owned_pair_contact(&tally, i, base + s, j, pi, body_i, rot_i);
         }
     }
+    flush_tally(tally, false);
 }

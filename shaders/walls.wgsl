@@ -18,6 +18,7 @@ fn empty_wall_force() -> WallForce {
 // previous contacts are its SLOTS_PER_WALL slots from wall.slot. `centre` is the particle centre
 // relative to the grid origin.
 fn finish_wall_contact(
+    tally: ptr<function, SolveTally>,
     i: u32,
     p: Particle,
     body: Body,
@@ -28,7 +29,7 @@ fn finish_wall_contact(
     has_warm: bool,
     centre: vec3<f32>,
 ) {
-    record_solve(geom);
+    record_solve(tally, geom);
     let base = i * WALL_SLOTS;
     let point = geom.point_radius.xyz;
     // The contact point relative to the grid origin, for matching (f32 is ample: matches are
@@ -58,7 +59,7 @@ fn finish_wall_contact(
         tangential = f.history;
         force = WallForce(vec4<f32>(f.force_on_i, overlap), vec4<f32>(f.torque_on_i, 0.0), vec4<f32>(point, 1.0),
             vec4<f32>(geom.normal_overlap.xyz, 0.0));
-        atomicAdd(&status.wall_contacts[step_info.step & 1u], 1u);
+        (*tally).contacts += 1u;
     }
     var state = empty_wall_state();
     if in_contact(geom) || has_warm {
@@ -87,6 +88,7 @@ fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     let body = bodies[i];
     let rot = quat_to_mat3(p.orientation);
     let centre = qvec_value(qvec_difference(params.grid_origin.xyz, params.grid_origin_rem.xyz, p.anchor.xyz, p.offset.xyz));
+    var tally: SolveTally;
     for (var w = 0u; w < params.n_walls; w++) {
         let wall = walls[w];
         let direction = wall.direction.xyz;
@@ -94,7 +96,7 @@ fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
         if HAS_PLANE && wall.kind == WALL_PLANE {
             let height = qvec_along(to_centre, direction, wall.aligned_axis);
             let g = plane_geometry(body, rot, height, direction);
-            finish_wall_contact(i, p, body, wall, wall.slot, g, vec4<f32>(0.0), false, centre);
+            finish_wall_contact(&tally, i, p, body, wall, wall.slot, g, vec4<f32>(0.0), false, centre);
         }
         if HAS_CYLINDER && wall.kind == WALL_CYLINDER {
             let radial = qvec_perpendicular(to_centre, direction, wall.aligned_axis);
@@ -106,7 +108,7 @@ fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
             }
             let wg = cylinder_geometry(body, rot, rho, radial_direction(radial, direction), direction,
                 QScalar(wall.radius_quanta, wall.radius_rem), wall.radius, warm);
-            finish_wall_contact(i, p, body, wall, wall.slot, wg.geom, wg.warm, wg.has_warm, centre);
+            finish_wall_contact(&tally, i, p, body, wall, wall.slot, wg.geom, wg.warm, wg.has_warm, centre);
         }
         if HAS_PLATE && wall.kind == WALL_PLATE {
             let height = qvec_along(to_centre, direction, wall.aligned_axis);
@@ -117,7 +119,7 @@ fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
                 var k = 0u;
                 let face = plate_face_geometry(body, rot, height, direction, radial, wall.aligned_axis, orifice);
                 if in_contact(face) {
-                    finish_wall_contact(i, p, body, wall, wall.slot, face, vec4<f32>(0.0), false, centre);
+                    finish_wall_contact(&tally, i, p, body, wall, wall.slot, face, vec4<f32>(0.0), false, centre);
                     k = 1u;
                 }
                 if wall.radius > 0.0 {
@@ -127,14 +129,15 @@ fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
                         qscalar_value(qscalar_sub(orifice, rho)), qscalar_value(rho), wall.radius);
                     let rims = rim_contacts(body, rot, frame);
                     if rims.count > 0u {
-                        finish_wall_contact(i, p, body, wall, wall.slot + k, rims.first, vec4<f32>(0.0), false, centre);
+                        finish_wall_contact(&tally, i, p, body, wall, wall.slot + k, rims.first, vec4<f32>(0.0), false, centre);
                         k += 1u;
                     }
                     if rims.count > 1u {
-                        finish_wall_contact(i, p, body, wall, wall.slot + k, rims.second, vec4<f32>(0.0), false, centre);
+                        finish_wall_contact(&tally, i, p, body, wall, wall.slot + k, rims.second, vec4<f32>(0.0), false, centre);
                     }
                 }
             }
         }
     }
+    flush_tally(tally, true);
 }

@@ -39,25 +39,57 @@ fn record_failure(step: u32, particle: u32, cause: u32) {
     }
 }
 
-// mirrors cpu::CpuEngine::record_solve: integer counters, so totals do not depend on order.
-fn record_solve(g: ContactGeom) {
+// Solver counters of one thread's contacts, flushed to the status buffer once per thread: one
+// set of atomics per particle instead of per solve keeps the global counters from serialising
+// the contact kernels on hardware GPUs. Integer sums, so totals do not depend on order.
+struct SolveTally {
+    solves: u32,
+    iterations: u32,
+    max_iterations: u32,
+    not_converged: u32,
+    cold_starts: u32,
+    contacts: u32,
+}
+
+// mirrors cpu::CpuEngine::record_solve (into the thread's tally).
+fn record_solve(tally: ptr<function, SolveTally>, g: ContactGeom) {
     let iterations = g.solve.x;
     if iterations == 0u {
         return;
     }
-    let solves = atomicAdd(&status.solves_lo, 1u);
-    if solves == 0xffffffffu {
+    (*tally).solves += 1u;
+    (*tally).iterations += iterations;
+    (*tally).max_iterations = max((*tally).max_iterations, iterations);
+    (*tally).not_converged += select(0u, 1u, g.solve.y == 0u);
+    (*tally).cold_starts += select(0u, 1u, g.solve.z != 0u);
+}
+
+// Adds a thread's tally to the status counters (64-bit solve and iteration totals as lo/hi),
+// its contacts to this step's pair (`walls` false) or wall contact count.
+fn flush_tally(tally: SolveTally, walls: bool) {
+    if tally.contacts != 0u {
+        if walls {
+            atomicAdd(&status.wall_contacts[step_info.step & 1u], tally.contacts);
+        } else {
+            atomicAdd(&status.pair_contacts[step_info.step & 1u], tally.contacts);
+        }
+    }
+    if tally.solves == 0u {
+        return;
+    }
+    let solves = atomicAdd(&status.solves_lo, tally.solves);
+    if solves > 0xffffffffu - tally.solves {
         atomicAdd(&status.solves_hi, 1u);
     }
-    let total = atomicAdd(&status.iterations_lo, iterations);
-    if total > 0xffffffffu - iterations {
+    let total = atomicAdd(&status.iterations_lo, tally.iterations);
+    if total > 0xffffffffu - tally.iterations {
         atomicAdd(&status.iterations_hi, 1u);
     }
-    atomicMax(&status.max_iterations, iterations);
-    if g.solve.y == 0u {
-        atomicAdd(&status.not_converged, 1u);
+    atomicMax(&status.max_iterations, tally.max_iterations);
+    if tally.not_converged != 0u {
+        atomicAdd(&status.not_converged, tally.not_converged);
     }
-    if g.solve.z != 0u {
-        atomicAdd(&status.cold_starts, 1u);
+    if tally.cold_starts != 0u {
+        atomicAdd(&status.cold_starts, tally.cold_starts);
     }
 }
