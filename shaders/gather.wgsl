@@ -43,9 +43,12 @@ fn gather_kick(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
         }
     }
     for (var w = 0u; w < WALL_SLOTS; w++) {
-        let f = wall_force[p * WALL_SLOTS + w];
-        force += f.force.xyz;
-        torque += f.torque.xyz;
+        let at = p * WALL_SLOTS + w;
+        if wall_force[at].lever.w != 0.0 {
+            let f = wall_force[at];
+            force += f.force.xyz;
+            torque += f.torque.xyz;
+        }
     }
     part.force = vec4<f32>(force, 0.0);
     part.torque = vec4<f32>(torque, 0.0);

@@ -76,10 +76,12 @@ fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     if i >= params.n_particles {
         return;
     }
+    // Every slot starts empty; only the flags are written (gather.wgsl and the host read a
+    // slot's force only where lever.w marks a contact, the history search only valid states).
     let base = i * WALL_SLOTS;
     for (var s = 0u; s < WALL_SLOTS; s++) {
-        wall_cur[base + s] = empty_wall_state();
-        wall_force[base + s] = empty_wall_force();
+        wall_cur[base + s].flags = 0u;
+        wall_force[base + s].lever.w = 0.0;
     }
     let p = particles[i];
     if p.in_play == 0u {
