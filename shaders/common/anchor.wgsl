@@ -13,8 +13,10 @@
 // - Lengths of separations (sphere pairs, distance to a cylinder axis, sink and plane heights) are
 //   computed by `precise_length`, which keeps 1e-14 m: the overlap of a sphere contact does not
 //   suffer the 1e-7 relative rounding of an f32 length.
-// - Ellipsoid deepest points are f32 offsets of about one semi-axis: their rounding, a few ulp of
-//   the particle size (1e-10 m for 2 mm), is the accuracy floor of ellipsoid overlaps.
+// - Ellipsoid deepest points are f32 offsets of about one semi-axis: their rounding is the
+//   accuracy floor of ellipsoid overlaps, measured 0.4 eps x size median and 6 eps worst over
+//   random pairs of aspect ratio 0.2-5 (tests/gpu_kernels.rs), 0.3 eps for stacked poles
+//   (tests/gpu_stiff.rs): 5e-11 to 1e-9 m for 2 mm particles.
 // No error-free float transformation is used, so compilers that reassociate or contract float
 // arithmetic cannot break the scheme; the exact parts are integer arithmetic.
 
