@@ -10,7 +10,7 @@ use super::ContactGeometry;
 use glam::{DMat3, DVec3};
 
 /// Parameters of one pair type, built from materials by `material::pair_params`.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PairParams {
     /// `E*` (Pa): `E/(2(1-nu^2))` for identical materials (SPEC §3).
     pub effective_modulus: f64,
@@ -28,11 +28,27 @@ pub struct PairParams {
 
 /// What the law needs to know of a body's motion. Walls have zero inverse mass and
 /// inertia and zero velocity.
+///
+/// Two velocity sets, because explicit damping is only conditionally stable. The
+/// normal damping uses the velocity predicted to the end of the step (`v + dt/2 a_old`):
+/// second-order accurate, so the calibrated restitution comes back within 0.003 at
+/// dt = t_c/50 (VALIDATION §2). But for `v' = -gamma v` that predictor rings once
+/// `gamma dt > 2/3` and diverges above 4/3, while the mid-step velocity (after the first
+/// half kick) rings only above 1 and diverges above 2. Tangential modes couple to
+/// rotation (a sphere's effective tangential mass is 2/7 m) and add up over a
+/// particle's several contacts, which at dt = 0.2 t_R puts them near those limits: a
+/// settled bed kept ringing with predicted velocities. So the tangential displacement
+/// increment (which then also matches the positional drift `v_mid dt` exactly), the
+/// tangential damping and the rolling friction use the mid-step velocities.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BodyMotion {
     pub center: DVec3,
+    /// Velocity predicted to the end of the step (normal damping).
     pub velocity: DVec3,
     pub angular_velocity: DVec3,
+    /// Mid-step velocity (tangential displacement, tangential damping, rolling).
+    pub mid_velocity: DVec3,
+    pub mid_angular_velocity: DVec3,
     pub inverse_mass: f64,
     /// World-frame inverse inertia tensor `R I^-1 R^T`.
     pub inverse_inertia: DMat3,
@@ -43,9 +59,30 @@ impl BodyMotion {
         center: DVec3::ZERO,
         velocity: DVec3::ZERO,
         angular_velocity: DVec3::ZERO,
+        mid_velocity: DVec3::ZERO,
+        mid_angular_velocity: DVec3::ZERO,
         inverse_mass: 0.0,
         inverse_inertia: DMat3::ZERO,
     };
+
+    /// A body whose predicted and mid-step velocities coincide.
+    pub fn steady(
+        center: DVec3,
+        velocity: DVec3,
+        angular_velocity: DVec3,
+        inverse_mass: f64,
+        inverse_inertia: DMat3,
+    ) -> Self {
+        Self {
+            center,
+            velocity,
+            angular_velocity,
+            mid_velocity: velocity,
+            mid_angular_velocity: angular_velocity,
+            inverse_mass,
+            inverse_inertia,
+        }
+    }
 }
 
 /// Forces and torques of one contact. `j` receives `-force_on_i` exactly.
@@ -111,6 +148,13 @@ pub fn rotate_tangential_history(
 /// Langston curve `mu_s |f_cn| (1 - (1 - |delta_t|/delta_t,max)^(3/2))` along the history,
 /// with damping `c_t sqrt(6 mu_s m_ij |f_cn| sqrt(1 - x)/delta_t,max) v_t`, below the slip
 /// limit; Coulomb sliding at `mu_s |f_cn|` with the history held at the limit beyond it.
+///
+/// The total (spring plus damping) never exceeds the Coulomb limit `mu_s |f_cn|`: at
+/// contact onset the history is still near zero while `v_t` may be large, and the
+/// damping term alone can then be hundreds of times the friction limit (a resting
+/// sphere launched at 1 m/s lost 1% of its speed in one step). Friction above
+/// `mu_s |f_cn|` does not exist, so the total is scaled back onto the limit, as
+/// LIGGGHTS and EDEM do, and the contact counts as sliding that step.
 pub fn mindlin_tangential_force(
     params: &PairParams,
     elastic_normal_force: f64,
@@ -120,42 +164,44 @@ pub fn mindlin_tangential_force(
     tangential_velocity: DVec3,
 ) -> (DVec3, DVec3, bool) {
     let mu = params.sliding_friction;
-    let displacement = history.length();
-    if mu <= 0.0 || slip_limit <= 0.0 || displacement == 0.0 {
-        let damping = if mu > 0.0 && slip_limit > 0.0 {
-            let c = params.tangential_damping
-                * (6.0 * mu * reduced_mass * elastic_normal_force / slip_limit).sqrt();
-            tangential_velocity * c
-        } else {
-            DVec3::ZERO
-        };
-        return (damping, if mu > 0.0 { history } else { DVec3::ZERO }, false);
+    if mu <= 0.0 || slip_limit <= 0.0 {
+        return (DVec3::ZERO, DVec3::ZERO, false);
     }
-    let direction = history / displacement;
-    if displacement < slip_limit {
-        let remaining = 1.0 - displacement / slip_limit;
-        let elastic = mu * elastic_normal_force * (1.0 - remaining * remaining.sqrt());
-        let damping = params.tangential_damping
-            * (6.0 * mu * reduced_mass * elastic_normal_force * remaining.sqrt() / slip_limit)
-                .sqrt();
-        (
-            direction * elastic + tangential_velocity * damping,
-            history,
-            false,
-        )
+    let coulomb = mu * elastic_normal_force;
+    let displacement = history.length();
+    if displacement >= slip_limit {
+        let direction = history / displacement;
+        return (direction * coulomb, direction * slip_limit, true);
+    }
+    let remaining = 1.0 - displacement / slip_limit;
+    let spring = if displacement > 0.0 {
+        history * (coulomb * (1.0 - remaining * remaining.sqrt()) / displacement)
     } else {
-        (
-            direction * (mu * elastic_normal_force),
-            direction * slip_limit,
-            true,
-        )
+        DVec3::ZERO
+    };
+    let damping = params.tangential_damping
+        * (6.0 * mu * reduced_mass * elastic_normal_force * remaining.sqrt() / slip_limit).sqrt();
+    let total = spring + tangential_velocity * damping;
+    let size = total.length();
+    if size > coulomb {
+        (total * (coulomb / size), history, true)
+    } else {
+        (total, history, false)
     }
 }
 
+/// Contacts one particle may have at once (ellipsoid coordination stays below 14,
+/// plus walls): the rolling torque's viscous branch is sized so that even this many
+/// contacts together cannot reverse a particle's spin within one step.
+pub const ROLLING_REGULARISATION_CONTACTS: f64 = 16.0;
+
 /// Rolling-friction torque on `i`: `-mu_r |f_n| w_hat`, `w_hat` along `w_i - w_j`
-/// (SPEC §3). Regularised so that it can stop the relative rotation within one step
-/// but never reverse it: its size is capped at `|w_rel| / (dt (w_hat.I_i^-1 w_hat +
-/// w_hat.I_j^-1 w_hat))`, so it cannot chatter about `w_rel = 0`.
+/// (SPEC §3). Near `w_rel = 0` the constant torque would flip sign every step (and the
+/// flips of several contacts add up), so below the angular speed
+/// `w_c = K mu_r |f_n| dt m_rot` (`K` = [`ROLLING_REGULARISATION_CONTACTS`],
+/// `m_rot = w_hat.I_i^-1 w_hat + w_hat.I_j^-1 w_hat`) the torque turns viscous,
+/// `-|w_rel| / (K dt m_rot) w_hat`: continuous at `w_c`, and each contact removes at
+/// most `1/K` of the relative spin per step, so it stops the rotation without chatter.
 pub fn rolling_torque(
     rolling_friction: f64,
     normal_force: f64,
@@ -166,7 +212,7 @@ pub fn rolling_torque(
     if rolling_friction <= 0.0 {
         return DVec3::ZERO;
     }
-    let relative = body_i.angular_velocity - body_j.angular_velocity;
+    let relative = body_i.mid_angular_velocity - body_j.mid_angular_velocity;
     let rate = relative.length();
     if rate == 0.0 {
         return DVec3::ZERO;
@@ -174,12 +220,12 @@ pub fn rolling_torque(
     let axis = relative / rate;
     let mobility =
         axis.dot(body_i.inverse_inertia * axis) + axis.dot(body_j.inverse_inertia * axis);
-    let stopping = if mobility > 0.0 {
-        rate / (dt * mobility)
+    let viscous = if mobility > 0.0 {
+        rate / (ROLLING_REGULARISATION_CONTACTS * dt * mobility)
     } else {
         f64::INFINITY
     };
-    -axis * (rolling_friction * normal_force).min(stopping)
+    -axis * (rolling_friction * normal_force).min(viscous)
 }
 
 /// Full contact law for one contact. `history` is the tangential displacement from
@@ -196,11 +242,21 @@ pub fn contact_force(
     let overlap = geometry.overlap;
     let lever_i = geometry.point - body_i.center;
     let lever_j = geometry.point - body_j.center;
-    let relative_velocity = body_j.velocity + body_j.angular_velocity.cross(lever_j)
-        - body_i.velocity
-        - body_i.angular_velocity.cross(lever_i);
+    let contact_velocity = |b: &BodyMotion, lever: DVec3, mid: bool| {
+        if mid {
+            b.mid_velocity + b.mid_angular_velocity.cross(lever)
+        } else {
+            b.velocity + b.angular_velocity.cross(lever)
+        }
+    };
+    // Velocity of j relative to i at the contact: predicted for the normal part,
+    // mid-step for the tangential part (see BodyMotion).
+    let relative_velocity =
+        contact_velocity(body_j, lever_j, false) - contact_velocity(body_i, lever_i, false);
     let normal_speed = relative_velocity.dot(n);
-    let tangential_velocity = relative_velocity - n * normal_speed;
+    let relative_mid =
+        contact_velocity(body_j, lever_j, true) - contact_velocity(body_i, lever_i, true);
+    let tangential_velocity = relative_mid - n * relative_mid.dot(n);
     let reduced_mass = 1.0 / (body_i.inverse_mass + body_j.inverse_mass);
 
     let elastic = hertz_normal_force(params.effective_modulus, geometry.reduced_radius, overlap);
@@ -313,6 +369,32 @@ mod tests {
         }
         let loaded = 0.3 * fn_el * 0.5 * limit;
         assert!(work.abs() < 1e-9 * loaded, "net work {work}");
+    }
+
+    /// Coulomb: spring plus damping never exceed mu |f_cn|, whatever the history and
+    /// tangential speed (the damping alone would at contact onset).
+    #[test]
+    fn total_tangential_force_respects_coulomb() {
+        let mut p = params(0.3);
+        p.tangential_damping = 0.5;
+        let limit = 1e-6;
+        for k in 0..200 {
+            let x = k as f64 / 200.0;
+            let speed = 10f64.powf(-3.0 + 5.0 * (k % 7) as f64 / 6.0);
+            let (f, _, _) = mindlin_tangential_force(
+                &p,
+                2.0,
+                0.01,
+                limit,
+                DVec3::X * (x * limit),
+                DVec3::new(0.3, 1.0, 0.0) * speed,
+            );
+            assert!(
+                f.length() <= 0.3 * 2.0 * (1.0 + 1e-12),
+                "k={k}: {}",
+                f.length()
+            );
+        }
     }
 
     #[test]
