@@ -3,15 +3,16 @@
 //! observers. Observers never reach into an engine's internals.
 
 use crate::contact::geometry::SolverSettings;
+use crate::contact::geometry::WarmPoint;
 use crate::contact::law::PairParams;
 use crate::contact::walls::{Cylinder, Plane, Plate};
-use crate::contact::OverlapDefinition;
+use crate::contact::{OverlapDefinition, PairWarmStart};
 use crate::error::Result;
 use crate::shape::Ellipsoid;
 use glam::{DQuat, DVec3};
 
 /// A wall of the scene.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Wall {
     Plane(Plane),
     Cylinder(Cylinder),
@@ -19,7 +20,7 @@ pub enum Wall {
 }
 
 /// A wall with its particle–wall contact parameters.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct WallSpec {
     pub wall: Wall,
     pub params: PairParams,
@@ -101,7 +102,7 @@ pub struct PairLoad {
 }
 
 /// Deepest-point solver statistics since the engine started.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SolverStats {
     /// Ellipsoid contact solves (pairs count once, each with two deepest points).
     pub solves: u64,
@@ -126,7 +127,52 @@ impl SolverStats {
     }
 }
 
+/// History of a particle pair, kept by the lower id.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PairHistory {
+    pub partner: u32,
+    /// Accumulated tangential displacement (m), in the current tangent plane.
+    pub tangential: DVec3,
+    pub warm: Option<PairWarmStart>,
+}
+
+/// History of a particle–wall contact.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct WallHistory {
+    pub wall: u32,
+    /// Contact point (world) when last seen: plate contacts (face or rim) are matched
+    /// to their history by it, so history survives the face-to-rim handover.
+    pub point: DVec3,
+    pub tangential: DVec3,
+    pub warm: Option<WarmPoint>,
+}
+
+/// An engine's complete dynamic state, engine-agnostic: what a checkpoint holds.
+/// Restoring it into an engine built from the same setup continues the run (bitwise
+/// on the CPU engine).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EngineState {
+    pub step: u64,
+    pub position: Vec<DVec3>,
+    pub velocity: Vec<DVec3>,
+    pub orientation: Vec<DQuat>,
+    /// Body-frame angular momentum `pi = I omega_body`.
+    pub momentum: Vec<DVec3>,
+    /// Contact force and torque (world) of the last evaluation, for the next half kick.
+    pub force: Vec<DVec3>,
+    pub torque: Vec<DVec3>,
+    pub active: Vec<bool>,
+    pub pair_history: Vec<Vec<PairHistory>>,
+    pub wall_history: Vec<Vec<WallHistory>>,
+    pub walls: Vec<WallSpec>,
+    pub stats: SolverStats,
+}
+
 /// A DEM engine. Both backends implement the same spec (SPEC.md).
+///
+/// Forces are first evaluated by the first step, so particles removed with
+/// [`Engine::remove`] before any step (the fill parks those not yet inserted) never
+/// interact, wherever their initial positions are.
 pub trait Engine {
     /// Backend and adapter, for reports ("cpu", or "gpu: <adapter> (<backend>)").
     fn describe(&self) -> String;
@@ -153,4 +199,8 @@ pub trait Engine {
     fn wall_loads(&mut self) -> Result<Vec<WallLoad>>;
     /// Particle contacts at the last step.
     fn pair_loads(&mut self) -> Result<Vec<PairLoad>>;
+    /// The complete dynamic state, for checkpoints.
+    fn save_state(&mut self) -> Result<EngineState>;
+    /// Restores a state saved from an engine built from the same setup.
+    fn load_state(&mut self, state: EngineState) -> Result<()>;
 }

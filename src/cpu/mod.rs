@@ -20,9 +20,10 @@ pub mod integrate;
 use crate::contact::geometry::{SolverSettings, WarmPoint};
 use crate::contact::law::{contact_force, BodyMotion, PairParams};
 use crate::contact::walls::{cylinder_contact, plane_contact, plate_contacts};
-use crate::contact::{pair_contact, ContactGeometry, OverlapDefinition, PairWarmStart};
+use crate::contact::{pair_contact, ContactGeometry, OverlapDefinition};
 use crate::engine::{
-    Discharge, Engine, EngineSetup, PairLoad, SolverStats, Wall, WallLoad, WallSpec,
+    Discharge, Engine, EngineSetup, EngineState, PairHistory, PairLoad, SolverStats, Wall,
+    WallHistory, WallLoad,
 };
 use crate::error::{Error, Result};
 use crate::shape::{Ellipsoid, Pose};
@@ -30,43 +31,53 @@ use broadphase::{CellList, GridSpec};
 use glam::{DMat3, DQuat, DVec3};
 use integrate::{angular_velocity, free_rotation};
 
-/// History of a particle pair, kept by the lower id.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PairHistory {
-    pub partner: u32,
-    /// Accumulated tangential displacement (m), in the current tangent plane.
-    pub tangential: DVec3,
-    pub warm: Option<PairWarmStart>,
+/// Result of one candidate pair, before it is applied.
+struct PairOutcome {
+    geometry: ContactGeometry,
+    warm: Option<crate::contact::PairWarmStart>,
+    law: Option<(crate::contact::law::ContactForce, DVec3)>,
 }
 
-/// History of a particle–wall contact.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct WallHistory {
-    pub wall: u32,
-    /// Contact point (world) when last seen: plate contacts (face or rim) are matched
-    /// to their history by it, so history survives the face-to-rim handover.
-    pub point: DVec3,
-    pub tangential: DVec3,
-    pub warm: Option<WarmPoint>,
+/// Result of one particle–wall contact, before it is applied.
+struct WallOutcome {
+    wall: usize,
+    /// Solved by the Newton deepest-point solver (counts in the statistics).
+    newton: bool,
+    geometry: ContactGeometry,
+    warm: Option<WarmPoint>,
+    law: Option<(crate::contact::law::ContactForce, DVec3)>,
 }
 
-/// The CPU engine's complete state (what a checkpoint must hold).
-#[derive(Clone, Debug, PartialEq)]
-pub struct CpuState {
-    pub step: u64,
-    pub position: Vec<DVec3>,
-    pub velocity: Vec<DVec3>,
-    pub orientation: Vec<DQuat>,
-    /// Body-frame angular momentum `pi = I omega_body`.
-    pub momentum: Vec<DVec3>,
-    pub force: Vec<DVec3>,
-    pub torque: Vec<DVec3>,
-    pub active: Vec<bool>,
-    pub pair_history: Vec<Vec<PairHistory>>,
-    pub wall_history: Vec<Vec<WallHistory>>,
-    pub walls: Vec<WallSpec>,
-    pub stats: SolverStats,
+/// Wall-clock time spent per stage since the engine started (for `ellipdem bench`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct StageTimes {
+    /// Kicks, drift, rotation, predicted velocities (s).
+    pub integrate: f64,
+    /// Cell sort and candidate pairs (s).
+    pub broad_phase: f64,
+    /// Pair geometry and contact law (s).
+    pub pairs: f64,
+    /// Wall geometry and contact law (s).
+    pub walls: f64,
+    /// Accumulating forces and histories in canonical order (s).
+    pub gather: f64,
 }
+
+/// Work below which threads cost more than they save.
+const PARALLEL_MIN_ITEMS: usize = 256;
+
+/// `items.map(f)` on all cores, results in input order. Each result depends only on
+/// its item, so the output is identical to the serial map.
+fn parallel_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync + Send) -> Vec<R> {
+    use rayon::prelude::*;
+    if items.len() < PARALLEL_MIN_ITEMS {
+        return items.iter().map(f).collect();
+    }
+    items.par_iter().with_min_len(64).map(f).collect()
+}
+
+/// The CPU engine's state is the engine-agnostic checkpoint state itself.
+pub type CpuState = EngineState;
 
 pub struct CpuEngine {
     shapes: Vec<Ellipsoid>,
@@ -85,6 +96,10 @@ pub struct CpuEngine {
     discharged: Vec<Discharge>,
     wall_loads: Vec<WallLoad>,
     pair_loads: Vec<PairLoad>,
+    stage_times: StageTimes,
+    /// Whether `state.force`/`torque` hold the forces of the current positions. The
+    /// first step computes them, so particles removed before it never interact.
+    forces_ready: bool,
 }
 
 /// Overlaps beyond this fraction of the smaller minimum semi-axis mean the run has
@@ -126,7 +141,7 @@ impl CpuEngine {
             .zip(&inertia)
             .map(|((p, q), i)| (q.inverse() * p.angular_velocity) * *i)
             .collect();
-        let mut engine = Self {
+        Ok(Self {
             min_semi_axis: shapes.iter().map(|s| s.semi_axes.min_element()).collect(),
             shapes,
             bounding_radius,
@@ -156,11 +171,20 @@ impl CpuEngine {
             discharged: Vec::new(),
             wall_loads: Vec::new(),
             pair_loads: Vec::new(),
-        };
-        // Forces at t = 0 for the first half kick; no tangential displacement accrues.
-        let motions = engine.current_motions();
-        engine.evaluate_contacts(&motions, 0.0)?;
-        Ok(engine)
+            forces_ready: false,
+            stage_times: StageTimes::default(),
+        })
+    }
+
+    /// Forces at the current positions for the first half kick (no tangential
+    /// displacement accrues).
+    fn prime_forces(&mut self) -> Result<()> {
+        if !self.forces_ready {
+            let motions = self.current_motions();
+            self.evaluate_contacts(&motions, 0.0)?;
+            self.forces_ready = true;
+        }
+        Ok(())
     }
 
     /// Restores a saved state (checkpoint) into an engine built from the same setup.
@@ -176,7 +200,12 @@ impl CpuEngine {
             });
         }
         self.state = state;
+        self.forces_ready = true;
         Ok(())
+    }
+
+    pub fn stage_times(&self) -> StageTimes {
+        self.stage_times
     }
 
     pub fn state(&self) -> &CpuState {
@@ -226,14 +255,14 @@ impl CpuEngine {
     }
 
     fn motion(&self, i: usize, velocity: DVec3, momentum: DVec3) -> BodyMotion {
+        let s = &self.state;
+        let omega = |pi: DVec3| angular_velocity(s.orientation[i], pi, self.inertia[i]);
         BodyMotion {
-            center: self.state.position[i],
+            center: s.position[i],
             velocity,
-            angular_velocity: angular_velocity(
-                self.state.orientation[i],
-                momentum,
-                self.inertia[i],
-            ),
+            angular_velocity: omega(momentum),
+            mid_velocity: s.velocity[i],
+            mid_angular_velocity: omega(s.momentum[i]),
             inverse_mass: 1.0 / self.mass[i],
             inverse_inertia: self.inverse_inertia_world(i),
         }
@@ -245,8 +274,10 @@ impl CpuEngine {
             .collect()
     }
 
-    /// Velocities predicted to the end of the step from the half-step values and the
-    /// previous forces: `v + dt/2 a_old`, `pi + dt/2 R^T tau_old`.
+    /// Velocities for the contact law at the end of the drift: predicted to the end
+    /// of the step from the half-step values and the previous forces
+    /// (`v + dt/2 a_old`, `pi + dt/2 R^T tau_old`), and the half-step values themselves
+    /// (see `BodyMotion` for which term uses which).
     fn predicted_motions(&self) -> Vec<BodyMotion> {
         let half = 0.5 * self.dt;
         (0..self.shapes.len())
@@ -299,6 +330,105 @@ impl CpuEngine {
         Ok(())
     }
 
+    /// Geometry and law of one candidate pair: a pure function of the state, so pairs
+    /// can be evaluated on several threads and applied in canonical order.
+    fn pair_outcome(
+        &self,
+        i: usize,
+        j: usize,
+        motions: &[BodyMotion],
+        history_dt: f64,
+    ) -> PairOutcome {
+        let old = self.state.pair_history[i]
+            .iter()
+            .find(|h| h.partner == j as u32)
+            .copied();
+        let (geometry, warm) = pair_contact(
+            &self.shapes[i],
+            &self.pose(i),
+            &self.shapes[j],
+            &self.pose(j),
+            old.and_then(|h| h.warm),
+            self.overlap,
+            &self.solver,
+        );
+        let law = geometry.in_contact.then(|| {
+            contact_force(
+                &geometry,
+                &self.particle_params,
+                &motions[i],
+                &motions[j],
+                old.map_or(DVec3::ZERO, |h| h.tangential),
+                history_dt,
+            )
+        });
+        PairOutcome {
+            geometry,
+            warm,
+            law,
+        }
+    }
+
+    /// Contacts of particle `i` with every wall.
+    fn wall_outcomes(&self, i: usize, motions: &[BodyMotion], history_dt: f64) -> Vec<WallOutcome> {
+        let pose = self.pose(i);
+        let mut outcomes = Vec::new();
+        for (w, spec) in self.state.walls.iter().enumerate() {
+            let old: Vec<&WallHistory> = self.state.wall_history[i]
+                .iter()
+                .filter(|h| h.wall == w as u32)
+                .collect();
+            let mut found: Vec<(ContactGeometry, Option<WarmPoint>)> = Vec::new();
+            match &spec.wall {
+                Wall::Plane(plane) => {
+                    found.push((plane_contact(&self.shapes[i], &pose, plane), None))
+                }
+                Wall::Cylinder(cyl) => found.push(cylinder_contact(
+                    &self.shapes[i],
+                    &pose,
+                    cyl,
+                    old.first().and_then(|h| h.warm),
+                    self.overlap,
+                    &self.solver,
+                )),
+                Wall::Plate(plate) => {
+                    for c in plate_contacts(&self.shapes[i], &pose, plate) {
+                        found.push((c.geometry, None));
+                    }
+                }
+            }
+            for (geometry, warm) in found {
+                let law = geometry.in_contact.then(|| {
+                    // Nearest previous contact with this wall within the particle size.
+                    let previous = old
+                        .iter()
+                        .filter(|h| (h.point - geometry.point).length() < self.bounding_radius[i])
+                        .min_by(|a, b| {
+                            (a.point - geometry.point)
+                                .length()
+                                .total_cmp(&(b.point - geometry.point).length())
+                        });
+                    contact_force(
+                        &geometry,
+                        &spec.params,
+                        &motions[i],
+                        &BodyMotion::WALL,
+                        previous.map_or(DVec3::ZERO, |h| h.tangential),
+                        history_dt,
+                    )
+                });
+                outcomes.push(WallOutcome {
+                    wall: w,
+                    newton: matches!(spec.wall, Wall::Cylinder(_)),
+                    geometry,
+                    warm,
+                    law,
+                });
+            }
+        }
+        outcomes
+    }
+
     /// Contact forces and torques at the current positions, from `motions`;
     /// `history_dt` is the time over which tangential displacement accrues.
     fn evaluate_contacts(&mut self, motions: &[BodyMotion], history_dt: f64) -> Result<()> {
@@ -311,6 +441,7 @@ impl CpuEngine {
         self.pair_loads.clear();
         self.wall_loads.clear();
 
+        let clock = std::time::Instant::now();
         let cells = CellList::build(&self.grid, &self.state.position, &self.state.active);
         let mut candidates = Vec::new();
         cells.for_each_candidate(
@@ -319,34 +450,27 @@ impl CpuEngine {
             &self.bounding_radius,
             |i, j| candidates.push((i, j)),
         );
+        let t_broad = clock.elapsed().as_secs_f64();
+        let pair_outcomes = parallel_map(&candidates, |&(i, j)| {
+            self.pair_outcome(i, j, motions, history_dt)
+        });
+        let t_pairs = clock.elapsed().as_secs_f64();
+        let active: Vec<usize> = (0..n).filter(|&i| self.state.active[i]).collect();
+        let wall_outcomes = parallel_map(&active, |&i| self.wall_outcomes(i, motions, history_dt));
+        let t_walls = clock.elapsed().as_secs_f64();
+        self.stage_times.broad_phase += t_broad;
+        self.stage_times.pairs += t_pairs - t_broad;
+        self.stage_times.walls += t_walls - t_pairs;
+
+        // Apply in canonical order: +f on i, the same -f on j.
         let mut pair_history: Vec<Vec<PairHistory>> = vec![Vec::new(); n];
-        for &(i, j) in &candidates {
-            let old = self.state.pair_history[i]
-                .iter()
-                .find(|h| h.partner == j as u32)
-                .copied();
-            let (geometry, warm) = pair_contact(
-                &self.shapes[i],
-                &self.pose(i),
-                &self.shapes[j],
-                &self.pose(j),
-                old.and_then(|h| h.warm),
-                self.overlap,
-                &self.solver,
-            );
-            Self::record_solve(&mut stats, &geometry);
+        for (&(i, j), outcome) in candidates.iter().zip(&pair_outcomes) {
+            let geometry = &outcome.geometry;
+            Self::record_solve(&mut stats, geometry);
             let mut tangential = DVec3::ZERO;
-            if geometry.in_contact {
+            if let Some((f, history)) = &outcome.law {
                 self.check_overlap(i, Some(j), geometry.overlap)?;
-                let (f, history) = contact_force(
-                    &geometry,
-                    &self.particle_params,
-                    &motions[i],
-                    &motions[j],
-                    old.map_or(DVec3::ZERO, |h| h.tangential),
-                    history_dt,
-                );
-                tangential = history;
+                tangential = *history;
                 force[i] += f.force_on_i;
                 force[j] -= f.force_on_i;
                 torque[i] += f.torque_on_i;
@@ -361,95 +485,49 @@ impl CpuEngine {
                     overlap: geometry.overlap,
                 });
             }
-            if geometry.in_contact || warm.is_some() {
+            if geometry.in_contact || outcome.warm.is_some() {
                 pair_history[i].push(PairHistory {
                     partner: j as u32,
                     tangential,
-                    warm,
+                    warm: outcome.warm,
                 });
             }
         }
-
         let mut wall_history: Vec<Vec<WallHistory>> = vec![Vec::new(); n];
-        for i in 0..n {
-            if !self.state.active[i] {
-                continue;
-            }
-            let pose = self.pose(i);
-            for (w, spec) in self.state.walls.iter().enumerate() {
-                let old: Vec<&WallHistory> = self.state.wall_history[i]
-                    .iter()
-                    .filter(|h| h.wall == w as u32)
-                    .collect();
-                let mut found: Vec<(ContactGeometry, Option<WarmPoint>)> = Vec::new();
-                match &spec.wall {
-                    Wall::Plane(plane) => {
-                        found.push((plane_contact(&self.shapes[i], &pose, plane), None))
-                    }
-                    Wall::Cylinder(cyl) => {
-                        let (g, warm) = cylinder_contact(
-                            &self.shapes[i],
-                            &pose,
-                            cyl,
-                            old.first().and_then(|h| h.warm),
-                            self.overlap,
-                            &self.solver,
-                        );
-                        found.push((g, warm));
-                    }
-                    Wall::Plate(plate) => {
-                        for c in plate_contacts(&self.shapes[i], &pose, plate) {
-                            found.push((c.geometry, None));
-                        }
-                    }
+        for (&i, outcomes) in active.iter().zip(&wall_outcomes) {
+            for outcome in outcomes {
+                let geometry = &outcome.geometry;
+                // The rim is solved by bracketed root finding, not Newton: keep it out
+                // of the Newton statistics.
+                if outcome.newton {
+                    Self::record_solve(&mut stats, geometry);
                 }
-                for (geometry, warm) in found {
-                    Self::record_solve(&mut stats, &geometry);
-                    let mut history = WallHistory {
-                        wall: w as u32,
+                let mut history = WallHistory {
+                    wall: outcome.wall as u32,
+                    point: geometry.point,
+                    tangential: DVec3::ZERO,
+                    warm: outcome.warm,
+                };
+                if let Some((f, tangential)) = &outcome.law {
+                    self.check_overlap(i, None, geometry.overlap)?;
+                    history.tangential = *tangential;
+                    force[i] += f.force_on_i;
+                    torque[i] += f.torque_on_i;
+                    stats.wall_contacts += 1;
+                    self.wall_loads.push(WallLoad {
+                        wall: outcome.wall as u32,
+                        particle: i as u32,
                         point: geometry.point,
-                        tangential: DVec3::ZERO,
-                        warm,
-                    };
-                    if geometry.in_contact {
-                        self.check_overlap(i, None, geometry.overlap)?;
-                        // Nearest previous contact with this wall within the particle size.
-                        let previous = old
-                            .iter()
-                            .filter(|h| {
-                                (h.point - geometry.point).length() < self.bounding_radius[i]
-                            })
-                            .min_by(|a, b| {
-                                (a.point - geometry.point)
-                                    .length()
-                                    .total_cmp(&(b.point - geometry.point).length())
-                            });
-                        let (f, tangential) = contact_force(
-                            &geometry,
-                            &spec.params,
-                            &motions[i],
-                            &BodyMotion::WALL,
-                            previous.map_or(DVec3::ZERO, |h| h.tangential),
-                            history_dt,
-                        );
-                        history.tangential = tangential;
-                        force[i] += f.force_on_i;
-                        torque[i] += f.torque_on_i;
-                        stats.wall_contacts += 1;
-                        self.wall_loads.push(WallLoad {
-                            wall: w as u32,
-                            particle: i as u32,
-                            point: geometry.point,
-                            force: -f.force_on_i,
-                            normal: geometry.normal,
-                        });
-                    }
-                    if geometry.in_contact || warm.is_some() {
-                        wall_history[i].push(history);
-                    }
+                        force: -f.force_on_i,
+                        normal: geometry.normal,
+                    });
+                }
+                if geometry.in_contact || outcome.warm.is_some() {
+                    wall_history[i].push(history);
                 }
             }
         }
+        self.stage_times.gather += clock.elapsed().as_secs_f64() - t_walls;
         self.state.force = force;
         self.state.torque = torque;
         self.state.pair_history = pair_history;
@@ -460,6 +538,8 @@ impl CpuEngine {
 
     /// One time step.
     pub fn step(&mut self) -> Result<()> {
+        self.prime_forces()?;
+        let clock = std::time::Instant::now();
         let dt = self.dt;
         let half = 0.5 * dt;
         let n = self.shapes.len();
@@ -489,7 +569,9 @@ impl CpuEngine {
             }
         }
         let motions = self.predicted_motions();
+        self.stage_times.integrate += clock.elapsed().as_secs_f64();
         self.evaluate_contacts(&motions, dt)?;
+        let clock = std::time::Instant::now();
         for i in 0..n {
             if !self.state.active[i] {
                 continue;
@@ -511,6 +593,7 @@ impl CpuEngine {
                 });
             }
         }
+        self.stage_times.integrate += clock.elapsed().as_secs_f64();
         self.state.step += 1;
         Ok(())
     }
@@ -613,5 +696,13 @@ impl Engine for CpuEngine {
 
     fn pair_loads(&mut self) -> Result<Vec<PairLoad>> {
         Ok(self.pair_loads.clone())
+    }
+
+    fn save_state(&mut self) -> Result<EngineState> {
+        Ok(self.state.clone())
+    }
+
+    fn load_state(&mut self, state: EngineState) -> Result<()> {
+        self.restore(state)
     }
 }
