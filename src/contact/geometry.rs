@@ -128,7 +128,7 @@ pub struct DeepestPoint {
 }
 
 /// Warm start for one deepest point: the previous answer in the body frame.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct WarmPoint {
     pub body_offset: DVec3,
     pub multiplier: f64,

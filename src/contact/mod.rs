@@ -91,7 +91,7 @@ impl ContactGeometry {
 }
 
 /// Warm start of a pair: both deepest points in their own body frames.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct PairWarmStart {
     pub i: WarmPoint,
     pub j: WarmPoint,
@@ -158,6 +158,9 @@ pub fn pair_contact(
             None,
         );
     }
+    if separated_along_center_line(shape_i, pose_i, shape_j, pose_j) {
+        return (ContactGeometry::none(0, true), warm);
+    }
     ellipsoid_pair(
         shape_i,
         pose_i,
@@ -167,6 +170,29 @@ pub fn pair_contact(
         overlap_definition,
         settings,
     )
+}
+
+/// Exact-or-conservative prefilter (SPEC §2): the slabs of the two bodies along the
+/// centre line, `h_i(u) + h_j(-u)` with `h(u) = sqrt(u^T R diag(a^2) R^T u)` the support
+/// extent, do not reach each other, so the plane normal to `u` separates them and they
+/// cannot touch. Never drops a real contact; rejects about half of the bounding-sphere
+/// candidates of a dense spheroid packing for the price of two quaternion rotations.
+pub fn separated_along_center_line(
+    shape_i: &Ellipsoid,
+    pose_i: &Pose,
+    shape_j: &Ellipsoid,
+    pose_j: &Pose,
+) -> bool {
+    let separation = pose_j.center - pose_i.center;
+    let distance = separation.length();
+    if distance == 0.0 {
+        return false;
+    }
+    let u = separation / distance;
+    let extent = |shape: &Ellipsoid, pose: &Pose| {
+        (shape.semi_axes * (pose.orientation.inverse() * u)).length()
+    };
+    extent(shape_i, pose_i) + extent(shape_j, pose_j) < distance
 }
 
 /// Sphere–sphere closed form: `delta_n = r_i + r_j - |c_j - c_i|`, `R* = r_i r_j/(r_i + r_j)`.
@@ -243,10 +269,9 @@ pub fn ellipsoid_pair(
     let converged = point_i.converged && point_j.converged;
     // Contact iff the deepest point of i lies inside j (SPEC §2).
     if !(point_i.potential < 0.0 && point_j.potential < 0.0) {
-        return (
-            ContactGeometry::none(iterations, converged),
-            Some(next_warm),
-        );
+        let mut none = ContactGeometry::none(iterations, converged);
+        none.cold_start = point_i.cold_start || point_j.cold_start;
+        return (none, Some(next_warm));
     }
     let deepest_i = pose_i.center + point_i.offset;
     let deepest_j = pose_j.center + point_j.offset;

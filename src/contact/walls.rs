@@ -12,7 +12,7 @@ use crate::shape::{tangent_basis, Curvature, Ellipsoid, Pose};
 use glam::DVec3;
 
 /// An infinite plane; `normal` (unit) points out of the wall into the particles' side.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Plane {
     pub point: DVec3,
     pub normal: DVec3,
@@ -20,7 +20,7 @@ pub struct Plane {
 
 /// The inside of a cylinder: particles live at radial distance below `radius` from
 /// the axis through `axis_point` along unit `axis`.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Cylinder {
     pub axis_point: DVec3,
     pub axis: DVec3,
@@ -31,7 +31,7 @@ pub struct Cylinder {
 /// hopper, pierced by a circular orifice of radius `orifice_radius` about `center`
 /// (zero: closed). The plate has no thickness: its top face is the plane, its only
 /// other feature is the sharp circular rim.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Plate {
     pub center: DVec3,
     pub normal: DVec3,
@@ -121,10 +121,9 @@ pub fn cylinder_contact(
     let radial = radial_of(deepest - cylinder.axis_point);
     let radius_at_point = radial.length();
     if !(solved.potential < 0.0) || radius_at_point <= cylinder.radius {
-        return (
-            ContactGeometry::none(solved.iterations, solved.converged),
-            Some(next_warm),
-        );
+        let mut none = ContactGeometry::none(solved.iterations, solved.converged);
+        none.cold_start = solved.cold_start;
+        return (none, Some(next_warm));
     }
     let outward_radial = radial / radius_at_point;
     let wall_point = deepest - outward_radial * (radius_at_point - cylinder.radius);
