@@ -41,8 +41,44 @@ pub enum ContactBackend {
     Cpu,
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BackendArg {
+    Auto,
+    Cpu,
+    Gpu,
+}
+
+impl From<BackendArg> for crate::run::Backend {
+    fn from(b: BackendArg) -> Self {
+        match b {
+            BackendArg::Auto => crate::run::Backend::Auto,
+            BackendArg::Cpu => crate::run::Backend::Cpu,
+            BackendArg::Gpu => crate::run::Backend::Gpu,
+        }
+    }
+}
+
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    /// Fill a hopper, discharge it and measure the discharge rate. Without SCENE, runs
+    /// the embedded default scene (configs/default.json).
+    Run {
+        scene: Option<PathBuf>,
+        #[arg(long, value_enum, default_value = "auto")]
+        backend: BackendArg,
+        /// Output folder (default: the scene's output.dir).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Override any scene key, e.g. --set hopper.orifice_diameter=0.05 (repeatable).
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+        /// Continue the run whose checkpoint is in DIR (scene and outputs from there).
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["scene", "set", "out"])]
+        resume: Option<PathBuf>,
+        /// No progress output.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Contact geometry of the cases in FILE.json, as JSON on stdout (for cross-checks
     /// against outside references).
     Contact {
@@ -57,6 +93,39 @@ pub enum Command {
 
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Run {
+            scene,
+            backend,
+            out,
+            set,
+            resume,
+            quiet,
+        } => {
+            let opts = crate::run::RunOptions {
+                backend: backend.into(),
+                out_dir: out,
+                quiet,
+            };
+            if let Some(dir) = resume {
+                crate::run::resume(&dir, &opts)?;
+                return Ok(());
+            }
+            let (text, name) = match &scene {
+                Some(path) => (
+                    std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?,
+                    path.file_stem()
+                        .map(|s| s.to_string_lossy().into_owned())
+                        .unwrap_or_default(),
+                ),
+                None => (
+                    crate::config::scene::DEFAULT_SCENE.to_string(),
+                    "default".to_string(),
+                ),
+            };
+            let config = crate::config::scene::parse(&text, &name, &set)?;
+            crate::run::run(config, &opts)?;
+            Ok(())
+        }
         Command::Contact {
             file,
             overlap,

@@ -9,13 +9,17 @@
 // failed solves are rejected, which `x <= 0.0` would let through.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod analysis;
 pub mod cli;
 pub mod config;
 pub mod contact;
 pub mod cpu;
 pub mod engine;
 pub mod error;
+pub mod io;
 pub mod linalg;
+pub mod run;
+pub mod scene;
 pub mod shape;
 
 pub use error::{Error, Result};

@@ -3,3 +3,4 @@
 
 pub mod contact_cases;
 pub mod json;
+pub mod scene;

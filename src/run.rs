@@ -1,0 +1,588 @@
+//! The hopper job (issue 3): fill, open the orifice, discharge, count, and write
+//! `discharge.csv`, `summary.json`, VTU snapshots and checkpoints. The host only
+//! orchestrates: the engine (CPU or GPU) does the physics, observers read snapshots
+//! and discharge events.
+
+use crate::analysis::bed::{bed_properties, BedProperties};
+use crate::analysis::discharge::{estimate_rate, DischargeCounter, FlowStatus, RateEstimate};
+use crate::config::scene::{self, DischargeMode, SceneConfig};
+use crate::cpu::CpuEngine;
+use crate::engine::{Engine, EngineState, Snapshot};
+use crate::error::{Error, Result};
+use crate::io::checkpoint;
+use crate::io::csv::CsvWriter;
+use crate::io::vtk::{write_pvd, write_vtu};
+use crate::scene::fill::{fill_step, park_all, recycle_spots, settle_threshold, FillProgress};
+use crate::scene::{Scene, PACKING_ESTIMATE, PLATE_WALL};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Value};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Which engine runs the scene.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Backend {
+    /// A hardware GPU, else the software adapter, else the CPU engine.
+    Auto,
+    Cpu,
+    Gpu,
+}
+
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    pub backend: Backend,
+    /// Output folder (overrides `output.dir`).
+    pub out_dir: Option<PathBuf>,
+    pub quiet: bool,
+}
+
+/// Window of the sliding discharge rate written to `discharge.csv` (s).
+pub const SLIDING_WINDOW: f64 = 0.1;
+/// Number of initial-height bands for colouring layers.
+pub const HEIGHT_BANDS: i32 = 10;
+
+pub const DISCHARGE_CSV: &str = "discharge.csv";
+pub const SUMMARY_JSON: &str = "summary.json";
+const CSV_HEADER: [&str; 6] = [
+    "time",
+    "discharged_count",
+    "discharged_mass",
+    "rate_window",
+    "particles_in_hopper",
+    "sim_time",
+];
+
+/// Host-side state of a run (everything but the engine), checkpointed with it.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct HostState {
+    pub rng: ChaCha8Rng,
+    pub fill: FillProgress,
+    pub bed: Option<BedProperties>,
+    pub opened_at_step: Option<u64>,
+    pub counter: DischargeCounter,
+    pub height_band: Vec<i32>,
+    pub csv_rows: usize,
+    pub snapshots: Vec<(f64, String)>,
+    pub next_snapshot_step: u64,
+    pub next_checkpoint_step: u64,
+    pub jammed: bool,
+    pub fill_wall_seconds: f64,
+    pub discharge_wall_seconds: f64,
+    pub particle_steps: u64,
+    pub fill_steps: u64,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Checkpoint {
+    pub version: u32,
+    pub scene: Value,
+    pub scene_name: String,
+    pub backend: String,
+    pub engine: EngineState,
+    pub host: HostState,
+}
+
+/// What a finished run reports (also `summary.json`).
+#[derive(Clone, Debug)]
+pub struct RunSummary {
+    pub rate: RateEstimate,
+    pub bed: BedProperties,
+    pub backend: String,
+    pub summary: Value,
+    pub out_dir: PathBuf,
+}
+
+/// Builds the engine for `backend`.
+pub fn make_engine(backend: Backend, scene: &Scene) -> Result<Box<dyn Engine>> {
+    let setup = scene.engine_setup();
+    match backend {
+        Backend::Cpu | Backend::Auto => Ok(Box::new(CpuEngine::new(&setup)?)),
+        Backend::Gpu => Err(Error::Gpu(
+            "this build has no GPU engine yet; use --backend cpu".to_string(),
+        )),
+    }
+}
+
+/// Progress on stderr: a bar with ETA on a terminal, plain periodic lines otherwise.
+struct Reporter {
+    bar: Option<indicatif::ProgressBar>,
+    quiet: bool,
+    last_line: Instant,
+}
+
+impl Reporter {
+    fn new(quiet: bool) -> Self {
+        Self {
+            bar: None,
+            quiet,
+            last_line: Instant::now(),
+        }
+    }
+
+    fn terminal() -> bool {
+        std::io::stderr().is_terminal()
+    }
+
+    fn line(&mut self, text: String, force: bool) {
+        if self.quiet {
+            return;
+        }
+        if let Some(bar) = &self.bar {
+            bar.set_message(text);
+            return;
+        }
+        if force || self.last_line.elapsed().as_secs_f64() > 10.0 {
+            eprintln!("{text}");
+            self.last_line = Instant::now();
+        }
+    }
+
+    fn start_discharge(&mut self, steps: u64) {
+        if self.quiet || !Self::terminal() {
+            return;
+        }
+        let bar = indicatif::ProgressBar::new(steps);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:30} {percent:>3}% ETA {eta} {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        self.bar = Some(bar);
+    }
+
+    fn set_position(&mut self, steps: u64) {
+        if let Some(bar) = &self.bar {
+            bar.set_position(steps);
+        }
+    }
+
+    fn finish(&mut self) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish_and_clear();
+        }
+    }
+
+    fn say(&self, text: &str) {
+        if !self.quiet {
+            if let Some(bar) = &self.bar {
+                bar.println(text);
+            } else {
+                eprintln!("{text}");
+            }
+        }
+    }
+}
+
+fn active_count(s: &Snapshot) -> usize {
+    s.active.iter().filter(|&&a| a).count()
+}
+
+fn in_hopper(s: &Snapshot) -> usize {
+    (0..s.position.len())
+        .filter(|&i| s.active[i] && s.position[i].z > 0.0)
+        .count()
+}
+
+fn steps_for(seconds: f64, dt: f64) -> u64 {
+    (seconds / dt).round().max(1.0) as u64
+}
+
+fn output_dir(config: &SceneConfig, opts: &RunOptions) -> PathBuf {
+    opts.out_dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(&config.output_dir))
+}
+
+/// Runs a scene from the start.
+pub fn run(config: SceneConfig, opts: &RunOptions) -> Result<RunSummary> {
+    let out = output_dir(&config, opts);
+    std::fs::create_dir_all(&out).map_err(|e| Error::io(&out, e))?;
+    let scene = Scene::from_config(config)?;
+    let mut engine = make_engine(opts.backend, &scene)?;
+    park_all(engine.as_mut())?;
+    let host = HostState {
+        rng: ChaCha8Rng::seed_from_u64(scene.config.seed),
+        fill: FillProgress::default(),
+        bed: None,
+        opened_at_step: None,
+        counter: DischargeCounter::default(),
+        height_band: vec![-1; scene.capacity],
+        csv_rows: 0,
+        snapshots: Vec::new(),
+        next_snapshot_step: 0,
+        next_checkpoint_step: checkpoint_steps(&scene),
+        jammed: false,
+        fill_wall_seconds: 0.0,
+        discharge_wall_seconds: 0.0,
+        particle_steps: 0,
+        fill_steps: 0,
+    };
+    drive(engine.as_mut(), &scene, host, &out, opts, None)
+}
+
+/// Continues a run from the checkpoint in `dir`.
+pub fn resume(dir: &Path, opts: &RunOptions) -> Result<RunSummary> {
+    let cp: Checkpoint = checkpoint::load(dir)?;
+    let config = scene::from_value(cp.scene.clone(), &cp.scene_name)?;
+    let scene = Scene::from_config(config)?;
+    let mut engine = make_engine(opts.backend, &scene)?;
+    engine.load_state(cp.engine)?;
+    let csv = if cp.host.opened_at_step.is_some() {
+        Some(CsvWriter::resume(
+            &dir.join(DISCHARGE_CSV),
+            cp.host.csv_rows,
+        )?)
+    } else {
+        None
+    };
+    drive(engine.as_mut(), &scene, cp.host, dir, opts, csv)
+}
+
+fn checkpoint_steps(scene: &Scene) -> u64 {
+    if scene.config.checkpoint_every > 0.0 {
+        steps_for(scene.config.checkpoint_every, scene.dt)
+    } else {
+        u64::MAX
+    }
+}
+
+fn save_checkpoint(
+    engine: &mut dyn Engine,
+    scene: &Scene,
+    host: &HostState,
+    out: &Path,
+) -> Result<()> {
+    let cp = Checkpoint {
+        version: 1,
+        scene: scene.config.source.clone(),
+        scene_name: scene.config.name.clone(),
+        backend: engine.describe(),
+        engine: engine.save_state()?,
+        host: host.clone(),
+    };
+    checkpoint::save(out, &cp)
+}
+
+fn drive(
+    engine: &mut dyn Engine,
+    scene: &Scene,
+    mut host: HostState,
+    out: &Path,
+    opts: &RunOptions,
+    mut csv: Option<CsvWriter>,
+) -> Result<RunSummary> {
+    let mut reporter = Reporter::new(opts.quiet);
+    let ckpt_steps = checkpoint_steps(scene);
+    let dt = scene.dt;
+    reporter.say(&format!(
+        "ellipdem: scene `{}` on {}: up to {} particles, dt = {:.3e} s ({:.3} of the Rayleigh time), overlap {}",
+        scene.config.name,
+        engine.describe(),
+        scene.capacity,
+        dt,
+        dt / scene.rayleigh_time,
+        scene.config.overlap.name()
+    ));
+
+    // Fill.
+    let fill_clock = Instant::now();
+    let fill_wall_before = host.fill_wall_seconds;
+    while !host.fill.done {
+        let before = engine.step_count();
+        let active_before = host.fill.inserted as u64;
+        fill_step(engine, scene, &mut host.rng, &mut host.fill)?;
+        let advanced = engine.step_count() - before;
+        host.particle_steps += advanced * active_before.max(host.fill.inserted as u64);
+        host.fill_steps += advanced;
+        host.fill_wall_seconds = fill_wall_before + fill_clock.elapsed().as_secs_f64();
+        reporter.line(
+            format!(
+                "fill: t = {:.3} s, {} of {} particles in, kinetic energy {:.2e} J/particle (settled below {:.2e})",
+                engine.time(),
+                host.fill.inserted,
+                scene.capacity,
+                host.fill.kinetic_energy_per_particle,
+                settle_threshold(scene)
+            ),
+            false,
+        );
+        if engine.step_count() >= host.next_checkpoint_step {
+            save_checkpoint(engine, scene, &host, out)?;
+            host.next_checkpoint_step = engine.step_count() + ckpt_steps;
+        }
+    }
+
+    // Open the orifice.
+    let chunk = steps_for(scene.config.output_every, dt);
+    let snapshot_steps = if scene.config.snapshot_every > 0.0 {
+        steps_for(scene.config.snapshot_every, dt)
+    } else {
+        u64::MAX
+    };
+    if host.opened_at_step.is_none() {
+        let snap = engine.snapshot()?;
+        let bed = bed_properties(
+            &snap,
+            &scene.shape,
+            scene.config.density,
+            scene.hopper_radius,
+            PACKING_ESTIMATE,
+        );
+        for i in 0..snap.position.len() {
+            if snap.active[i] {
+                let band =
+                    (snap.position[i].z / bed.surface_height * HEIGHT_BANDS as f64).floor() as i32;
+                host.height_band[i] = band.clamp(0, HEIGHT_BANDS - 1);
+            }
+        }
+        reporter.say(&format!(
+            "filled: {} particles in {:.3} s simulated ({:.1} s wall), bed height {:.4} m, packing fraction {:.4}, \
+             bulk density {:.1} kg/m^3",
+            active_count(&snap),
+            engine.time(),
+            host.fill_wall_seconds,
+            bed.surface_height,
+            bed.packing_fraction,
+            bed.bulk_density
+        ));
+        host.bed = Some(bed);
+        host.opened_at_step = Some(engine.step_count());
+        engine.set_wall(PLATE_WALL, scene.plate(true))?;
+        let mut writer = CsvWriter::create(&out.join(DISCHARGE_CSV), &CSV_HEADER)?;
+        writer.row(&csv_row(
+            0.0,
+            &host.counter,
+            in_hopper(&snap),
+            engine.time(),
+        ))?;
+        host.csv_rows = 1;
+        csv = Some(writer);
+        host.next_snapshot_step = engine.step_count();
+        host.next_checkpoint_step = engine.step_count() + ckpt_steps;
+        if snapshot_steps != u64::MAX {
+            write_snapshot(&snap, scene, &mut host, out, 0.0)?;
+            host.next_snapshot_step = engine.step_count() + snapshot_steps;
+        }
+        save_checkpoint(engine, scene, &host, out)?;
+    }
+    let opened = host.opened_at_step.unwrap_or(0);
+    let mut csv = csv.ok_or_else(|| Error::Input {
+        context: "resume".into(),
+        message: "discharge.csv is missing".into(),
+    })?;
+    let bed = host.bed.ok_or_else(|| Error::Input {
+        context: "resume".into(),
+        message: "the checkpoint has an open orifice but no bed measurement".into(),
+    })?;
+    let total_steps = steps_for(scene.config.discharge_duration, dt);
+    reporter.start_discharge(total_steps);
+
+    // Discharge.
+    let clock = Instant::now();
+    let wall_before = host.discharge_wall_seconds;
+    loop {
+        let done_steps = engine.step_count() - opened;
+        if done_steps >= total_steps {
+            break;
+        }
+        let steps = chunk.min(total_steps - done_steps);
+        engine.advance(steps)?;
+        let events = engine.take_discharged()?;
+        let t = (engine.step_count() - opened) as f64 * dt;
+        for e in &events {
+            host.counter
+                .record((e.step - opened) as f64 * dt, scene.particle_mass);
+        }
+        let mut snap = engine.snapshot()?;
+        if scene.config.discharge_mode == DischargeMode::Steady && !events.is_empty() {
+            let spots = recycle_spots(
+                scene,
+                &snap,
+                bed.surface_height,
+                events.len(),
+                &mut host.rng,
+            );
+            if spots.len() < events.len() {
+                return Err(Error::Input {
+                    context: "steady discharge".into(),
+                    message: format!(
+                        "no free spot above the bed for {} recycled particles: the hopper is too full",
+                        events.len() - spots.len()
+                    ),
+                });
+            }
+            for (e, spot) in events.iter().zip(&spots) {
+                engine.place(e.particle, spot.center, spot.orientation)?;
+                host.height_band[e.particle as usize] = -1;
+            }
+            snap = engine.snapshot()?;
+        }
+        let active = active_count(&snap) as u64;
+        host.particle_steps += steps * active;
+        let remaining = in_hopper(&snap);
+        csv.row(&csv_row(t, &host.counter, remaining, engine.time()))?;
+        host.csv_rows += 1;
+        if engine.step_count() >= host.next_snapshot_step {
+            write_snapshot(&snap, scene, &mut host, out, t)?;
+            host.next_snapshot_step = engine.step_count() + snapshot_steps;
+        }
+        reporter.set_position(engine.step_count() - opened);
+        let wall = wall_before + clock.elapsed().as_secs_f64();
+        reporter.line(
+            format!(
+                "discharge: t = {t:.3} of {:.3} s, {} discharged, W(last {SLIDING_WINDOW} s) = {:.4} kg/s, \
+                 {:.3e} particle-steps/s",
+                scene.config.discharge_duration,
+                host.counter.count(),
+                host.counter.sliding_rate(t, SLIDING_WINDOW),
+                host.particle_steps as f64 / (host.fill_wall_seconds + wall).max(1e-9)
+            ),
+            false,
+        );
+        let since_last = t - host.counter.last_time().unwrap_or(0.0);
+        if remaining > 0 && since_last > scene.config.jam_time {
+            host.jammed = true;
+            reporter.say(&format!(
+                "discharge stopped: nothing left the hopper for {since_last:.3} s with {remaining} particles inside (jammed)"
+            ));
+            break;
+        }
+        if scene.config.discharge_mode == DischargeMode::Empty && remaining == 0 {
+            break;
+        }
+        if engine.step_count() >= host.next_checkpoint_step {
+            host.discharge_wall_seconds = wall_before + clock.elapsed().as_secs_f64();
+            save_checkpoint(engine, scene, &host, out)?;
+            host.next_checkpoint_step = engine.step_count() + ckpt_steps;
+        }
+    }
+    reporter.finish();
+    host.discharge_wall_seconds = wall_before + clock.elapsed().as_secs_f64();
+    let t_end = (engine.step_count() - opened) as f64 * dt;
+    let rate = estimate_rate(
+        &host.counter,
+        scene.config.measure_from.min(t_end),
+        t_end,
+        scene.config.output_every,
+        host.jammed,
+    );
+    let summary = summary_json(engine, scene, &host, &bed, &rate, t_end);
+    let path = out.join(SUMMARY_JSON);
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(&summary).unwrap_or_default(),
+    )
+    .map_err(|e| Error::io(&path, e))?;
+    save_checkpoint(engine, scene, &host, out)?;
+    let message = match (rate.status, rate.rate, rate.standard_error) {
+        (FlowStatus::Steady, Some(w), Some(err)) => format!(
+            "discharge rate W = {w:.5} +- {err:.5} kg/s over [{:.3}, {:.3}] s ({} particles)",
+            rate.window_start, rate.window_end, rate.events_in_window
+        ),
+        (status, w, _) => format!(
+            "no steady discharge rate: {:?} ({} particles discharged{})",
+            status,
+            host.counter.count(),
+            w.map(|w| format!(", slope {w:.5} kg/s"))
+                .unwrap_or_default()
+        ),
+    };
+    // The result goes to stdout (progress goes to stderr).
+    if !opts.quiet {
+        println!("{message}");
+    }
+    Ok(RunSummary {
+        rate,
+        bed,
+        backend: engine.describe(),
+        summary,
+        out_dir: out.to_path_buf(),
+    })
+}
+
+fn csv_row(t: f64, counter: &DischargeCounter, in_hopper: usize, sim_time: f64) -> Vec<String> {
+    vec![
+        format!("{t:.6}"),
+        counter.count().to_string(),
+        format!("{:.9e}", counter.total_mass()),
+        format!("{:.9e}", counter.sliding_rate(t, SLIDING_WINDOW)),
+        in_hopper.to_string(),
+        format!("{sim_time:.6}"),
+    ]
+}
+
+fn write_snapshot(
+    snap: &Snapshot,
+    scene: &Scene,
+    host: &mut HostState,
+    out: &Path,
+    t: f64,
+) -> Result<()> {
+    let name = format!("snapshot_{:05}.vtu", host.snapshots.len());
+    write_vtu(&out.join(&name), snap, &scene.shape, &host.height_band)?;
+    host.snapshots.push((t, name));
+    write_pvd(&out.join("snapshots.pvd"), &host.snapshots)
+}
+
+fn summary_json(
+    engine: &mut dyn Engine,
+    scene: &Scene,
+    host: &HostState,
+    bed: &BedProperties,
+    rate: &RateEstimate,
+    t_end: f64,
+) -> Value {
+    let stats = engine.solver_stats();
+    let wall = host.fill_wall_seconds + host.discharge_wall_seconds;
+    let d_v = scene.shape.equivalent_diameter();
+    let d0 = scene.config.orifice_diameter;
+    // Reference only: Beverloo with the textbook sphere constants C = 0.58, k = 1.5.
+    let beverloo = if d0 > 1.5 * d_v {
+        Some(0.58 * bed.bulk_density * scene.config.gravity.sqrt() * (d0 - 1.5 * d_v).powf(2.5))
+    } else {
+        None
+    };
+    json!({
+        "scene": scene.config.source,
+        "name": scene.config.name,
+        "backend": engine.describe(),
+        "particles": scene.capacity,
+        "particles_inserted": host.fill.inserted,
+        "steps": engine.step_count(),
+        "fill_steps": host.fill_steps,
+        "dt": scene.dt,
+        "dt_over_rayleigh_time": scene.dt / scene.rayleigh_time,
+        "rayleigh_time": scene.rayleigh_time,
+        "overlap": scene.config.overlap.name(),
+        "wall_time_seconds": wall,
+        "fill_wall_time_seconds": host.fill_wall_seconds,
+        "discharge_wall_time_seconds": host.discharge_wall_seconds,
+        "particle_steps": host.particle_steps,
+        "particle_steps_per_second": host.particle_steps as f64 / wall.max(1e-9),
+        "fill_time": host.opened_at_step.map(|s| s as f64 * scene.dt),
+        "bed": bed,
+        "packing_fraction": bed.packing_fraction,
+        "bulk_density": bed.bulk_density,
+        "discharge": {
+            "mode": match scene.config.discharge_mode { DischargeMode::Steady => "steady", DischargeMode::Empty => "empty" },
+            "duration": t_end,
+            "discharged_count": host.counter.count(),
+            "discharged_mass": host.counter.total_mass(),
+            "status": rate.status,
+            "rate": rate.rate,
+            "rate_standard_error": rate.standard_error,
+            "window": [rate.window_start, rate.window_end],
+            "events_in_window": rate.events_in_window,
+            "first_half_rate": rate.first_half_rate,
+            "second_half_rate": rate.second_half_rate,
+            "block_length": rate.block_length,
+            "jammed": host.jammed,
+        },
+        "beverloo_reference_rate": beverloo,
+        "beverloo_valid_geometry": scene.beverloo_valid(),
+        "newton": stats,
+        "newton_mean_iterations": stats.mean_iterations(),
+    })
+}
