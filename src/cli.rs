@@ -78,6 +78,17 @@ pub enum Command {
         /// No progress output.
         #[arg(long)]
         quiet: bool,
+        /// Stop after this much simulated discharge time (s), leaving a checkpoint
+        /// (for batch jobs with wall-time limits); continue with --resume.
+        #[arg(long, value_name = "SECONDS")]
+        stop_after: Option<f64>,
+    },
+    /// Validate a scene without running it; prints the resolved scene (time step,
+    /// Rayleigh time, particle count, Beverloo validity) as JSON.
+    Check {
+        scene: Option<PathBuf>,
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
     },
     /// Contact geometry of the cases in FILE.json, as JSON on stdout (for cross-checks
     /// against outside references).
@@ -100,30 +111,44 @@ pub fn run(cli: Cli) -> Result<()> {
             set,
             resume,
             quiet,
+            stop_after,
         } => {
             let opts = crate::run::RunOptions {
                 backend: backend.into(),
                 out_dir: out,
                 quiet,
+                stop_after,
             };
             if let Some(dir) = resume {
                 crate::run::resume(&dir, &opts)?;
                 return Ok(());
             }
-            let (text, name) = match &scene {
-                Some(path) => (
-                    std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?,
-                    path.file_stem()
-                        .map(|s| s.to_string_lossy().into_owned())
-                        .unwrap_or_default(),
-                ),
-                None => (
-                    crate::config::scene::DEFAULT_SCENE.to_string(),
-                    "default".to_string(),
-                ),
-            };
-            let config = crate::config::scene::parse(&text, &name, &set)?;
+            let config = load_scene(scene.as_deref(), &set)?;
             crate::run::run(config, &opts)?;
+            Ok(())
+        }
+        Command::Check { scene, set } => {
+            let config = load_scene(scene.as_deref(), &set)?;
+            let s = crate::scene::Scene::from_config(config)?;
+            let report = json!({
+                "name": s.config.name,
+                "particles": s.capacity,
+                "shape_semi_axes": s.shape.semi_axes.to_array(),
+                "particle_mass": s.particle_mass,
+                "dt": s.dt,
+                "rayleigh_time": s.rayleigh_time,
+                "hertz_time": s.hertz_time,
+                "impact_speed": s.impact_speed,
+                "normal_damping": s.particle_material.normal_damping,
+                "wall_normal_damping": s.wall_material.normal_damping,
+                "wall_height": s.wall_height,
+                "sink_height": s.sink_height,
+                "beverloo_valid_geometry": s.beverloo_valid(),
+            });
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&report).unwrap_or_default()
+            );
             Ok(())
         }
         Command::Contact {
@@ -149,6 +174,26 @@ pub fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// The scene file (or the embedded default) with `--set` overrides applied.
+fn load_scene(
+    path: Option<&std::path::Path>,
+    set: &[String],
+) -> Result<crate::config::scene::SceneConfig> {
+    let (text, name) = match path {
+        Some(path) => (
+            std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?,
+            path.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+        ),
+        None => (
+            crate::config::scene::DEFAULT_SCENE.to_string(),
+            "default".to_string(),
+        ),
+    };
+    crate::config::scene::parse(&text, &name, set)
 }
 
 /// Contact geometry of one case on the CPU reference.

@@ -3,8 +3,9 @@
 //! orchestrates: the engine (CPU or GPU) does the physics, observers read snapshots
 //! and discharge events.
 
-use crate::analysis::bed::{bed_properties, BedProperties};
+use crate::analysis::bed::{bed_properties, surface_height, BedProperties};
 use crate::analysis::discharge::{estimate_rate, DischargeCounter, FlowStatus, RateEstimate};
+use crate::analysis::{Observation, Observer, Stage};
 use crate::config::scene::{self, DischargeMode, SceneConfig};
 use crate::cpu::CpuEngine;
 use crate::engine::{Engine, EngineState, Snapshot};
@@ -37,6 +38,9 @@ pub struct RunOptions {
     /// Output folder (overrides `output.dir`).
     pub out_dir: Option<PathBuf>,
     pub quiet: bool,
+    /// Stop after this much simulated discharge time (s), leaving a checkpoint to
+    /// resume from (batch jobs with wall-time limits; restart tests).
+    pub stop_after: Option<f64>,
 }
 
 /// Window of the sliding discharge rate written to `discharge.csv` (s).
@@ -55,6 +59,42 @@ const CSV_HEADER: [&str; 6] = [
     "sim_time",
 ];
 
+/// Why the discharge ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// Ran for `discharge.duration`.
+    Duration,
+    /// Flow stopped with particles arching over the orifice.
+    Jammed,
+    /// Emptying stopped with the orifice clear: only the stagnant shoulders are left.
+    Drained,
+    /// Every particle left.
+    Emptied,
+}
+
+/// Empty mode measures W only while the free surface is above `max(D, 2 D0)`: below
+/// about the hopper diameter the Janssen saturation is lost and W depends on the fill
+/// height (SPEC §5, VALIDATION §7).
+pub fn empty_window_floor(scene: &Scene) -> f64 {
+    scene
+        .config
+        .hopper_diameter
+        .max(2.0 * scene.config.orifice_diameter)
+}
+
+/// Particles whose centre sits over the orifice within a few particle sizes of the
+/// plate: an arch there is what a jam looks like.
+fn particles_over_orifice(s: &Snapshot, scene: &Scene) -> usize {
+    let height = 3.0 * scene.shape.bounding_radius();
+    (0..s.position.len())
+        .filter(|&i| {
+            let p = s.position[i];
+            s.active[i] && p.z > 0.0 && p.z < height && p.truncate().length() < scene.orifice_radius
+        })
+        .count()
+}
+
 /// Host-side state of a run (everything but the engine), checkpointed with it.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct HostState {
@@ -69,6 +109,9 @@ pub struct HostState {
     pub next_snapshot_step: u64,
     pub next_checkpoint_step: u64,
     pub jammed: bool,
+    pub stop_reason: StopReason,
+    /// Empty mode: when the free surface fell below the Beverloo height limit.
+    pub window_end: Option<f64>,
     pub fill_wall_seconds: f64,
     pub discharge_wall_seconds: f64,
     pub particle_steps: u64,
@@ -93,6 +136,8 @@ pub struct RunSummary {
     pub backend: String,
     pub summary: Value,
     pub out_dir: PathBuf,
+    /// False when the run stopped early at `stop_after` (no summary.json yet).
+    pub finished: bool,
 }
 
 /// Builds the engine for `backend`.
@@ -197,6 +242,15 @@ fn output_dir(config: &SceneConfig, opts: &RunOptions) -> PathBuf {
 
 /// Runs a scene from the start.
 pub fn run(config: SceneConfig, opts: &RunOptions) -> Result<RunSummary> {
+    run_observed(config, opts, &mut [])
+}
+
+/// Runs a scene from the start, showing every host interval to `observers`.
+pub fn run_observed(
+    config: SceneConfig,
+    opts: &RunOptions,
+    observers: &mut [&mut dyn Observer],
+) -> Result<RunSummary> {
     let out = output_dir(&config, opts);
     std::fs::create_dir_all(&out).map_err(|e| Error::io(&out, e))?;
     let scene = Scene::from_config(config)?;
@@ -214,16 +268,26 @@ pub fn run(config: SceneConfig, opts: &RunOptions) -> Result<RunSummary> {
         next_snapshot_step: 0,
         next_checkpoint_step: checkpoint_steps(&scene),
         jammed: false,
+        stop_reason: StopReason::Duration,
+        window_end: None,
         fill_wall_seconds: 0.0,
         discharge_wall_seconds: 0.0,
         particle_steps: 0,
         fill_steps: 0,
     };
-    drive(engine.as_mut(), &scene, host, &out, opts, None)
+    drive(engine.as_mut(), &scene, host, &out, opts, None, observers)
 }
 
 /// Continues a run from the checkpoint in `dir`.
 pub fn resume(dir: &Path, opts: &RunOptions) -> Result<RunSummary> {
+    resume_observed(dir, opts, &mut [])
+}
+
+pub fn resume_observed(
+    dir: &Path,
+    opts: &RunOptions,
+    observers: &mut [&mut dyn Observer],
+) -> Result<RunSummary> {
     let cp: Checkpoint = checkpoint::load(dir)?;
     let config = scene::from_value(cp.scene.clone(), &cp.scene_name)?;
     let scene = Scene::from_config(config)?;
@@ -237,7 +301,7 @@ pub fn resume(dir: &Path, opts: &RunOptions) -> Result<RunSummary> {
     } else {
         None
     };
-    drive(engine.as_mut(), &scene, cp.host, dir, opts, csv)
+    drive(engine.as_mut(), &scene, cp.host, dir, opts, csv, observers)
 }
 
 fn checkpoint_steps(scene: &Scene) -> u64 {
@@ -272,6 +336,7 @@ fn drive(
     out: &Path,
     opts: &RunOptions,
     mut csv: Option<CsvWriter>,
+    observers: &mut [&mut dyn Observer],
 ) -> Result<RunSummary> {
     let mut reporter = Reporter::new(opts.quiet);
     let ckpt_steps = checkpoint_steps(scene);
@@ -308,6 +373,10 @@ fn drive(
             ),
             false,
         );
+        if !observers.is_empty() {
+            let snap = engine.snapshot()?;
+            notify(engine, observers, Stage::Fill, None, &snap)?;
+        }
         if engine.step_count() >= host.next_checkpoint_step {
             save_checkpoint(engine, scene, &host, out)?;
             host.next_checkpoint_step = engine.step_count() + ckpt_steps;
@@ -419,6 +488,7 @@ fn drive(
             }
             snap = engine.snapshot()?;
         }
+        notify(engine, observers, Stage::Discharge, Some(t), &snap)?;
         let active = active_count(&snap) as u64;
         host.particle_steps += steps * active;
         let remaining = in_hopper(&snap);
@@ -441,15 +511,33 @@ fn drive(
             ),
             false,
         );
+        if scene.config.discharge_mode == DischargeMode::Empty && host.window_end.is_none() {
+            let surface =
+                surface_height(&snap, &scene.shape, scene.hopper_radius, PACKING_ESTIMATE);
+            if surface < empty_window_floor(scene) {
+                host.window_end = Some(t);
+            }
+        }
         let since_last = t - host.counter.last_time().unwrap_or(0.0);
         if remaining > 0 && since_last > scene.config.jam_time {
-            host.jammed = true;
+            // An arch over the orifice is a jam; a flat bottom that drained down to its
+            // stagnant shoulders, with the orifice clear, is the normal end of emptying.
+            let over_orifice = particles_over_orifice(&snap, scene);
+            host.stop_reason = if over_orifice > 0 {
+                StopReason::Jammed
+            } else {
+                StopReason::Drained
+            };
+            host.jammed = host.stop_reason == StopReason::Jammed;
             reporter.say(&format!(
-                "discharge stopped: nothing left the hopper for {since_last:.3} s with {remaining} particles inside (jammed)"
+                "discharge stopped: nothing left the hopper for {since_last:.3} s with {remaining} particles inside, \
+                 {over_orifice} of them over the orifice ({:?})",
+                host.stop_reason
             ));
             break;
         }
         if scene.config.discharge_mode == DischargeMode::Empty && remaining == 0 {
+            host.stop_reason = StopReason::Emptied;
             break;
         }
         if engine.step_count() >= host.next_checkpoint_step {
@@ -457,14 +545,38 @@ fn drive(
             save_checkpoint(engine, scene, &host, out)?;
             host.next_checkpoint_step = engine.step_count() + ckpt_steps;
         }
+        if opts.stop_after.is_some_and(|stop| t >= stop - 0.5 * dt) {
+            reporter.finish();
+            host.discharge_wall_seconds = wall_before + clock.elapsed().as_secs_f64();
+            save_checkpoint(engine, scene, &host, out)?;
+            reporter.say(&format!(
+                "stopped at t = {t:.4} s as asked; resume with --resume {}",
+                out.display()
+            ));
+            return Ok(RunSummary {
+                rate: estimate_rate(
+                    &host.counter,
+                    scene.config.measure_from.min(t),
+                    t,
+                    scene.config.output_every,
+                    host.jammed,
+                ),
+                bed,
+                backend: engine.describe(),
+                summary: Value::Null,
+                out_dir: out.to_path_buf(),
+                finished: false,
+            });
+        }
     }
     reporter.finish();
     host.discharge_wall_seconds = wall_before + clock.elapsed().as_secs_f64();
     let t_end = (engine.step_count() - opened) as f64 * dt;
+    let window_end = host.window_end.unwrap_or(t_end).min(t_end);
     let rate = estimate_rate(
         &host.counter,
-        scene.config.measure_from.min(t_end),
-        t_end,
+        scene.config.measure_from.min(window_end),
+        window_end,
         scene.config.output_every,
         host.jammed,
     );
@@ -499,7 +611,43 @@ fn drive(
         backend: engine.describe(),
         summary,
         out_dir: out.to_path_buf(),
+        finished: true,
     })
+}
+
+/// Shows the current state to the observers, reading back loads only if asked.
+fn notify(
+    engine: &mut dyn Engine,
+    observers: &mut [&mut dyn Observer],
+    stage: Stage,
+    discharge_time: Option<f64>,
+    snapshot: &Snapshot,
+) -> Result<()> {
+    if observers.is_empty() {
+        return Ok(());
+    }
+    let wall_loads = if observers.iter().any(|o| o.needs_wall_loads()) {
+        Some(engine.wall_loads()?)
+    } else {
+        None
+    };
+    let pair_loads = if observers.iter().any(|o| o.needs_pair_loads()) {
+        Some(engine.pair_loads()?)
+    } else {
+        None
+    };
+    let observation = Observation {
+        stage,
+        time: engine.time(),
+        discharge_time,
+        snapshot,
+        wall_loads: wall_loads.as_deref(),
+        pair_loads: pair_loads.as_deref(),
+    };
+    for o in observers.iter_mut() {
+        o.observe(&observation);
+    }
+    Ok(())
 }
 
 fn csv_row(t: f64, counter: &DischargeCounter, in_hopper: usize, sim_time: f64) -> Vec<String> {
@@ -579,6 +727,8 @@ fn summary_json(
             "second_half_rate": rate.second_half_rate,
             "block_length": rate.block_length,
             "jammed": host.jammed,
+            "stop_reason": host.stop_reason,
+            "window_end_reason": if host.window_end.is_some() { "free surface below max(D, 2 D0)" } else { "end of run" },
         },
         "beverloo_reference_rate": beverloo,
         "beverloo_valid_geometry": scene.beverloo_valid(),

@@ -247,9 +247,10 @@ impl<'a> Section<'a> {
         let Some(v) = self.get(key) else {
             return default.ok_or_else(|| Error::config(&field, "missing", range.describe()));
         };
-        let x = v.as_f64().filter(|x| x.is_finite()).ok_or_else(|| {
-            Error::config(&field, show(v), format!("a number {}", range.describe()))
-        })?;
+        let x = v
+            .as_f64()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| Error::config(&field, show(v), range.describe()))?;
         if !range.contains(x) {
             return Err(Error::config(&field, x, range.describe()));
         }
