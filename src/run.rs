@@ -5,7 +5,7 @@
 
 use crate::analysis::bed::{bed_properties, surface_height, BedProperties};
 use crate::analysis::discharge::{estimate_rate, DischargeCounter, FlowStatus, RateEstimate};
-use crate::analysis::{Observation, Observer, Stage};
+use crate::analysis::{standard_observers, Observation, Observer, Stage};
 use crate::config::scene::{self, DischargeMode, SceneConfig};
 use crate::cpu::CpuEngine;
 use crate::engine::{Engine, EngineState, Snapshot};
@@ -116,6 +116,9 @@ pub struct HostState {
     pub discharge_wall_seconds: f64,
     pub particle_steps: u64,
     pub fill_steps: u64,
+    /// Observer states by name, for resume.
+    #[serde(default)]
+    pub observers: std::collections::BTreeMap<String, Value>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -245,11 +248,12 @@ pub fn run(config: SceneConfig, opts: &RunOptions) -> Result<RunSummary> {
     run_observed(config, opts, &mut [])
 }
 
-/// Runs a scene from the start, showing every host interval to `observers`.
+/// Runs a scene from the start, showing every host interval to the standard
+/// observers and to `extra`.
 pub fn run_observed(
     config: SceneConfig,
     opts: &RunOptions,
-    observers: &mut [&mut dyn Observer],
+    extra: &mut [&mut dyn Observer],
 ) -> Result<RunSummary> {
     let out = output_dir(&config, opts);
     std::fs::create_dir_all(&out).map_err(|e| Error::io(&out, e))?;
@@ -274,8 +278,25 @@ pub fn run_observed(
         discharge_wall_seconds: 0.0,
         particle_steps: 0,
         fill_steps: 0,
+        observers: Default::default(),
     };
-    drive(engine.as_mut(), &scene, host, &out, opts, None, observers)
+    let mut standard = standard_observers(&scene);
+    let mut observers: Vec<&mut dyn Observer> = Vec::new();
+    for o in standard.iter_mut() {
+        observers.push(o.as_mut());
+    }
+    for o in extra.iter_mut() {
+        observers.push(&mut **o);
+    }
+    drive(
+        engine.as_mut(),
+        &scene,
+        host,
+        &out,
+        opts,
+        None,
+        &mut observers,
+    )
 }
 
 /// Continues a run from the checkpoint in `dir`.
@@ -286,7 +307,7 @@ pub fn resume(dir: &Path, opts: &RunOptions) -> Result<RunSummary> {
 pub fn resume_observed(
     dir: &Path,
     opts: &RunOptions,
-    observers: &mut [&mut dyn Observer],
+    extra: &mut [&mut dyn Observer],
 ) -> Result<RunSummary> {
     let cp: Checkpoint = checkpoint::load(dir)?;
     let config = scene::from_value(cp.scene.clone(), &cp.scene_name)?;
@@ -301,7 +322,28 @@ pub fn resume_observed(
     } else {
         None
     };
-    drive(engine.as_mut(), &scene, cp.host, dir, opts, csv, observers)
+    let mut standard = standard_observers(&scene);
+    let mut observers: Vec<&mut dyn Observer> = Vec::new();
+    for o in standard.iter_mut() {
+        observers.push(o.as_mut());
+    }
+    for o in extra.iter_mut() {
+        observers.push(&mut **o);
+    }
+    for o in observers.iter_mut() {
+        if let Some(state) = cp.host.observers.get(o.name()) {
+            o.load(state)?;
+        }
+    }
+    drive(
+        engine.as_mut(),
+        &scene,
+        cp.host,
+        dir,
+        opts,
+        csv,
+        &mut observers,
+    )
 }
 
 fn checkpoint_steps(scene: &Scene) -> u64 {
@@ -316,15 +358,21 @@ fn save_checkpoint(
     engine: &mut dyn Engine,
     scene: &Scene,
     host: &HostState,
+    observers: &[&mut dyn Observer],
     out: &Path,
 ) -> Result<()> {
+    let mut host = host.clone();
+    host.observers = observers
+        .iter()
+        .map(|o| (o.name().to_string(), o.save()))
+        .collect();
     let cp = Checkpoint {
         version: 1,
         scene: scene.config.source.clone(),
         scene_name: scene.config.name.clone(),
         backend: engine.describe(),
         engine: engine.save_state()?,
-        host: host.clone(),
+        host,
     };
     checkpoint::save(out, &cp)
 }
@@ -378,7 +426,7 @@ fn drive(
             notify(engine, observers, Stage::Fill, None, &snap)?;
         }
         if engine.step_count() >= host.next_checkpoint_step {
-            save_checkpoint(engine, scene, &host, out)?;
+            save_checkpoint(engine, scene, &host, observers, out)?;
             host.next_checkpoint_step = engine.step_count() + ckpt_steps;
         }
     }
@@ -417,6 +465,7 @@ fn drive(
             bed.bulk_density
         ));
         host.bed = Some(bed);
+        notify(engine, observers, Stage::Settled, None, &snap)?;
         host.opened_at_step = Some(engine.step_count());
         engine.set_wall(PLATE_WALL, scene.plate(true))?;
         let mut writer = CsvWriter::create(&out.join(DISCHARGE_CSV), &CSV_HEADER)?;
@@ -434,7 +483,7 @@ fn drive(
             write_snapshot(&snap, scene, &mut host, out, 0.0)?;
             host.next_snapshot_step = engine.step_count() + snapshot_steps;
         }
-        save_checkpoint(engine, scene, &host, out)?;
+        save_checkpoint(engine, scene, &host, observers, out)?;
     }
     let opened = host.opened_at_step.unwrap_or(0);
     let mut csv = csv.ok_or_else(|| Error::Input {
@@ -542,13 +591,13 @@ fn drive(
         }
         if engine.step_count() >= host.next_checkpoint_step {
             host.discharge_wall_seconds = wall_before + clock.elapsed().as_secs_f64();
-            save_checkpoint(engine, scene, &host, out)?;
+            save_checkpoint(engine, scene, &host, observers, out)?;
             host.next_checkpoint_step = engine.step_count() + ckpt_steps;
         }
         if opts.stop_after.is_some_and(|stop| t >= stop - 0.5 * dt) {
             reporter.finish();
             host.discharge_wall_seconds = wall_before + clock.elapsed().as_secs_f64();
-            save_checkpoint(engine, scene, &host, out)?;
+            save_checkpoint(engine, scene, &host, observers, out)?;
             reporter.say(&format!(
                 "stopped at t = {t:.4} s as asked; resume with --resume {}",
                 out.display()
@@ -580,14 +629,19 @@ fn drive(
         scene.config.output_every,
         host.jammed,
     );
-    let summary = summary_json(engine, scene, &host, &bed, &rate, t_end);
+    let mut summary = summary_json(engine, scene, &host, &bed, &rate, t_end);
+    let mut analysis = serde_json::Map::new();
+    for o in observers.iter_mut() {
+        analysis.insert(o.name().to_string(), o.finish(out)?);
+    }
+    summary["analysis"] = Value::Object(analysis);
     let path = out.join(SUMMARY_JSON);
     std::fs::write(
         &path,
         serde_json::to_string_pretty(&summary).unwrap_or_default(),
     )
     .map_err(|e| Error::io(&path, e))?;
-    save_checkpoint(engine, scene, &host, out)?;
+    save_checkpoint(engine, scene, &host, observers, out)?;
     let message = match (rate.status, rate.rate, rate.standard_error) {
         (FlowStatus::Steady, Some(w), Some(err)) => format!(
             "discharge rate W = {w:.5} +- {err:.5} kg/s over [{:.3}, {:.3}] s ({} particles)",

@@ -6,7 +6,10 @@ use ellipdem::scene::Scene;
 #[test]
 fn every_shipped_config_is_valid() {
     let mut checked = 0;
-    let mut dirs = vec![std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/configs"))];
+    let mut dirs = vec![std::path::PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs"
+    ))];
     while let Some(dir) = dirs.pop() {
         for entry in std::fs::read_dir(&dir).unwrap() {
             let path = entry.unwrap().path();
@@ -18,8 +21,10 @@ fn every_shipped_config_is_valid() {
                     continue; // sweep definitions, not scenes
                 }
                 let stem = path.file_stem().unwrap().to_string_lossy().into_owned();
-                let config = scene::parse(&text, &stem, &[]).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-                let s = Scene::from_config(config).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                let config = scene::parse(&text, &stem, &[])
+                    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                let s = Scene::from_config(config)
+                    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
                 assert!(s.dt > 0.0 && s.capacity > 0);
                 checked += 1;
             }

@@ -53,6 +53,10 @@ struct Containment {
 }
 
 impl Observer for Containment {
+    fn name(&self) -> &'static str {
+        "containment"
+    }
+
     fn observe(&mut self, o: &Observation) {
         let s = o.snapshot;
         self.previous_z.resize(s.position.len(), f64::INFINITY);

@@ -10,6 +10,8 @@ use crate::engine::{PairLoad, Snapshot, WallLoad};
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Stage {
     Fill,
+    /// Once, when the bed has settled and before the orifice opens.
+    Settled,
     Discharge,
 }
 
@@ -27,8 +29,24 @@ pub struct Observation<'a> {
     pub pair_loads: Option<&'a [PairLoad]>,
 }
 
-/// Observers see [`Observation`]s, never the engine.
+/// Observers see [`Observation`]s, never the engine. Their state is checkpointed
+/// with the run (`save`/`load`), and `finish` writes their outputs and returns what
+/// goes into `summary.json` under `analysis.<name>`.
 pub trait Observer {
+    /// Key in `summary.json` and in checkpoints.
+    fn name(&self) -> &'static str;
+    /// Accumulated state, for checkpoints.
+    fn save(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
+    /// Restores what `save` returned.
+    fn load(&mut self, _state: &serde_json::Value) -> crate::error::Result<()> {
+        Ok(())
+    }
+    /// Writes output files into `out_dir`; returns the summary entry.
+    fn finish(&mut self, _out_dir: &std::path::Path) -> crate::error::Result<serde_json::Value> {
+        Ok(serde_json::Value::Null)
+    }
     /// Whether this observer needs wall loads (they cost a read-back on the GPU).
     fn needs_wall_loads(&self) -> bool {
         false
@@ -37,4 +55,9 @@ pub trait Observer {
         false
     }
     fn observe(&mut self, observation: &Observation);
+}
+
+/// The observers every hopper run carries (fields, flow zones, wall stress).
+pub fn standard_observers(_scene: &crate::scene::Scene) -> Vec<Box<dyn Observer>> {
+    Vec::new()
 }
