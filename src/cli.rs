@@ -83,6 +83,21 @@ pub enum Command {
         #[arg(long, value_name = "SECONDS")]
         stop_after: Option<f64>,
     },
+    /// Headless benchmark ladder: N = 1e3..1e6 for spheres, oblate AR 0.5 and prolate
+    /// AR 2, dense bed and discharging hopper; prints a table, writes JSON and CSV.
+    Bench {
+        /// N = 1e3 and 1e4 only, fewer steps.
+        #[arg(long)]
+        quick: bool,
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: ContactBackend,
+        /// Write rows as JSON here (and CSV beside it).
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+        /// Skip ladder rungs above this N (memory).
+        #[arg(long, default_value_t = 1_000_000)]
+        max_particles: usize,
+    },
     /// Validate a scene without running it; prints the resolved scene (time step,
     /// Rayleigh time, particle count, Beverloo validity) as JSON.
     Check {
@@ -125,6 +140,31 @@ pub fn run(cli: Cli) -> Result<()> {
             }
             let config = load_scene(scene.as_deref(), &set)?;
             crate::run::run(config, &opts)?;
+            Ok(())
+        }
+        Command::Bench {
+            quick,
+            backend: _,
+            json,
+            max_particles,
+        } => {
+            use crate::bench::{bench_row, ladder, steps_for, table, write, BenchBackend};
+            let mut rows = Vec::new();
+            for (shape, scene, n) in ladder(quick, max_particles) {
+                let steps = steps_for(n, quick);
+                let row = bench_row(BenchBackend::Cpu, shape, scene, n, 5, steps)?;
+                eprint!(
+                    "{}",
+                    table(std::slice::from_ref(&row))
+                        .lines()
+                        .nth(1)
+                        .map(|l| format!("{l}\n"))
+                        .unwrap_or_default()
+                );
+                rows.push(row);
+            }
+            println!("{}", table(&rows));
+            write(&rows, json.as_deref())?;
             Ok(())
         }
         Command::Check { scene, set } => {

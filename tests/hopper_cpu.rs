@@ -23,16 +23,17 @@ fn options(dir: &Path) -> RunOptions {
     }
 }
 
-/// Spheres d = 4 mm in a 40 mm hopper with a 24 mm orifice: about 2000 particles/s
-/// leave, so a 1.1 s window holds ~2500 events and each half's rate carries ~3%
-/// (Poisson) noise: 10% between the halves is a 2.4-sigma gate on a steady flow.
+/// Spheres d = 4 mm in a 40 mm hopper with a 24 mm orifice: about 2200 particles/s
+/// leave once the flow has developed (it takes ~0.45 s to reach its steady rate from
+/// the settled bed), so the 1.0 s window from 0.5 s holds ~2200 events and each half's
+/// rate carries ~3% (Poisson) noise: 10% between the halves is a 2.3-sigma gate.
 const STEADY: &str = r#"{
   "name": "steady_spheres",
   "hopper": { "diameter": 0.04, "orifice_diameter": 0.024 },
   "particles": { "count": 700, "shape": { "kind": "sphere", "diameter": 0.004 } },
   "material": { "youngs_modulus": 1e6, "poisson_ratio": 0.3 },
   "fill": { "seed": 5 },
-  "discharge": { "mode": "steady", "duration": 1.3, "measure_from": 0.2 },
+    "discharge": { "mode": "steady", "duration": 1.5, "measure_from": 0.5 },
   "output": { "every": 0.002, "snapshot_every": 0, "checkpoint_every": 0 }
 }"#;
 

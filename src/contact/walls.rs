@@ -109,6 +109,12 @@ pub fn cylinder_contact(
     if center_radial.length() + shape.bounding_radius() <= cylinder.radius {
         return (ContactGeometry::none(0, true), None);
     }
+    if shape.is_sphere() {
+        return (
+            sphere_in_cylinder(shape.semi_axes.x, pose, cylinder, center_radial),
+            None,
+        );
+    }
     let rotation = pose.rotation();
     let potential =
         Quadric::cylinder_inside(cylinder.axis_point - pose.center, axis, cylinder.radius);
@@ -154,6 +160,48 @@ pub fn cylinder_contact(
         },
         Some(next_warm),
     )
+}
+
+/// Sphere inside a cylinder in closed form: the deepest point lies on the radial line
+/// through the centre, `delta = |r_c| + r - R`.
+fn sphere_in_cylinder(
+    radius: f64,
+    pose: &Pose,
+    cylinder: &Cylinder,
+    center_radial: DVec3,
+) -> ContactGeometry {
+    let rho = center_radial.length();
+    let overlap = rho + radius - cylinder.radius;
+    if overlap <= 0.0 || rho == 0.0 {
+        return ContactGeometry::none(0, true);
+    }
+    let normal = center_radial / rho;
+    let deepest = pose.center + normal * radius;
+    let wall_point = deepest - normal * overlap;
+    let sphere = Curvature {
+        k1: 1.0 / radius,
+        k2: 1.0 / radius,
+        dir1: cylinder.axis,
+        dir2: cylinder.axis.cross(normal),
+    };
+    let wall = Curvature {
+        k1: 0.0,
+        k2: -1.0 / cylinder.radius,
+        dir1: cylinder.axis,
+        dir2: cylinder.axis.cross(normal),
+    };
+    ContactGeometry {
+        in_contact: true,
+        normal,
+        overlap,
+        point: 0.5 * (deepest + wall_point),
+        deepest_i: deepest,
+        deepest_j: wall_point,
+        reduced_radius: reduced_radius(&sphere, &wall, normal),
+        iterations: 0,
+        converged: true,
+        cold_start: false,
+    }
 }
 
 /// Which feature of the plate a contact touches.

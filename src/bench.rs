@@ -1,0 +1,368 @@
+//! Headless benchmarks (issue 5): a ladder of N for spheres, oblate AR 0.5 and
+//! prolate AR 2, in a dense bed and in a discharging hopper, on each backend.
+//! Speed is reported as particle-steps per second with N, contacts per particle,
+//! Newton iterations per contact and the adapter; never asserted in tests.
+//!
+//! The beds are built, not poured (pouring 1e6 particles would take hours on a CPU):
+//! a body-centred cubic lattice of touching spheres, stretched affinely to the
+//! spheroid's semi-axes (an affine map keeps tangency, so aligned spheroids touch
+//! their eight neighbours) just touching, inside the hopper cylinder; gravity then
+//! loads the contacts. BCC is mechanically stable under gravity and its coordination
+//! (8) and packing fraction (0.68) are those of dense random beds of spheroids. The
+//! discharging hopper is the same bed with the orifice open.
+
+use crate::contact::material::{particle_pair_params, rayleigh_time, wall_pair_params, Material};
+use crate::contact::walls::{Cylinder, Plate};
+use crate::contact::OverlapDefinition;
+use crate::cpu::CpuEngine;
+use crate::engine::{Engine, EngineSetup, ParticleInit, Wall, WallSpec};
+use crate::error::{Error, Result};
+use crate::shape::Ellipsoid;
+use glam::{DQuat, DVec3};
+use serde::Serialize;
+use std::time::Instant;
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BenchShape {
+    Sphere,
+    OblateAr05,
+    ProlateAr2,
+}
+
+impl BenchShape {
+    pub const ALL: [BenchShape; 3] = [
+        BenchShape::Sphere,
+        BenchShape::OblateAr05,
+        BenchShape::ProlateAr2,
+    ];
+    pub fn aspect_ratio(self) -> f64 {
+        match self {
+            BenchShape::Sphere => 1.0,
+            BenchShape::OblateAr05 => 0.5,
+            BenchShape::ProlateAr2 => 2.0,
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            BenchShape::Sphere => "sphere",
+            BenchShape::OblateAr05 => "oblate AR 0.5",
+            BenchShape::ProlateAr2 => "prolate AR 2",
+        }
+    }
+    pub fn ellipsoid(self) -> Ellipsoid {
+        match self {
+            BenchShape::Sphere => Ellipsoid::sphere(0.005),
+            s => Ellipsoid::spheroid(0.01, s.aspect_ratio()),
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BenchScene {
+    /// Dense bed at rest in a closed hopper.
+    Bed,
+    /// The same bed with the orifice open (discharged particles leave at the sink).
+    Discharge,
+}
+
+/// The material of the bench beds: the paper's reduced stiffness.
+pub fn bench_material() -> Material {
+    Material {
+        youngs_modulus: 1e7,
+        poisson_ratio: 0.29,
+        sliding_friction: 0.4,
+        rolling_friction: 5e-5,
+        normal_damping: 0.3,
+        tangential_damping: 0.3,
+    }
+}
+
+/// A hopper holding about `n` particles of `shape` on the lattice described above.
+pub fn bench_setup(shape: BenchShape, n: usize, scene: BenchScene, seed: u64) -> EngineSetup {
+    let e = shape.ellipsoid();
+    let a = e.semi_axes;
+    // BCC of unit spheres: cube edge 4/sqrt(3), neighbours along the body diagonals;
+    // stretched by the semi-axes and shrunk by 1e-6 so that neighbours just touch and
+    // gravity, not stored elastic energy, sets the overlaps.
+    let stretch = a * (4.0 / 3f64.sqrt()) * (1.0 - 1e-6);
+    let cell_volume = stretch.x * stretch.y * stretch.z / 2.0;
+    // Bed height = hopper diameter: n cells in a cylinder of volume pi D^3 / 4.
+    let diameter = (4.0 * n as f64 * cell_volume / std::f64::consts::PI)
+        .cbrt()
+        .max(8.0 * a.max_element());
+    let radius = 0.5 * diameter;
+    let reach = e.bounding_radius();
+    let mut particles = Vec::with_capacity(n);
+    let nx = (diameter / stretch.x).ceil() as i64 + 2;
+    let ny = (diameter / stretch.y).ceil() as i64 + 2;
+    let _ = seed;
+    'fill: for iz in 0.. {
+        for half in [0.0, 0.5] {
+            for iy in -ny / 2..=ny / 2 {
+                for ix in -nx / 2..=nx / 2 {
+                    if particles.len() == n {
+                        break 'fill;
+                    }
+                    let lattice = DVec3::new(ix as f64 + half, iy as f64 + half, iz as f64 + half);
+                    let c = lattice * stretch + DVec3::Z * a.z;
+                    if c.truncate().length() + reach > radius {
+                        continue;
+                    }
+                    particles.push(ParticleInit {
+                        shape: e,
+                        density: 2500.0,
+                        position: c,
+                        orientation: DQuat::IDENTITY,
+                        velocity: DVec3::ZERO,
+                        angular_velocity: DVec3::ZERO,
+                    });
+                }
+            }
+        }
+    }
+    let m = bench_material();
+    let height = particles.iter().map(|p| p.position.z).fold(0.0, f64::max) + reach;
+    let orifice = if scene == BenchScene::Discharge {
+        diameter / 3.0
+    } else {
+        0.0
+    };
+    EngineSetup {
+        particles,
+        walls: vec![
+            WallSpec {
+                wall: Wall::Cylinder(Cylinder {
+                    axis_point: DVec3::ZERO,
+                    axis: DVec3::Z,
+                    radius,
+                }),
+                params: wall_pair_params(&m, &m),
+            },
+            WallSpec {
+                wall: Wall::Plate(Plate {
+                    center: DVec3::ZERO,
+                    normal: DVec3::Z,
+                    orifice_radius: orifice,
+                }),
+                params: wall_pair_params(&m, &m),
+            },
+        ],
+        particle_params: particle_pair_params(&m),
+        gravity: DVec3::new(0.0, 0.0, -9.81),
+        dt: 0.2 * rayleigh_time(e.min_radius_of_curvature(), 2500.0, &m),
+        overlap: OverlapDefinition::Projected,
+        solver: Default::default(),
+        domain_min: DVec3::new(-radius, -radius, -4.0 * reach),
+        domain_max: DVec3::new(radius, radius, height + reach),
+        sink_height: Some(-2.0 * reach),
+    }
+}
+
+/// One benchmark measurement.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchRow {
+    pub backend: String,
+    pub shape: BenchShape,
+    pub scene: BenchScene,
+    pub particles: usize,
+    pub steps: u64,
+    /// Wall time of the timed steps, after warm-up (s).
+    pub wall_seconds: f64,
+    pub particle_steps_per_second: f64,
+    /// Particle–particle contacts per particle (2 x pairs / N) at the end.
+    pub contacts_per_particle: f64,
+    pub wall_contacts_per_particle: f64,
+    /// Newton (plus secular) iterations per ellipsoid contact solve in the timed steps.
+    pub newton_iterations_per_solve: f64,
+    /// Engine memory per particle (bytes): host RAM for the CPU engine, device
+    /// buffers for the GPU engine.
+    pub memory_bytes_per_particle: f64,
+    /// Wall time by stage (s) within the timed steps, where the backend measures it.
+    pub stages: serde_json::Value,
+}
+
+/// Backends a bench can run on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BenchBackend {
+    Cpu,
+}
+
+/// Rough host memory of the CPU engine per particle: the state arrays, the pair and
+/// wall histories, the broad-phase lists and the per-step contact outcomes.
+fn cpu_memory_per_particle(engine: &CpuEngine) -> f64 {
+    let s = engine.state();
+    let n = s.position.len().max(1) as f64;
+    let per_particle = std::mem::size_of::<DVec3>() * 6 + std::mem::size_of::<DQuat>() + 1 + 8 * 4;
+    let pairs: usize = s.pair_history.iter().map(|h| h.capacity()).sum();
+    let walls: usize = s.wall_history.iter().map(|h| h.capacity()).sum();
+    let history = pairs * std::mem::size_of::<crate::engine::PairHistory>()
+        + walls * std::mem::size_of::<crate::engine::WallHistory>();
+    // Candidate pair outcomes (~two per particle live during the contact stage).
+    let outcomes = 4.0 * 200.0;
+    per_particle as f64 + history as f64 / n + outcomes
+}
+
+/// Runs one benchmark row: `warmup` steps, then `steps` timed steps.
+pub fn bench_row(
+    backend: BenchBackend,
+    shape: BenchShape,
+    scene: BenchScene,
+    n: usize,
+    warmup: u64,
+    steps: u64,
+) -> Result<BenchRow> {
+    let setup = bench_setup(shape, n, scene, 7);
+    let particles = setup.particles.len();
+    match backend {
+        BenchBackend::Cpu => {
+            let mut engine = CpuEngine::new(&setup)?;
+            engine.advance(warmup)?;
+            let stats0 = engine.solver_stats();
+            let stages0 = engine.stage_times();
+            let clock = Instant::now();
+            engine.advance(steps)?;
+            let wall = clock.elapsed().as_secs_f64();
+            let stats = engine.solver_stats();
+            let stages = engine.stage_times();
+            let active = engine.state().active.iter().filter(|&&a| a).count().max(1);
+            let solves = stats.solves - stats0.solves;
+            Ok(BenchRow {
+                backend: engine.describe(),
+                shape,
+                scene,
+                particles,
+                steps,
+                wall_seconds: wall,
+                particle_steps_per_second: (active as u64 * steps) as f64 / wall,
+                contacts_per_particle: 2.0 * stats.pair_contacts as f64 / active as f64,
+                wall_contacts_per_particle: stats.wall_contacts as f64 / active as f64,
+                newton_iterations_per_solve: if solves > 0 {
+                    (stats.total_iterations - stats0.total_iterations) as f64 / solves as f64
+                } else {
+                    0.0
+                },
+                memory_bytes_per_particle: cpu_memory_per_particle(&engine),
+                stages: serde_json::json!({
+                    "integrate": stages.integrate - stages0.integrate,
+                    "broad_phase": stages.broad_phase - stages0.broad_phase,
+                    "pair_contacts": stages.pairs - stages0.pairs,
+                    "wall_contacts": stages.walls - stages0.walls,
+                    "gather": stages.gather - stages0.gather,
+                }),
+            })
+        }
+    }
+}
+
+/// Steps per row: enough for a stable figure (about 2e6 particle-steps), at least 20.
+pub fn steps_for(n: usize, quick: bool) -> u64 {
+    let budget = if quick { 3e5 } else { 2e6 };
+    ((budget / n as f64).round() as u64).clamp(20, 500)
+}
+
+/// The ladder: every shape, both scenes, N = 1e3, 1e4 (quick) and 1e5, 1e6 (full,
+/// where `max_particles` allows).
+pub fn ladder(quick: bool, max_particles: usize) -> Vec<(BenchShape, BenchScene, usize)> {
+    let ns: &[usize] = if quick {
+        &[1_000, 10_000]
+    } else {
+        &[1_000, 10_000, 100_000, 1_000_000]
+    };
+    let mut rows = Vec::new();
+    for &n in ns.iter().filter(|&&n| n <= max_particles) {
+        for shape in BenchShape::ALL {
+            for scene in [BenchScene::Bed, BenchScene::Discharge] {
+                rows.push((shape, scene, n));
+            }
+        }
+    }
+    rows
+}
+
+/// A text table of rows.
+pub fn table(rows: &[BenchRow]) -> String {
+    let mut out = format!(
+        "{:<28} {:<14} {:<9} {:>8} {:>6} {:>9} {:>12} {:>7} {:>7} {:>8}\n",
+        "backend", "shape", "scene", "N", "steps", "wall s", "p-steps/s", "c/p", "it/sol", "B/part"
+    );
+    for r in rows {
+        out.push_str(&format!(
+            "{:<28} {:<14} {:<9} {:>8} {:>6} {:>9.3} {:>12.4e} {:>7.2} {:>7.2} {:>8.0}\n",
+            truncate(&r.backend, 28),
+            r.shape.name(),
+            match r.scene {
+                BenchScene::Bed => "bed",
+                BenchScene::Discharge => "discharge",
+            },
+            r.particles,
+            r.steps,
+            r.wall_seconds,
+            r.particle_steps_per_second,
+            r.contacts_per_particle,
+            r.newton_iterations_per_solve,
+            r.memory_bytes_per_particle
+        ));
+    }
+    out
+}
+
+fn truncate(s: &str, n: usize) -> String {
+    s.chars().take(n).collect()
+}
+
+/// CSV of rows (stages flattened).
+pub fn csv(rows: &[BenchRow]) -> String {
+    let mut out = String::from(
+        "backend,shape,scene,particles,steps,wall_seconds,particle_steps_per_second,contacts_per_particle,\
+         wall_contacts_per_particle,newton_iterations_per_solve,memory_bytes_per_particle,stages\n",
+    );
+    for r in rows {
+        out.push_str(&format!(
+            "\"{}\",{},{:?},{},{},{},{},{},{},{},{},\"{}\"\n",
+            r.backend.replace('"', "'"),
+            r.shape.name(),
+            r.scene,
+            r.particles,
+            r.steps,
+            r.wall_seconds,
+            r.particle_steps_per_second,
+            r.contacts_per_particle,
+            r.wall_contacts_per_particle,
+            r.newton_iterations_per_solve,
+            r.memory_bytes_per_particle,
+            r.stages.to_string().replace('"', "'")
+        ));
+    }
+    out
+}
+
+/// Writes JSON (and CSV beside it) if asked.
+pub fn write(rows: &[BenchRow], json_path: Option<&std::path::Path>) -> Result<()> {
+    if let Some(path) = json_path {
+        let text = serde_json::to_string_pretty(rows).map_err(|e| Error::io(path, e))?;
+        std::fs::write(path, text).map_err(|e| Error::io(path, e))?;
+        let csv_path = path.with_extension("csv");
+        std::fs::write(&csv_path, csv(rows)).map_err(|e| Error::io(&csv_path, e))?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The lattice bed really is dense: close to eight particle contacts per particle
+    /// (fewer at the walls and free surface), for every bench shape.
+    #[test]
+    fn bench_bed_is_dense() {
+        for shape in BenchShape::ALL {
+            let row = bench_row(BenchBackend::Cpu, shape, BenchScene::Bed, 400, 2, 3).unwrap();
+            assert!(
+                row.contacts_per_particle > 5.0 && row.contacts_per_particle <= 8.0,
+                "{shape:?}: {row:?}"
+            );
+        }
+    }
+}
