@@ -19,6 +19,7 @@ pub mod integrate;
 
 use crate::contact::geometry::{SolverSettings, WarmPoint};
 use crate::contact::law::{contact_force, BodyMotion, PairParams};
+use crate::contact::material::{hertz_contact_time, hertz_max_overlap};
 use crate::contact::walls::{cylinder_contact, plane_contact, plate_contacts};
 use crate::contact::{pair_contact, ContactGeometry, OverlapDefinition};
 use crate::engine::{
@@ -309,25 +310,91 @@ impl CpuEngine {
         }
     }
 
-    fn check_overlap(&self, i: usize, j: Option<usize>, overlap: f64) -> Result<()> {
+    /// Stops the run when an overlap leaves the contact model's range, and says why:
+    /// either the time step does not resolve the contact (fewer than ten steps per
+    /// Hertz contact time at the impact speed), or the material is too soft for the
+    /// impact (Hertz itself predicts an overlap beyond the range).
+    fn check_overlap(
+        &self,
+        i: usize,
+        j: Option<usize>,
+        geometry: &ContactGeometry,
+        params: &PairParams,
+        motions: &[BodyMotion],
+    ) -> Result<()> {
+        let overlap = geometry.overlap;
         let scale = j.map_or(self.min_semi_axis[i], |j| {
             self.min_semi_axis[i].min(self.min_semi_axis[j])
         });
-        if overlap > MAX_OVERLAP_FRACTION * scale {
-            return Err(Error::Unstable {
-                step: self.state.step,
-                particle: i as u32,
-                cause: format!(
-                    "overlap {overlap:.3e} m {} exceeds {:.0}% of the smallest semi-axis ({scale:.3e} m), \
-                     beyond the contact model's range: the time step dt = {:.3e} s is likely too large \
-                     for the stiffness or impact speed (try dt \"auto\" or a smaller dt_fraction)",
-                    j.map_or("with a wall".to_string(), |j| format!("with particle {j}")),
-                    MAX_OVERLAP_FRACTION * 100.0,
-                    self.dt
-                ),
-            });
+        let limit = MAX_OVERLAP_FRACTION * scale;
+        if overlap <= limit {
+            return Ok(());
         }
-        Ok(())
+        let (reduced_mass, approach) = match j {
+            Some(j) => (
+                1.0 / (1.0 / self.mass[i] + 1.0 / self.mass[j]),
+                (motions[j].velocity - motions[i].velocity).dot(geometry.normal),
+            ),
+            None => (self.mass[i], -motions[i].velocity.dot(geometry.normal)),
+        };
+        // Speed of an elastic impact that would store the current Hertz energy
+        // (8/15) E* sqrt(R*) delta^(5/2) on top of the remaining approach speed.
+        let stored = 8.0 / 15.0
+            * params.effective_modulus
+            * geometry.reduced_radius.sqrt()
+            * overlap.powf(2.5);
+        let speed = (approach.min(0.0).powi(2) + 2.0 * stored / reduced_mass)
+            .sqrt()
+            .max(1e-12);
+        let contact_time = hertz_contact_time(
+            reduced_mass,
+            geometry.reduced_radius,
+            params.effective_modulus,
+            speed,
+        );
+        let hertz_overlap = hertz_max_overlap(
+            reduced_mass,
+            geometry.reduced_radius,
+            params.effective_modulus,
+            speed,
+        );
+        let partner = j.map_or("a wall".to_string(), |j| format!("particle {j}"));
+        // Forces not yet primed: the overlap was there in the initial state.
+        let cause = if !self.forces_ready {
+            format!(
+                "the initial state overlaps {partner} by {overlap:.3e} m, more than {:.0}% of the smallest \
+                 semi-axis ({scale:.3e} m), beyond the contact model's range: start from positions with \
+                 smaller overlaps (a denser insertion than the model allows)",
+                MAX_OVERLAP_FRACTION * 100.0
+            )
+        } else if contact_time < 10.0 * self.dt {
+            format!(
+                "overlap {overlap:.3e} m with {partner} exceeds {:.0}% of the smallest semi-axis ({scale:.3e} m): \
+                 the time step dt = {:.3e} s resolves the {speed:.3} m/s contact (Hertz time {contact_time:.3e} s) \
+                 in only {:.1} steps; use dt <= {:.3e} s (dt \"auto\" or a smaller time.dt_fraction)",
+                MAX_OVERLAP_FRACTION * 100.0,
+                self.dt,
+                contact_time / self.dt,
+                contact_time / 20.0
+            )
+        } else {
+            // delta_max scales as E*^(-2/5): the stiffness that keeps it in range.
+            let needed = params.effective_modulus * (hertz_overlap / limit).powf(2.5);
+            format!(
+                "overlap {overlap:.3e} m with {partner} exceeds {:.0}% of the smallest semi-axis ({scale:.3e} m): \
+                 a {speed:.3} m/s impact at E* = {:.3e} Pa reaches a Hertz overlap of {hertz_overlap:.3e} m, so the \
+                 material is too soft for this speed (the time step resolves the contact in {:.0} steps); raise \
+                 youngs_modulus so that E* >= {needed:.3e} Pa, or lower the impact speed",
+                MAX_OVERLAP_FRACTION * 100.0,
+                params.effective_modulus,
+                contact_time / self.dt
+            )
+        };
+        Err(Error::Unstable {
+            step: self.state.step,
+            particle: i as u32,
+            cause,
+        })
     }
 
     /// Geometry and law of one candidate pair: a pure function of the state, so pairs
@@ -469,7 +536,7 @@ impl CpuEngine {
             Self::record_solve(&mut stats, geometry);
             let mut tangential = DVec3::ZERO;
             if let Some((f, history)) = &outcome.law {
-                self.check_overlap(i, Some(j), geometry.overlap)?;
+                self.check_overlap(i, Some(j), geometry, &self.particle_params, motions)?;
                 tangential = *history;
                 force[i] += f.force_on_i;
                 force[j] -= f.force_on_i;
@@ -509,7 +576,13 @@ impl CpuEngine {
                     warm: outcome.warm,
                 };
                 if let Some((f, tangential)) = &outcome.law {
-                    self.check_overlap(i, None, geometry.overlap)?;
+                    self.check_overlap(
+                        i,
+                        None,
+                        geometry,
+                        &self.state.walls[outcome.wall].params,
+                        motions,
+                    )?;
                     history.tangential = *tangential;
                     force[i] += f.force_on_i;
                     torque[i] += f.torque_on_i;
