@@ -81,7 +81,12 @@ pub fn bench_material() -> Material {
 
 /// A hopper holding about `n` particles of `shape` on the lattice described above.
 pub fn bench_setup(shape: BenchShape, n: usize, scene: BenchScene, seed: u64) -> EngineSetup {
-    let e = shape.ellipsoid();
+    let _ = seed;
+    lattice_setup(shape.ellipsoid(), n, scene, &bench_material())
+}
+
+/// The lattice bed of `n` particles of any shape and material (see the module docs).
+pub fn lattice_setup(e: Ellipsoid, n: usize, scene: BenchScene, m: &Material) -> EngineSetup {
     let a = e.semi_axes;
     // BCC of unit spheres: cube edge 4/sqrt(3), neighbours along the body diagonals;
     // stretched by the semi-axes and shrunk by 1e-6 so that neighbours just touch and
@@ -97,7 +102,6 @@ pub fn bench_setup(shape: BenchShape, n: usize, scene: BenchScene, seed: u64) ->
     let mut particles = Vec::with_capacity(n);
     let nx = (diameter / stretch.x).ceil() as i64 + 2;
     let ny = (diameter / stretch.y).ceil() as i64 + 2;
-    let _ = seed;
     'fill: for iz in 0.. {
         for half in [0.0, 0.5] {
             for iy in -ny / 2..=ny / 2 {
@@ -122,7 +126,7 @@ pub fn bench_setup(shape: BenchShape, n: usize, scene: BenchScene, seed: u64) ->
             }
         }
     }
-    let m = bench_material();
+    let m = *m;
     let height = particles.iter().map(|p| p.position.z).fold(0.0, f64::max) + reach;
     let orifice = if scene == BenchScene::Discharge {
         diameter / 3.0

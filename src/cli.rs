@@ -98,6 +98,22 @@ pub enum Command {
         #[arg(long, default_value_t = 1_000_000)]
         max_particles: usize,
     },
+    /// Error against run time: sweep dt, Newton tolerance and cap, overlap definition;
+    /// errors of contact forces, trajectories, elastic-collision energy (and W with
+    /// --discharge) against the finest f64 run; writes accuracy.csv and accuracy.svg.
+    Accuracy {
+        scene: Option<PathBuf>,
+        #[arg(long, default_value = "out/accuracy")]
+        out: PathBuf,
+        /// Fewer settings.
+        #[arg(long)]
+        quick: bool,
+        /// Also run the scene's discharge for every setting (one full run each).
+        #[arg(long)]
+        discharge: bool,
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+    },
     /// Validate a scene without running it; prints the resolved scene (time step,
     /// Rayleigh time, particle count, Beverloo validity) as JSON.
     Check {
@@ -165,6 +181,37 @@ pub fn run(cli: Cli) -> Result<()> {
             }
             println!("{}", table(&rows));
             write(&rows, json.as_deref())?;
+            Ok(())
+        }
+        Command::Accuracy {
+            scene,
+            out,
+            quick,
+            discharge,
+            set,
+        } => {
+            let config = load_scene(scene.as_deref(), &set)?;
+            let rows = crate::accuracy::run_accuracy(config, quick, discharge, &out)?;
+            println!(
+                "{:<24} {:<44} {:>11} {:>11} {:>11} {:>11} {:>9} {:>7}",
+                "knob", "setting", "force", "trajectory", "energy", "W rel.", "wall s", "it/sol"
+            );
+            for r in &rows {
+                println!(
+                    "{:<24} {:<44} {:>11.3e} {:>11.3e} {:>11.3e} {:>11} {:>9.3} {:>7.2}",
+                    r.knob,
+                    r.label,
+                    r.force_error,
+                    r.trajectory_error,
+                    r.energy_error,
+                    r.discharge_relative_error
+                        .map(|x| format!("{x:.3e}"))
+                        .unwrap_or_else(|| "-".into()),
+                    r.wall_seconds,
+                    r.newton_iterations_per_solve
+                );
+            }
+            eprintln!("wrote {}", out.join("accuracy.csv").display());
             Ok(())
         }
         Command::Check { scene, set } => {

@@ -9,6 +9,7 @@
 // failed solves are rejected, which `x <= 0.0` would let through.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod accuracy;
 pub mod analysis;
 pub mod bench;
 pub mod cli;

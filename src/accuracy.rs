@@ -1,0 +1,536 @@
+//! Error against run time (issue 5, item 3): sweep the knobs that trade accuracy for
+//! speed and measure each setting against the finest f64 run.
+//!
+//! Knobs: the time step as a fraction of the Rayleigh time, the deepest-point Newton
+//! tolerance and iteration cap, the overlap definition (a model choice rather than a
+//! numerical one, reported for scale). Metrics, all for the scene's particle shape and
+//! materials:
+//! - `force`: per-particle contact forces on a fixed dense packing (a BCC bed of the
+//!   scene's particles with random tilts of up to 8 degrees, so overlaps vary), solved
+//!   once and then moved as in one step so that the warm-started Newton does the
+//!   work, RMS difference over RMS force;
+//! - `trajectory`: that packing released under gravity for a fixed time, RMS
+//!   position difference over the equivalent diameter (grows with dt and, for
+//!   chaotic packings, with time);
+//! - `energy`: relative kinetic energy change of an elastic (e = 1, frictionless)
+//!   head-on collision of two particles at 1 m/s (exact answer: 0);
+//! - `discharge` (with `--discharge`): the scene's discharge rate W against the
+//!   reference run's, with both standard errors.
+//! Each setting reports its wall time; the SVG plot marks the Pareto front.
+
+use crate::bench::{lattice_setup, BenchScene};
+use crate::config::scene::{self, SceneConfig};
+use crate::contact::geometry::SolverSettings;
+use crate::contact::material::rayleigh_time;
+use crate::contact::OverlapDefinition;
+use crate::cpu::CpuEngine;
+use crate::engine::{Engine, EngineSetup, ParticleInit};
+use crate::error::{Error, Result};
+use crate::scene::Scene;
+use glam::{DQuat, DVec3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::path::Path;
+use std::time::Instant;
+
+/// One setting of the knobs.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Setting {
+    pub dt_fraction: f64,
+    pub newton_tolerance: f64,
+    pub max_newton_iterations: u32,
+    pub overlap: OverlapDefinition,
+}
+
+impl Setting {
+    pub const REFERENCE: Setting = Setting {
+        dt_fraction: 0.025,
+        newton_tolerance: 1e-12,
+        max_newton_iterations: 30,
+        overlap: OverlapDefinition::Projected,
+    };
+    /// Which knob this setting moves away from the defaults, for labels.
+    pub fn label(&self) -> String {
+        format!(
+            "dt={} t_R, tol={:e}, cap={}, {}",
+            self.dt_fraction,
+            self.newton_tolerance,
+            self.max_newton_iterations,
+            self.overlap.name()
+        )
+    }
+    fn solver(&self) -> SolverSettings {
+        SolverSettings {
+            tolerance: self.newton_tolerance,
+            max_newton_iterations: self.max_newton_iterations,
+            ..SolverSettings::REFERENCE
+        }
+    }
+}
+
+/// The sweep: one knob at a time from the production default (0.2 t_R, 1e-12, 30,
+/// projected).
+pub fn settings(quick: bool) -> Vec<(String, Setting)> {
+    let base = Setting {
+        dt_fraction: 0.2,
+        ..Setting::REFERENCE
+    };
+    let mut out = Vec::new();
+    let dts: &[f64] = if quick {
+        &[0.05, 0.2, 0.4]
+    } else {
+        &[0.05, 0.1, 0.2, 0.3, 0.4]
+    };
+    for &dt in dts {
+        out.push((
+            "dt_fraction".to_string(),
+            Setting {
+                dt_fraction: dt,
+                ..base
+            },
+        ));
+    }
+    let tols: &[f64] = if quick {
+        &[1e-4, 1e-8]
+    } else {
+        &[1e-3, 1e-4, 1e-6, 1e-8, 1e-10]
+    };
+    for &tol in tols {
+        out.push((
+            "newton_tolerance".to_string(),
+            Setting {
+                newton_tolerance: tol,
+                ..base
+            },
+        ));
+    }
+    let caps: &[u32] = if quick { &[2] } else { &[1, 2, 3, 5] };
+    for &cap in caps {
+        out.push((
+            "max_newton_iterations".to_string(),
+            Setting {
+                max_newton_iterations: cap,
+                ..base
+            },
+        ));
+    }
+    out.push((
+        "overlap".to_string(),
+        Setting {
+            overlap: OverlapDefinition::DeepestDistance,
+            ..base
+        },
+    ));
+    out
+}
+
+/// Result of one setting.
+#[derive(Clone, Debug, Serialize)]
+pub struct AccuracyRow {
+    pub knob: String,
+    pub setting: Setting,
+    pub label: String,
+    pub force_error: f64,
+    pub trajectory_error: f64,
+    pub energy_error: f64,
+    pub discharge_rate: Option<f64>,
+    pub discharge_rate_error: Option<f64>,
+    pub discharge_relative_error: Option<f64>,
+    /// Wall time of the trajectory run (s), the cost the knob trades.
+    pub wall_seconds: f64,
+    pub newton_iterations_per_solve: f64,
+}
+
+/// The fixed packing: the bench BCC bed of the scene's particle and materials, each
+/// particle tilted at random by up to 8 degrees so that overlaps vary.
+fn packing(scene: &Scene, setting: &Setting) -> EngineSetup {
+    let mut setup = lattice_setup(scene.shape, 300, BenchScene::Bed, &scene.particle_material);
+    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    for p in &mut setup.particles {
+        p.density = scene.config.density;
+        let axis = DVec3::new(
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+        )
+        .normalize_or(DVec3::X);
+        p.orientation = DQuat::from_axis_angle(axis, rng.random::<f64>() * 8f64.to_radians());
+    }
+    for w in &mut setup.walls {
+        w.params = scene.wall_params;
+    }
+    setup.particle_params = scene.particle_params;
+    setup.dt = setting.dt_fraction * scene.rayleigh_time;
+    setup.solver = setting.solver();
+    setup.overlap = setting.overlap;
+    setup
+}
+
+/// Contact forces on the packing as a running simulation sees them: the solver
+/// first solves the packing (storing warm starts), then every particle moves by
+/// 0.1% of its size and turns by 1e-3 rad, as in a step, and the forces there come
+/// from the warm-started Newton, where the tolerance and iteration cap act. Steps of
+/// 1e-30 s leave positions and tangential histories unchanged.
+fn forces(setup: &EngineSetup) -> Result<Vec<DVec3>> {
+    let mut probe = setup.clone();
+    probe.dt = 1e-30;
+    probe.gravity = DVec3::ZERO;
+    let mut e = CpuEngine::new(&probe)?;
+    e.advance(1)?;
+    let mut state = e.save_state()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    let size = setup.particles[0].shape.equivalent_diameter();
+    let mut unit = || {
+        DVec3::new(
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+            rng.random::<f64>() - 0.5,
+        )
+        .normalize_or(DVec3::X)
+    };
+    for k in 0..state.position.len() {
+        state.position[k] += unit() * 1e-3 * size;
+        state.orientation[k] =
+            (DQuat::from_axis_angle(unit(), 1e-3) * state.orientation[k]).normalize();
+    }
+    e.load_state(state)?;
+    e.advance(1)?;
+    Ok((0..setup.particles.len())
+        .map(|i| e.contact_force_on(i))
+        .collect())
+}
+
+fn rms(v: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x * x, n + 1));
+    (s / n.max(1) as f64).sqrt()
+}
+
+fn elastic_collision_error(scene: &Scene, setting: &Setting) -> Result<f64> {
+    let shape = scene.shape;
+    let mut material = scene.particle_material;
+    material.normal_damping = 0.0;
+    material.tangential_damping = 0.0;
+    material.sliding_friction = 0.0;
+    material.rolling_friction = 0.0;
+    let params = crate::contact::material::particle_pair_params(&material);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut worst: f64 = 0.0;
+    for _ in 0..4 {
+        let q = |rng: &mut ChaCha8Rng| {
+            DQuat::from_axis_angle(
+                DVec3::new(
+                    rng.random::<f64>() - 0.5,
+                    rng.random::<f64>() - 0.5,
+                    rng.random::<f64>() - 0.5,
+                )
+                .normalize_or(DVec3::X),
+                rng.random::<f64>() * std::f64::consts::PI,
+            )
+        };
+        let reach = shape.bounding_radius();
+        let particle = |x: f64, v: f64, q: DQuat| ParticleInit {
+            shape,
+            density: scene.config.density,
+            position: DVec3::new(x, 0.0, 0.0),
+            orientation: q,
+            velocity: DVec3::new(v, 0.0, 0.0),
+            angular_velocity: DVec3::ZERO,
+        };
+        let setup = EngineSetup {
+            particles: vec![
+                particle(-reach, 0.5, q(&mut rng)),
+                particle(reach, -0.5, q(&mut rng)),
+            ],
+            walls: vec![],
+            particle_params: params,
+            gravity: DVec3::ZERO,
+            dt: setting.dt_fraction
+                * rayleigh_time(
+                    shape.min_radius_of_curvature(),
+                    scene.config.density,
+                    &material,
+                ),
+            overlap: setting.overlap,
+            solver: setting.solver(),
+            domain_min: DVec3::splat(-20.0 * reach),
+            domain_max: DVec3::splat(20.0 * reach),
+            sink_height: None,
+        };
+        let mut e = CpuEngine::new(&setup)?;
+        let k0 = e.kinetic_energy();
+        // Until the particles have met and parted (or a generous cap).
+        let mut touched = false;
+        for _ in 0..2_000_000 {
+            e.step()?;
+            let contacts = e.solver_stats().pair_contacts;
+            if contacts > 0 {
+                touched = true;
+            } else if touched {
+                break;
+            }
+            if !touched && (e.state().position[1] - e.state().position[0]).length() > 4.0 * reach {
+                break;
+            }
+        }
+        worst = worst.max((e.kinetic_energy() / k0 - 1.0).abs());
+    }
+    Ok(worst)
+}
+
+/// Runs the sweep for `config`. With `discharge`, also runs the scene itself per
+/// setting (expensive: one full run each).
+pub fn run_accuracy(
+    config: SceneConfig,
+    quick: bool,
+    discharge: bool,
+    out: &Path,
+) -> Result<Vec<AccuracyRow>> {
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let scene = Scene::from_config(config.clone())?;
+    let trajectory_time = 200.0 * 0.2 * scene.rayleigh_time;
+    let reference_setup = packing(&scene, &Setting::REFERENCE);
+    let reference_forces = forces(&reference_setup)?;
+    let force_scale = rms(reference_forces.iter().map(|f| f.length())).max(1e-300);
+    let reference_positions = {
+        let mut e = CpuEngine::new(&reference_setup)?;
+        e.advance((trajectory_time / reference_setup.dt).round() as u64)?;
+        e.state().position.clone()
+    };
+    let reference_rate = if discharge {
+        Some(discharge_rate(&config, &Setting::REFERENCE, out)?)
+    } else {
+        None
+    };
+    let d_v = scene.shape.equivalent_diameter();
+    let mut rows = Vec::new();
+    for (knob, setting) in settings(quick) {
+        let setup = packing(&scene, &setting);
+        let f = forces(&setup)?;
+        let force_error = rms(f
+            .iter()
+            .zip(&reference_forces)
+            .map(|(a, b)| (*a - *b).length()))
+            / force_scale;
+        let mut e = CpuEngine::new(&setup)?;
+        let clock = Instant::now();
+        e.advance((trajectory_time / setup.dt).round() as u64)?;
+        let wall = clock.elapsed().as_secs_f64();
+        let stats = e.solver_stats();
+        let trajectory_error = rms(e
+            .state()
+            .position
+            .iter()
+            .zip(&reference_positions)
+            .map(|(a, b)| (*a - *b).length()))
+            / d_v;
+        let energy_error = elastic_collision_error(&scene, &setting)?;
+        let (rate, rate_err, rel) = match (&reference_rate, discharge) {
+            (Some((w_ref, _)), true) => {
+                let (w, err) = discharge_rate(&config, &setting, out)?;
+                (Some(w), Some(err), Some((w - w_ref) / w_ref))
+            }
+            _ => (None, None, None),
+        };
+        rows.push(AccuracyRow {
+            label: setting.label(),
+            knob,
+            setting,
+            force_error,
+            trajectory_error,
+            energy_error,
+            discharge_rate: rate,
+            discharge_rate_error: rate_err,
+            discharge_relative_error: rel,
+            wall_seconds: wall,
+            newton_iterations_per_solve: stats.mean_iterations(),
+        });
+    }
+    write_csv(&rows, &out.join("accuracy.csv"))?;
+    plot_error_against_time(&rows, &out.join("accuracy.svg"))?;
+    Ok(rows)
+}
+
+fn discharge_rate(config: &SceneConfig, setting: &Setting, out: &Path) -> Result<(f64, f64)> {
+    let mut source = config.source.clone();
+    for (k, v) in [
+        ("time.dt_fraction", serde_json::json!(setting.dt_fraction)),
+        ("time.dt", serde_json::json!("auto")),
+        (
+            "contact.newton_tolerance",
+            serde_json::json!(setting.newton_tolerance),
+        ),
+        (
+            "contact.max_newton_iterations",
+            serde_json::json!(setting.max_newton_iterations),
+        ),
+        ("contact.overlap", serde_json::json!(setting.overlap.name())),
+        ("output.snapshot_every", serde_json::json!(0)),
+    ] {
+        scene::apply_override(&mut source, &format!("{k}={v}"))?;
+    }
+    let c = scene::from_value(source, &config.name)?;
+    let dir = out.join(format!(
+        "run_dt{}_tol{:e}_cap{}_{}",
+        setting.dt_fraction,
+        setting.newton_tolerance,
+        setting.max_newton_iterations,
+        setting.overlap.name()
+    ));
+    let opts = crate::run::RunOptions {
+        backend: crate::run::Backend::Cpu,
+        out_dir: Some(dir),
+        quiet: true,
+        stop_after: None,
+    };
+    let r = crate::run::run(c, &opts)?;
+    match (r.rate.rate, r.rate.standard_error) {
+        (Some(w), Some(e)) => Ok((w, e)),
+        _ => Err(Error::Input {
+            context: "accuracy --discharge".into(),
+            message: format!(
+                "no steady discharge rate for {}: {:?}",
+                setting.label(),
+                r.rate.status
+            ),
+        }),
+    }
+}
+
+fn write_csv(rows: &[AccuracyRow], path: &Path) -> Result<()> {
+    let mut out = String::from(
+        "knob,dt_fraction,newton_tolerance,max_newton_iterations,overlap,force_error,trajectory_error,\
+         energy_error,discharge_rate,discharge_rate_error,discharge_relative_error,wall_seconds,newton_iterations_per_solve\n",
+    );
+    let opt = |x: Option<f64>| x.map(|v| v.to_string()).unwrap_or_default();
+    for r in rows {
+        out.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            r.knob,
+            r.setting.dt_fraction,
+            r.setting.newton_tolerance,
+            r.setting.max_newton_iterations,
+            r.setting.overlap.name(),
+            r.force_error,
+            r.trajectory_error,
+            r.energy_error,
+            opt(r.discharge_rate),
+            opt(r.discharge_rate_error),
+            opt(r.discharge_relative_error),
+            r.wall_seconds,
+            r.newton_iterations_per_solve
+        ));
+    }
+    std::fs::write(path, out).map_err(|e| Error::io(path, e))
+}
+
+/// Indices of the rows on the Pareto front of (wall time, error): no other row is
+/// both faster and more accurate.
+pub fn pareto_front(points: &[(f64, f64)]) -> Vec<usize> {
+    (0..points.len())
+        .filter(|&i| {
+            !points.iter().enumerate().any(|(j, p)| {
+                j != i
+                    && p.0 <= points[i].0
+                    && p.1 <= points[i].1
+                    && (p.0 < points[i].0 || p.1 < points[i].1)
+            })
+        })
+        .collect()
+}
+
+/// Log-log SVG of each metric's error against the trajectory run's wall time, one
+/// series per metric, the Pareto-optimal settings of the trajectory metric ringed.
+pub fn plot_error_against_time(rows: &[AccuracyRow], path: &Path) -> Result<()> {
+    use plotters::prelude::*;
+    let floor = 1e-16;
+    let series: Vec<(&str, Vec<(f64, f64)>, RGBColor)> = vec![
+        (
+            "force",
+            rows.iter()
+                .map(|r| (r.wall_seconds, r.force_error.max(floor)))
+                .collect(),
+            BLUE,
+        ),
+        (
+            "trajectory",
+            rows.iter()
+                .map(|r| (r.wall_seconds, r.trajectory_error.max(floor)))
+                .collect(),
+            RED,
+        ),
+        (
+            "energy",
+            rows.iter()
+                .map(|r| (r.wall_seconds, r.energy_error.max(floor)))
+                .collect(),
+            GREEN,
+        ),
+    ];
+    let all: Vec<(f64, f64)> = series.iter().flat_map(|s| s.1.iter().copied()).collect();
+    let (x0, x1) = all
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.0), b.max(p.0)));
+    let (y0, y1) = all
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    let draw = || -> std::result::Result<(), Box<dyn std::error::Error>> {
+        let root = SVGBackend::new(path, (900, 600)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "error against run time (one knob at a time from dt = 0.2 t_R)",
+                ("sans-serif", 18),
+            )
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(70)
+            .build_cartesian_2d(
+                (x0 * 0.8..x1 * 1.25).log_scale(),
+                (y0 * 0.5..y1 * 2.0).log_scale(),
+            )?;
+        chart
+            .configure_mesh()
+            .x_desc("wall time of the trajectory run (s)")
+            .y_desc("error against the finest f64 run")
+            .x_label_formatter(&|x| format!("{x:.2}"))
+            .y_label_formatter(&|y| format!("{y:.0e}"))
+            .draw()?;
+        for (name, points, color) in &series {
+            chart
+                .draw_series(points.iter().map(|p| Circle::new(*p, 4, color.filled())))?
+                .label(*name)
+                .legend(move |(x, y)| Circle::new((x + 10, y), 4, color.filled()));
+        }
+        let traj = &series[1].1;
+        let mut front: Vec<(f64, f64)> = pareto_front(traj).into_iter().map(|i| traj[i]).collect();
+        front.sort_by(|a, b| a.0.total_cmp(&b.0));
+        chart.draw_series(
+            front
+                .iter()
+                .map(|p| Circle::new(*p, 9, RED.stroke_width(2))),
+        )?;
+        chart
+            .draw_series(LineSeries::new(front.clone(), RED.stroke_width(1)))?
+            .label("Pareto front (trajectory)");
+        chart
+            .configure_series_labels()
+            .border_style(BLACK)
+            .background_style(WHITE)
+            .draw()?;
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| Error::io(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pareto_front_keeps_only_undominated_points() {
+        let pts = [(1.0, 5.0), (2.0, 3.0), (3.0, 4.0), (4.0, 1.0), (2.5, 3.0)];
+        assert_eq!(pareto_front(&pts), vec![0, 1, 3]);
+    }
+}
