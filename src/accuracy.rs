@@ -16,6 +16,7 @@
 //!   head-on collision of two particles at 1 m/s (exact answer: 0);
 //! - `discharge` (with `--discharge`): the scene's discharge rate W against the
 //!   reference run's, with both standard errors.
+//!
 //! Each setting reports its wall time; the SVG plot marks the Pareto front.
 
 use crate::bench::{lattice_setup, BenchScene};
@@ -444,7 +445,8 @@ pub fn pareto_front(points: &[(f64, f64)]) -> Vec<usize> {
 pub fn plot_error_against_time(rows: &[AccuracyRow], path: &Path) -> Result<()> {
     use plotters::prelude::*;
     let floor = 1e-16;
-    let series: Vec<(&str, Vec<(f64, f64)>, RGBColor)> = vec![
+        type Series<'a> = (&'a str, Vec<(f64, f64)>, RGBColor);
+    let series: Vec<Series> = vec![
         (
             "force",
             rows.iter()
