@@ -445,7 +445,7 @@ pub fn pareto_front(points: &[(f64, f64)]) -> Vec<usize> {
 pub fn plot_error_against_time(rows: &[AccuracyRow], path: &Path) -> Result<()> {
     use plotters::prelude::*;
     let floor = 1e-16;
-        type Series<'a> = (&'a str, Vec<(f64, f64)>, RGBColor);
+    type Series<'a> = (&'a str, Vec<(f64, f64)>, RGBColor);
     let series: Vec<Series> = vec![
         (
             "force",

@@ -129,6 +129,12 @@ fn test1_sphere_sphere_elastic() {
             |e| 2.0 * r - (e.state().position[1] - e.state().position[0]).length(),
             |e| e.contact_force_on(1).x,
         );
+        eprintln!(
+            "test 1 {name}: F_max {:+.3e}, delta_max {:+.3e}, t_c {:+.3e} relative",
+            imp.max_force / f_max - 1.0,
+            imp.max_overlap / d_max - 1.0,
+            imp.contact_time / t_c - 1.0
+        );
         assert!(
             (imp.max_force / f_max - 1.0).abs() < 0.005,
             "{name} F_max {}",
@@ -211,6 +217,12 @@ fn test2_sphere_plane_elastic() {
             |e| r - e.state().position[0].z,
             |e| e.contact_force_on(0).z,
         );
+        eprintln!(
+            "test 2 {name}: F_max {:+.3e}, delta_max {:+.3e}, t_c {:+.3e} relative",
+            imp.max_force / f_max - 1.0,
+            imp.max_overlap / d_max - 1.0,
+            imp.contact_time / t_c - 1.0
+        );
         assert!(
             (imp.max_force / f_max - 1.0).abs() < 0.005,
             "{name} F_max {}",
@@ -261,6 +273,7 @@ fn test3_restitution_recovered() {
             let mut w = material(e_mod, nu);
             w.normal_damping = c_n;
             let e_out = restitution_on_floor(&p, &w, 2.5e-3, rho, 3.9, 1.0 / 50.0);
+            eprintln!("test 3 E={e_mod:e}: e target {e}, got {e_out:.5}");
             assert!(
                 (e_out - e).abs() <= 0.003,
                 "E={e_mod}: e target {e}, got {e_out}"

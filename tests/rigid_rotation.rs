@@ -153,6 +153,7 @@ fn invariants_and_period_over_ten_periods() {
             "omega at step {step}"
         );
     }
+    eprintln!("energy error first/last period {max_energy_error:?}");
     assert!(
         max_energy_error[0] < 2e-5 && max_energy_error[1] < 2e-5,
         "energy error {max_energy_error:?}"
@@ -189,8 +190,10 @@ fn convergence_order_two() {
             (body_omega(&e) - sol.omega(t_end)).length()
         })
         .collect();
+    eprintln!("omega errors at 2T for 250..2000 steps/period: {errors:?}");
     for pair in errors.windows(2) {
         let order = (pair[0] / pair[1]).log2();
+        eprintln!("observed order {order:.3}");
         assert!(
             (order - 2.0).abs() <= 0.2,
             "observed order {order} from errors {errors:?}"
