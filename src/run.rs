@@ -280,23 +280,7 @@ pub fn run_observed(
         fill_steps: 0,
         observers: Default::default(),
     };
-    let mut standard = standard_observers(&scene);
-    let mut observers: Vec<&mut dyn Observer> = Vec::new();
-    for o in standard.iter_mut() {
-        observers.push(o.as_mut());
-    }
-    for o in extra.iter_mut() {
-        observers.push(&mut **o);
-    }
-    drive(
-        engine.as_mut(),
-        &scene,
-        host,
-        &out,
-        opts,
-        None,
-        &mut observers,
-    )
+    drive(engine.as_mut(), &scene, host, &out, opts, None, extra)
 }
 
 /// Continues a run from the checkpoint in `dir`.
@@ -322,28 +306,8 @@ pub fn resume_observed(
     } else {
         None
     };
-    let mut standard = standard_observers(&scene);
-    let mut observers: Vec<&mut dyn Observer> = Vec::new();
-    for o in standard.iter_mut() {
-        observers.push(o.as_mut());
-    }
-    for o in extra.iter_mut() {
-        observers.push(&mut **o);
-    }
-    for o in observers.iter_mut() {
-        if let Some(state) = cp.host.observers.get(o.name()) {
-            o.load(state)?;
-        }
-    }
-    drive(
-        engine.as_mut(),
-        &scene,
-        cp.host,
-        dir,
-        opts,
-        csv,
-        &mut observers,
-    )
+
+    drive(engine.as_mut(), &scene, cp.host, dir, opts, csv, extra)
 }
 
 fn checkpoint_steps(scene: &Scene) -> u64 {
@@ -384,8 +348,24 @@ fn drive(
     out: &Path,
     opts: &RunOptions,
     mut csv: Option<CsvWriter>,
-    observers: &mut [&mut dyn Observer],
+    extra: &mut [&mut dyn Observer],
 ) -> Result<RunSummary> {
+    // The standard observers plus the caller's, with their states from the
+    // checkpoint when resuming.
+    let mut standard = standard_observers(scene);
+    let mut list: Vec<&mut dyn Observer> = Vec::new();
+    for o in standard.iter_mut() {
+        list.push(o.as_mut());
+    }
+    for o in extra.iter_mut() {
+        list.push(&mut **o);
+    }
+    for o in list.iter_mut() {
+        if let Some(state) = host.observers.get(o.name()) {
+            o.load(state)?;
+        }
+    }
+    let observers: &mut [&mut dyn Observer] = &mut list;
     let mut reporter = Reporter::new(opts.quiet);
     let ckpt_steps = checkpoint_steps(scene);
     let dt = scene.dt;
