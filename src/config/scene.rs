@@ -628,6 +628,17 @@ pub fn from_value(root: Value, default_name: &str) -> Result<SceneConfig> {
             ),
         ));
     }
+    let width = 2.0 * particle_shape.semi_axes.min_element();
+    if orifice_diameter <= width {
+        return Err(Error::config(
+            "hopper.orifice_diameter",
+            orifice_diameter,
+            format!(
+                "a length above the particles' smallest width {width:.4} m: a smaller orifice can pass nothing \
+                 (and a particle centred over it would bear on the whole rim at once)"
+            ),
+        ));
+    }
     let amount = match (particles.get("count"), particles.get("fill_height")) {
         (Some(_), Some(_)) => {
             return Err(Error::config(

@@ -229,13 +229,17 @@ pub fn rolling_torque(
 }
 
 /// Full contact law for one contact. `history` is the tangential displacement from
-/// the previous step; returns the forces and the new history.
+/// the previous step; `history_dt` the time over which it accrues this evaluation
+/// (the time step, or 0 when forces are first primed at t = 0); `dt` the time step,
+/// which sizes the rolling torque's viscous branch either way. Returns the forces
+/// and the new history.
 pub fn contact_force(
     geometry: &ContactGeometry,
     params: &PairParams,
     body_i: &BodyMotion,
     body_j: &BodyMotion,
     history: DVec3,
+    history_dt: f64,
     dt: f64,
 ) -> (ContactForce, DVec3) {
     let n = geometry.normal;
@@ -273,7 +277,7 @@ pub fn contact_force(
     let normal_force = n * normal_component;
 
     let slip_limit = tangential_slip_limit(params.sliding_friction, params.poisson_ratio, overlap);
-    let trial = rotate_tangential_history(history, n, tangential_velocity, dt);
+    let trial = rotate_tangential_history(history, n, tangential_velocity, history_dt);
     let (tangential_force, new_history, sliding) = mindlin_tangential_force(
         params,
         elastic,

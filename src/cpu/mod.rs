@@ -390,8 +390,14 @@ impl CpuEngine {
                 contact_time / self.dt
             )
         };
+        // The step being computed (1-based), or 0 for the initial state: the same
+        // numbering as the non-finite check.
         Err(Error::Unstable {
-            step: self.state.step,
+            step: if self.forces_ready {
+                self.state.step + 1
+            } else {
+                0
+            },
             particle: i as u32,
             cause,
         })
@@ -427,6 +433,7 @@ impl CpuEngine {
                 &motions[j],
                 old.map_or(DVec3::ZERO, |h| h.tangential),
                 history_dt,
+                self.dt,
             )
         });
         PairOutcome {
@@ -482,6 +489,7 @@ impl CpuEngine {
                         &BodyMotion::WALL,
                         previous.map_or(DVec3::ZERO, |h| h.tangential),
                         history_dt,
+                        self.dt,
                     )
                 });
                 outcomes.push(WallOutcome {
