@@ -46,8 +46,86 @@ pub enum ContactBackend {
     Gpu,
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BackendArg {
+    Auto,
+    Cpu,
+    Gpu,
+}
+
+impl From<BackendArg> for crate::run::Backend {
+    fn from(b: BackendArg) -> Self {
+        match b {
+            BackendArg::Auto => crate::run::Backend::Auto,
+            BackendArg::Cpu => crate::run::Backend::Cpu,
+            BackendArg::Gpu => crate::run::Backend::Gpu,
+        }
+    }
+}
+
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    /// Fill a hopper, discharge it and measure the discharge rate. Without SCENE, runs
+    /// the embedded default scene (configs/default.json).
+    Run {
+        scene: Option<PathBuf>,
+        #[arg(long, value_enum, default_value = "auto")]
+        backend: BackendArg,
+        /// Output folder (default: the scene's output.dir).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Override any scene key, e.g. --set hopper.orifice_diameter=0.05 (repeatable).
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+        /// Continue the run whose checkpoint is in DIR (scene and outputs from there).
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["scene", "set", "out"])]
+        resume: Option<PathBuf>,
+        /// No progress output.
+        #[arg(long)]
+        quiet: bool,
+        /// Stop after this much simulated discharge time (s), leaving a checkpoint
+        /// (for batch jobs with wall-time limits); continue with --resume.
+        #[arg(long, value_name = "SECONDS")]
+        stop_after: Option<f64>,
+    },
+    /// Headless benchmark ladder: N = 1e3..1e6 for spheres, oblate AR 0.5 and prolate
+    /// AR 2, dense bed and discharging hopper; prints a table, writes JSON and CSV.
+    Bench {
+        /// N = 1e3 and 1e4 only, fewer steps.
+        #[arg(long)]
+        quick: bool,
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: ContactBackend,
+        /// Write rows as JSON here (and CSV beside it).
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+        /// Skip ladder rungs above this N (memory).
+        #[arg(long, default_value_t = 1_000_000)]
+        max_particles: usize,
+    },
+    /// Error against run time: sweep dt, Newton tolerance and cap, overlap definition;
+    /// errors of contact forces, trajectories, elastic-collision energy (and W with
+    /// --discharge) against the finest f64 run; writes accuracy.csv and accuracy.svg.
+    Accuracy {
+        scene: Option<PathBuf>,
+        #[arg(long, default_value = "out/accuracy")]
+        out: PathBuf,
+        /// Fewer settings.
+        #[arg(long)]
+        quick: bool,
+        /// Also run the scene's discharge for every setting (one full run each).
+        #[arg(long)]
+        discharge: bool,
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+    },
+    /// Validate a scene without running it; prints the resolved scene (time step,
+    /// Rayleigh time, particle count, Beverloo validity) as JSON.
+    Check {
+        scene: Option<PathBuf>,
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+    },
     /// Contact geometry of the cases in FILE.json, as JSON on stdout (for cross-checks
     /// against outside references).
     Contact {
@@ -65,6 +143,109 @@ pub enum Command {
 
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Run {
+            scene,
+            backend,
+            out,
+            set,
+            resume,
+            quiet,
+            stop_after,
+        } => {
+            let opts = crate::run::RunOptions {
+                backend: backend.into(),
+                out_dir: out,
+                quiet,
+                stop_after,
+            };
+            if let Some(dir) = resume {
+                crate::run::resume(&dir, &opts)?;
+                return Ok(());
+            }
+            let config = load_scene(scene.as_deref(), &set)?;
+            crate::run::run(config, &opts)?;
+            Ok(())
+        }
+        Command::Bench {
+            quick,
+            backend: _,
+            json,
+            max_particles,
+        } => {
+            use crate::bench::{bench_row, ladder, steps_for, table, write, BenchBackend};
+            let mut rows = Vec::new();
+            for (shape, scene, n) in ladder(quick, max_particles) {
+                let steps = steps_for(n, quick);
+                let row = bench_row(BenchBackend::Cpu, shape, scene, n, 5, steps)?;
+                eprint!(
+                    "{}",
+                    table(std::slice::from_ref(&row))
+                        .lines()
+                        .nth(1)
+                        .map(|l| format!("{l}\n"))
+                        .unwrap_or_default()
+                );
+                rows.push(row);
+            }
+            println!("{}", table(&rows));
+            write(&rows, json.as_deref())?;
+            Ok(())
+        }
+        Command::Accuracy {
+            scene,
+            out,
+            quick,
+            discharge,
+            set,
+        } => {
+            let config = load_scene(scene.as_deref(), &set)?;
+            let rows = crate::accuracy::run_accuracy(config, quick, discharge, &out)?;
+            println!(
+                "{:<24} {:<44} {:>11} {:>11} {:>11} {:>11} {:>9} {:>7}",
+                "knob", "setting", "force", "trajectory", "energy", "W rel.", "wall s", "it/sol"
+            );
+            for r in &rows {
+                println!(
+                    "{:<24} {:<44} {:>11.3e} {:>11.3e} {:>11.3e} {:>11} {:>9.3} {:>7.2}",
+                    r.knob,
+                    r.label,
+                    r.force_error,
+                    r.trajectory_error,
+                    r.energy_error,
+                    r.discharge_relative_error
+                        .map(|x| format!("{x:.3e}"))
+                        .unwrap_or_else(|| "-".into()),
+                    r.wall_seconds,
+                    r.newton_iterations_per_solve
+                );
+            }
+            eprintln!("wrote {}", out.join("accuracy.csv").display());
+            Ok(())
+        }
+        Command::Check { scene, set } => {
+            let config = load_scene(scene.as_deref(), &set)?;
+            let s = crate::scene::Scene::from_config(config)?;
+            let report = json!({
+                "name": s.config.name,
+                "particles": s.capacity,
+                "shape_semi_axes": s.shape.semi_axes.to_array(),
+                "particle_mass": s.particle_mass,
+                "dt": s.dt,
+                "rayleigh_time": s.rayleigh_time,
+                "hertz_time": s.hertz_time,
+                "impact_speed": s.impact_speed,
+                "normal_damping": s.particle_material.normal_damping,
+                "wall_normal_damping": s.wall_material.normal_damping,
+                "wall_height": s.wall_height,
+                "sink_height": s.sink_height,
+                "beverloo_valid_geometry": s.beverloo_valid(),
+            });
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&report).unwrap_or_default()
+            );
+            Ok(())
+        }
         Command::Contact {
             file,
             overlap,
@@ -127,6 +308,26 @@ pub fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// The scene file (or the embedded default) with `--set` overrides applied.
+fn load_scene(
+    path: Option<&std::path::Path>,
+    set: &[String],
+) -> Result<crate::config::scene::SceneConfig> {
+    let (text, name) = match path {
+        Some(path) => (
+            std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?,
+            path.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+        ),
+        None => (
+            crate::config::scene::DEFAULT_SCENE.to_string(),
+            "default".to_string(),
+        ),
+    };
+    crate::config::scene::parse(&text, &name, set)
 }
 
 /// Contact geometry of one case on the CPU reference.

@@ -9,6 +9,9 @@
 // failed solves are rejected, which `x <= 0.0` would let through.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod accuracy;
+pub mod analysis;
+pub mod bench;
 pub mod cli;
 pub mod config;
 pub mod contact;
@@ -16,7 +19,10 @@ pub mod cpu;
 pub mod engine;
 pub mod error;
 pub mod gpu;
+pub mod io;
 pub mod linalg;
+pub mod run;
+pub mod scene;
 pub mod shape;
 
 pub use error::{Error, Result};

@@ -12,7 +12,7 @@ use crate::shape::{tangent_basis, Curvature, Ellipsoid, Pose};
 use glam::DVec3;
 
 /// An infinite plane; `normal` (unit) points out of the wall into the particles' side.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Plane {
     pub point: DVec3,
     pub normal: DVec3,
@@ -20,7 +20,7 @@ pub struct Plane {
 
 /// The inside of a cylinder: particles live at radial distance below `radius` from
 /// the axis through `axis_point` along unit `axis`.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Cylinder {
     pub axis_point: DVec3,
     pub axis: DVec3,
@@ -31,7 +31,7 @@ pub struct Cylinder {
 /// hopper, pierced by a circular orifice of radius `orifice_radius` about `center`
 /// (zero: closed). The plate has no thickness: its top face is the plane, its only
 /// other feature is the sharp circular rim.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Plate {
     pub center: DVec3,
     pub normal: DVec3,
@@ -109,6 +109,12 @@ pub fn cylinder_contact(
     if center_radial.length() + shape.bounding_radius() <= cylinder.radius {
         return (ContactGeometry::none(0, true), None);
     }
+    if shape.is_sphere() {
+        return (
+            sphere_in_cylinder(shape.semi_axes.x, pose, cylinder, center_radial),
+            None,
+        );
+    }
     let rotation = pose.rotation();
     let potential =
         Quadric::cylinder_inside(cylinder.axis_point - pose.center, axis, cylinder.radius);
@@ -121,10 +127,9 @@ pub fn cylinder_contact(
     let radial = radial_of(deepest - cylinder.axis_point);
     let radius_at_point = radial.length();
     if !(solved.potential < 0.0) || radius_at_point <= cylinder.radius {
-        return (
-            ContactGeometry::none(solved.iterations, solved.converged),
-            Some(next_warm),
-        );
+        let mut none = ContactGeometry::none(solved.iterations, solved.converged);
+        none.cold_start = solved.cold_start;
+        return (none, Some(next_warm));
     }
     let outward_radial = radial / radius_at_point;
     let wall_point = deepest - outward_radial * (radius_at_point - cylinder.radius);
@@ -155,6 +160,48 @@ pub fn cylinder_contact(
         },
         Some(next_warm),
     )
+}
+
+/// Sphere inside a cylinder in closed form: the deepest point lies on the radial line
+/// through the centre, `delta = |r_c| + r - R`.
+fn sphere_in_cylinder(
+    radius: f64,
+    pose: &Pose,
+    cylinder: &Cylinder,
+    center_radial: DVec3,
+) -> ContactGeometry {
+    let rho = center_radial.length();
+    let overlap = rho + radius - cylinder.radius;
+    if overlap <= 0.0 || rho == 0.0 {
+        return ContactGeometry::none(0, true);
+    }
+    let normal = center_radial / rho;
+    let deepest = pose.center + normal * radius;
+    let wall_point = deepest - normal * overlap;
+    let sphere = Curvature {
+        k1: 1.0 / radius,
+        k2: 1.0 / radius,
+        dir1: cylinder.axis,
+        dir2: cylinder.axis.cross(normal),
+    };
+    let wall = Curvature {
+        k1: 0.0,
+        k2: -1.0 / cylinder.radius,
+        dir1: cylinder.axis,
+        dir2: cylinder.axis.cross(normal),
+    };
+    ContactGeometry {
+        in_contact: true,
+        normal,
+        overlap,
+        point: 0.5 * (deepest + wall_point),
+        deepest_i: deepest,
+        deepest_j: wall_point,
+        reduced_radius: reduced_radius(&sphere, &wall, normal),
+        iterations: 0,
+        converged: true,
+        cold_start: false,
+    }
 }
 
 /// Which feature of the plate a contact touches.

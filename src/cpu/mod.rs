@@ -19,10 +19,12 @@ pub mod integrate;
 
 use crate::contact::geometry::{SolverSettings, WarmPoint};
 use crate::contact::law::{contact_force, BodyMotion, PairParams};
+use crate::contact::material::{hertz_contact_time, hertz_max_overlap};
 use crate::contact::walls::{cylinder_contact, plane_contact, plate_contacts};
-use crate::contact::{pair_contact, ContactGeometry, OverlapDefinition, PairWarmStart};
+use crate::contact::{pair_contact, ContactGeometry, OverlapDefinition};
 use crate::engine::{
-    Discharge, Engine, EngineSetup, PairLoad, SolverStats, Wall, WallLoad, WallSpec,
+    Discharge, Engine, EngineSetup, EngineState, PairHistory, PairLoad, SolverStats, Wall,
+    WallHistory, WallLoad,
 };
 use crate::error::{Error, Result};
 use crate::shape::{Ellipsoid, Pose};
@@ -30,43 +32,53 @@ use broadphase::{CellList, GridSpec};
 use glam::{DMat3, DQuat, DVec3};
 use integrate::{angular_velocity, free_rotation};
 
-/// History of a particle pair, kept by the lower id.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PairHistory {
-    pub partner: u32,
-    /// Accumulated tangential displacement (m), in the current tangent plane.
-    pub tangential: DVec3,
-    pub warm: Option<PairWarmStart>,
+/// Result of one candidate pair, before it is applied.
+struct PairOutcome {
+    geometry: ContactGeometry,
+    warm: Option<crate::contact::PairWarmStart>,
+    law: Option<(crate::contact::law::ContactForce, DVec3)>,
 }
 
-/// History of a particle–wall contact.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct WallHistory {
-    pub wall: u32,
-    /// Contact point (world) when last seen: plate contacts (face or rim) are matched
-    /// to their history by it, so history survives the face-to-rim handover.
-    pub point: DVec3,
-    pub tangential: DVec3,
-    pub warm: Option<WarmPoint>,
+/// Result of one particle–wall contact, before it is applied.
+struct WallOutcome {
+    wall: usize,
+    /// Solved by the Newton deepest-point solver (counts in the statistics).
+    newton: bool,
+    geometry: ContactGeometry,
+    warm: Option<WarmPoint>,
+    law: Option<(crate::contact::law::ContactForce, DVec3)>,
 }
 
-/// The CPU engine's complete state (what a checkpoint must hold).
-#[derive(Clone, Debug, PartialEq)]
-pub struct CpuState {
-    pub step: u64,
-    pub position: Vec<DVec3>,
-    pub velocity: Vec<DVec3>,
-    pub orientation: Vec<DQuat>,
-    /// Body-frame angular momentum `pi = I omega_body`.
-    pub momentum: Vec<DVec3>,
-    pub force: Vec<DVec3>,
-    pub torque: Vec<DVec3>,
-    pub active: Vec<bool>,
-    pub pair_history: Vec<Vec<PairHistory>>,
-    pub wall_history: Vec<Vec<WallHistory>>,
-    pub walls: Vec<WallSpec>,
-    pub stats: SolverStats,
+/// Wall-clock time spent per stage since the engine started (for `ellipdem bench`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct StageTimes {
+    /// Kicks, drift, rotation, predicted velocities (s).
+    pub integrate: f64,
+    /// Cell sort and candidate pairs (s).
+    pub broad_phase: f64,
+    /// Pair geometry and contact law (s).
+    pub pairs: f64,
+    /// Wall geometry and contact law (s).
+    pub walls: f64,
+    /// Accumulating forces and histories in canonical order (s).
+    pub gather: f64,
 }
+
+/// Work below which threads cost more than they save.
+const PARALLEL_MIN_ITEMS: usize = 256;
+
+/// `items.map(f)` on all cores, results in input order. Each result depends only on
+/// its item, so the output is identical to the serial map.
+fn parallel_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync + Send) -> Vec<R> {
+    use rayon::prelude::*;
+    if items.len() < PARALLEL_MIN_ITEMS {
+        return items.iter().map(f).collect();
+    }
+    items.par_iter().with_min_len(64).map(f).collect()
+}
+
+/// The CPU engine's state is the engine-agnostic checkpoint state itself.
+pub type CpuState = EngineState;
 
 pub struct CpuEngine {
     shapes: Vec<Ellipsoid>,
@@ -85,6 +97,10 @@ pub struct CpuEngine {
     discharged: Vec<Discharge>,
     wall_loads: Vec<WallLoad>,
     pair_loads: Vec<PairLoad>,
+    stage_times: StageTimes,
+    /// Whether `state.force`/`torque` hold the forces of the current positions. The
+    /// first step computes them, so particles removed before it never interact.
+    forces_ready: bool,
 }
 
 /// Overlaps beyond this fraction of the smaller minimum semi-axis mean the run has
@@ -126,7 +142,7 @@ impl CpuEngine {
             .zip(&inertia)
             .map(|((p, q), i)| (q.inverse() * p.angular_velocity) * *i)
             .collect();
-        let mut engine = Self {
+        Ok(Self {
             min_semi_axis: shapes.iter().map(|s| s.semi_axes.min_element()).collect(),
             shapes,
             bounding_radius,
@@ -156,11 +172,20 @@ impl CpuEngine {
             discharged: Vec::new(),
             wall_loads: Vec::new(),
             pair_loads: Vec::new(),
-        };
-        // Forces at t = 0 for the first half kick; no tangential displacement accrues.
-        let motions = engine.current_motions();
-        engine.evaluate_contacts(&motions, 0.0)?;
-        Ok(engine)
+            forces_ready: false,
+            stage_times: StageTimes::default(),
+        })
+    }
+
+    /// Forces at the current positions for the first half kick (no tangential
+    /// displacement accrues).
+    fn prime_forces(&mut self) -> Result<()> {
+        if !self.forces_ready {
+            let motions = self.current_motions();
+            self.evaluate_contacts(&motions, 0.0)?;
+            self.forces_ready = true;
+        }
+        Ok(())
     }
 
     /// Restores a saved state (checkpoint) into an engine built from the same setup.
@@ -176,7 +201,12 @@ impl CpuEngine {
             });
         }
         self.state = state;
+        self.forces_ready = true;
         Ok(())
+    }
+
+    pub fn stage_times(&self) -> StageTimes {
+        self.stage_times
     }
 
     pub fn state(&self) -> &CpuState {
@@ -226,14 +256,14 @@ impl CpuEngine {
     }
 
     fn motion(&self, i: usize, velocity: DVec3, momentum: DVec3) -> BodyMotion {
+        let s = &self.state;
+        let omega = |pi: DVec3| angular_velocity(s.orientation[i], pi, self.inertia[i]);
         BodyMotion {
-            center: self.state.position[i],
+            center: s.position[i],
             velocity,
-            angular_velocity: angular_velocity(
-                self.state.orientation[i],
-                momentum,
-                self.inertia[i],
-            ),
+            angular_velocity: omega(momentum),
+            mid_velocity: s.velocity[i],
+            mid_angular_velocity: omega(s.momentum[i]),
             inverse_mass: 1.0 / self.mass[i],
             inverse_inertia: self.inverse_inertia_world(i),
         }
@@ -245,8 +275,10 @@ impl CpuEngine {
             .collect()
     }
 
-    /// Velocities predicted to the end of the step from the half-step values and the
-    /// previous forces: `v + dt/2 a_old`, `pi + dt/2 R^T tau_old`.
+    /// Velocities for the contact law at the end of the drift: predicted to the end
+    /// of the step from the half-step values and the previous forces
+    /// (`v + dt/2 a_old`, `pi + dt/2 R^T tau_old`), and the half-step values themselves
+    /// (see `BodyMotion` for which term uses which).
     fn predicted_motions(&self) -> Vec<BodyMotion> {
         let half = 0.5 * self.dt;
         (0..self.shapes.len())
@@ -278,25 +310,198 @@ impl CpuEngine {
         }
     }
 
-    fn check_overlap(&self, i: usize, j: Option<usize>, overlap: f64) -> Result<()> {
+    /// Stops the run when an overlap leaves the contact model's range, and says why:
+    /// either the time step does not resolve the contact (fewer than ten steps per
+    /// Hertz contact time at the impact speed), or the material is too soft for the
+    /// impact (Hertz itself predicts an overlap beyond the range).
+    fn check_overlap(
+        &self,
+        i: usize,
+        j: Option<usize>,
+        geometry: &ContactGeometry,
+        params: &PairParams,
+        motions: &[BodyMotion],
+    ) -> Result<()> {
+        let overlap = geometry.overlap;
         let scale = j.map_or(self.min_semi_axis[i], |j| {
             self.min_semi_axis[i].min(self.min_semi_axis[j])
         });
-        if overlap > MAX_OVERLAP_FRACTION * scale {
-            return Err(Error::Unstable {
-                step: self.state.step,
-                particle: i as u32,
-                cause: format!(
-                    "overlap {overlap:.3e} m {} exceeds {:.0}% of the smallest semi-axis ({scale:.3e} m), \
-                     beyond the contact model's range: the time step dt = {:.3e} s is likely too large \
-                     for the stiffness or impact speed (try dt \"auto\" or a smaller dt_fraction)",
-                    j.map_or("with a wall".to_string(), |j| format!("with particle {j}")),
-                    MAX_OVERLAP_FRACTION * 100.0,
-                    self.dt
-                ),
-            });
+        let limit = MAX_OVERLAP_FRACTION * scale;
+        if overlap <= limit {
+            return Ok(());
         }
-        Ok(())
+        let (reduced_mass, approach) = match j {
+            Some(j) => (
+                1.0 / (1.0 / self.mass[i] + 1.0 / self.mass[j]),
+                (motions[j].velocity - motions[i].velocity).dot(geometry.normal),
+            ),
+            None => (self.mass[i], -motions[i].velocity.dot(geometry.normal)),
+        };
+        // Speed of an elastic impact that would store the current Hertz energy
+        // (8/15) E* sqrt(R*) delta^(5/2) on top of the remaining approach speed.
+        let stored = 8.0 / 15.0
+            * params.effective_modulus
+            * geometry.reduced_radius.sqrt()
+            * overlap.powf(2.5);
+        let speed = (approach.min(0.0).powi(2) + 2.0 * stored / reduced_mass)
+            .sqrt()
+            .max(1e-12);
+        let contact_time = hertz_contact_time(
+            reduced_mass,
+            geometry.reduced_radius,
+            params.effective_modulus,
+            speed,
+        );
+        let hertz_overlap = hertz_max_overlap(
+            reduced_mass,
+            geometry.reduced_radius,
+            params.effective_modulus,
+            speed,
+        );
+        let partner = j.map_or("a wall".to_string(), |j| format!("particle {j}"));
+        // Forces not yet primed: the overlap was there in the initial state.
+        let cause = if !self.forces_ready {
+            format!(
+                "the initial state overlaps {partner} by {overlap:.3e} m, more than {:.0}% of the smallest \
+                 semi-axis ({scale:.3e} m), beyond the contact model's range: start from positions with \
+                 smaller overlaps (a denser insertion than the model allows)",
+                MAX_OVERLAP_FRACTION * 100.0
+            )
+        } else if contact_time < 10.0 * self.dt {
+            format!(
+                "overlap {overlap:.3e} m with {partner} exceeds {:.0}% of the smallest semi-axis ({scale:.3e} m): \
+                 the time step dt = {:.3e} s resolves the {speed:.3} m/s contact (Hertz time {contact_time:.3e} s) \
+                 in only {:.1} steps; use dt <= {:.3e} s (dt \"auto\" or a smaller time.dt_fraction)",
+                MAX_OVERLAP_FRACTION * 100.0,
+                self.dt,
+                contact_time / self.dt,
+                contact_time / 20.0
+            )
+        } else {
+            // delta_max scales as E*^(-2/5): the stiffness that keeps it in range.
+            let needed = params.effective_modulus * (hertz_overlap / limit).powf(2.5);
+            format!(
+                "overlap {overlap:.3e} m with {partner} exceeds {:.0}% of the smallest semi-axis ({scale:.3e} m): \
+                 a {speed:.3} m/s impact at E* = {:.3e} Pa reaches a Hertz overlap of {hertz_overlap:.3e} m, so the \
+                 material is too soft for this speed (the time step resolves the contact in {:.0} steps); raise \
+                 youngs_modulus so that E* >= {needed:.3e} Pa, or lower the impact speed",
+                MAX_OVERLAP_FRACTION * 100.0,
+                params.effective_modulus,
+                contact_time / self.dt
+            )
+        };
+        // The step being computed (1-based), or 0 for the initial state: the same
+        // numbering as the non-finite check.
+        Err(Error::Unstable {
+            step: if self.forces_ready {
+                self.state.step + 1
+            } else {
+                0
+            },
+            particle: i as u32,
+            cause,
+        })
+    }
+
+    /// Geometry and law of one candidate pair: a pure function of the state, so pairs
+    /// can be evaluated on several threads and applied in canonical order.
+    fn pair_outcome(
+        &self,
+        i: usize,
+        j: usize,
+        motions: &[BodyMotion],
+        history_dt: f64,
+    ) -> PairOutcome {
+        let old = self.state.pair_history[i]
+            .iter()
+            .find(|h| h.partner == j as u32)
+            .copied();
+        let (geometry, warm) = pair_contact(
+            &self.shapes[i],
+            &self.pose(i),
+            &self.shapes[j],
+            &self.pose(j),
+            old.and_then(|h| h.warm),
+            self.overlap,
+            &self.solver,
+        );
+        let law = geometry.in_contact.then(|| {
+            contact_force(
+                &geometry,
+                &self.particle_params,
+                &motions[i],
+                &motions[j],
+                old.map_or(DVec3::ZERO, |h| h.tangential),
+                history_dt,
+                self.dt,
+            )
+        });
+        PairOutcome {
+            geometry,
+            warm,
+            law,
+        }
+    }
+
+    /// Contacts of particle `i` with every wall.
+    fn wall_outcomes(&self, i: usize, motions: &[BodyMotion], history_dt: f64) -> Vec<WallOutcome> {
+        let pose = self.pose(i);
+        let mut outcomes = Vec::new();
+        for (w, spec) in self.state.walls.iter().enumerate() {
+            let old: Vec<&WallHistory> = self.state.wall_history[i]
+                .iter()
+                .filter(|h| h.wall == w as u32)
+                .collect();
+            let mut found: Vec<(ContactGeometry, Option<WarmPoint>)> = Vec::new();
+            match &spec.wall {
+                Wall::Plane(plane) => {
+                    found.push((plane_contact(&self.shapes[i], &pose, plane), None))
+                }
+                Wall::Cylinder(cyl) => found.push(cylinder_contact(
+                    &self.shapes[i],
+                    &pose,
+                    cyl,
+                    old.first().and_then(|h| h.warm),
+                    self.overlap,
+                    &self.solver,
+                )),
+                Wall::Plate(plate) => {
+                    for c in plate_contacts(&self.shapes[i], &pose, plate) {
+                        found.push((c.geometry, None));
+                    }
+                }
+            }
+            for (geometry, warm) in found {
+                let law = geometry.in_contact.then(|| {
+                    // Nearest previous contact with this wall within the particle size.
+                    let previous = old
+                        .iter()
+                        .filter(|h| (h.point - geometry.point).length() < self.bounding_radius[i])
+                        .min_by(|a, b| {
+                            (a.point - geometry.point)
+                                .length()
+                                .total_cmp(&(b.point - geometry.point).length())
+                        });
+                    contact_force(
+                        &geometry,
+                        &spec.params,
+                        &motions[i],
+                        &BodyMotion::WALL,
+                        previous.map_or(DVec3::ZERO, |h| h.tangential),
+                        history_dt,
+                        self.dt,
+                    )
+                });
+                outcomes.push(WallOutcome {
+                    wall: w,
+                    newton: matches!(spec.wall, Wall::Cylinder(_)),
+                    geometry,
+                    warm,
+                    law,
+                });
+            }
+        }
+        outcomes
     }
 
     /// Contact forces and torques at the current positions, from `motions`;
@@ -311,6 +516,7 @@ impl CpuEngine {
         self.pair_loads.clear();
         self.wall_loads.clear();
 
+        let clock = std::time::Instant::now();
         let cells = CellList::build(&self.grid, &self.state.position, &self.state.active);
         let mut candidates = Vec::new();
         cells.for_each_candidate(
@@ -319,34 +525,27 @@ impl CpuEngine {
             &self.bounding_radius,
             |i, j| candidates.push((i, j)),
         );
+        let t_broad = clock.elapsed().as_secs_f64();
+        let pair_outcomes = parallel_map(&candidates, |&(i, j)| {
+            self.pair_outcome(i, j, motions, history_dt)
+        });
+        let t_pairs = clock.elapsed().as_secs_f64();
+        let active: Vec<usize> = (0..n).filter(|&i| self.state.active[i]).collect();
+        let wall_outcomes = parallel_map(&active, |&i| self.wall_outcomes(i, motions, history_dt));
+        let t_walls = clock.elapsed().as_secs_f64();
+        self.stage_times.broad_phase += t_broad;
+        self.stage_times.pairs += t_pairs - t_broad;
+        self.stage_times.walls += t_walls - t_pairs;
+
+        // Apply in canonical order: +f on i, the same -f on j.
         let mut pair_history: Vec<Vec<PairHistory>> = vec![Vec::new(); n];
-        for &(i, j) in &candidates {
-            let old = self.state.pair_history[i]
-                .iter()
-                .find(|h| h.partner == j as u32)
-                .copied();
-            let (geometry, warm) = pair_contact(
-                &self.shapes[i],
-                &self.pose(i),
-                &self.shapes[j],
-                &self.pose(j),
-                old.and_then(|h| h.warm),
-                self.overlap,
-                &self.solver,
-            );
-            Self::record_solve(&mut stats, &geometry);
+        for (&(i, j), outcome) in candidates.iter().zip(&pair_outcomes) {
+            let geometry = &outcome.geometry;
+            Self::record_solve(&mut stats, geometry);
             let mut tangential = DVec3::ZERO;
-            if geometry.in_contact {
-                self.check_overlap(i, Some(j), geometry.overlap)?;
-                let (f, history) = contact_force(
-                    &geometry,
-                    &self.particle_params,
-                    &motions[i],
-                    &motions[j],
-                    old.map_or(DVec3::ZERO, |h| h.tangential),
-                    history_dt,
-                );
-                tangential = history;
+            if let Some((f, history)) = &outcome.law {
+                self.check_overlap(i, Some(j), geometry, &self.particle_params, motions)?;
+                tangential = *history;
                 force[i] += f.force_on_i;
                 force[j] -= f.force_on_i;
                 torque[i] += f.torque_on_i;
@@ -361,95 +560,55 @@ impl CpuEngine {
                     overlap: geometry.overlap,
                 });
             }
-            if geometry.in_contact || warm.is_some() {
+            if geometry.in_contact || outcome.warm.is_some() {
                 pair_history[i].push(PairHistory {
                     partner: j as u32,
                     tangential,
-                    warm,
+                    warm: outcome.warm,
                 });
             }
         }
-
         let mut wall_history: Vec<Vec<WallHistory>> = vec![Vec::new(); n];
-        for i in 0..n {
-            if !self.state.active[i] {
-                continue;
-            }
-            let pose = self.pose(i);
-            for (w, spec) in self.state.walls.iter().enumerate() {
-                let old: Vec<&WallHistory> = self.state.wall_history[i]
-                    .iter()
-                    .filter(|h| h.wall == w as u32)
-                    .collect();
-                let mut found: Vec<(ContactGeometry, Option<WarmPoint>)> = Vec::new();
-                match &spec.wall {
-                    Wall::Plane(plane) => {
-                        found.push((plane_contact(&self.shapes[i], &pose, plane), None))
-                    }
-                    Wall::Cylinder(cyl) => {
-                        let (g, warm) = cylinder_contact(
-                            &self.shapes[i],
-                            &pose,
-                            cyl,
-                            old.first().and_then(|h| h.warm),
-                            self.overlap,
-                            &self.solver,
-                        );
-                        found.push((g, warm));
-                    }
-                    Wall::Plate(plate) => {
-                        for c in plate_contacts(&self.shapes[i], &pose, plate) {
-                            found.push((c.geometry, None));
-                        }
-                    }
+        for (&i, outcomes) in active.iter().zip(&wall_outcomes) {
+            for outcome in outcomes {
+                let geometry = &outcome.geometry;
+                // The rim is solved by bracketed root finding, not Newton: keep it out
+                // of the Newton statistics.
+                if outcome.newton {
+                    Self::record_solve(&mut stats, geometry);
                 }
-                for (geometry, warm) in found {
-                    Self::record_solve(&mut stats, &geometry);
-                    let mut history = WallHistory {
-                        wall: w as u32,
+                let mut history = WallHistory {
+                    wall: outcome.wall as u32,
+                    point: geometry.point,
+                    tangential: DVec3::ZERO,
+                    warm: outcome.warm,
+                };
+                if let Some((f, tangential)) = &outcome.law {
+                    self.check_overlap(
+                        i,
+                        None,
+                        geometry,
+                        &self.state.walls[outcome.wall].params,
+                        motions,
+                    )?;
+                    history.tangential = *tangential;
+                    force[i] += f.force_on_i;
+                    torque[i] += f.torque_on_i;
+                    stats.wall_contacts += 1;
+                    self.wall_loads.push(WallLoad {
+                        wall: outcome.wall as u32,
+                        particle: i as u32,
                         point: geometry.point,
-                        tangential: DVec3::ZERO,
-                        warm,
-                    };
-                    if geometry.in_contact {
-                        self.check_overlap(i, None, geometry.overlap)?;
-                        // Nearest previous contact with this wall within the particle size.
-                        let previous = old
-                            .iter()
-                            .filter(|h| {
-                                (h.point - geometry.point).length() < self.bounding_radius[i]
-                            })
-                            .min_by(|a, b| {
-                                (a.point - geometry.point)
-                                    .length()
-                                    .total_cmp(&(b.point - geometry.point).length())
-                            });
-                        let (f, tangential) = contact_force(
-                            &geometry,
-                            &spec.params,
-                            &motions[i],
-                            &BodyMotion::WALL,
-                            previous.map_or(DVec3::ZERO, |h| h.tangential),
-                            history_dt,
-                        );
-                        history.tangential = tangential;
-                        force[i] += f.force_on_i;
-                        torque[i] += f.torque_on_i;
-                        stats.wall_contacts += 1;
-                        self.wall_loads.push(WallLoad {
-                            wall: w as u32,
-                            particle: i as u32,
-                            point: geometry.point,
-                            force: -f.force_on_i,
-                            normal: geometry.normal,
-                        });
-                    }
-                    if geometry.in_contact || warm.is_some() {
-                        wall_history[i].push(history);
-                    }
+                        force: -f.force_on_i,
+                        normal: geometry.normal,
+                    });
+                }
+                if geometry.in_contact || outcome.warm.is_some() {
+                    wall_history[i].push(history);
                 }
             }
         }
+        self.stage_times.gather += clock.elapsed().as_secs_f64() - t_walls;
         self.state.force = force;
         self.state.torque = torque;
         self.state.pair_history = pair_history;
@@ -460,6 +619,8 @@ impl CpuEngine {
 
     /// One time step.
     pub fn step(&mut self) -> Result<()> {
+        self.prime_forces()?;
+        let clock = std::time::Instant::now();
         let dt = self.dt;
         let half = 0.5 * dt;
         let n = self.shapes.len();
@@ -489,7 +650,9 @@ impl CpuEngine {
             }
         }
         let motions = self.predicted_motions();
+        self.stage_times.integrate += clock.elapsed().as_secs_f64();
         self.evaluate_contacts(&motions, dt)?;
+        let clock = std::time::Instant::now();
         for i in 0..n {
             if !self.state.active[i] {
                 continue;
@@ -511,6 +674,7 @@ impl CpuEngine {
                 });
             }
         }
+        self.stage_times.integrate += clock.elapsed().as_secs_f64();
         self.state.step += 1;
         Ok(())
     }
@@ -613,5 +777,13 @@ impl Engine for CpuEngine {
 
     fn pair_loads(&mut self) -> Result<Vec<PairLoad>> {
         Ok(self.pair_loads.clone())
+    }
+
+    fn save_state(&mut self) -> Result<EngineState> {
+        Ok(self.state.clone())
+    }
+
+    fn load_state(&mut self, state: EngineState) -> Result<()> {
+        self.restore(state)
     }
 }

@@ -1127,4 +1127,18 @@ impl Engine for GpuEngine {
         }
         Ok(loads)
     }
+
+    // Checkpoints arrive with the merge of main's Engine trait; the GPU side follows in the
+    // next commit (gpu: save_state/load_state).
+    fn save_state(&mut self) -> Result<crate::engine::EngineState> {
+        Err(Error::Gpu(
+            "checkpoints of the GPU engine are not implemented yet".into(),
+        ))
+    }
+
+    fn load_state(&mut self, _state: crate::engine::EngineState) -> Result<()> {
+        Err(Error::Gpu(
+            "checkpoints of the GPU engine are not implemented yet".into(),
+        ))
+    }
 }

@@ -1,0 +1,63 @@
+//! Observers: they see read-back [`crate::engine::Snapshot`]s and discharge events,
+//! never an engine's internals.
+
+pub mod bed;
+pub mod discharge;
+
+use crate::engine::{PairLoad, Snapshot, WallLoad};
+
+/// Which part of the run an observation comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    Fill,
+    /// Once, when the bed has settled and before the orifice opens.
+    Settled,
+    Discharge,
+}
+
+/// What an observer is shown after each host interval: read-back state only.
+pub struct Observation<'a> {
+    pub stage: Stage,
+    /// Simulated time since the start of the run (s).
+    pub time: f64,
+    /// Time since the orifice opened (s); `None` during the fill.
+    pub discharge_time: Option<f64>,
+    pub snapshot: &'a Snapshot,
+    /// Contact forces on walls, read back only when some observer asks for them.
+    pub wall_loads: Option<&'a [WallLoad]>,
+    /// Particle contacts, read back only when some observer asks for them.
+    pub pair_loads: Option<&'a [PairLoad]>,
+}
+
+/// Observers see [`Observation`]s, never the engine. Their state is checkpointed
+/// with the run (`save`/`load`), and `finish` writes their outputs and returns what
+/// goes into `summary.json` under `analysis.<name>`.
+pub trait Observer {
+    /// Key in `summary.json` and in checkpoints.
+    fn name(&self) -> &'static str;
+    /// Accumulated state, for checkpoints.
+    fn save(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
+    /// Restores what `save` returned.
+    fn load(&mut self, _state: &serde_json::Value) -> crate::error::Result<()> {
+        Ok(())
+    }
+    /// Writes output files into `out_dir`; returns the summary entry.
+    fn finish(&mut self, _out_dir: &std::path::Path) -> crate::error::Result<serde_json::Value> {
+        Ok(serde_json::Value::Null)
+    }
+    /// Whether this observer needs wall loads (they cost a read-back on the GPU).
+    fn needs_wall_loads(&self) -> bool {
+        false
+    }
+    fn needs_pair_loads(&self) -> bool {
+        false
+    }
+    fn observe(&mut self, observation: &Observation);
+}
+
+/// The observers every hopper run carries (fields, flow zones, wall stress).
+pub fn standard_observers(_scene: &crate::scene::Scene) -> Vec<Box<dyn Observer>> {
+    Vec::new()
+}
