@@ -2,17 +2,23 @@
 // function for function: stateless expressions over a parameter struct, in f32. Everything is
 // relative to the centre of i; `lever_i`, `lever_j` are the contact point relative to each centre.
 
-// mirrors contact::law::BodyMotion (walls: zero inverse mass and inertia, zero velocity).
+// mirrors contact::law::BodyMotion (walls: zero inverse mass and inertia, zero velocity). Two
+// velocity sets, as on the CPU (see the doc comment there: explicit damping is only conditionally
+// stable): the normal damping sees the velocity predicted to the end of the step, the tangential
+// displacement increment, the tangential damping and the rolling friction the mid-step velocity.
 struct BodyMotion {
-    velocity: vec3<f32>,
+    velocity: vec3<f32>,              // predicted to the end of the step (normal damping)
     angular_velocity: vec3<f32>,
+    mid_velocity: vec3<f32>,          // after the first half kick (tangential terms, rolling)
+    mid_angular_velocity: vec3<f32>,
     inverse_mass: f32,
     orientation: vec4<f32>,
     inverse_inertia: vec3<f32>,  // principal 1/I (body frame); the world tensor is R diag R^T
 }
 
 fn wall_motion() -> BodyMotion {
-    return BodyMotion(vec3<f32>(0.0), vec3<f32>(0.0), 0.0, vec4<f32>(0.0, 0.0, 0.0, 1.0), vec3<f32>(0.0));
+    return BodyMotion(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0), 0.0,
+        vec4<f32>(0.0, 0.0, 0.0, 1.0), vec3<f32>(0.0));
 }
 
 // mirrors contact::law::hertz_normal_force (Hertz 1882): (4/3) E* sqrt(R*) delta^(3/2).
@@ -50,7 +56,10 @@ struct TangentialForce {
 }
 
 // mirrors contact::law::mindlin_tangential_force: the Walton–Braun / Langston curve below the
-// slip limit with its damping, Coulomb sliding with the history held at the limit beyond it.
+// slip limit with its damping, Coulomb sliding with the history held at the limit beyond it. The
+// total (spring plus damping) never exceeds the Coulomb limit mu_s |f_cn|: at contact onset the
+// damping alone can be hundreds of times that, so the total is scaled back onto the limit and the
+// contact counts as sliding (LIGGGHTS, EDEM).
 fn mindlin_tangential_force(
     params: ContactParams,
     elastic_normal_force: f32,
@@ -60,24 +69,28 @@ fn mindlin_tangential_force(
     tangential_velocity: vec3<f32>,
 ) -> TangentialForce {
     let mu = params.sliding_friction;
+    if mu <= 0.0 || slip_limit <= 0.0 {
+        return TangentialForce(vec3<f32>(0.0), vec3<f32>(0.0), false);
+    }
+    let coulomb = mu * elastic_normal_force;
     let displacement = length(history);
-    if mu <= 0.0 || slip_limit <= 0.0 || displacement == 0.0 {
-        var damping = vec3<f32>(0.0);
-        if mu > 0.0 && slip_limit > 0.0 {
-            let c = params.tangential_damping * sqrt(6.0 * mu * reduced_mass * elastic_normal_force / slip_limit);
-            damping = tangential_velocity * c;
-        }
-        return TangentialForce(damping, select(vec3<f32>(0.0), history, mu > 0.0), false);
+    if displacement >= slip_limit {
+        let direction = history / displacement;
+        return TangentialForce(direction * coulomb, direction * slip_limit, true);
     }
-    let direction = history / displacement;
-    if displacement < slip_limit {
-        let remaining = 1.0 - displacement / slip_limit;
-        let elastic = mu * elastic_normal_force * (1.0 - remaining * sqrt(remaining));
-        let damping = params.tangential_damping
-            * sqrt(6.0 * mu * reduced_mass * elastic_normal_force * sqrt(remaining) / slip_limit);
-        return TangentialForce(direction * elastic + tangential_velocity * damping, history, false);
+    let remaining = 1.0 - displacement / slip_limit;
+    var spring = vec3<f32>(0.0);
+    if displacement > 0.0 {
+        spring = history * (coulomb * (1.0 - remaining * sqrt(remaining)) / displacement);
     }
-    return TangentialForce(direction * (mu * elastic_normal_force), direction * slip_limit, true);
+    let damping = params.tangential_damping
+        * sqrt(6.0 * mu * reduced_mass * elastic_normal_force * sqrt(remaining) / slip_limit);
+    let total = spring + tangential_velocity * damping;
+    let size = length(total);
+    if size > coulomb {
+        return TangentialForce(total * (coulomb / size), history, true);
+    }
+    return TangentialForce(total, history, false);
 }
 
 // w_hat . I^-1_world w_hat = (R^T w_hat) . diag(1/I) (R^T w_hat).
@@ -86,13 +99,15 @@ fn inverse_inertia_along(body: BodyMotion, axis: vec3<f32>) -> f32 {
     return dot(b * body.inverse_inertia, b);
 }
 
-// mirrors contact::law::rolling_torque: -mu_r |f_n| w_hat, capped so that it can stop the relative
-// rotation within one step but never reverse it.
+// mirrors contact::law::rolling_torque: -mu_r |f_n| w_hat with w_hat along the mid-step
+// w_i - w_j; viscous below w_c = K mu_r |f_n| dt m_rot (K = ROLLING_REGULARISATION_CONTACTS,
+// m_rot = w_hat.I_i^-1 w_hat + w_hat.I_j^-1 w_hat): -|w_rel|/(K dt m_rot) w_hat, continuous at
+// w_c, so that even K contacts together cannot reverse a spin within one step.
 fn rolling_torque(rolling_friction: f32, normal_force: f32, body_i: BodyMotion, body_j: BodyMotion, dt: f32) -> vec3<f32> {
     if rolling_friction <= 0.0 {
         return vec3<f32>(0.0);
     }
-    let relative = body_i.angular_velocity - body_j.angular_velocity;
+    let relative = body_i.mid_angular_velocity - body_j.mid_angular_velocity;
     let rate = length(relative);
     if rate == 0.0 {
         return vec3<f32>(0.0);
@@ -100,9 +115,8 @@ fn rolling_torque(rolling_friction: f32, normal_force: f32, body_i: BodyMotion, 
     let axis = relative / rate;
     let mobility = inverse_inertia_along(body_i, axis) + inverse_inertia_along(body_j, axis);
     var size = rolling_friction * normal_force;
-    // With dt = 0 (the evaluation at t = 0) or a wall pair of zero mobility there is no cap.
-    if mobility > 0.0 && dt > 0.0 {
-        size = min(size, rate / (dt * mobility));
+    if mobility > 0.0 {
+        size = min(size, rate / (ROLLING_REGULARISATION_CONTACTS * dt * mobility));
     }
     return -axis * size;
 }
@@ -117,7 +131,9 @@ struct ContactForceResult {
     sliding: bool,
 }
 
-// mirrors contact::law::contact_force
+// mirrors contact::law::contact_force. `history_dt`: the time over which the tangential
+// displacement accrues (dt, or 0 at the priming evaluation); `dt`: the time step, which sizes the
+// rolling torque's viscous branch either way.
 fn contact_force(
     geom: ContactGeom,
     params: ContactParams,
@@ -126,15 +142,20 @@ fn contact_force(
     body_j: BodyMotion,
     lever_j: vec3<f32>,
     history: vec3<f32>,
+    history_dt: f32,
     dt: f32,
 ) -> ContactForceResult {
     let n = geom.normal_overlap.xyz;
     let overlap = geom.normal_overlap.w;
     let reduced = geom.point_radius.w;
+    // Velocity of j relative to i at the contact: predicted for the normal part, mid-step for the
+    // tangential part (see BodyMotion).
     let relative_velocity = body_j.velocity + cross(body_j.angular_velocity, lever_j)
         - body_i.velocity - cross(body_i.angular_velocity, lever_i);
     let normal_speed = dot(relative_velocity, n);
-    let tangential_velocity = relative_velocity - n * normal_speed;
+    let relative_mid = body_j.mid_velocity + cross(body_j.mid_angular_velocity, lever_j)
+        - body_i.mid_velocity - cross(body_i.mid_angular_velocity, lever_i);
+    let tangential_velocity = relative_mid - n * dot(relative_mid, n);
     let reduced_mass = 1.0 / (body_i.inverse_mass + body_j.inverse_mass);
 
     let elastic = hertz_normal_force(params.effective_modulus, reduced, overlap);
@@ -144,7 +165,7 @@ fn contact_force(
     let normal_force = n * normal_component;
 
     let slip_limit = tangential_slip_limit(params.sliding_friction, params.poisson_ratio, overlap);
-    let trial = rotate_tangential_history(history, n, tangential_velocity, dt);
+    let trial = rotate_tangential_history(history, n, tangential_velocity, history_dt);
     let tangential = mindlin_tangential_force(params, elastic, reduced_mass, slip_limit, trial, tangential_velocity);
 
     let force_on_i = normal_force + tangential.force;
@@ -162,10 +183,11 @@ fn contact_force(
     );
 }
 
-// The motion of particle i as the law sees it (engine kernels: reads bindings.wgsl).
+// The motion of particle i as the law sees it (engine kernels: reads bindings.wgsl), as
+// cpu::CpuEngine::motion: velocities from kick_drift's Motion record.
 fn body_motion(i: u32) -> BodyMotion {
     let m = motion[i];
     let b = bodies[i];
-    return BodyMotion(m.velocity.xyz, m.angular_velocity.xyz, m.velocity.w, particles[i].orientation,
-        1.0 / b.inertia_inv_mass.xyz);
+    return BodyMotion(m.velocity.xyz, m.angular_velocity.xyz, m.mid_velocity.xyz, m.mid_angular_velocity.xyz,
+        m.velocity.w, particles[i].orientation, 1.0 / b.inertia_inv_mass.xyz);
 }

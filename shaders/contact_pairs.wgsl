@@ -36,7 +36,8 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
     }
 
     let separation = qvec_difference(pi.anchor.xyz, pi.offset.xyz, pj.anchor.xyz, pj.offset.xyz);
-    let pair = pair_geometry(body_i, rot_i, body_j, quat_to_mat3(pj.orientation), separation, warm_i, warm_j);
+    let pair = pair_geometry(body_i, rot_i, body_j, quat_to_mat3(pj.orientation), separation, warm_i, warm_j,
+        (old.flags & STATE_WARM) != 0u);
     let geom = pair.geom;
     record_solve(tally, geom);
 
@@ -47,13 +48,15 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
         if overlap > MAX_OVERLAP_FRACTION * min(body_i.min_semi_axis, body_j.min_semi_axis) {
             record_failure(step_info.step, i, CAUSE_OVERLAP);
         }
-        let history_dt = select(params.gravity_dt.w, 0.0, step_info.initial != 0u);
+        let dt = params.gravity_dt.w;
+        let history_dt = select(dt, 0.0, step_info.initial != 0u);
         let point = geom.point_radius.xyz;
         let f = contact_force(geom, params.particle_params, body_motion(i), point, body_motion(j),
-            point - qvec_value(separation), old.tangential.xyz, history_dt);
+            point - qvec_value(separation), old.tangential.xyz, history_dt, dt);
         tangential = f.history;
         out = PairForce(vec4<f32>(f.force_on_i, overlap), vec4<f32>(f.torque_on_i, 0.0),
-            vec4<f32>(f.torque_on_j, 0.0), vec4<f32>(point, 1.0), vec4<f32>(geom.normal_overlap.xyz, 0.0));
+            vec4<f32>(f.torque_on_j, 0.0), vec4<f32>(point, 1.0),
+            vec4<f32>(geom.normal_overlap.xyz, geom.point_radius.w));
         (*tally).contacts += 1u;
     }
     pair_force[slot] = out;
@@ -69,7 +72,7 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn pair_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_index(gid, nwg);
-    if i >= params.n_particles {
+    if i >= params.n_particles || halted() {
         return;
     }
     let count = neighbour_count[i];

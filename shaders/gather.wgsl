@@ -7,6 +7,9 @@
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn gather_kick(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let p = linear_index(gid, nwg);
+    if halted() {
+        return;
+    }
     if p == 0u {
         // The next step counts its contacts from zero (this step's counters are complete).
         atomicStore(&status.pair_contacts[(step_info.step + 1u) & 1u], 0u);

@@ -2,8 +2,26 @@
 // pairs and the cylinder, the sampled rim search (rim.wgsl); sphere pairs and spheres in a
 // cylinder still take the closed forms, as on the CPU.
 
-// mirrors contact::ellipsoid_pair (and contact::pair_contact's sphere shortcut). Each deepest
-// point is solved relative to its own body's centre, as on the CPU.
+// mirrors contact::separated_along_center_line: the support extents of both bodies along the
+// centre line, |diag(a) R^T u|, do not reach each other, so the plane normal to u separates them.
+// Exact-or-conservative (SPEC §2) in f32 too: the sum must fall short of the distance by more than
+// the rounding of the extents and of the f32 separation (8 eps of the distance), so a pair that
+// touches within rounding still goes to the solver.
+fn separated_along_center_line(axes_i: vec3<f32>, rot_i: mat3x3<f32>, axes_j: vec3<f32>, rot_j: mat3x3<f32>, d: vec3<f32>) -> bool {
+    let distance = length(d);
+    if distance == 0.0 {
+        return false;
+    }
+    let u = d / distance;
+    let extent_i = length(axes_i * (transpose(rot_i) * u));
+    let extent_j = length(axes_j * (transpose(rot_j) * u));
+    return extent_i + extent_j < distance * (1.0 - 8.0 * F32_EPSILON);
+}
+
+// mirrors contact::pair_contact (the sphere shortcut, the centre-line prefilter) and
+// contact::ellipsoid_pair. Each deepest point is solved relative to its own body's centre, as on
+// the CPU. `has_warm`: warm_i and warm_j hold last step's points; a pair the prefilter rejects
+// keeps them unchanged, as the CPU passes its warm start through.
 fn pair_geometry(
     body_i: Body,
     rot_i: mat3x3<f32>,
@@ -12,6 +30,7 @@ fn pair_geometry(
     separation: QVec,
     warm_i: vec4<f32>,
     warm_j: vec4<f32>,
+    has_warm: bool,
 ) -> PairGeometry {
     if body_i.is_sphere != 0u && body_j.is_sphere != 0u {
         return PairGeometry(sphere_pair(body_i, body_j, separation), vec4<f32>(0.0), vec4<f32>(0.0), false);
@@ -19,6 +38,9 @@ fn pair_geometry(
     let d = qvec_value(separation);
     let axes_i = body_i.semi_axes.xyz;
     let axes_j = body_j.semi_axes.xyz;
+    if separated_along_center_line(axes_i, rot_i, axes_j, rot_j, d) {
+        return PairGeometry(contact_none(0u, true), warm_i, warm_j, has_warm);
+    }
     let shape_i = shape_matrix(rot_i, axes_i);
     let shape_j = shape_matrix(rot_j, axes_j);
     let point_i = deepest_point(axes_i, rot_i, quadric_ellipsoid(shape_j, d), warm_i);
@@ -29,7 +51,9 @@ fn pair_geometry(
     let converged = point_i.converged && point_j.converged;
     // Contact iff the deepest point of each lies inside the other (SPEC §2).
     if !(point_i.potential < 0.0 && point_j.potential < 0.0) {
-        return PairGeometry(contact_none(iterations, converged), next_i, next_j, true);
+        var none = contact_none(iterations, converged);
+        none.solve.z = select(0u, 1u, point_i.cold_start || point_j.cold_start);
+        return PairGeometry(none, next_i, next_j, true);
     }
     let deepest_i = point_i.offset;
     let deepest_j = d + point_j.offset;
@@ -91,7 +115,9 @@ fn cylinder_geometry(
     let square_excess = dot(px, px) + 2.0 * rho_f * dot(rho_hat, x) - r2_minus_rho2;
     let excess = square_excess / (radius_at_point + radius_f);
     if !(-square_excess * inv_r2 < 0.0) || !(excess > 0.0) {
-        return WallGeometry(contact_none(solved.iterations, solved.converged), next_warm, true);
+        var none = contact_none(solved.iterations, solved.converged);
+        none.solve.z = select(0u, 1u, solved.cold_start);
+        return WallGeometry(none, next_warm, true);
     }
     let outward_radial = radial / radius_at_point;
     let wall_point = x - outward_radial * excess;

@@ -12,6 +12,7 @@ fn pair_geometry(
     separation: QVec,
     warm_i: vec4<f32>,
     warm_j: vec4<f32>,
+    has_warm: bool,
 ) -> PairGeometry {
     return PairGeometry(sphere_pair(body_i, body_j, separation), vec4<f32>(0.0), vec4<f32>(0.0), false);
 }

@@ -26,7 +26,7 @@ fn linear_cell(c: vec3<u32>) -> u32 {
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn hash_count(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_index(gid, nwg);
-    if i >= params.n_particles {
+    if i >= params.n_particles || halted() {
         return;
     }
     let p = particles[i];
@@ -42,7 +42,7 @@ fn hash_count(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn hash_scatter(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_index(gid, nwg);
-    if i >= params.n_particles {
+    if i >= params.n_particles || halted() {
         return;
     }
     let cr = cell_rank[i];
@@ -56,7 +56,7 @@ fn hash_scatter(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn cell_sort(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let c = linear_index(gid, nwg);
-    if c >= params.grid_dims.w {
+    if c >= params.grid_dims.w || halted() {
         return;
     }
     let start = cell_start[c];

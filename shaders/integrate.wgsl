@@ -1,7 +1,7 @@
 // Motion (SPEC §4), first half of the step. Mirrors cpu::CpuEngine::step and src/cpu/integrate.rs:
 // half kick of velocity and body angular momentum with last step's forces, drift of the anchored
 // position, free rotation by the Dullweber–Leimkuhler–McLachlan splitting, sink parking, and the
-// velocities predicted to the end of the step for the contact law.
+// velocities of the contact law (mid-step and predicted to the end of the step).
 
 struct RotationState {
     orientation: vec4<f32>,
@@ -38,7 +38,7 @@ fn free_rotation(orientation: vec4<f32>, momentum: vec3<f32>, inertia: vec3<f32>
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn kick_drift(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_index(gid, nwg);
-    if i >= params.n_particles {
+    if i >= params.n_particles || halted() {
         return;
     }
     var p = particles[i];
@@ -79,13 +79,16 @@ fn kick_drift(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
         }
         particles[i] = p;
     }
-    // Velocities for the contact law: at t = 0 the current ones; otherwise predicted to the end of
-    // the step from last step's forces, v + dt/2 a_old, pi + dt/2 R^T tau_old (cpu::predicted_motions).
+    // Velocities for the contact law (cpu::CpuEngine::predicted_motions): at the priming
+    // evaluation the current ones for both sets; otherwise the mid-step values just computed and
+    // the values predicted to the end of the step from last step's forces, v + dt/2 a_old,
+    // pi + dt/2 R^T tau_old. Angular velocities use the orientation after the drift, for both.
     var velocity = p.velocity.xyz;
     var momentum = p.momentum.xyz;
     if step_info.initial == 0u {
         velocity += half * (p.force.xyz * inverse_mass + gravity);
         momentum += half * quat_rotate_inverse(p.orientation, p.torque.xyz);
     }
-    motion[i] = Motion(vec4<f32>(velocity, inverse_mass), vec4<f32>(quat_rotate(p.orientation, momentum / inertia), 0.0));
+    motion[i] = Motion(vec4<f32>(velocity, inverse_mass), vec4<f32>(quat_rotate(p.orientation, momentum / inertia), 0.0),
+        vec4<f32>(p.velocity.xyz, 0.0), vec4<f32>(quat_rotate(p.orientation, p.momentum.xyz / inertia), 0.0));
 }

@@ -9,7 +9,7 @@
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn pair_search(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_index(gid, nwg);
-    if i >= params.n_particles {
+    if i >= params.n_particles || halted() {
         return;
     }
     let cell = cell_rank[i].x;

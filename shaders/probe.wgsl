@@ -17,7 +17,7 @@ fn contact_probe(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     if pc.kind == PROBE_PAIR {
         let separation = qvec_difference(pc.pose_i.anchor.xyz, pc.pose_i.offset.xyz, pc.pose_j.anchor.xyz, pc.pose_j.offset.xyz);
         g = pair_geometry(pc.body_i, rot_i, pc.body_j, quat_to_mat3(pc.pose_j.orientation), separation,
-            vec4<f32>(0.0), vec4<f32>(0.0)).geom;
+            vec4<f32>(0.0), vec4<f32>(0.0), false).geom;
     } else {
         let wall = pc.wall;
         let direction = wall.direction.xyz;

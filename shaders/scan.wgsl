@@ -38,7 +38,9 @@ fn scan_reduce(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_
     scan_shared[lid.x] = sum;
     workgroupBarrier();
     workgroup_inclusive_scan(lid.x);
-    if lid.x == SCAN_WORKGROUP_SIZE - 1u {
+    // After a failure (bindings.wgsl `halted`) only the stores are skipped: the barriers above
+    // must be reached by the whole workgroup.
+    if lid.x == SCAN_WORKGROUP_SIZE - 1u && !halted() {
         block_sums[wid.x] = scan_shared[lid.x];
     }
 }
@@ -57,6 +59,9 @@ fn scan_block_sums(@builtin(local_invocation_id) lid: vec3<u32>) {
     workgroupBarrier();
     workgroup_inclusive_scan(lid.x);
     var running = scan_shared[lid.x] - local_sum;
+    if halted() {
+        return;
+    }
     for (var k = first; k < last; k++) {
         let b = block_sums[k];
         block_sums[k] = running;
@@ -82,6 +87,9 @@ fn scan_apply(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_i
     workgroupBarrier();
     workgroup_inclusive_scan(lid.x);
     var running = block_sums[wid.x] + scan_shared[lid.x] - sum;
+    if halted() {
+        return;
+    }
     for (var k = 0u; k < SCAN_ITEMS; k++) {
         if base + k < m {
             cell_start[base + k] = running;

@@ -29,7 +29,6 @@ fn finish_wall_contact(
     has_warm: bool,
     centre: vec3<f32>,
 ) {
-    record_solve(tally, geom);
     let base = i * WALL_SLOTS;
     let point = geom.point_radius.xyz;
     // The contact point relative to the grid origin, for matching (f32 is ample: matches are
@@ -54,11 +53,13 @@ fn finish_wall_contact(
                 }
             }
         }
-        let history_dt = select(params.gravity_dt.w, 0.0, step_info.initial != 0u);
-        let f = contact_force(geom, wall.params, body_motion(i), point, wall_motion(), vec3<f32>(0.0), previous, history_dt);
+        let dt = params.gravity_dt.w;
+        let history_dt = select(dt, 0.0, step_info.initial != 0u);
+        let f = contact_force(geom, wall.params, body_motion(i), point, wall_motion(), vec3<f32>(0.0), previous,
+            history_dt, dt);
         tangential = f.history;
         force = WallForce(vec4<f32>(f.force_on_i, overlap), vec4<f32>(f.torque_on_i, 0.0), vec4<f32>(point, 1.0),
-            vec4<f32>(geom.normal_overlap.xyz, 0.0));
+            vec4<f32>(geom.normal_overlap.xyz, geom.point_radius.w));
         (*tally).contacts += 1u;
     }
     var state = empty_wall_state();
@@ -73,7 +74,7 @@ fn finish_wall_contact(
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_index(gid, nwg);
-    if i >= params.n_particles {
+    if i >= params.n_particles || halted() {
         return;
     }
     // Every slot starts empty; only the flags are written (gather.wgsl and the host read a
@@ -110,6 +111,9 @@ fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
             }
             let wg = cylinder_geometry(body, rot, rho, radial_direction(radial, direction), direction,
                 QScalar(wall.radius_quanta, wall.radius_rem), wall.radius, warm);
+            // Only the cylinder is solved by Newton: planes and the plate face have closed forms and
+            // the rim bracketed root finding, which stay out of the Newton statistics (as on the CPU).
+            record_solve(&tally, wg.geom);
             finish_wall_contact(&tally, i, p, body, wall, wall.slot, wg.geom, wg.warm, wg.has_warm, centre);
         }
         if HAS_PLATE && wall.kind == WALL_PLATE {

@@ -559,6 +559,9 @@ fn one_step_forces_and_torques_on_a_dense_packing() {
     }
     let mut cpu = CpuEngine::new(&setup).unwrap();
     let mut gpu = GpuEngine::new(&setup, ctx, GpuOptions::default()).unwrap();
+    // The forces of the initial state (the first step would compute them before moving).
+    cpu.prime_forces().unwrap();
+    gpu.prime_forces().unwrap();
     let mut contacts_seen = 0;
     for (steps, widen) in [(0u64, 1.0), (1, 1.0), (19, 10.0)] {
         cpu.advance(steps).unwrap();
@@ -804,6 +807,8 @@ fn wall_contacts_match_the_cpu() {
     let scene = wall_scene(0.08);
     let mut cpu = CpuEngine::new(&scene).unwrap();
     let mut gpu = GpuEngine::new(&scene, ctx, GpuOptions::default()).unwrap();
+    cpu.prime_forces().unwrap();
+    gpu.prime_forces().unwrap();
     let kinds = check_wall_loads(&mut cpu, &mut gpu, &scene);
     assert!(
         kinds.rims > 20 && kinds.faces > 20 && kinds.sides > 20,
@@ -822,6 +827,8 @@ fn walls_replaced_between_steps_match_the_cpu() {
     let scene = wall_scene(0.0);
     let mut cpu = CpuEngine::new(&scene).unwrap();
     let mut gpu = GpuEngine::new(&scene, ctx, GpuOptions::default()).unwrap();
+    cpu.prime_forces().unwrap();
+    gpu.prime_forces().unwrap();
     let closed = check_wall_loads(&mut cpu, &mut gpu, &scene);
     assert_eq!(closed.rims, 0, "a closed plate has no rim");
     let open = Wall::Plate(Plate {

@@ -105,7 +105,9 @@ fn gpu_structs_match_wgsl() {
         m,
         Motion {
             velocity,
-            angular_velocity
+            angular_velocity,
+            mid_velocity,
+            mid_angular_velocity
         }
     );
     assert_mirrors!(

@@ -29,6 +29,13 @@
 
 @group(2) @binding(0) var<uniform> step_info: StepInfo;
 
+// Whether an earlier step of this submit failed (instability or neighbour-list overflow): every
+// kernel then returns at once, so that the buffers keep the failing step's contacts and velocities
+// for the host's report (GpuEngine::overlap_cause) instead of running on from a broken state.
+fn halted() -> bool {
+    return min(atomicLoad(&status.fail_step), atomicLoad(&status.overflow_step)) < step_info.step;
+}
+
 // Records an instability: the first failing step wins; at that step the smallest particle and
 // every cause are kept (atomicMin returns the previous value, so later steps see it smaller).
 fn record_failure(step: u32, particle: u32, cause: u32) {

@@ -17,3 +17,4 @@ override MAX_NEWTON_ITERATIONS: u32;
 override SECULAR_TOLERANCE: f32;       // cold start: | |u| - 1 | accepted before the polish
 override MAX_SECULAR_ITERATIONS: u32;
 override MAX_OVERLAP_FRACTION: f32;    // cpu::MAX_OVERLAP_FRACTION: overlap sanity limit / min semi-axis
+override ROLLING_REGULARISATION_CONTACTS: f32;  // contact::law::ROLLING_REGULARISATION_CONTACTS

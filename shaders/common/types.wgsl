@@ -81,10 +81,14 @@ struct Particle {
     _pad1: u32,
 }
 
-// Velocities the contact law sees (predicted to the end of the step, SPEC §4 / cpu/mod.rs).
+// Velocities the contact law sees (contact::law::BodyMotion, cpu::CpuEngine::motion): predicted to
+// the end of the step for the normal damping, mid-step (after the first half kick) for the
+// tangential terms and rolling friction.
 struct Motion {
-    velocity: vec4<f32>,          // xyz (m/s); w 1/m
-    angular_velocity: vec4<f32>,  // xyz world (rad/s); w unused
+    velocity: vec4<f32>,              // xyz predicted (m/s); w 1/m
+    angular_velocity: vec4<f32>,      // xyz predicted, world (rad/s); w unused
+    mid_velocity: vec4<f32>,          // xyz mid-step (m/s); w unused
+    mid_angular_velocity: vec4<f32>,  // xyz mid-step, world (rad/s); w unused
 }
 
 // Contact history of an owned pair (i < j), at i * NEIGHBOUR_CAPACITY + slot.
@@ -104,7 +108,7 @@ struct PairForce {
     torque_on_i: vec4<f32>,  // xyz (N m); w unused
     torque_on_j: vec4<f32>,  // xyz (N m); w unused
     lever_i: vec4<f32>,      // xyz contact point relative to the centre of i (m); w 1 in contact
-    normal: vec4<f32>,       // xyz unit normal from i into j; w unused
+    normal: vec4<f32>,       // xyz unit normal from i into j; w reduced radius R* (m), for error reports
 }
 
 // Contact history of one particle-wall contact slot.
@@ -124,7 +128,7 @@ struct WallForce {
     force: vec4<f32>,   // xyz force on the particle (N); w normal overlap (m)
     torque: vec4<f32>,  // xyz (N m); w unused
     lever: vec4<f32>,   // xyz contact point relative to the centre (m); w 1 in contact
-    normal: vec4<f32>,  // xyz unit normal from the particle into the wall; w unused
+    normal: vec4<f32>,  // xyz unit normal from the particle into the wall; w R* (m), for error reports
 }
 
 // A wall (uniform array). Mirrors engine::Wall with its contact parameters.

@@ -115,6 +115,8 @@ pub struct Particle {
 pub struct Motion {
     pub velocity: [f32; 4],
     pub angular_velocity: [f32; 4],
+    pub mid_velocity: [f32; 4],
+    pub mid_angular_velocity: [f32; 4],
 }
 
 #[repr(C)]

@@ -27,7 +27,8 @@ pub mod shaders;
 use crate::contact::OverlapDefinition;
 use crate::cpu::broadphase::GridSpec;
 use crate::engine::{
-    Discharge, Engine, EngineSetup, PairLoad, SolverStats, Wall as SceneWall, WallLoad, WallSpec,
+    Discharge, Engine, EngineSetup, EngineState, PairLoad, SolverStats, Wall as SceneWall,
+    WallLoad, WallSpec,
 };
 use crate::error::{Error, Result};
 use crate::shape::Ellipsoid;
@@ -267,6 +268,9 @@ pub struct GpuEngine {
     dt: f64,
     mass: Vec<f64>,
     inertia: Vec<DVec3>,
+    /// Smallest semi-axis of each particle (m), for overlap reports.
+    min_semi_axis: Vec<f64>,
+    particle_params: crate::contact::law::PairParams,
     generation: Vec<u32>,
     scene_walls: Vec<WallSpec>,
     walls: WallResources,
@@ -308,6 +312,10 @@ pub struct GpuEngine {
     device_events: u64,
     /// The last step whose state was read back (for the device-loss message).
     last_read: Option<u64>,
+    /// Whether the particles' forces are those of the current positions. The first step
+    /// computes them (the priming evaluation), so particles removed before it never interact,
+    /// as on the CPU (engine::Engine).
+    forces_ready: bool,
 }
 
 impl GpuEngine {
@@ -528,6 +536,8 @@ impl GpuEngine {
             dt: setup.dt,
             mass,
             inertia,
+            min_semi_axis: shapes.iter().map(|s| s.semi_axes.min_element()).collect(),
+            particle_params: setup.particle_params,
             generation: vec![0; n],
             scene_walls: setup.walls.clone(),
             walls,
@@ -563,15 +573,23 @@ impl GpuEngine {
             stats: SolverStats::default(),
             pending_events: Vec::new(),
             device_events: 0,
-            last_read: None,
+            last_read: Some(0),
+            forces_ready: false,
         };
         engine.write_walls();
         engine.bind();
-        // Forces at t = 0 for the first half kick; no tangential displacement accrues
-        // (cpu::CpuEngine::new).
-        engine.run(1, true)?;
-        engine.last_read = Some(0);
         Ok(engine)
+    }
+
+    /// Forces at the current positions for the first half kick; no tangential displacement
+    /// accrues (cpu::CpuEngine::prime_forces). The first step calls it; public so that
+    /// cross-checks can compare the forces of the initial state without taking a step.
+    pub fn prime_forces(&mut self) -> Result<()> {
+        if !self.forces_ready {
+            self.run(1, true)?;
+            self.forces_ready = true;
+        }
+        Ok(())
     }
 
     fn wall_resources(
@@ -743,7 +761,7 @@ impl GpuEngine {
                 self.device_events, self.events_capacity
             )));
         }
-        self.status_error(&status, base)?;
+        self.status_error(&status, base, initial)?;
         if !initial {
             self.step += count as u64;
         }
@@ -767,17 +785,21 @@ impl GpuEngine {
         s.wall_contacts = status.wall_contacts[last] as u64;
     }
 
-    /// The first failure of a submit as the CPU reference would report it.
-    fn status_error(&mut self, status: &Status, base: u64) -> Result<()> {
+    /// The first failure of a submit as the CPU reference would report it. The kernels halt after
+    /// a failing step (bindings.wgsl `halted`), so the buffers still hold that step's contacts.
+    fn status_error(&mut self, status: &Status, base: u64, initial: bool) -> Result<()> {
         let overflow = (status.overflow_step != NONE).then_some(status.overflow_step);
         let failure = (status.fail_step != NONE).then_some(status.fail_step);
         if let Some(local) = overflow {
             if failure.is_none_or(|f| local <= f) {
-                self.step = base + local as u64;
+                // The step being computed, 1-based (0: the priming evaluation), as for failures.
+                let at = if initial { 0 } else { base + local as u64 + 1 };
+                self.step = at;
                 return Err(Error::Gpu(format!(
                     "neighbour list overflow at step {}: particle {} has more than {} candidate \
-                     partners (up to {} seen); raise GpuOptions::neighbour_capacity to at least {}",
-                    base + local as u64,
+                     partners (up to {} seen); raise the capacity to at least {} (the scene's \
+                     gpu.contact_capacity, GpuOptions::neighbour_capacity)",
+                    at,
                     status.overflow_particle,
                     self.capacity,
                     status.overflow_needed,
@@ -789,32 +811,128 @@ impl GpuEngine {
             }
         }
         if let Some(local) = failure {
+            // Steps completed before the failing one.
+            let done = if initial { 0 } else { base + local as u64 };
+            if !initial {
+                // The failing step ran (the kernels halt after it).
+                self.step = done + 1;
+            }
+            if status.fail_cause & CAUSE_OVERLAP != 0 {
+                return Err(self.overlap_error(status.fail_particle, initial, done)?);
+            }
             let dt = self.dt;
-            let (step, cause) = if status.fail_cause & CAUSE_OVERLAP != 0 {
-                (
-                    base + local as u64,
-                    format!(
-                        "overlap exceeds {:.0}% of the smallest semi-axis, beyond the contact model's \
-                         range: the time step dt = {dt:.3e} s is likely too large for the stiffness \
-                         or impact speed (try dt \"auto\" or a smaller dt_fraction)",
-                        crate::cpu::MAX_OVERLAP_FRACTION * 100.0
-                    ),
-                )
-            } else {
-                (
-                    base + local as u64 + 1,
-                    format!(
-                        "position or velocity is no longer finite: the time step dt = {dt:.3e} s is \
-                         likely too large for the stiffness (use dt \"auto\" or a smaller dt_fraction)"
-                    ),
-                )
-            };
-            self.step = step;
             return Err(Error::Unstable {
-                step,
+                step: if initial { 0 } else { done + 1 },
                 particle: status.fail_particle,
-                cause,
+                cause: format!(
+                    "position or velocity is no longer finite: the time step dt = {dt:.3e} s is \
+                     likely too large for the stiffness (use dt \"auto\" or a smaller dt_fraction)"
+                ),
             });
+        }
+        Ok(())
+    }
+
+    /// `count` elements of `buffer` from element `first`.
+    fn read_range<T: bytemuck::Pod>(
+        &self,
+        buffer: &wgpu::Buffer,
+        first: usize,
+        count: usize,
+    ) -> Result<Vec<T>> {
+        let size = size_of::<T>();
+        let bytes = buffers::read_back(
+            &self.context,
+            buffer,
+            (first * size) as u64,
+            (count * size) as u64,
+            self.last_read,
+        )?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes))
+    }
+
+    /// The overlap failure of `particle`, named as the CPU names it (cpu::overlap_error), from
+    /// what the failing step left in the buffers: the particle's owned pairs in list order, then
+    /// its wall contacts in wall order (the CPU checks pairs before walls), with the velocities
+    /// that step's contact law saw.
+    fn overlap_error(&self, particle: u32, initial: bool, done: u64) -> Result<Error> {
+        let i = particle as usize;
+        let k = self.capacity as usize;
+        let limit = |scale: f64| crate::cpu::MAX_OVERLAP_FRACTION as f32 * scale as f32;
+        let motion_of = |p: usize| -> Result<DVec3> {
+            let m: Vec<Motion> = self.read_range(&self.motion, p, 1)?;
+            Ok(dvec3(m[0].velocity))
+        };
+        let excess = |partner: Option<u32>, force: [f32; 4], normal: [f32; 4], scale: f64| {
+            crate::cpu::OverlapExcess {
+                particle,
+                partner,
+                overlap: force[3] as f64,
+                scale,
+                reduced_radius: normal[3] as f64,
+                reduced_mass: 0.0,
+                approach: 0.0,
+                effective_modulus: 0.0,
+                dt: self.dt,
+                initial,
+                step: done,
+            }
+        };
+        let count = self.read_range::<u32>(&self.neighbour_count, i, 1)?[0] as usize;
+        let partners: Vec<u32> = self.read_range(&self.neighbours, i * k, count)?;
+        let forces: Vec<PairForce> = self.read_range(&self.pair_force, i * k, count)?;
+        for (&j, f) in partners.iter().zip(&forces) {
+            let scale = self.min_semi_axis[i].min(self.min_semi_axis[j as usize]);
+            if j > particle && f.lever_i[3] == 1.0 && f.force_on_i[3] > limit(scale) {
+                let n = dvec3(f.normal);
+                return Ok(crate::cpu::overlap_error(&crate::cpu::OverlapExcess {
+                    reduced_mass: 1.0 / (1.0 / self.mass[i] + 1.0 / self.mass[j as usize]),
+                    approach: (motion_of(j as usize)? - motion_of(i)?).dot(n),
+                    effective_modulus: self.particle_params.effective_modulus,
+                    ..excess(Some(j), f.force_on_i, f.normal, scale)
+                }));
+            }
+        }
+        let slots = self.walls.total_slots as usize;
+        let walls: Vec<WallForce> = self.read_range(&self.walls.force, i * slots, slots)?;
+        for (s, f) in walls.iter().enumerate() {
+            let scale = self.min_semi_axis[i];
+            if f.lever[3] == 1.0 && f.force[3] > limit(scale) {
+                let wall = &self.scene_walls[s / SLOTS_PER_WALL as usize];
+                return Ok(crate::cpu::overlap_error(&crate::cpu::OverlapExcess {
+                    reduced_mass: self.mass[i],
+                    approach: -motion_of(i)?.dot(dvec3(f.normal)),
+                    effective_modulus: wall.params.effective_modulus,
+                    ..excess(None, f.force, f.normal, scale)
+                }));
+            }
+        }
+        Err(Error::Gpu(format!(
+            "internal: the GPU reported an overlap beyond the model's range for particle {particle} \
+             at step {}, but none of its contacts in the read-back exceeds it",
+            done + 1
+        )))
+    }
+
+    /// Replaces wall `index` (its geometry and contact parameters; the index is checked).
+    fn set_wall_spec(&mut self, index: usize, spec: WallSpec) -> Result<()> {
+        let same_kind = std::mem::discriminant(&self.scene_walls[index].wall)
+            == std::mem::discriminant(&spec.wall);
+        self.scene_walls[index] = spec;
+        self.walls.records[index] = wall_record(
+            &self.quantum,
+            &self.scene_walls[index],
+            index as u32 * SLOTS_PER_WALL,
+        );
+        self.write_walls();
+        if !same_kind {
+            // Another kind: the pipelines' wall-kind specialisation changes. Contact slots and
+            // histories stay where they are, matched by contact point as on the CPU.
+            let specialization = with_walls(self.specialization, &self.scene_walls);
+            self.pipelines = EnginePipelines::new(&self.context.device, specialization)?;
+            self.specialization = specialization;
+            // The pipelines share the layouts' structure but not their objects: rebind.
+            self.bind();
         }
         Ok(())
     }
@@ -938,6 +1056,9 @@ impl Engine for GpuEngine {
     }
 
     fn advance(&mut self, steps: u64) -> Result<()> {
+        if steps > 0 {
+            self.prime_forces()?;
+        }
         let per_submit = self.options.steps_per_submit.max(1) as u64;
         let mut remaining = steps;
         while remaining > 0 {
@@ -1046,25 +1167,11 @@ impl Engine for GpuEngine {
                 format!("an index below {}", self.scene_walls.len()),
             ));
         }
-        let same_kind =
-            std::mem::discriminant(&self.scene_walls[index].wall) == std::mem::discriminant(&wall);
-        self.scene_walls[index].wall = wall;
-        self.walls.records[index] = wall_record(
-            &self.quantum,
-            &self.scene_walls[index],
-            index as u32 * SLOTS_PER_WALL,
-        );
-        self.write_walls();
-        if !same_kind {
-            // Another kind: the pipelines' wall-kind specialisation changes. Contact slots and
-            // histories stay where they are, matched by contact point as on the CPU.
-            let specialization = with_walls(self.specialization, &self.scene_walls);
-            self.pipelines = EnginePipelines::new(&self.context.device, specialization)?;
-            self.specialization = specialization;
-            // The pipelines share the layouts' structure but not their objects: rebind.
-            self.bind();
-        }
-        Ok(())
+        let spec = WallSpec {
+            wall,
+            ..self.scene_walls[index]
+        };
+        self.set_wall_spec(index, spec)
     }
 
     fn solver_stats(&self) -> SolverStats {
@@ -1130,13 +1237,13 @@ impl Engine for GpuEngine {
 
     // Checkpoints arrive with the merge of main's Engine trait; the GPU side follows in the
     // next commit (gpu: save_state/load_state).
-    fn save_state(&mut self) -> Result<crate::engine::EngineState> {
+    fn save_state(&mut self) -> Result<EngineState> {
         Err(Error::Gpu(
             "checkpoints of the GPU engine are not implemented yet".into(),
         ))
     }
 
-    fn load_state(&mut self, _state: crate::engine::EngineState) -> Result<()> {
+    fn load_state(&mut self, _state: EngineState) -> Result<()> {
         Err(Error::Gpu(
             "checkpoints of the GPU engine are not implemented yet".into(),
         ))

@@ -198,6 +198,10 @@ impl Specialization {
             ("SECULAR_TOLERANCE", self.secular_tolerance as f64),
             ("MAX_SECULAR_ITERATIONS", self.max_secular_iterations as f64),
             ("MAX_OVERLAP_FRACTION", self.max_overlap_fraction),
+            (
+                "ROLLING_REGULARISATION_CONTACTS",
+                crate::contact::law::ROLLING_REGULARISATION_CONTACTS,
+            ),
         ]
     }
 }
