@@ -24,11 +24,13 @@ pub mod pipelines;
 pub mod probe;
 pub mod shaders;
 
+use crate::contact::geometry::WarmPoint;
 use crate::contact::OverlapDefinition;
+use crate::contact::PairWarmStart;
 use crate::cpu::broadphase::GridSpec;
 use crate::engine::{
-    Discharge, Engine, EngineSetup, EngineState, PairLoad, SolverStats, Wall as SceneWall,
-    WallLoad, WallSpec,
+    Discharge, Engine, EngineSetup, EngineState, PairHistory, PairLoad, SolverStats,
+    Wall as SceneWall, WallHistory, WallLoad, WallSpec,
 };
 use crate::error::{Error, Result};
 use crate::shape::Ellipsoid;
@@ -1235,17 +1237,243 @@ impl Engine for GpuEngine {
         Ok(loads)
     }
 
-    // Checkpoints arrive with the merge of main's Engine trait; the GPU side follows in the
-    // next commit (gpu: save_state/load_state).
+    /// The state as f64 (engine::EngineState). Positions are exact (quanta times a power of two
+    /// plus an f32 remainder); velocities, orientations, momenta, forces, histories and warm
+    /// starts are the device's f32 values widened. Histories are those the next step reads,
+    /// with stale ones (a different generation after `place`, or flagged invalid) left out.
     fn save_state(&mut self) -> Result<EngineState> {
-        Err(Error::Gpu(
-            "checkpoints of the GPU engine are not implemented yet".into(),
-        ))
+        let records = self.read_particles()?;
+        let n = self.n;
+        let k = self.capacity as usize;
+        let slots = self.walls.total_slots as usize;
+        let pair_states: Vec<PairState> = read_pod(
+            &self.context,
+            &self.pair_state[self.parity],
+            n * k,
+            self.last_read,
+        )?;
+        let wall_states: Vec<WallState> = read_pod(
+            &self.context,
+            &self.walls.state[self.parity],
+            n * slots,
+            self.last_read,
+        )?;
+        let warm_point = |w: [f32; 4]| WarmPoint {
+            body_offset: dvec3(w),
+            multiplier: w[3] as f64,
+        };
+        let pair_history = (0..n)
+            .map(|i| {
+                pair_states[i * k..(i + 1) * k]
+                    .iter()
+                    .take_while(|s| s.partner != NONE)
+                    .filter(|s| {
+                        let j = s.partner as usize;
+                        s.flags & STATE_VALID != 0
+                            && j > i
+                            && j < n
+                            && s.generation_i == records[i].generation
+                            && s.generation_j == records[j].generation
+                    })
+                    .map(|s| PairHistory {
+                        partner: s.partner,
+                        tangential: dvec3(s.tangential),
+                        warm: (s.flags & STATE_WARM != 0).then(|| PairWarmStart {
+                            i: warm_point(s.warm_i),
+                            j: warm_point(s.warm_j),
+                        }),
+                    })
+                    .collect()
+            })
+            .collect();
+        let wall_history = (0..n)
+            .map(|i| {
+                (0..slots)
+                    .filter_map(|slot| {
+                        let s = &wall_states[i * slots + slot];
+                        (s.flags & STATE_VALID != 0 && s.generation == records[i].generation).then(
+                            || WallHistory {
+                                wall: slot as u32 / SLOTS_PER_WALL,
+                                point: self.grid.origin + dvec3(s.point),
+                                tangential: dvec3(s.tangential),
+                                warm: (s.flags & STATE_WARM != 0).then(|| warm_point(s.warm)),
+                            },
+                        )
+                    })
+                    .collect()
+            })
+            .collect();
+        Ok(EngineState {
+            step: self.step,
+            position: records.iter().map(|p| self.position_of(p)).collect(),
+            velocity: records.iter().map(|p| dvec3(p.velocity)).collect(),
+            orientation: records.iter().map(|p| dquat(p.orientation)).collect(),
+            momentum: records.iter().map(|p| dvec3(p.momentum)).collect(),
+            force: records.iter().map(|p| dvec3(p.force)).collect(),
+            torque: records.iter().map(|p| dvec3(p.torque)).collect(),
+            active: records.iter().map(|p| p.in_play != 0).collect(),
+            pair_history,
+            wall_history,
+            walls: self.scene_walls.clone(),
+            stats: self.stats,
+        })
     }
 
-    fn load_state(&mut self, _state: EngineState) -> Result<()> {
-        Err(Error::Gpu(
-            "checkpoints of the GPU engine are not implemented yet".into(),
-        ))
+    /// Restores a state saved by either engine from the same setup. From a GPU state the
+    /// device buffers come back bit for bit (f32 values widen and narrow exactly, positions
+    /// split back into the same quanta); from a CPU state the f64 values round to the GPU's
+    /// representation (positions to ~1e-14 m, the rest to f32). What is not carried: the
+    /// generation counters (histories restart at generation 0 on both sides, which matches
+    /// equally), the neighbour lists and contact forces of the last step (rebuilt by the next
+    /// step; its first half kick uses the saved per-particle forces), and discharge events not
+    /// yet taken.
+    fn load_state(&mut self, state: EngineState) -> Result<()> {
+        let n = self.n;
+        let lengths = [
+            ("position", state.position.len()),
+            ("velocity", state.velocity.len()),
+            ("orientation", state.orientation.len()),
+            ("momentum", state.momentum.len()),
+            ("force", state.force.len()),
+            ("torque", state.torque.len()),
+            ("active", state.active.len()),
+            ("pair_history", state.pair_history.len()),
+            ("wall_history", state.wall_history.len()),
+        ];
+        for (name, len) in lengths {
+            if len != n {
+                return Err(Error::Input {
+                    context: "checkpoint".into(),
+                    message: format!("{name} holds {len} particles, the scene has {n}"),
+                });
+            }
+        }
+        if state.walls.len() != self.scene_walls.len() {
+            return Err(Error::Input {
+                context: "checkpoint".into(),
+                message: format!(
+                    "holds {} walls, the scene has {}",
+                    state.walls.len(),
+                    self.scene_walls.len()
+                ),
+            });
+        }
+        for (w, spec) in state.walls.iter().enumerate() {
+            if *spec != self.scene_walls[w] {
+                self.set_wall_spec(w, *spec)?;
+            }
+        }
+        let k = self.capacity as usize;
+        let slots = self.walls.total_slots as usize;
+        let mut records = Vec::with_capacity(n);
+        for i in 0..n {
+            self.quantum
+                .check_range(&format!("checkpoint position[{i}]"), state.position[i])?;
+            let mut p = particle_record(
+                &self.quantum,
+                state.position[i],
+                state.orientation[i],
+                state.velocity[i],
+                state.momentum[i],
+                0,
+            );
+            p.force = vec4(state.force[i], 0.0);
+            p.torque = vec4(state.torque[i], 0.0);
+            p.in_play = state.active[i] as u32;
+            records.push(p);
+        }
+        let warm4 = |w: &WarmPoint| vec4(w.body_offset, w.multiplier as f32);
+        let mut pair_states = vec![PairState::default(); n * k];
+        for (i, list) in state.pair_history.iter().enumerate() {
+            if list.len() > k {
+                return Err(Error::Gpu(format!(
+                    "the checkpoint's particle {i} has {} pair histories, more than the GPU's \
+                     neighbour capacity {k}; raise gpu.contact_capacity (GpuOptions::neighbour_capacity)",
+                    list.len()
+                )));
+            }
+            for (t, h) in list.iter().enumerate() {
+                if !(h.partner as usize > i && (h.partner as usize) < n) {
+                    return Err(Error::Input {
+                        context: "checkpoint".into(),
+                        message: format!(
+                            "particle {i} holds the history of a pair with particle {}: histories are \
+                             kept by the lower id, below {n}",
+                            h.partner
+                        ),
+                    });
+                }
+                let warm = h.warm.unwrap_or_default();
+                pair_states[i * k + t] = PairState {
+                    partner: h.partner,
+                    generation_i: 0,
+                    generation_j: 0,
+                    flags: STATE_VALID | if h.warm.is_some() { STATE_WARM } else { 0 },
+                    tangential: vec4(h.tangential, 0.0),
+                    warm_i: warm4(&warm.i),
+                    warm_j: warm4(&warm.j),
+                };
+            }
+            // The end of the list for the history search (contact_pairs.wgsl).
+            if list.len() < k {
+                pair_states[i * k + list.len()].partner = NONE;
+            }
+        }
+        let mut wall_states = vec![WallState::default(); n * slots];
+        for (i, list) in state.wall_history.iter().enumerate() {
+            let mut used = vec![0u32; self.scene_walls.len()];
+            for h in list {
+                let w = h.wall as usize;
+                if w >= used.len() || used[w] >= SLOTS_PER_WALL {
+                    return Err(Error::Input {
+                        context: "checkpoint".into(),
+                        message: format!(
+                            "particle {i} holds a history of wall {w}: the scene has {} walls with \
+                             at most {SLOTS_PER_WALL} contacts each",
+                            used.len()
+                        ),
+                    });
+                }
+                // A wall's contacts take its slots in order (a cylinder's warm start, read from
+                // the wall's first slot, is its only one).
+                let slot = w * SLOTS_PER_WALL as usize + used[w] as usize;
+                used[w] += 1;
+                wall_states[i * slots + slot] = WallState {
+                    tangential: vec4(h.tangential, 0.0),
+                    point: vec4(h.point - self.grid.origin, 0.0),
+                    warm: h.warm.as_ref().map_or([0.0; 4], warm4),
+                    flags: STATE_VALID | if h.warm.is_some() { STATE_WARM } else { 0 },
+                    generation: 0,
+                    _pad0: 0,
+                    _pad1: 0,
+                };
+            }
+        }
+        let queue = &self.context.queue;
+        queue.write_buffer(&self.particles, 0, bytemuck::cast_slice(&records));
+        queue.write_buffer(
+            &self.pair_state[self.parity],
+            0,
+            bytemuck::cast_slice(&pair_states),
+        );
+        queue.write_buffer(
+            &self.walls.state[self.parity],
+            0,
+            bytemuck::cast_slice(&wall_states),
+        );
+        queue.write_buffer(
+            &self.discharge,
+            0,
+            bytemuck::bytes_of(&DischargeLog::default()),
+        );
+        self.generation = vec![0; n];
+        self.device_events = 0;
+        self.pending_events.clear();
+        self.stats = state.stats;
+        self.step = state.step;
+        self.forces_ready = true;
+        self.context.wait(self.last_read)?;
+        self.last_read = Some(self.step);
+        Ok(())
     }
 }
