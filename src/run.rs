@@ -10,6 +10,7 @@ use crate::config::scene::{self, DischargeMode, SceneConfig};
 use crate::cpu::CpuEngine;
 use crate::engine::{Engine, EngineState, Snapshot};
 use crate::error::{Error, Result};
+use crate::gpu::{find_hardware, is_hardware, AdapterSearch, GpuContext, GpuEngine, GpuOptions};
 use crate::io::checkpoint;
 use crate::io::csv::CsvWriter;
 use crate::io::vtk::{write_pvd, write_vtu};
@@ -21,14 +22,20 @@ use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 /// Which engine runs the scene.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Backend {
-    /// A hardware GPU, else the software adapter, else the CPU engine.
+    /// A hardware GPU when present, otherwise the CPU engine. Deliberately not the software
+    /// adapter (Mesa lavapipe): it runs the kernels on the same CPU cores several times slower
+    /// than the native CPU engine (about 6x measured on 2 cores), so the default scene would
+    /// take hours instead of minutes.
     Auto,
+    /// The f64 CPU reference engine.
     Cpu,
+    /// The GPU engine on a hardware adapter when present, else on the software adapter.
     Gpu,
 }
 
@@ -143,14 +150,63 @@ pub struct RunSummary {
     pub finished: bool,
 }
 
-/// Builds the engine for `backend`.
-pub fn make_engine(backend: Backend, scene: &Scene) -> Result<Box<dyn Engine>> {
+/// The GPU engine's settings for a scene: the neighbour capacity from `gpu.contact_capacity`
+/// when given, else derived from the shapes (gpu::default_neighbour_capacity).
+pub fn gpu_options(scene: &Scene) -> GpuOptions {
+    GpuOptions {
+        neighbour_capacity: scene.config.contact_capacity,
+        ..GpuOptions::default()
+    }
+}
+
+/// Builds the engine for `backend`, with one line saying which engine and why.
+pub fn make_engine(backend: Backend, scene: &Scene) -> Result<(Box<dyn Engine>, String)> {
     let setup = scene.engine_setup();
+    let cpu = |why: String| -> Result<(Box<dyn Engine>, String)> {
+        Ok((Box::new(CpuEngine::new(&setup)?), why))
+    };
     match backend {
-        Backend::Cpu | Backend::Auto => Ok(Box::new(CpuEngine::new(&setup)?)),
-        Backend::Gpu => Err(Error::Gpu(
-            "this build has no GPU engine yet; use --backend cpu".to_string(),
-        )),
+        Backend::Cpu => cpu("cpu: the f64 reference engine, as asked (--backend cpu)".into()),
+        Backend::Gpu => {
+            let context = Arc::new(GpuContext::new()?);
+            let why = if is_hardware(&context.info) {
+                format!("gpu: {}, as asked (--backend gpu)", context.describe())
+            } else {
+                format!(
+                    "gpu: {}, a {:?} adapter (no hardware GPU found): it runs the kernels on this \
+                     machine's CPU cores, several times slower than --backend cpu",
+                    context.describe(),
+                    context.info.device_type
+                )
+            };
+            let engine = GpuEngine::new(&setup, context, gpu_options(scene))?;
+            Ok((Box::new(engine), why))
+        }
+        Backend::Auto => match find_hardware() {
+            AdapterSearch::Hardware(adapter) => {
+                let context = Arc::new(GpuContext::from_adapter(adapter)?);
+                let name = context.describe();
+                match GpuEngine::new(&setup, context, gpu_options(scene)) {
+                    Ok(engine) => Ok((
+                        Box::new(engine),
+                        format!("auto: hardware GPU {name}; using the GPU engine"),
+                    )),
+                    Err(e) => cpu(format!(
+                        "auto: the hardware GPU {name} cannot run this scene ({e}); using the CPU engine"
+                    )),
+                }
+            }
+            AdapterSearch::NoHardware(others) => cpu(if others.is_empty() {
+                "auto: no GPU adapter at all; using the CPU engine".to_string()
+            } else {
+                format!(
+                    "auto: no hardware GPU (only {}: software or unknown adapters, which run on the \
+                     CPU cores several times slower than the CPU engine; use --backend gpu to run on \
+                     them); using the CPU engine",
+                    others.join(", ")
+                )
+            }),
+        },
     }
 }
 
@@ -258,7 +314,10 @@ pub fn run_observed(
     let out = output_dir(&config, opts);
     std::fs::create_dir_all(&out).map_err(|e| Error::io(&out, e))?;
     let scene = Scene::from_config(config)?;
-    let mut engine = make_engine(opts.backend, &scene)?;
+    let (mut engine, why) = make_engine(opts.backend, &scene)?;
+    if !opts.quiet {
+        eprintln!("{why}");
+    }
     park_all(engine.as_mut())?;
     let host = HostState {
         rng: ChaCha8Rng::seed_from_u64(scene.config.seed),
@@ -296,7 +355,10 @@ pub fn resume_observed(
     let cp: Checkpoint = checkpoint::load(dir)?;
     let config = scene::from_value(cp.scene.clone(), &cp.scene_name)?;
     let scene = Scene::from_config(config)?;
-    let mut engine = make_engine(opts.backend, &scene)?;
+    let (mut engine, why) = make_engine(opts.backend, &scene)?;
+    if !opts.quiet {
+        eprintln!("{why} (resuming a run checkpointed on {})", cp.backend);
+    }
     engine.load_state(cp.engine)?;
     let csv = if cp.host.opened_at_step.is_some() {
         Some(CsvWriter::resume(

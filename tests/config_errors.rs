@@ -94,7 +94,11 @@ fn documented_errors_name_field_value_and_range() {
         ),
         ("output.every=0", "output.every", "(0, inf)"),
         ("contact.overlap=exact", "contact.overlap", "\"projected\""),
-        ("gpu.contact_capacity=2", "gpu.contact_capacity", "[4, 256]"),
+        (
+            "gpu.contact_capacity=2",
+            "gpu.contact_capacity",
+            "[4, 1024]",
+        ),
         (
             "hopper.orifice_diamter=0.02",
             "hopper.orifice_diamter",

@@ -38,7 +38,7 @@
 //! | `output.every` | s | 0.01 | discharge.csv row interval (also the host's recycling interval) |
 //! | `output.snapshot_every` | s | 0.1 | VTU snapshot interval (0 = none) |
 //! | `output.checkpoint_every` | s | 0.1 | checkpoint interval (0 = only at the end) |
-//! | `gpu.contact_capacity` | - | 16 | partner slots per particle on the GPU |
+//! | `gpu.contact_capacity` | - | from the shapes | candidate partners per particle on the GPU engine; by default `gpu::default_neighbour_capacity` (16 for spheres, ~45 at AR 2, ~280 at AR 5: the bounding spheres within reach in a dense packing, twice over); set it only when a run stops with a neighbour-list overflow that names a larger value |
 
 use super::json::{join, show};
 use crate::contact::OverlapDefinition;
@@ -123,7 +123,8 @@ pub struct SceneConfig {
     pub output_every: f64,
     pub snapshot_every: f64,
     pub checkpoint_every: f64,
-    pub contact_capacity: u32,
+    /// `None`: derived from the shapes by the GPU engine.
+    pub contact_capacity: Option<u32>,
     /// The JSON the config came from (after `--set` overrides), for the summary echo
     /// and checkpoints.
     pub source: Value,
@@ -814,9 +815,14 @@ pub fn from_value(root: Value, default_name: &str) -> Result<SceneConfig> {
         ),
     };
     let gpu = Section::optional(top_map, "gpu", GPU_KEYS)?;
+    // Absent: the GPU engine derives the capacity from the shapes (spheres need 16, AR 5
+    // spheroids ~280), which one fixed default could not serve. The upper bound is the
+    // derivation's own cap.
     let contact_capacity = match gpu {
-        None => 16,
-        Some(g) => g.integer("contact_capacity", 16, 4, 256, " of partner slots")? as u32,
+        Some(g) if g.get("contact_capacity").is_some() => {
+            Some(g.integer("contact_capacity", 16, 4, 1024, " of partner slots")? as u32)
+        }
+        _ => None,
     };
 
     Ok(SceneConfig {

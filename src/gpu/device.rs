@@ -66,6 +66,38 @@ fn enumerate() -> Vec<wgpu::Adapter> {
     adapters
 }
 
+/// Whether an adapter is real graphics hardware (discrete, integrated or virtual GPU), as opposed
+/// to a software rasteriser such as Mesa's llvmpipe/lavapipe (`DeviceType::Cpu`), which runs the
+/// kernels on the host's own cores, or an adapter of unknown kind (`Other`).
+pub fn is_hardware(info: &wgpu::AdapterInfo) -> bool {
+    preference(info.device_type) <= preference(wgpu::DeviceType::VirtualGpu)
+}
+
+/// The adapters as `run --backend auto` sees them.
+pub enum AdapterSearch {
+    /// The preferred hardware adapter.
+    Hardware(wgpu::Adapter),
+    /// No hardware adapter; these others (software or unknown kind) exist, named
+    /// "<name> (<backend>, <device type>)".
+    NoHardware(Vec<String>),
+}
+
+/// The preferred hardware adapter, or what else there is.
+pub fn find_hardware() -> AdapterSearch {
+    let adapters = enumerate();
+    let others = adapters
+        .iter()
+        .map(|a| {
+            let i = a.get_info();
+            format!("{} ({:?}, {:?})", i.name, i.backend, i.device_type)
+        })
+        .collect();
+    match adapters.into_iter().find(|a| is_hardware(&a.get_info())) {
+        Some(a) => AdapterSearch::Hardware(a),
+        None => AdapterSearch::NoHardware(others),
+    }
+}
+
 fn no_adapter_message() -> String {
     format!(
         "no GPU adapter found (backends {:?}); install a GPU driver, or the software adapter \

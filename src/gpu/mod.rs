@@ -36,7 +36,9 @@ use crate::error::{Error, Result};
 use crate::shape::Ellipsoid;
 use anchor::{dquat, dvec3, quat4, vec4, Quantum};
 use buffers::{map_read, read_pod, Sizes};
-pub use device::{list_adapters, AdapterSummary, GpuContext};
+pub use device::{
+    find_hardware, is_hardware, list_adapters, AdapterSearch, AdapterSummary, GpuContext,
+};
 use glam::{DQuat, DVec3};
 use layout::*;
 use passes::StepShape;
