@@ -17,9 +17,11 @@ use crate::contact::OverlapDefinition;
 use crate::cpu::CpuEngine;
 use crate::engine::{Engine, EngineSetup, ParticleInit, Wall, WallSpec};
 use crate::error::{Error, Result};
+use crate::gpu::{GpuContext, GpuEngine, GpuOptions, SpherePath};
 use crate::shape::Ellipsoid;
 use glam::{DQuat, DVec3};
 use serde::Serialize;
+use std::sync::Arc;
 use std::time::Instant;
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -191,6 +193,8 @@ pub struct BenchRow {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BenchBackend {
     Cpu,
+    /// The GPU engine with default options on the preferred adapter (hardware, else software).
+    Gpu,
 }
 
 /// Rough host memory of the CPU engine per particle: the state arrays, the pair and
@@ -220,6 +224,18 @@ pub fn bench_row(
     let setup = bench_setup(shape, n, scene, 7);
     let particles = setup.particles.len();
     match backend {
+        BenchBackend::Gpu => {
+            let context = Arc::new(GpuContext::new()?);
+            gpu_bench_row(
+                &context,
+                &GpuOptions::default(),
+                shape,
+                scene,
+                n,
+                warmup,
+                steps,
+            )
+        }
         BenchBackend::Cpu => {
             let mut engine = CpuEngine::new(&setup)?;
             engine.advance(warmup)?;
@@ -258,6 +274,217 @@ pub fn bench_row(
             })
         }
     }
+}
+
+/// Steps between the host's read-backs in a GPU bench row: a snapshot and the discharge events,
+/// as the hopper job reads them every output interval (0.002 to 0.01 s there, 20 to 300 steps).
+pub const GPU_OBSERVE_EVERY: u64 = 50;
+
+/// Steps of a GPU row whose stages are timed by timestamp queries (after the warm-up, before the
+/// timed steps, which run unprofiled).
+pub const GPU_PROFILED_STEPS: u32 = 40;
+
+/// One GPU benchmark row: `warmup` steps (they include the software adapter's shader JIT), a
+/// profile of [`GPU_PROFILED_STEPS`] steps with each stage in its own timestamped pass, then
+/// `steps` timed steps recorded as in production (one pass per submit) with a snapshot and the
+/// discharge events read back every [`GPU_OBSERVE_EVERY`] steps ("observers", host clock).
+/// Stage times are the profiled median per-step GPU times times the timed steps, so they and
+/// `observers` can be set against `wall_seconds` (the rest is submission and synchronisation).
+pub fn gpu_bench_row(
+    context: &Arc<GpuContext>,
+    options: &GpuOptions,
+    shape: BenchShape,
+    scene: BenchScene,
+    n: usize,
+    warmup: u64,
+    steps: u64,
+) -> Result<BenchRow> {
+    let setup = bench_setup(shape, n, scene, 7);
+    let particles = setup.particles.len();
+    let mut engine = GpuEngine::new(&setup, context.clone(), *options)?;
+    let m = measure_gpu(&mut engine, warmup, steps)?;
+    Ok(BenchRow {
+        backend: engine.describe(),
+        shape,
+        scene,
+        particles,
+        steps,
+        wall_seconds: m.wall_seconds,
+        particle_steps_per_second: (m.active as u64 * steps) as f64 / m.wall_seconds,
+        contacts_per_particle: 2.0 * m.pair_contacts as f64 / m.active as f64,
+        wall_contacts_per_particle: m.wall_contacts as f64 / m.active as f64,
+        newton_iterations_per_solve: m.iterations_per_solve,
+        memory_bytes_per_particle: engine.device_bytes() as f64 / particles as f64,
+        stages: m.stages,
+    })
+}
+
+/// What [`measure_gpu`] measures.
+struct GpuMeasurement {
+    wall_seconds: f64,
+    /// Particles in play at the end.
+    active: usize,
+    pair_contacts: u64,
+    wall_contacts: u64,
+    iterations_per_solve: f64,
+    stages: serde_json::Value,
+}
+
+/// Warm-up, stage profile and timed steps of a GPU engine (see [`gpu_bench_row`]).
+fn measure_gpu(engine: &mut GpuEngine, warmup: u64, steps: u64) -> Result<GpuMeasurement> {
+    engine.advance(warmup.max(1))?;
+    let profile = engine.profile_stages(GPU_PROFILED_STEPS)?;
+    engine.take_discharged()?;
+    let stats0 = engine.solver_stats();
+    let mut observers = 0.0;
+    let clock = Instant::now();
+    let mut done = 0;
+    while done < steps {
+        let chunk = GPU_OBSERVE_EVERY.min(steps - done);
+        engine.advance(chunk)?;
+        done += chunk;
+        let observe = Instant::now();
+        engine.snapshot()?;
+        engine.take_discharged()?;
+        observers += observe.elapsed().as_secs_f64();
+    }
+    let wall_seconds = clock.elapsed().as_secs_f64();
+    let stats = engine.solver_stats();
+    let active = engine
+        .snapshot()?
+        .active
+        .iter()
+        .filter(|&&a| a)
+        .count()
+        .max(1);
+    let solves = stats.solves - stats0.solves;
+    let mut stages = serde_json::Map::new();
+    match &profile {
+        Some(p) => {
+            for (name, seconds) in &p.seconds_per_step {
+                stages.insert(name.to_string(), serde_json::json!(seconds * steps as f64));
+            }
+        }
+        None => {
+            stages.insert(
+                "kernels".into(),
+                serde_json::json!("not split: the adapter has no timestamp queries"),
+            );
+        }
+    }
+    stages.insert("observers".into(), serde_json::json!(observers));
+    Ok(GpuMeasurement {
+        wall_seconds,
+        active,
+        pair_contacts: stats.pair_contacts,
+        wall_contacts: stats.wall_contacts,
+        iterations_per_solve: if solves > 0 {
+            (stats.total_iterations - stats0.total_iterations) as f64 / solves as f64
+        } else {
+            0.0
+        },
+        stages: serde_json::Value::Object(stages),
+    })
+}
+
+/// The GPU engine on the state of a hopper run's checkpoint (`ellipdem bench --checkpoint DIR`):
+/// the scene and engine state from `DIR/checkpoint.json`, measured as [`gpu_bench_row`] does.
+/// The host's recycling is not run, so in a steady discharge the particles that leave during the
+/// measurement stay parked (a few per hundred steps). Returns the measurement as JSON: scene,
+/// adapter, particles in play, steps, wall time, particle-steps/s, contacts per particle, device
+/// memory per particle and the stages (s within the timed steps).
+pub fn checkpoint_profile(
+    context: &Arc<GpuContext>,
+    dir: &std::path::Path,
+    warmup: u64,
+    steps: u64,
+) -> Result<serde_json::Value> {
+    let cp: crate::run::Checkpoint = crate::io::checkpoint::load(dir)?;
+    let config = crate::config::scene::from_value(cp.scene.clone(), &cp.scene_name)?;
+    let scene = crate::scene::Scene::from_config(config)?;
+    let mut engine = GpuEngine::new(
+        &scene.engine_setup(),
+        context.clone(),
+        crate::run::gpu_options(&scene),
+    )?;
+    engine.load_state(cp.engine)?;
+    let checkpoint_step = engine.step_count();
+    let m = measure_gpu(&mut engine, warmup, steps)?;
+    Ok(serde_json::json!({
+        "scene": scene.config.name,
+        "checkpoint_step": checkpoint_step,
+        "backend": engine.describe(),
+        "particles_in_play": m.active,
+        "steps": steps,
+        "wall_seconds": m.wall_seconds,
+        "seconds_per_step": m.wall_seconds / steps as f64,
+        "particle_steps_per_second": (m.active as u64 * steps) as f64 / m.wall_seconds,
+        "contacts_per_particle": 2.0 * m.pair_contacts as f64 / m.active as f64,
+        "wall_contacts_per_particle": m.wall_contacts as f64 / m.active as f64,
+        "newton_iterations_per_solve": m.iterations_per_solve,
+        "memory_bytes_per_particle": engine.device_bytes() as f64 / engine.particle_count() as f64,
+        "stages": m.stages,
+    }))
+}
+
+/// What the sphere specialisation buys: the same sphere bed through the three
+/// [`SpherePath`]s, in one run on one adapter.
+#[derive(Clone, Debug, Serialize)]
+pub struct SpecialisationGain {
+    pub rows: Vec<(SpherePath, BenchRow)>,
+    /// Wall time per step of the general pipelines over the sphere pipelines' (> 1: the
+    /// specialisation is faster).
+    pub general_over_specialised: f64,
+    /// The same with spheres solved by Newton like any ellipsoid.
+    pub newton_over_specialised: f64,
+}
+
+/// Runs the sphere bed of `n` particles through each sphere path, `repeats` times alternately
+/// (the median of each, so a slow moment of a shared machine does not favour one path).
+pub fn specialisation_gain(
+    context: &Arc<GpuContext>,
+    scene: BenchScene,
+    n: usize,
+    steps: u64,
+    repeats: usize,
+) -> Result<SpecialisationGain> {
+    let paths = [
+        SpherePath::Specialised,
+        SpherePath::General,
+        SpherePath::Newton,
+    ];
+    let mut runs: Vec<Vec<BenchRow>> = vec![Vec::new(); paths.len()];
+    for _ in 0..repeats.max(1) {
+        for (k, path) in paths.iter().enumerate() {
+            let options = GpuOptions {
+                sphere_path: *path,
+                ..GpuOptions::default()
+            };
+            runs[k].push(gpu_bench_row(
+                context,
+                &options,
+                BenchShape::Sphere,
+                scene,
+                n,
+                5,
+                steps,
+            )?);
+        }
+    }
+    let rows: Vec<(SpherePath, BenchRow)> = paths
+        .iter()
+        .zip(runs)
+        .map(|(path, mut rs)| {
+            rs.sort_by(|a, b| a.wall_seconds.total_cmp(&b.wall_seconds));
+            (*path, rs.swap_remove(rs.len() / 2))
+        })
+        .collect();
+    let time = |k: usize| rows[k].1.wall_seconds / rows[k].1.steps as f64;
+    Ok(SpecialisationGain {
+        general_over_specialised: time(1) / time(0),
+        newton_over_specialised: time(2) / time(0),
+        rows,
+    })
 }
 
 /// Steps per row: enough for a stable figure (about 2e6 particle-steps), at least 20.
@@ -307,6 +534,35 @@ pub fn table(rows: &[BenchRow]) -> String {
             r.contacts_per_particle,
             r.newton_iterations_per_solve,
             r.memory_bytes_per_particle
+        ));
+    }
+    out
+}
+
+/// Each row's time by stage, as a share of its wall time (stages as the backend reports them).
+pub fn stage_table(rows: &[BenchRow]) -> String {
+    let mut out = String::from("time by stage (share of wall time):\n");
+    for r in rows {
+        let Some(stages) = r.stages.as_object() else {
+            continue;
+        };
+        let parts: Vec<String> = stages
+            .iter()
+            .filter_map(|(name, v)| {
+                v.as_f64()
+                    .map(|s| format!("{name} {:.1}%", 100.0 * s / r.wall_seconds))
+            })
+            .collect();
+        out.push_str(&format!(
+            "{:<28} {:<14} {:<9} {:>8}: {}\n",
+            truncate(&r.backend, 28),
+            r.shape.name(),
+            match r.scene {
+                BenchScene::Bed => "bed",
+                BenchScene::Discharge => "discharge",
+            },
+            r.particles,
+            parts.join(", ")
         ));
     }
     out

@@ -10,6 +10,7 @@ use crate::gpu::{list_adapters, GpuContext, GpuOptions};
 use clap::{Parser, Subcommand, ValueEnum};
 use serde_json::{json, Value};
 use std::path::PathBuf;
+use std::sync::Arc;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -63,6 +64,13 @@ impl From<BackendArg> for crate::run::Backend {
     }
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BenchBackendArg {
+    Cpu,
+    Gpu,
+    All,
+}
+
 #[derive(Subcommand, Debug)]
 pub enum Command {
     /// Fill a hopper, discharge it and measure the discharge rate. Without SCENE, runs
@@ -94,14 +102,24 @@ pub enum Command {
         /// N = 1e3 and 1e4 only, fewer steps.
         #[arg(long)]
         quick: bool,
+        /// cpu, gpu (the preferred adapter: hardware, else the software one) or all.
         #[arg(long, value_enum, default_value = "cpu")]
-        backend: ContactBackend,
+        backend: BenchBackendArg,
         /// Write rows as JSON here (and CSV beside it).
         #[arg(long, value_name = "FILE")]
         json: Option<PathBuf>,
         /// Skip ladder rungs above this N (memory).
         #[arg(long, default_value_t = 1_000_000)]
         max_particles: usize,
+        /// Instead of the ladder: what the GPU's sphere specialisation gains, the same sphere
+        /// bed (N = 1e4, 1e3 with --quick) through the sphere pipelines, the general ellipsoid
+        /// pipelines, and those with spheres solved by Newton; prints the time ratios.
+        #[arg(long)]
+        specialisation: bool,
+        /// Instead of the ladder: the GPU engine on the hopper state in DIR/checkpoint.json (a
+        /// run's output folder), time per step and by stage.
+        #[arg(long, value_name = "DIR", conflicts_with = "specialisation")]
+        checkpoint: Option<PathBuf>,
     },
     /// Error against run time: sweep dt, Newton tolerance and cap, overlap definition;
     /// errors of contact forces, trajectories, elastic-collision energy (and W with
@@ -168,26 +186,110 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Command::Bench {
             quick,
-            backend: _,
+            backend,
             json,
             max_particles,
+            specialisation,
+            checkpoint,
         } => {
-            use crate::bench::{bench_row, ladder, steps_for, table, write, BenchBackend};
+            use crate::bench::{
+                gpu_bench_row, ladder, specialisation_gain, stage_table, steps_for, table, write,
+                BenchBackend, BenchScene,
+            };
+            let mut context: Option<Arc<GpuContext>> = None;
+            let mut gpu = || -> Result<Arc<GpuContext>> {
+                if context.is_none() {
+                    let c = Arc::new(GpuContext::new()?);
+                    eprintln!("{}", c.report());
+                    context = Some(c);
+                }
+                Ok(context.clone().expect("set above"))
+            };
+            if let Some(dir) = checkpoint {
+                let steps = if quick { 100 } else { 500 };
+                let result = crate::bench::checkpoint_profile(&gpu()?, &dir, 20, steps)?;
+                let per_step = result["seconds_per_step"].as_f64().unwrap_or(0.0);
+                println!(
+                    "{} ({} particles in play): {:.1} us per step, {:.4e} particle-steps/s",
+                    result["scene"].as_str().unwrap_or(""),
+                    result["particles_in_play"],
+                    per_step * 1e6,
+                    result["particle_steps_per_second"].as_f64().unwrap_or(0.0)
+                );
+                if let Some(stages) = result["stages"].as_object() {
+                    for (name, v) in stages {
+                        if let Some(t) = v.as_f64() {
+                            println!("  {name:<14} {:8.1} us per step", t / steps as f64 * 1e6);
+                        }
+                    }
+                }
+                if let Some(path) = json.as_deref() {
+                    let text =
+                        serde_json::to_string_pretty(&result).map_err(|e| Error::io(path, e))?;
+                    std::fs::write(path, text).map_err(|e| Error::io(path, e))?;
+                }
+                return Ok(());
+            }
+            if specialisation {
+                let n = if quick { 1_000 } else { 10_000 };
+                let gain =
+                    specialisation_gain(&gpu()?, BenchScene::Bed, n, steps_for(n, quick), 3)?;
+                let rows: Vec<_> = gain.rows.iter().map(|(_, r)| r.clone()).collect();
+                println!("{}", table(&rows));
+                for (path, row) in &gain.rows {
+                    println!(
+                        "{path:?}: {:.4e} particle-steps/s",
+                        row.particle_steps_per_second
+                    );
+                }
+                println!(
+                    "sphere specialisation: the general pipelines take {:.3}x the time per step, \
+                     with spheres through Newton {:.3}x",
+                    gain.general_over_specialised, gain.newton_over_specialised
+                );
+                if let Some(path) = json.as_deref() {
+                    let text =
+                        serde_json::to_string_pretty(&gain).map_err(|e| Error::io(path, e))?;
+                    std::fs::write(path, text).map_err(|e| Error::io(path, e))?;
+                }
+                return Ok(());
+            }
+            let backends: &[BenchBackend] = match backend {
+                BenchBackendArg::Cpu => &[BenchBackend::Cpu],
+                BenchBackendArg::Gpu => &[BenchBackend::Gpu],
+                BenchBackendArg::All => &[BenchBackend::Cpu, BenchBackend::Gpu],
+            };
             let mut rows = Vec::new();
             for (shape, scene, n) in ladder(quick, max_particles) {
                 let steps = steps_for(n, quick);
-                let row = bench_row(BenchBackend::Cpu, shape, scene, n, 5, steps)?;
-                eprint!(
-                    "{}",
-                    table(std::slice::from_ref(&row))
-                        .lines()
-                        .nth(1)
-                        .map(|l| format!("{l}\n"))
-                        .unwrap_or_default()
-                );
-                rows.push(row);
+                for &b in backends {
+                    let row = match b {
+                        BenchBackend::Cpu => {
+                            crate::bench::bench_row(BenchBackend::Cpu, shape, scene, n, 5, steps)?
+                        }
+                        BenchBackend::Gpu => gpu_bench_row(
+                            &gpu()?,
+                            &GpuOptions::default(),
+                            shape,
+                            scene,
+                            n,
+                            5,
+                            steps,
+                        )?,
+                    };
+                    eprint!(
+                        "{}",
+                        table(std::slice::from_ref(&row))
+                            .lines()
+                            .nth(1)
+                            .map(|l| format!("{l}\n"))
+                            .unwrap_or_default()
+                    );
+                    rows.push(row);
+                }
             }
             println!("{}", table(&rows));
+            println!("{}", stage_table(&rows));
             write(&rows, json.as_deref())?;
             Ok(())
         }

@@ -144,9 +144,12 @@ impl GpuContext {
     pub fn from_adapter(adapter: wgpu::Adapter) -> Result<Self> {
         let info = adapter.get_info();
         let limits = adapter.limits();
+        // Timestamp queries only where offered: `ellipdem bench` splits a step's time by stage
+        // with them; the engine itself needs no optional feature.
+        let features = adapter.features() & wgpu::Features::TIMESTAMP_QUERY;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("ellipdem"),
-            required_features: wgpu::Features::empty(),
+            required_features: features,
             required_limits: limits.clone(),
             ..Default::default()
         }))
@@ -188,6 +191,13 @@ impl GpuContext {
         SHARED
             .get_or_init(|| GpuContext::new().map(Arc::new))
             .clone()
+    }
+
+    /// Whether the device can time GPU work (timestamp queries at pass boundaries).
+    pub fn has_timestamps(&self) -> bool {
+        self.device
+            .features()
+            .contains(wgpu::Features::TIMESTAMP_QUERY)
     }
 
     /// "<adapter name> (<backend>)".

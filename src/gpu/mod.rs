@@ -72,6 +72,24 @@ pub struct GpuOptions {
     /// submit and status read-back, short enough to keep one submit well under the watchdog
     /// limits of desktop drivers (seconds) at a million particles.
     pub steps_per_submit: u32,
+    /// How sphere contacts are computed; anything but the default exists to measure what the
+    /// specialisation gains (`ellipdem bench --specialisation`).
+    pub sphere_path: SpherePath,
+}
+
+/// The code path of sphere contacts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SpherePath {
+    /// A scene of spheres only gets the sphere pipelines: closed forms, no deepest-point code.
+    #[default]
+    Specialised,
+    /// The general ellipsoid pipelines, whose sphere contacts still take the closed forms at run
+    /// time (a branch on `Body::is_sphere`): what the specialisation saves in code alone.
+    General,
+    /// The general pipelines with every body treated as an ellipsoid: spheres (AR = 1) solved by
+    /// the deepest-point Newton like any other shape.
+    Newton,
 }
 
 impl GpuOptions {
@@ -87,7 +105,9 @@ impl GpuOptions {
         solver: &crate::contact::geometry::SolverSettings,
     ) -> Specialization {
         Specialization {
-            variant: if shapes.iter().all(|s| s.is_sphere()) {
+            variant: if self.sphere_path == SpherePath::Specialised
+                && shapes.iter().all(|s| s.is_sphere())
+            {
                 ShapeVariant::Spheres
             } else {
                 ShapeVariant::Ellipsoids
@@ -138,6 +158,7 @@ impl Default for GpuOptions {
             max_newton_iterations: None,
             max_secular_iterations: None,
             steps_per_submit: 256,
+            sphere_path: SpherePath::Specialised,
         }
     }
 }
@@ -250,6 +271,24 @@ pub fn particle_record(
     }
 }
 
+/// Steps one profile may cover: 12 timestamp queries per step within wgpu's 4096 per set.
+pub const MAX_PROFILED_STEPS: u32 = 256;
+
+/// The timestamp queries of a profiled run and their read-back.
+struct Profiler {
+    queries: wgpu::QuerySet,
+    resolve: wgpu::Buffer,
+    staging: wgpu::Buffer,
+}
+
+/// GPU time by stage (passes::Stage, by name): the median over `steps` profiled steps of one
+/// step's time in that stage (s).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct StageProfile {
+    pub steps: u32,
+    pub seconds_per_step: Vec<(&'static str, f64)>,
+}
+
 fn whole(b: &wgpu::Buffer) -> wgpu::BindingResource<'_> {
     b.as_entire_binding()
 }
@@ -303,6 +342,7 @@ pub struct GpuEngine {
     discharge: wgpu::Buffer,
     pair_state: [wgpu::Buffer; 2],
     status_staging: wgpu::Buffer,
+    step_info: wgpu::Buffer,
     state_group: wgpu::BindGroup,
     history_groups: [wgpu::BindGroup; 2],
     step_group: wgpu::BindGroup,
@@ -484,7 +524,13 @@ impl GpuEngine {
         let body_records: Vec<Body> = shapes
             .iter()
             .zip(&mass)
-            .map(|(s, &m)| body_record(&quantum, s, m))
+            .map(|(s, &m)| {
+                let mut body = body_record(&quantum, s, m);
+                if options.sphere_path == SpherePath::Newton {
+                    body.is_sphere = 0;
+                }
+                body
+            })
             .collect();
         queue.write_buffer(&bodies, 0, bytemuck::cast_slice(&body_records));
         let particle_records: Vec<Particle> = setup
@@ -569,6 +615,7 @@ impl GpuEngine {
             discharge,
             pair_state,
             status_staging,
+            step_info,
             state_group: placeholder.clone(),
             history_groups: [placeholder.clone(), placeholder],
             step_group,
@@ -699,6 +746,17 @@ impl GpuEngine {
     /// Records `count` steps (or the initial evaluation) into one encoder and pass, submits once,
     /// reads the status back and turns it into errors and statistics.
     fn run(&mut self, count: u32, initial: bool) -> Result<()> {
+        self.run_profiled(count, initial, None)
+    }
+
+    /// `run`, optionally with every stage of every step in its own pass, timestamped at the
+    /// pass boundaries into `profiler` (two queries per stage and step).
+    fn run_profiled(
+        &mut self,
+        count: u32,
+        initial: bool,
+        profiler: Option<&Profiler>,
+    ) -> Result<()> {
         let queue = &self.context.queue;
         queue.write_buffer(&self.status, 0, bytemuck::bytes_of(&Status::cleared()));
         let base = self.step;
@@ -716,24 +774,55 @@ impl GpuEngine {
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("steps"),
                 });
-        {
+        let entry = |k: u64| {
+            let entry = if initial {
+                self.options.steps_per_submit.max(1) as u64
+            } else {
+                k
+            };
+            (entry * self.step_stride) as u32
+        };
+        if let Some(profiler) = profiler {
+            for k in 0..count as u64 {
+                for (s, stage) in passes::Stage::ALL.into_iter().enumerate() {
+                    let first = 2 * (k as u32 * passes::Stage::ALL.len() as u32 + s as u32);
+                    let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                        label: Some(stage.name()),
+                        timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
+                            query_set: &profiler.queries,
+                            beginning_of_pass_write_index: Some(first),
+                            end_of_pass_write_index: Some(first + 1),
+                        }),
+                    });
+                    pass.set_bind_group(0, &self.state_group, &[]);
+                    pass.set_bind_group(1, &self.history_groups[self.parity], &[]);
+                    pass.set_bind_group(2, &self.step_group, &[entry(k)]);
+                    shape.record_stage(&mut pass, &self.pipelines, stage);
+                }
+                self.parity = 1 - self.parity;
+            }
+            let used = 2 * count * passes::Stage::ALL.len() as u32;
+            encoder.resolve_query_set(&profiler.queries, 0..used, &profiler.resolve, 0);
+            encoder.copy_buffer_to_buffer(
+                &profiler.resolve,
+                0,
+                &profiler.staging,
+                0,
+                used as u64 * 8,
+            );
+        } else {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("steps"),
                 timestamp_writes: None,
             });
             pass.set_bind_group(0, &self.state_group, &[]);
             for k in 0..count as u64 {
-                let entry = if initial {
-                    self.options.steps_per_submit.max(1) as u64
-                } else {
-                    k
-                };
                 shape.record(
                     &mut pass,
                     &self.pipelines,
                     &self.history_groups[self.parity],
                     &self.step_group,
-                    (entry * self.step_stride) as u32,
+                    entry(k),
                 );
                 self.parity = 1 - self.parity;
             }
@@ -916,6 +1005,102 @@ impl GpuEngine {
              at step {}, but none of its contacts in the read-back exceeds it",
             done + 1
         )))
+    }
+
+    /// Runs `steps` steps (at most [`MAX_PROFILED_STEPS`] and steps_per_submit) with every stage
+    /// in its own timestamped pass and returns each stage's median time per step, or `None`
+    /// when the adapter has no timestamp queries. The steps are real steps of the run;
+    /// only their recording differs (one pass per stage instead of one per submit), which on
+    /// software adapters adds per-pass costs outside the timed spans.
+    pub fn profile_stages(&mut self, steps: u32) -> Result<Option<StageProfile>> {
+        if !self.context.has_timestamps() {
+            return Ok(None);
+        }
+        self.prime_forces()?;
+        let steps = steps
+            .min(MAX_PROFILED_STEPS)
+            .min(self.options.steps_per_submit.max(1))
+            .max(1);
+        let queries = 2 * steps * passes::Stage::ALL.len() as u32;
+        let device = &self.context.device;
+        let profiler = Profiler {
+            queries: device.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("stage timestamps"),
+                ty: wgpu::QueryType::Timestamp,
+                count: queries,
+            }),
+            resolve: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("stage timestamps"),
+                size: queries as u64 * 8,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            }),
+            staging: buffers::staging(device, "stage timestamps", queries as u64 * 8),
+        };
+        self.run_profiled(steps, false, Some(&profiler))?;
+        let bytes = map_read(
+            &self.context,
+            &profiler.staging,
+            queries as u64 * 8,
+            self.last_read,
+        )?;
+        let ticks: Vec<u64> = bytemuck::pod_collect_to_vec(&bytes);
+        // Nanoseconds per tick.
+        let period = self.context.queue.get_timestamp_period() as f64;
+        let stages = passes::Stage::ALL.len();
+        // The median over the steps: on a shared machine a stage now and then waits for a core
+        // (software adapters time their own worker threads), and the mean would carry that.
+        let seconds_per_step = passes::Stage::ALL
+            .iter()
+            .enumerate()
+            .map(|(s, stage)| {
+                let mut spans: Vec<u64> = (0..steps as usize)
+                    .map(|k| {
+                        let at = 2 * (k * stages + s);
+                        ticks[at + 1].saturating_sub(ticks[at])
+                    })
+                    .collect();
+                spans.sort_unstable();
+                (stage.name(), spans[spans.len() / 2] as f64 * period * 1e-9)
+            })
+            .collect();
+        Ok(Some(StageProfile {
+            steps,
+            seconds_per_step,
+        }))
+    }
+
+    /// Bytes of every buffer the engine holds on the device (state, lists, histories, uniforms,
+    /// staging).
+    pub fn device_bytes(&self) -> u64 {
+        [
+            &self.params,
+            &self.wall_uniform,
+            &self.chunk,
+            &self.bodies,
+            &self.particles,
+            &self.motion,
+            &self.cell_rank,
+            &self.cell_counts,
+            &self.cell_start,
+            &self.block_sums,
+            &self.sorted_ids,
+            &self.neighbours,
+            &self.neighbour_count,
+            &self.pair_force,
+            &self.status,
+            &self.discharge,
+            &self.pair_state[0],
+            &self.pair_state[1],
+            &self.status_staging,
+            &self.step_info,
+            &self.walls.force,
+            &self.walls.state[0],
+            &self.walls.state[1],
+        ]
+        .iter()
+        .map(|b| b.size())
+        .sum()
     }
 
     /// Replaces wall `index` (its geometry and contact parameters; the index is checked).

@@ -2,8 +2,9 @@
 //! per pass and one submit (GPU-NOTES.md: per-dispatch costs, no read-back inside a run).
 //!
 //! Per step: kick_drift → hash_count → scan (3) → hash_scatter → cell_sort → pair_search →
-//! pair_contacts → wall_contacts (only with walls) → gather_kick. Every kernel runs one thread
-//! per particle (per cell for cell_sort, per block for the scan).
+//! pair_contacts → wall_contacts (only with walls) → gather_kick, grouped into [`Stage`]s. Every
+//! kernel runs one thread per particle (per cell for cell_sort, per block for the scan). For
+//! profiling, each stage of a step can get its own pass with timestamps at its boundaries.
 
 use super::pipelines::EnginePipelines;
 use super::shaders::{Kernel, SCAN_BLOCK};
@@ -42,7 +43,7 @@ impl StepShape {
         pass.dispatch_workgroups(x, y, 1);
     }
 
-    /// Records one step. The bind groups of groups 0 and 1 must be set; `step_offset` is the
+    /// Records one step into `pass`. The bind group of group 0 must be set; `step_offset` is the
     /// dynamic offset of this step's StepInfo.
     pub fn record(
         &self,
@@ -54,23 +55,80 @@ impl StepShape {
     ) {
         pass.set_bind_group(1, history, &[]);
         pass.set_bind_group(2, step_group, &[step_offset]);
-        let n = self.particles;
-        self.dispatch(pass, pipelines, Kernel::KickDrift, n);
-        self.dispatch(pass, pipelines, Kernel::HashCount, n);
-        let blocks = (self.cells + 1).div_ceil(SCAN_BLOCK as u64) as u32;
-        pass.set_pipeline(pipelines.get(Kernel::ScanReduce));
-        pass.dispatch_workgroups(blocks, 1, 1);
-        pass.set_pipeline(pipelines.get(Kernel::ScanBlockSums));
-        pass.dispatch_workgroups(1, 1, 1);
-        pass.set_pipeline(pipelines.get(Kernel::ScanApply));
-        pass.dispatch_workgroups(blocks, 1, 1);
-        self.dispatch(pass, pipelines, Kernel::HashScatter, n);
-        self.dispatch(pass, pipelines, Kernel::CellSort, self.cells);
-        self.dispatch(pass, pipelines, Kernel::PairSearch, n);
-        self.dispatch(pass, pipelines, Kernel::PairContacts, n);
-        if self.has_walls {
-            self.dispatch(pass, pipelines, Kernel::WallContacts, n);
+        for stage in Stage::ALL {
+            self.record_stage(pass, pipelines, stage);
         }
-        self.dispatch(pass, pipelines, Kernel::GatherKick, n);
+    }
+
+    /// Records the kernels of one stage of a step (bind groups set).
+    pub fn record_stage(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        pipelines: &EnginePipelines,
+        stage: Stage,
+    ) {
+        let n = self.particles;
+        match stage {
+            Stage::Integrate => self.dispatch(pass, pipelines, Kernel::KickDrift, n),
+            Stage::Hash => {
+                self.dispatch(pass, pipelines, Kernel::HashCount, n);
+                let blocks = (self.cells + 1).div_ceil(SCAN_BLOCK as u64) as u32;
+                pass.set_pipeline(pipelines.get(Kernel::ScanReduce));
+                pass.dispatch_workgroups(blocks, 1, 1);
+                pass.set_pipeline(pipelines.get(Kernel::ScanBlockSums));
+                pass.dispatch_workgroups(1, 1, 1);
+                pass.set_pipeline(pipelines.get(Kernel::ScanApply));
+                pass.dispatch_workgroups(blocks, 1, 1);
+                self.dispatch(pass, pipelines, Kernel::HashScatter, n);
+                self.dispatch(pass, pipelines, Kernel::CellSort, self.cells);
+            }
+            Stage::PairSearch => self.dispatch(pass, pipelines, Kernel::PairSearch, n),
+            Stage::PairContacts => self.dispatch(pass, pipelines, Kernel::PairContacts, n),
+            Stage::WallContacts => {
+                if self.has_walls {
+                    self.dispatch(pass, pipelines, Kernel::WallContacts, n);
+                }
+            }
+            Stage::Gather => self.dispatch(pass, pipelines, Kernel::GatherKick, n),
+        }
+    }
+}
+
+/// The stages of a step, in order: what `ellipdem bench` times separately.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Stage {
+    /// First half kick, drift, free rotation, sink, the law's velocities (kick_drift).
+    Integrate,
+    /// Cell of each particle, prefix scan, scatter, per-cell sort.
+    Hash,
+    /// Candidate partners from the neighbour cells.
+    PairSearch,
+    /// Pair geometry and contact law.
+    PairContacts,
+    /// Particle-wall geometry and contact law.
+    WallContacts,
+    /// Force and torque sums, second half kick (gather_kick).
+    Gather,
+}
+
+impl Stage {
+    pub const ALL: [Stage; 6] = [
+        Stage::Integrate,
+        Stage::Hash,
+        Stage::PairSearch,
+        Stage::PairContacts,
+        Stage::WallContacts,
+        Stage::Gather,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Integrate => "integrate",
+            Stage::Hash => "hash",
+            Stage::PairSearch => "pair_search",
+            Stage::PairContacts => "pair_contacts",
+            Stage::WallContacts => "wall_contacts",
+            Stage::Gather => "gather",
+        }
     }
 }
