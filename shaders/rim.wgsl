@@ -173,6 +173,42 @@ fn bracketed_root(rb: RimBody, which: u32, lo_in: f32, hi_in: f32, spacing: f32)
     return vec2<f32>(x, iterations);
 }
 
+// Whether the rim can enter the ellipsoid at all (a GPU-only prefilter before the sampled search,
+// exact-or-conservative: it never drops a contact the search would find). The rim lies in the
+// plate plane, so it can only enter the body through the body's section by that plane, the
+// footprint. For an ellipsoid x^T A x <= 1 about its centre, the section by the plane n.x = t is
+// an ellipse centred at t A^-1 n / h_n^2 with semi-axes those of the central section (at most
+// the bounding radius r_b) scaled by sqrt(1 - t^2/h_n^2), where h_n^2 = n^T A^-1 n is the squared
+// support extent along n and A^-1 = R diag(a^2) R^T; here t = -h. The footprint therefore lies in
+// a disc of radius r_f = r_b sqrt(1 - h^2/h_n^2) about that centre, and the rim circle (radius R
+// about the plate centre, -h n - rho rho_hat from the particle centre) can meet it only if the
+// disc centre's distance from the plate centre is within r_f of R. Why: the sampled search costs
+// tens of potential evaluations and three nested root findings per particle whose bounding sphere
+// reaches the rim, and on SIMD hardware every lane of a group pays for one such particle; resting
+// particles near the rim have footprints of sqrt(2 r delta), a small fraction of r_b, so most of
+// them are rejected here. The margin covers the f32 rounding of the test (8 eps of R + r_b).
+fn rim_crosses_footprint(body: Body, rot: mat3x3<f32>, frame: RimFrame) -> bool {
+    let axes = body.semi_axes.xyz;
+    let reach = body.semi_axes.w;
+    let n_body = transpose(rot) * frame.n;
+    let a2n = axes * axes * n_body;
+    let extent2 = dot(n_body, a2n);
+    let h = frame.height;
+    let margin = 8.0 * F32_EPSILON * (frame.radius + reach);
+    if h * h >= extent2 + 2.0 * margin * sqrt(extent2) {
+        return false;
+    }
+    let footprint = reach * sqrt(max(1.0 - h * h / extent2, 0.0));
+    // Disc centre relative to the plate centre, in the plate plane: w + rho rho_hat with
+    // w = -h A^-1 n / h_n^2 + h n (the in-plane part of the section centre, at most r_b).
+    let w = -h * (rot * a2n) / extent2 + h * frame.n;
+    // |v|^2 - R^2 = |w|^2 + 2 rho (w.rho_hat) - (R - rho)(R + rho), with the precise gap R - rho.
+    let v2_minus_r2 = dot(w, w) + 2.0 * frame.rho * dot(w, frame.rho_hat) - frame.gap * (frame.radius + frame.rho);
+    let v = sqrt(max(v2_minus_r2 + frame.radius * frame.radius, 0.0));
+    let offset = v2_minus_r2 / (v + frame.radius);
+    return abs(offset) <= footprint + margin;
+}
+
 // mirrors contact::walls::rim_contacts: sample the potential of the rim inside the bounding
 // sphere, refine each local minimum, climb to the depth maximum, keep the arcs whose normal leans
 // outward. At most two (an ellipse footprint crosses a circle in at most four points).
@@ -189,7 +225,7 @@ fn sampled_rim_contacts(body: Body, rot: mat3x3<f32>, frame: RimFrame) -> RimCon
     } else if radius * radius + frame.height * frame.height < reach * reach {
         kappa = -2.0;
     }
-    if kappa >= 1.0 {
+    if kappa >= 1.0 || !rim_crosses_footprint(body, rot, frame) {
         return out;
     }
     var half_width = PI;

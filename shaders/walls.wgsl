@@ -96,15 +96,25 @@ fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
         let wall = walls[w];
         let direction = wall.direction.xyz;
         let to_centre = qvec_difference(wall.anchor.xyz, wall.anchor_rem.xyz, p.anchor.xyz, p.offset.xyz);
+        // The wall's contacts in slot order (at most SLOTS_PER_WALL), then the law for each at one
+        // call site: the law is compiled once instead of once per wall feature, which keeps the
+        // kernel small (a software adapter pays for a kernel's size in every invocation: 28% of
+        // this kernel's time on the steady sphere scene). Three variables rather than an array:
+        // dynamically indexed local arrays cost more than they save there.
+        var g0: ContactGeom;
+        var g1: ContactGeom;
+        var g2: ContactGeom;
+        var count = 0u;
+        var warm = vec4<f32>(0.0);
+        var has_warm = false;
         if HAS_PLANE && wall.kind == WALL_PLANE {
             let height = qvec_along(to_centre, direction, wall.aligned_axis);
-            let g = plane_geometry(body, rot, height, direction);
-            finish_wall_contact(&tally, i, p, body, wall, wall.slot, g, vec4<f32>(0.0), false, centre);
+            g0 = plane_geometry(body, rot, height, direction);
+            count = 1u;
         }
         if HAS_CYLINDER && wall.kind == WALL_CYLINDER {
             let radial = qvec_perpendicular(to_centre, direction, wall.aligned_axis);
             let rho = precise_length(radial);
-            var warm = vec4<f32>(0.0);
             let old = wall_prev[base + wall.slot];
             if (old.flags & STATE_WARM) != 0u && old.generation == p.generation {
                 warm = old.warm;
@@ -114,7 +124,10 @@ fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
             // Only the cylinder is solved by Newton: planes and the plate face have closed forms and
             // the rim bracketed root finding, which stay out of the Newton statistics (as on the CPU).
             record_solve(&tally, wg.geom);
-            finish_wall_contact(&tally, i, p, body, wall, wall.slot, wg.geom, wg.warm, wg.has_warm, centre);
+            g0 = wg.geom;
+            warm = wg.warm;
+            has_warm = wg.has_warm;
+            count = 1u;
         }
         if HAS_PLATE && wall.kind == WALL_PLATE {
             let height = qvec_along(to_centre, direction, wall.aligned_axis);
@@ -122,27 +135,35 @@ fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
             if abs(h) < body.semi_axes.w {
                 let radial = qvec_perpendicular(to_centre, direction, wall.aligned_axis);
                 let orifice = QScalar(wall.radius_quanta, wall.radius_rem);
-                var k = 0u;
                 let face = plate_face_geometry(body, rot, height, direction, radial, wall.aligned_axis, orifice);
-                if in_contact(face) {
-                    finish_wall_contact(&tally, i, p, body, wall, wall.slot, face, vec4<f32>(0.0), false, centre);
-                    k = 1u;
-                }
+                var rims: RimContacts;
                 if wall.radius > 0.0 {
                     let rho = precise_length(radial);
                     let rho_hat = radial_direction(radial, direction);
                     let frame = RimFrame(direction, rho_hat, cross(direction, rho_hat), h,
                         qscalar_value(qscalar_sub(orifice, rho)), qscalar_value(rho), wall.radius);
-                    let rims = rim_contacts(body, rot, frame);
-                    if rims.count > 0u {
-                        finish_wall_contact(&tally, i, p, body, wall, wall.slot + k, rims.first, vec4<f32>(0.0), false, centre);
-                        k += 1u;
-                    }
-                    if rims.count > 1u {
-                        finish_wall_contact(&tally, i, p, body, wall, wall.slot + k, rims.second, vec4<f32>(0.0), false, centre);
-                    }
+                    rims = rim_contacts(body, rot, frame);
+                }
+                if in_contact(face) {
+                    g0 = face;
+                    g1 = rims.first;
+                    g2 = rims.second;
+                    count = 1u + rims.count;
+                } else {
+                    g0 = rims.first;
+                    g1 = rims.second;
+                    count = rims.count;
                 }
             }
+        }
+        for (var c = 0u; c < count; c++) {
+            var g = g0;
+            if c == 1u {
+                g = g1;
+            } else if c == 2u {
+                g = g2;
+            }
+            finish_wall_contact(&tally, i, p, body, wall, wall.slot + c, g, warm, has_warm, centre);
         }
     }
     flush_tally(tally, true);
