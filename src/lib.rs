@@ -21,5 +21,6 @@ pub mod linalg;
 pub mod run;
 pub mod scene;
 pub mod shape;
+pub mod sweep;
 
 pub use error::{Error, Result};

@@ -2,7 +2,9 @@
 //! never an engine's internals.
 
 pub mod bed;
+pub mod beverloo;
 pub mod discharge;
+pub mod fitting;
 
 use crate::engine::{PairLoad, Snapshot, WallLoad};
 
