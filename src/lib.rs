@@ -18,6 +18,7 @@ pub mod engine;
 pub mod error;
 pub mod io;
 pub mod linalg;
+pub mod plot;
 pub mod run;
 pub mod scene;
 pub mod shape;

@@ -4,7 +4,10 @@
 pub mod bed;
 pub mod beverloo;
 pub mod discharge;
+pub mod fields;
 pub mod fitting;
+pub mod wall_stress;
+pub mod zones;
 
 use crate::engine::{PairLoad, Snapshot, WallLoad};
 
@@ -59,7 +62,15 @@ pub trait Observer {
     fn observe(&mut self, observation: &Observation);
 }
 
-/// The observers every hopper run carries (fields, flow zones, wall stress).
-pub fn standard_observers(_scene: &crate::scene::Scene) -> Vec<Box<dyn Observer>> {
-    Vec::new()
+/// The observers every hopper run carries: the time-averaged (r, z) fields with the
+/// flow zones (`flow_fields`) and the wall stress with its Janssen fit (`wall_stress`).
+pub fn standard_observers(scene: &crate::scene::Scene) -> Vec<Box<dyn Observer>> {
+    vec![
+        Box::new(fields::FlowFields::new(fields::FieldParams::from_scene(
+            scene,
+        ))),
+        Box::new(wall_stress::WallStress::new(
+            wall_stress::StressParams::from_scene(scene),
+        )),
+    ]
 }
