@@ -72,9 +72,10 @@ fn colour_bar(
     label: &str,
 ) -> std::result::Result<(), String> {
     let mut chart = ChartBuilder::on(area)
-        .margin(20)
+        .margin(10)
         .margin_top(40)
         .margin_bottom(50)
+        .margin_right(50)
         .y_label_area_size(70)
         .build_cartesian_2d(0.0..1.0, lo..hi)
         .map_err(|e| format!("{e:?}"))?;
@@ -139,11 +140,11 @@ fn field_map(
     let g = f.grid;
     let mm = 1e3;
     let (rmax, zmax) = (g.radius() * mm, g.top() * mm);
-    let width = 760u32;
+    let width = 800u32;
     let height = ((width as f64 - 160.0) * zmax / (2.0 * rmax) + 120.0).clamp(300.0, 1400.0) as u32;
     let root = SVGBackend::new(path, (width, height)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| format!("{e:?}"))?;
-    let (left, right) = root.split_horizontally(width - 130);
+    let (left, right) = root.split_horizontally(width - 160);
     let mut chart = ChartBuilder::on(&left)
         .caption(title, ("sans-serif", 18))
         .margin(10)

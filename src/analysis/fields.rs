@@ -53,8 +53,8 @@
 //!   `labelled_fraction` (share of the solid volume that still carries a band).
 //!
 //! # Time window
-//! Samples are taken from `discharge.measure_from` to the end of the discharge, at
-//! most one per `sample_every` (0.01 s) of discharge time; in `empty` mode sampling
+//! Samples are taken from `discharge.measure_from` to the end of the discharge, one
+//! per `sample_every` (0.02 s) of discharge time; in `empty` mode sampling
 //! stops when the free surface falls below `max(D, 2 D0)`, as the rate window does.
 //! `solid_fraction_settled` is the settled bed before the orifice opens.
 
@@ -455,7 +455,9 @@ impl FieldParams {
             orifice_radius: scene.orifice_radius,
             shape: scene.shape,
             measure_from: scene.config.measure_from,
-            sample_every: 0.01,
+            // The flow decorrelates over about d_v / v (~0.02 s at hopper speeds), and
+            // a sample costs ~6 us per particle (180 points each): one per 0.02 s.
+            sample_every: 0.02,
             empty_floor: (scene.config.discharge_mode
                 == crate::config::scene::DischargeMode::Empty)
                 .then(|| crate::run::empty_window_floor(scene)),

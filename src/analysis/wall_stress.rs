@@ -13,8 +13,9 @@
 //!   (zero on average by symmetry: a check).
 //! - Bottom (wall 1, the plate with its orifice rim), binned by the contact point's
 //!   radius in rings of `dr`, divided by the ring's plate area `pi (r2^2 - max(r1,
-//!   R0)^2)` (rings inside the orifice have no plate: no value): normal `-F_z`,
-//!   radial shear `F . e_r`.
+//!   R0)^2)` (rings inside the orifice, or straddling its edge with less than a
+//!   quarter of plate, get no value; their forces still count in the plate total):
+//!   normal `-F_z`, radial shear `F . e_r`.
 //! - Vertical stress from the force balance of the column above height `z` (static
 //!   beds only): `sigma_v(z) = (weight of the particles centred above z - wall
 //!   shear force above z) / (pi R^2)`. It needs no stress tensor and is exact in
@@ -192,8 +193,11 @@ impl StressAccumulator {
             .map(|ir| {
                 let (r1, r2) = (ir as f64 * g.dr, (ir + 1) as f64 * g.dr);
                 let inner = r1.max(self.orifice_radius);
-                if r2 > inner {
-                    PI * (r2 * r2 - inner * inner)
+                let plate = PI * (r2 * r2 - inner * inner);
+                // The ring straddling the orifice edge: when less than a quarter of it is
+                // plate, the rim's line load over that sliver is no stress value.
+                if r2 > inner && plate >= 0.25 * PI * (r2 * r2 - r1 * r1) {
+                    plate
                 } else {
                     0.0
                 }
