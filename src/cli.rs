@@ -90,6 +90,33 @@ pub enum Command {
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
     },
+    /// Run a parameter sweep (a grid over any scene keys, one independent run per point;
+    /// finished points are skipped, interrupted ones resumed) and collect every
+    /// summary.json into <out>/sweep.csv. The sweep file format is documented in
+    /// src/sweep.rs and the README.
+    Sweep {
+        file: PathBuf,
+        /// Print one `ellipdem run ...` command per unfinished point (for a scheduler,
+        /// e.g. one line per Slurm array task) instead of running them.
+        #[arg(long)]
+        emit_commands: bool,
+        /// Run nothing: only collect sweep.csv from what is on disk.
+        #[arg(long, conflicts_with = "emit_commands")]
+        collect_only: bool,
+        #[arg(long, value_enum, default_value = "auto")]
+        backend: BackendArg,
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Fit Beverloo's law per aspect ratio to a sweep.csv (C and k with 95% intervals,
+    /// measured bulk densities), then C(AR) and k(AR); writes fit.json, beverloo.svg
+    /// and c_k.svg.
+    Fit {
+        csv: PathBuf,
+        /// Output folder (default: the folder of the CSV).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Contact geometry of the cases in FILE.json, as JSON on stdout (for cross-checks
     /// against outside references).
     Contact {
@@ -149,6 +176,91 @@ pub fn run(cli: Cli) -> Result<()> {
                 "{}",
                 serde_json::to_string_pretty(&report).unwrap_or_default()
             );
+            Ok(())
+        }
+        Command::Sweep {
+            file,
+            emit_commands,
+            collect_only,
+            backend,
+            quiet,
+        } => {
+            let sweep = crate::sweep::load(&file)?;
+            if emit_commands {
+                let exe = std::env::args().next().unwrap_or_else(|| "ellipdem".into());
+                for line in crate::sweep::emit_commands(&sweep, &exe, backend.into())? {
+                    println!("{line}");
+                }
+                return Ok(());
+            }
+            let report = crate::sweep::run_sweep(
+                &sweep,
+                &crate::sweep::SweepOptions {
+                    backend: backend.into(),
+                    quiet,
+                    collect_only,
+                },
+            )?;
+            println!(
+                "sweep: {} points, {} run, {} already finished or skipped; wrote {}",
+                sweep.points.len(),
+                report.ran,
+                report.skipped,
+                report.csv.display()
+            );
+            if !report.failed.is_empty() {
+                return Err(Error::Input {
+                    context: "sweep".into(),
+                    message: format!(
+                        "{} point(s) failed (see error.txt in their folders): {}",
+                        report.failed.len(),
+                        report.failed.join("; ")
+                    ),
+                });
+            }
+            Ok(())
+        }
+        Command::Fit { csv, out } => {
+            let text = std::fs::read_to_string(&csv).map_err(|e| Error::io(&csv, e))?;
+            let (points, excluded) =
+                crate::analysis::beverloo::points_from_csv(&text, &csv.display().to_string())?;
+            let fit = crate::analysis::beverloo::fit_sweep(&points, excluded);
+            let dir = out.unwrap_or_else(|| {
+                csv.parent()
+                    .map(|p| p.to_path_buf())
+                    .unwrap_or_else(|| PathBuf::from("."))
+            });
+            std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+            let path = dir.join("fit.json");
+            std::fs::write(
+                &path,
+                serde_json::to_string_pretty(&fit.to_json()).unwrap_or_default(),
+            )
+            .map_err(|e| Error::io(&path, e))?;
+            if !points.is_empty() {
+                crate::plot::beverloo(&dir.join("beverloo.svg"), &fit, &points)?;
+            }
+            if !fit.per_aspect_ratio.is_empty() {
+                crate::plot::c_and_k(&dir.join("c_k.svg"), &fit)?;
+            }
+            for f in &fit.per_aspect_ratio {
+                println!(
+                    "AR {}: C = {:.4} +- {:.4}, k = {:.3} +- {:.3} (95%), {} points, chi2/dof = {}",
+                    f.aspect_ratio,
+                    f.c,
+                    f.c_ci95,
+                    f.k,
+                    f.k_ci95,
+                    f.points,
+                    f.reduced_chi2
+                        .map(|r| format!("{r:.2}"))
+                        .unwrap_or_else(|| "n/a".into())
+                );
+            }
+            for e in fit.not_fitted.iter().chain(&fit.excluded) {
+                eprintln!("fit: {e}");
+            }
+            println!("wrote {}", path.display());
             Ok(())
         }
         Command::Contact {

@@ -30,7 +30,8 @@
 //!   `Ellipsoid::spheroid(d, 1)` is exactly a sphere, so both take the same path).
 //!
 //! Each point's overrides are the `set` entries, then the grid values, then
-//! `name=<base name>_<point>`, applied exactly as `ellipdem run BASE --set ...` does,
+//! `name=<prefix>_<point>` (the prefix is `set.name` if given, else the base scene's
+//! name), applied exactly as `ellipdem run BASE --set ...` does,
 //! and it runs in `<out>/<point>`, the point named from its values
 //! (`ar-1.5_d0-0.024`; aliases `ar` for the aspect ratio, `d0` for
 //! `hopper.orifice_diameter`, `seed` for `fill.seed`, else the key's last segment).
@@ -263,6 +264,13 @@ pub fn parse(text: &str, source: &str) -> Result<Sweep> {
                     ));
                 }
             }
+            if let Some(v) = m.get("name").filter(|v| !v.is_string()) {
+                return Err(sweep_err(
+                    "set.name",
+                    show(v),
+                    "a string: the prefix of every point's scene name",
+                ));
+            }
             m.iter().map(|(k, v)| (k.clone(), v.clone())).collect()
         }
         Some(v) => return Err(sweep_err("set", show(v), "an object of key path -> value")),
@@ -309,6 +317,7 @@ impl Sweep {
             let mut overrides: Vec<String> = self
                 .set
                 .iter()
+                .filter(|(k, _)| k != "name")
                 .map(|(k, v)| override_string(k, v))
                 .collect();
             let mut working = base_value.clone();
@@ -328,12 +337,16 @@ impl Sweep {
                 scene::apply_override(&mut working, &o)?;
                 overrides.push(o);
             }
-            if !self.set.iter().any(|(k, _)| k == "name") {
-                overrides.push(override_string(
-                    "name",
-                    &Value::String(format!("{}_{name}", self.base_name)),
-                ));
-            }
+            let prefix = self
+                .set
+                .iter()
+                .find(|(k, _)| k == "name")
+                .and_then(|(_, v)| v.as_str())
+                .unwrap_or(&self.base_name);
+            overrides.push(override_string(
+                "name",
+                &Value::String(format!("{prefix}_{name}")),
+            ));
             let config =
                 scene::parse(&self.base_text, &self.base_name, &overrides).map_err(|e| {
                     Error::Input {
