@@ -99,15 +99,16 @@ fn sphere_sweep_fits_the_five_halves_law() {
 const FILL: &str = r#"{
   "name": "fill_height",
   "hopper": { "diameter": 0.04, "orifice_diameter": 0.02 },
-  "particles": { "fill_height": 0.055, "shape": { "kind": "sphere", "diameter": 0.004 } },
+  "particles": { "count": 1150, "shape": { "kind": "sphere", "diameter": 0.004 } },
   "material": { "youngs_modulus": 1e6, "poisson_ratio": 0.3, "sliding_friction": 0.4, "rolling_friction": 2e-5 },
   "fill": { "seed": 8, "max_time": 8.0 },
   "discharge": { "mode": "steady", "duration": 1.3, "measure_from": 0.3 },
   "output": { "every": 0.01, "snapshot_every": 0, "checkpoint_every": 0.5 }
 }"#;
 
-/// Doubling the fill height above 1.2 D (D = 40 mm; `fill_height` 55 and 110 mm,
-/// since the settled beds come out about 12% below the requested height) changes W by
+/// Doubling the fill height above 1.2 D (D = 40 mm; 1150 and 2300 particles, beds of
+/// about 50 and 100 mm: particle counts rather than `fill_height`, which gave the
+/// same 893-particle, 42 mm bed for 48 and 55 mm requested) changes W by
 /// less than the combined error: |W1 - W2| < 2 sqrt(e1^2 + e2^2), the two-sided 95%
 /// bound of the difference of two independent estimates (a one-sigma bound would
 /// fail a third of the time for an exactly height-independent W). Two runs, about
@@ -118,7 +119,7 @@ fn doubling_the_fill_height_keeps_the_rate() {
     let csv = run_sweep(
         "fill-height",
         FILL,
-        json!({"particles.fill_height": [0.055, 0.11]}),
+        json!({"particles.count": [1150, 2300]}),
     );
     let table = sweep::parse_csv(&csv, "sweep.csv").unwrap();
     let col = |n: &str| table.header.iter().position(|h| h == n).unwrap();

@@ -487,3 +487,45 @@ fn stagnant_wedge_angle_is_recovered() {
         );
     }
 }
+
+/// The observers' accumulated state goes through the checkpoint: a run stopped
+/// mid-window and resumed reports exactly the same `analysis` entry (fields, zones,
+/// wall stress, Janssen fits) as the uninterrupted run, and the same fields.csv.
+#[test]
+fn analysis_survives_stop_and_resume_exactly() {
+    use ellipdem::config::scene;
+    use ellipdem::run::{resume, run, Backend, RunOptions};
+    let text = r#"{
+      "name": "restart",
+      "hopper": { "diameter": 0.04, "orifice_diameter": 0.02 },
+      "particles": { "count": 150, "shape": { "kind": "spheroid", "aspect_ratio": 1.5, "equivalent_diameter": 0.005 } },
+      "material": { "youngs_modulus": 2e6, "rolling_friction": 2e-5 },
+      "fill": { "seed": 11 },
+      "discharge": { "mode": "steady", "duration": 0.3, "measure_from": 0.05 },
+      "output": { "every": 0.005, "snapshot_every": 0.1, "checkpoint_every": 0.05 }
+    }"#;
+    let dir = |name: &str| {
+        let d = std::env::temp_dir().join(format!("ellipdem-test-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    };
+    let opts = |d: &std::path::Path, stop: Option<f64>| RunOptions {
+        backend: Backend::Cpu,
+        out_dir: Some(d.to_path_buf()),
+        quiet: true,
+        stop_after: stop,
+    };
+    let straight = dir("analysis-straight");
+    let a = run(scene::parse(text, "restart", &[]).unwrap(), &opts(&straight, None)).unwrap();
+    let pieces = dir("analysis-pieces");
+    let first = run(scene::parse(text, "restart", &[]).unwrap(), &opts(&pieces, Some(0.17))).unwrap();
+    assert!(!first.finished);
+    let b = resume(&pieces, &opts(&pieces, None)).unwrap();
+    let (x, y) = (&a.summary["analysis"], &b.summary["analysis"]);
+    assert!(x["flow_fields"]["samples"].as_u64().unwrap() >= 10, "{x}");
+    assert_eq!(x, y);
+    assert_eq!(
+        std::fs::read_to_string(straight.join("fields.csv")).unwrap(),
+        std::fs::read_to_string(pieces.join("fields.csv")).unwrap()
+    );
+}
