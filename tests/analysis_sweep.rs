@@ -470,3 +470,101 @@ fn shipped_sweeps_are_valid() {
         }
     );
 }
+
+/// The field maps and the wall-stress plot from synthetic inputs (a stagnant wedge
+/// at 45 degrees; an exact Janssen profile) are written and well formed, and the map
+/// carries the stagnant outline.
+#[test]
+fn field_and_stress_plots_from_synthetic_inputs() {
+    use ellipdem::analysis::fields::{Fields, Grid};
+    use ellipdem::analysis::wall_stress::{fit_janssen, StressProfile};
+    use ellipdem::analysis::zones::{flow_zones, ZoneSettings};
+    let dir = temp("plots");
+    let grid = Grid::new(0.04, 0.0025, 0.08);
+    let n = grid.len();
+    let mut flow = vec![0.3; n];
+    for iz in 0..grid.n_z {
+        for ir in 0..grid.n_r {
+            let h = grid.r_center(ir) - 0.015;
+            if grid.z_center(iz) < h {
+                flow[grid.index(ir, iz)] = 0.3 * ((grid.z_center(iz) - h) / 0.002).exp();
+            }
+        }
+    }
+    let nan = vec![f64::NAN; n];
+    let f = Fields {
+        grid,
+        samples: 5,
+        solid_fraction: (0..n)
+            .map(|k| 0.55 + 0.05 * ((k % 7) as f64 / 7.0))
+            .collect(),
+        solid_fraction_settled: vec![0.6; n],
+        velocity_r: vec![0.0; n],
+        velocity_z: flow.iter().map(|v| -v).collect(),
+        velocity_theta: vec![0.0; n],
+        speed: flow.clone(),
+        flow_speed: flow,
+        granular_temperature: vec![0.0; n],
+        coordination: vec![5.0; n],
+        wall_coordination: vec![0.0; n],
+        p2_flow: nan.clone(),
+        p2_vertical: nan,
+        band_mean: vec![4.0; n],
+        band_std: vec![0.1; n],
+        labelled_fraction: vec![1.0; n],
+        particle_volume: 0.0,
+    };
+    let zones = flow_zones(&f, &ZoneSettings::default(), 0.01, 0.005, 0.08);
+    assert!(zones.angle_deg.is_some());
+    let files = ellipdem::plot::field_maps(&dir, &f, &zones, 0.01).unwrap();
+    for name in &files {
+        check_svg(&dir.join(name));
+    }
+    let map = std::fs::read_to_string(dir.join("velocity_map.svg")).unwrap();
+    assert!(map.contains("stagnant zone boundary"), "no outline legend");
+    // An exact Janssen bed: mu_w 0.4, K 0.5, rho_b 1500, D 40 mm, H 80 mm.
+    let heights: Vec<f64> = (0..16).map(|i| 0.0025 + 0.005 * i as f64).collect();
+    let lambda = 0.04 / (4.0 * 0.2);
+    let sv: Vec<f64> = heights
+        .iter()
+        .map(|z| 1500.0 * 9.81 * lambda * (1.0 - (-(0.08 - z).max(0.0) / lambda).exp()))
+        .collect();
+    let profile = StressProfile {
+        samples: 1,
+        side_normal: sv.iter().map(|s| 0.5 * s).collect(),
+        side_shear: sv.iter().map(|s| 0.2 * s).collect(),
+        side_hoop: vec![0.0; 16],
+        side_contacts: vec![3.0; 16],
+        vertical: sv,
+        radii: vec![0.0025, 0.0075, 0.0125, 0.0175],
+        bottom_area: vec![1e-4; 4],
+        bottom_normal: vec![f64::NAN, 900.0, 950.0, 800.0],
+        bottom_shear: vec![f64::NAN, 5.0, 3.0, 8.0],
+        bottom_contacts: vec![0.0, 2.0, 3.0, 4.0],
+        plate_force: 1.0,
+        wall_force: 1.0,
+        weight: 2.0,
+        hopper_radius: 0.02,
+        heights,
+    };
+    let fit = fit_janssen(&profile, 0.08, 1500.0, 9.81, 0.005, 0.4, true).unwrap();
+    let path = dir.join("wall_stress.svg");
+    ellipdem::plot::wall_stress(&path, &[("synthetic", &profile, Some(&fit))]).unwrap();
+    check_svg(&path);
+    // The checker itself rejects a truncated file and mis-nested tags.
+    let text = std::fs::read_to_string(&path).unwrap();
+    for (i, bad) in [
+        text[..text.len() / 2].to_string(),
+        text.replacen("</svg>", "</g></svg>", 1),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let p = dir.join(format!("bad{i}.svg"));
+        std::fs::write(&p, bad).unwrap();
+        assert!(
+            std::panic::catch_unwind(|| check_svg(&p)).is_err(),
+            "bad{i}.svg passed"
+        );
+    }
+}
