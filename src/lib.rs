@@ -20,8 +20,10 @@ pub mod engine;
 pub mod error;
 pub mod io;
 pub mod linalg;
+pub mod plot;
 pub mod run;
 pub mod scene;
 pub mod shape;
+pub mod sweep;
 
 pub use error::{Error, Result};
