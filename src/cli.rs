@@ -114,6 +114,17 @@ pub enum Command {
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
     },
+    /// Janssen test: fill the scene's hopper, lower the base slowly to mobilise the
+    /// wall friction, fit Janssen to the wall stress; writes janssen.{csv,svg,json}.
+    Janssen {
+        scene: Option<PathBuf>,
+        #[arg(long, default_value = "out/janssen")]
+        out: PathBuf,
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: BackendArg,
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+    },
     /// Validate a scene without running it; prints the resolved scene (time step,
     /// Rayleigh time, particle count, Beverloo validity) as JSON.
     Check {
@@ -239,6 +250,35 @@ pub fn run(cli: Cli) -> Result<()> {
                 );
             }
             eprintln!("wrote {}", out.join("accuracy.csv").display());
+            Ok(())
+        }
+        Command::Janssen {
+            scene,
+            out,
+            backend,
+            set,
+        } => {
+            let config = load_scene(scene.as_deref(), &set)?;
+            std::fs::create_dir_all(&out).map_err(|e| Error::io(&out, e))?;
+            let report = crate::analysis::wall_stress::janssen_test(
+                config,
+                backend.into(),
+                None,
+                Some(&out),
+            )?;
+            match &report.fit {
+                Some(f) => println!(
+                    "Janssen fit: mu_w K = {:.4}, R^2 = {:.4}; wall friction: input {:.3}, mobilised (tau/sigma) {:.3}, \
+                     Janssen {}; bulk density {:.1} kg/m^3",
+                    f.mu_w_k,
+                    f.r_squared,
+                    f.input_wall_friction,
+                    f.mu_w_mobilised,
+                    f.mu_w_janssen.map(|m| format!("{m:.3}")).unwrap_or_else(|| "-".into()),
+                    report.bed.bulk_density
+                ),
+                None => println!("no Janssen fit: too few stress rows (see {})", out.display()),
+            }
             Ok(())
         }
         Command::Check { scene, set } => {

@@ -407,7 +407,7 @@ fn drive(
         }
         if engine.step_count() >= host.next_checkpoint_step {
             save_checkpoint(engine, scene, &host, observers, out)?;
-            host.next_checkpoint_step = engine.step_count() + ckpt_steps;
+            host.next_checkpoint_step = engine.step_count().saturating_add(ckpt_steps);
         }
     }
 
@@ -457,11 +457,12 @@ fn drive(
         ))?;
         host.csv_rows = 1;
         csv = Some(writer);
-        host.next_snapshot_step = engine.step_count();
-        host.next_checkpoint_step = engine.step_count() + ckpt_steps;
+        // Saturating: an interval of 0 (none) is u64::MAX steps.
+        host.next_snapshot_step = u64::MAX;
+        host.next_checkpoint_step = engine.step_count().saturating_add(ckpt_steps);
         if snapshot_steps != u64::MAX {
             write_snapshot(&snap, scene, &mut host, out, 0.0)?;
-            host.next_snapshot_step = engine.step_count() + snapshot_steps;
+            host.next_snapshot_step = engine.step_count().saturating_add(snapshot_steps);
         }
         save_checkpoint(engine, scene, &host, observers, out)?;
     }
@@ -525,7 +526,7 @@ fn drive(
         host.csv_rows += 1;
         if engine.step_count() >= host.next_snapshot_step {
             write_snapshot(&snap, scene, &mut host, out, t)?;
-            host.next_snapshot_step = engine.step_count() + snapshot_steps;
+            host.next_snapshot_step = engine.step_count().saturating_add(snapshot_steps);
         }
         reporter.set_position(engine.step_count() - opened);
         let wall = wall_before + clock.elapsed().as_secs_f64();
@@ -572,7 +573,7 @@ fn drive(
         if engine.step_count() >= host.next_checkpoint_step {
             host.discharge_wall_seconds = wall_before + clock.elapsed().as_secs_f64();
             save_checkpoint(engine, scene, &host, observers, out)?;
-            host.next_checkpoint_step = engine.step_count() + ckpt_steps;
+            host.next_checkpoint_step = engine.step_count().saturating_add(ckpt_steps);
         }
         if opts.stop_after.is_some_and(|stop| t >= stop - 0.5 * dt) {
             reporter.finish();

@@ -516,9 +516,17 @@ fn analysis_survives_stop_and_resume_exactly() {
         stop_after: stop,
     };
     let straight = dir("analysis-straight");
-    let a = run(scene::parse(text, "restart", &[]).unwrap(), &opts(&straight, None)).unwrap();
+    let a = run(
+        scene::parse(text, "restart", &[]).unwrap(),
+        &opts(&straight, None),
+    )
+    .unwrap();
     let pieces = dir("analysis-pieces");
-    let first = run(scene::parse(text, "restart", &[]).unwrap(), &opts(&pieces, Some(0.17))).unwrap();
+    let first = run(
+        scene::parse(text, "restart", &[]).unwrap(),
+        &opts(&pieces, Some(0.17)),
+    )
+    .unwrap();
     assert!(!first.finished);
     let b = resume(&pieces, &opts(&pieces, None)).unwrap();
     let (x, y) = (&a.summary["analysis"], &b.summary["analysis"]);

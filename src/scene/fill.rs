@@ -212,7 +212,9 @@ pub fn fill_step(
         let zone_height = insertion_zone_height(&scene.shape, scene.hopper_radius);
         let bottom = top_of_bed + 0.1 * scene.shape.equivalent_diameter() + reach;
         let top = (bottom + zone_height).min(scene.wall_height);
-        let landed = n_active == 0 || ke < 1e3 * threshold;
+        // A target height is judged on a bed at rest: while the last batch still
+        // bounces its surface stands higher than it will settle.
+        let landed = n_active == 0 || ke < threshold;
         let (wanted, may_insert) = match scene.config.amount {
             Amount::Count(n) => (n - progress.inserted, top - bottom >= 0.5 * zone_height),
             Amount::FillHeight(h) => {
