@@ -21,8 +21,10 @@ pub mod error;
 pub mod gpu;
 pub mod io;
 pub mod linalg;
+pub mod plot;
 pub mod run;
 pub mod scene;
 pub mod shape;
+pub mod sweep;
 
 pub use error::{Error, Result};

@@ -159,8 +159,13 @@ pub fn gpu_options(scene: &Scene) -> GpuOptions {
     }
 }
 
+/// Builds the engine for `backend`.
+pub fn make_engine(backend: Backend, scene: &Scene) -> Result<Box<dyn Engine>> {
+    Ok(choose_engine(backend, scene)?.0)
+}
+
 /// Builds the engine for `backend`, with one line saying which engine and why.
-pub fn make_engine(backend: Backend, scene: &Scene) -> Result<(Box<dyn Engine>, String)> {
+pub fn choose_engine(backend: Backend, scene: &Scene) -> Result<(Box<dyn Engine>, String)> {
     let setup = scene.engine_setup();
     let cpu = |why: String| -> Result<(Box<dyn Engine>, String)> {
         Ok((Box::new(CpuEngine::new(&setup)?), why))
@@ -314,7 +319,7 @@ pub fn run_observed(
     let out = output_dir(&config, opts);
     std::fs::create_dir_all(&out).map_err(|e| Error::io(&out, e))?;
     let scene = Scene::from_config(config)?;
-    let (mut engine, why) = make_engine(opts.backend, &scene)?;
+    let (mut engine, why) = choose_engine(opts.backend, &scene)?;
     if !opts.quiet {
         eprintln!("{why}");
     }
@@ -355,7 +360,7 @@ pub fn resume_observed(
     let cp: Checkpoint = checkpoint::load(dir)?;
     let config = scene::from_value(cp.scene.clone(), &cp.scene_name)?;
     let scene = Scene::from_config(config)?;
-    let (mut engine, why) = make_engine(opts.backend, &scene)?;
+    let (mut engine, why) = choose_engine(opts.backend, &scene)?;
     if !opts.quiet {
         eprintln!("{why} (resuming a run checkpointed on {})", cp.backend);
     }
@@ -469,7 +474,7 @@ fn drive(
         }
         if engine.step_count() >= host.next_checkpoint_step {
             save_checkpoint(engine, scene, &host, observers, out)?;
-            host.next_checkpoint_step = engine.step_count() + ckpt_steps;
+            host.next_checkpoint_step = engine.step_count().saturating_add(ckpt_steps);
         }
     }
 
@@ -519,11 +524,12 @@ fn drive(
         ))?;
         host.csv_rows = 1;
         csv = Some(writer);
-        host.next_snapshot_step = engine.step_count();
-        host.next_checkpoint_step = engine.step_count() + ckpt_steps;
+        // Saturating: an interval of 0 (none) is u64::MAX steps.
+        host.next_snapshot_step = u64::MAX;
+        host.next_checkpoint_step = engine.step_count().saturating_add(ckpt_steps);
         if snapshot_steps != u64::MAX {
             write_snapshot(&snap, scene, &mut host, out, 0.0)?;
-            host.next_snapshot_step = engine.step_count() + snapshot_steps;
+            host.next_snapshot_step = engine.step_count().saturating_add(snapshot_steps);
         }
         save_checkpoint(engine, scene, &host, observers, out)?;
     }
@@ -587,7 +593,7 @@ fn drive(
         host.csv_rows += 1;
         if engine.step_count() >= host.next_snapshot_step {
             write_snapshot(&snap, scene, &mut host, out, t)?;
-            host.next_snapshot_step = engine.step_count() + snapshot_steps;
+            host.next_snapshot_step = engine.step_count().saturating_add(snapshot_steps);
         }
         reporter.set_position(engine.step_count() - opened);
         let wall = wall_before + clock.elapsed().as_secs_f64();
@@ -634,7 +640,7 @@ fn drive(
         if engine.step_count() >= host.next_checkpoint_step {
             host.discharge_wall_seconds = wall_before + clock.elapsed().as_secs_f64();
             save_checkpoint(engine, scene, &host, observers, out)?;
-            host.next_checkpoint_step = engine.step_count() + ckpt_steps;
+            host.next_checkpoint_step = engine.step_count().saturating_add(ckpt_steps);
         }
         if opts.stop_after.is_some_and(|stop| t >= stop - 0.5 * dt) {
             reporter.finish();

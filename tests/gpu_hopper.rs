@@ -211,7 +211,7 @@ fn auto_backend_takes_only_hardware_gpus() {
     use ellipdem::gpu::{find_hardware, AdapterSearch};
     let config = scene::parse(RESTART, "restart", &[]).unwrap();
     let scene = ellipdem::scene::Scene::from_config(config).unwrap();
-    let (engine, why) = ellipdem::run::make_engine(Backend::Auto, &scene).unwrap();
+    let (engine, why) = ellipdem::run::choose_engine(Backend::Auto, &scene).unwrap();
     eprintln!("{why}");
     match find_hardware() {
         AdapterSearch::Hardware(a) => {
