@@ -3,7 +3,9 @@
 //!
 //! Knobs: the time step as a fraction of the Rayleigh time, the deepest-point Newton
 //! tolerance and iteration cap, the overlap definition (a model choice rather than a
-//! numerical one, reported for scale). Metrics, all for the scene's particle shape and
+//! numerical one, reported for scale), and the engine: the f32 GPU kernels (on whatever
+//! adapter this machine has, lavapipe included) against the f64 CPU reference at the
+//! production dt. Metrics, all for the scene's particle shape and
 //! materials:
 //! - `force`: per-particle contact forces on a fixed dense packing (a BCC bed of the
 //!   scene's particles with random tilts of up to 8 degrees, so overlaps vary), solved
@@ -27,13 +29,35 @@ use crate::contact::OverlapDefinition;
 use crate::cpu::CpuEngine;
 use crate::engine::{Engine, EngineSetup, ParticleInit};
 use crate::error::{Error, Result};
+use crate::gpu::{GpuContext, GpuEngine, GpuOptions};
 use crate::scene::Scene;
 use glam::{DQuat, DVec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::path::Path;
+use std::sync::Arc;
 use std::time::Instant;
+
+/// Which engine (and so which arithmetic) a setting runs on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Precision {
+    /// The CPU reference engine in f64.
+    CpuF64,
+    /// The WGSL kernels in f32 with their own Newton tolerance ([`GpuOptions`]); the
+    /// setting's tolerance and cap do not apply.
+    GpuF32,
+}
+
+impl Precision {
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::CpuF64 => "cpu_f64",
+            Precision::GpuF32 => "gpu_f32",
+        }
+    }
+}
 
 /// One setting of the knobs.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -42,6 +66,7 @@ pub struct Setting {
     pub newton_tolerance: f64,
     pub max_newton_iterations: u32,
     pub overlap: OverlapDefinition,
+    pub engine: Precision,
 }
 
 impl Setting {
@@ -50,9 +75,17 @@ impl Setting {
         newton_tolerance: 1e-12,
         max_newton_iterations: 30,
         overlap: OverlapDefinition::Projected,
+        engine: Precision::CpuF64,
     };
     /// Which knob this setting moves away from the defaults, for labels.
     pub fn label(&self) -> String {
+        if self.engine == Precision::GpuF32 {
+            return format!(
+                "dt={} t_R, f32 gpu, {}",
+                self.dt_fraction,
+                self.overlap.name()
+            );
+        }
         format!(
             "dt={} t_R, tol={:e}, cap={}, {}",
             self.dt_fraction,
@@ -71,8 +104,8 @@ impl Setting {
 }
 
 /// The sweep: one knob at a time from the production default (0.2 t_R, 1e-12, 30,
-/// projected).
-pub fn settings(quick: bool) -> Vec<(String, Setting)> {
+/// projected, f64 CPU); with `gpu`, also the f32 GPU engine at that default.
+pub fn settings(quick: bool, gpu: bool) -> Vec<(String, Setting)> {
     let base = Setting {
         dt_fraction: 0.2,
         ..Setting::REFERENCE
@@ -123,7 +156,71 @@ pub fn settings(quick: bool) -> Vec<(String, Setting)> {
             ..base
         },
     ));
+    if gpu {
+        out.push((
+            "engine".to_string(),
+            Setting {
+                engine: Precision::GpuF32,
+                ..base
+            },
+        ));
+    }
     out
+}
+
+/// The engine of a setting, behind one interface for the three metrics.
+enum AnyEngine {
+    Cpu(Box<CpuEngine>),
+    Gpu(Box<GpuEngine>),
+}
+
+impl AnyEngine {
+    fn new(setup: &EngineSetup, setting: &Setting, gpu: Option<&Arc<GpuContext>>) -> Result<Self> {
+        match (setting.engine, gpu) {
+            (Precision::CpuF64, _) => Ok(AnyEngine::Cpu(Box::new(CpuEngine::new(setup)?))),
+            (Precision::GpuF32, Some(context)) => Ok(AnyEngine::Gpu(Box::new(GpuEngine::new(
+                setup,
+                context.clone(),
+                GpuOptions::default(),
+            )?))),
+            (Precision::GpuF32, None) => Err(Error::Input {
+                context: "accuracy".into(),
+                message: "the f32 GPU setting needs a GPU adapter and none was opened".into(),
+            }),
+        }
+    }
+    fn engine(&mut self) -> &mut dyn Engine {
+        match self {
+            AnyEngine::Cpu(e) => e.as_mut(),
+            AnyEngine::Gpu(e) => e.as_mut(),
+        }
+    }
+    fn contact_forces(&mut self) -> Result<Vec<DVec3>> {
+        match self {
+            AnyEngine::Cpu(e) => Ok((0..e.particle_count())
+                .map(|i| e.contact_force_on(i))
+                .collect()),
+            AnyEngine::Gpu(e) => Ok(e.contact_forces()?.0),
+        }
+    }
+    /// Translational plus rotational kinetic energy of the active particles (J).
+    fn kinetic_energy(&mut self) -> Result<f64> {
+        match self {
+            AnyEngine::Cpu(e) => Ok(e.kinetic_energy()),
+            AnyEngine::Gpu(e) => {
+                let s = e.snapshot()?;
+                Ok((0..s.position.len())
+                    .filter(|&i| s.active[i])
+                    .map(|i| {
+                        // Principal moments act on the body-frame angular velocity.
+                        let omega_body = s.orientation[i].inverse() * s.angular_velocity[i];
+                        0.5 * e.mass(i) * s.velocity[i].length_squared()
+                            + 0.5 * omega_body.dot(e.inertia(i) * omega_body)
+                    })
+                    .sum())
+            }
+        }
+    }
 }
 
 /// Result of one setting.
@@ -173,11 +270,16 @@ fn packing(scene: &Scene, setting: &Setting) -> EngineSetup {
 /// 0.1% of its size and turns by 1e-3 rad, as in a step, and the forces there come
 /// from the warm-started Newton, where the tolerance and iteration cap act. Steps of
 /// 1e-30 s leave positions and tangential histories unchanged.
-fn forces(setup: &EngineSetup) -> Result<Vec<DVec3>> {
+fn forces(
+    setup: &EngineSetup,
+    setting: &Setting,
+    gpu: Option<&Arc<GpuContext>>,
+) -> Result<Vec<DVec3>> {
     let mut probe = setup.clone();
     probe.dt = 1e-30;
     probe.gravity = DVec3::ZERO;
-    let mut e = CpuEngine::new(&probe)?;
+    let mut any = AnyEngine::new(&probe, setting, gpu)?;
+    let e = any.engine();
     e.advance(1)?;
     let mut state = e.save_state()?;
     let mut rng = ChaCha8Rng::seed_from_u64(17);
@@ -197,9 +299,7 @@ fn forces(setup: &EngineSetup) -> Result<Vec<DVec3>> {
     }
     e.load_state(state)?;
     e.advance(1)?;
-    Ok((0..setup.particles.len())
-        .map(|i| e.contact_force_on(i))
-        .collect())
+    any.contact_forces()
 }
 
 fn rms(v: impl Iterator<Item = f64>) -> f64 {
@@ -207,7 +307,15 @@ fn rms(v: impl Iterator<Item = f64>) -> f64 {
     (s / n.max(1) as f64).sqrt()
 }
 
-fn elastic_collision_error(scene: &Scene, setting: &Setting) -> Result<f64> {
+/// Worst relative kinetic-energy change over four elastic collisions of randomly
+/// oriented pairs. The f64 CPU runs each collision until the pair has met and parted;
+/// the GPU runs that many steps and 20% more (after parting, with no gravity, the
+/// kinetic energy is constant, so the extra steps cannot change the answer).
+fn elastic_collision_error(
+    scene: &Scene,
+    setting: &Setting,
+    gpu: Option<&Arc<GpuContext>>,
+) -> Result<f64> {
     let shape = scene.shape;
     let mut material = scene.particle_material;
     material.normal_damping = 0.0;
@@ -262,7 +370,9 @@ fn elastic_collision_error(scene: &Scene, setting: &Setting) -> Result<f64> {
         let k0 = e.kinetic_energy();
         // Until the particles have met and parted (or a generous cap).
         let mut touched = false;
+        let mut steps = 0u64;
         for _ in 0..2_000_000 {
+            steps += 1;
             e.step()?;
             let contacts = e.solver_stats().pair_contacts;
             if contacts > 0 {
@@ -274,24 +384,35 @@ fn elastic_collision_error(scene: &Scene, setting: &Setting) -> Result<f64> {
                 break;
             }
         }
-        worst = worst.max((e.kinetic_energy() / k0 - 1.0).abs());
+        let k1 = match setting.engine {
+            Precision::CpuF64 => e.kinetic_energy(),
+            Precision::GpuF32 => {
+                let mut g = AnyEngine::new(&setup, setting, gpu)?;
+                g.engine().advance(steps + steps / 5 + 1)?;
+                g.kinetic_energy()?
+            }
+        };
+        worst = worst.max((k1 / k0 - 1.0).abs());
     }
     Ok(worst)
 }
 
 /// Runs the sweep for `config`. With `discharge`, also runs the scene itself per
 /// setting (expensive: one full run each).
+/// `gpu`: the adapter for the f32 setting (none: the sweep is f64 only).
 pub fn run_accuracy(
     config: SceneConfig,
     quick: bool,
     discharge: bool,
+    gpu: Option<Arc<GpuContext>>,
     out: &Path,
 ) -> Result<Vec<AccuracyRow>> {
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let gpu = gpu.as_ref();
     let scene = Scene::from_config(config.clone())?;
     let trajectory_time = 200.0 * 0.2 * scene.rayleigh_time;
     let reference_setup = packing(&scene, &Setting::REFERENCE);
-    let reference_forces = forces(&reference_setup)?;
+    let reference_forces = forces(&reference_setup, &Setting::REFERENCE, None)?;
     let force_scale = rms(reference_forces.iter().map(|f| f.length())).max(1e-300);
     let reference_positions = {
         let mut e = CpuEngine::new(&reference_setup)?;
@@ -305,27 +426,27 @@ pub fn run_accuracy(
     };
     let d_v = scene.shape.equivalent_diameter();
     let mut rows = Vec::new();
-    for (knob, setting) in settings(quick) {
+    for (knob, setting) in settings(quick, gpu.is_some()) {
         let setup = packing(&scene, &setting);
-        let f = forces(&setup)?;
+        let f = forces(&setup, &setting, gpu)?;
         let force_error = rms(f
             .iter()
             .zip(&reference_forces)
             .map(|(a, b)| (*a - *b).length()))
             / force_scale;
-        let mut e = CpuEngine::new(&setup)?;
+        let mut any = AnyEngine::new(&setup, &setting, gpu)?;
+        let e = any.engine();
         let clock = Instant::now();
         e.advance((trajectory_time / setup.dt).round() as u64)?;
+        let positions = e.snapshot()?.position;
         let wall = clock.elapsed().as_secs_f64();
         let stats = e.solver_stats();
-        let trajectory_error = rms(e
-            .state()
-            .position
+        let trajectory_error = rms(positions
             .iter()
             .zip(&reference_positions)
             .map(|(a, b)| (*a - *b).length()))
             / d_v;
-        let energy_error = elastic_collision_error(&scene, &setting)?;
+        let energy_error = elastic_collision_error(&scene, &setting, gpu)?;
         let (rate, rate_err, rel) = match (&reference_rate, discharge) {
             (Some((w_ref, _)), true) => {
                 let (w, err) = discharge_rate(&config, &setting, out)?;
@@ -372,14 +493,18 @@ fn discharge_rate(config: &SceneConfig, setting: &Setting, out: &Path) -> Result
     }
     let c = scene::from_value(source, &config.name)?;
     let dir = out.join(format!(
-        "run_dt{}_tol{:e}_cap{}_{}",
+        "run_dt{}_tol{:e}_cap{}_{}_{}",
         setting.dt_fraction,
         setting.newton_tolerance,
         setting.max_newton_iterations,
-        setting.overlap.name()
+        setting.overlap.name(),
+        setting.engine.name()
     ));
     let opts = crate::run::RunOptions {
-        backend: crate::run::Backend::Cpu,
+        backend: match setting.engine {
+            Precision::CpuF64 => crate::run::Backend::Cpu,
+            Precision::GpuF32 => crate::run::Backend::Gpu,
+        },
         out_dir: Some(dir),
         quiet: true,
         stop_after: None,
@@ -401,12 +526,12 @@ fn discharge_rate(config: &SceneConfig, setting: &Setting, out: &Path) -> Result
 fn write_csv(rows: &[AccuracyRow], path: &Path) -> Result<()> {
     let mut out = String::from(
         "knob,dt_fraction,newton_tolerance,max_newton_iterations,overlap,force_error,trajectory_error,\
-         energy_error,discharge_rate,discharge_rate_error,discharge_relative_error,wall_seconds,newton_iterations_per_solve\n",
+         energy_error,discharge_rate,discharge_rate_error,discharge_relative_error,wall_seconds,newton_iterations_per_solve,engine\n",
     );
     let opt = |x: Option<f64>| x.map(|v| v.to_string()).unwrap_or_default();
     for r in rows {
         out.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             r.knob,
             r.setting.dt_fraction,
             r.setting.newton_tolerance,
@@ -419,7 +544,8 @@ fn write_csv(rows: &[AccuracyRow], path: &Path) -> Result<()> {
             opt(r.discharge_rate_error),
             opt(r.discharge_relative_error),
             r.wall_seconds,
-            r.newton_iterations_per_solve
+            r.newton_iterations_per_solve,
+            r.setting.engine.name()
         ));
     }
     std::fs::write(path, out).map_err(|e| Error::io(path, e))

@@ -47,6 +47,14 @@ pub enum ContactBackend {
     Gpu,
 }
 
+/// Whether `accuracy` adds the f32 GPU row.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum GpuRow {
+    Auto,
+    On,
+    Off,
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum BackendArg {
     Auto,
@@ -134,6 +142,10 @@ pub enum Command {
         /// Also run the scene's discharge for every setting (one full run each).
         #[arg(long)]
         discharge: bool,
+        /// The f32 GPU row: `auto` adds it when any adapter opens (lavapipe included),
+        /// `on` requires one, `off` leaves it out.
+        #[arg(long, value_enum, default_value = "auto")]
+        gpu: GpuRow,
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
     },
@@ -336,10 +348,25 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             quick,
             discharge,
+            gpu,
             set,
         } => {
             let config = load_scene(scene.as_deref(), &set)?;
-            let rows = crate::accuracy::run_accuracy(config, quick, discharge, &out)?;
+            let context = match gpu {
+                GpuRow::Off => None,
+                GpuRow::On => Some(crate::gpu::GpuContext::shared()?),
+                GpuRow::Auto => match crate::gpu::GpuContext::shared() {
+                    Ok(c) => Some(c),
+                    Err(e) => {
+                        eprintln!("no GPU adapter, so no f32 row: {e}");
+                        None
+                    }
+                },
+            };
+            if let Some(c) = &context {
+                eprintln!("f32 row on {}", c.describe());
+            }
+            let rows = crate::accuracy::run_accuracy(config, quick, discharge, context, &out)?;
             println!(
                 "{:<24} {:<44} {:>11} {:>11} {:>11} {:>11} {:>9} {:>7}",
                 "knob", "setting", "force", "trajectory", "energy", "W rel.", "wall s", "it/sol"
