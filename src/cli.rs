@@ -521,6 +521,26 @@ pub fn run(cli: Cli) -> Result<()> {
                         .unwrap_or_else(|| "n/a".into())
                 );
             }
+            if let Some(s) = &fit.shared_k {
+                println!(
+                    "one shared k = {:.3} +- {:.3} (95%), chi2/dof = {}; C per AR: {}",
+                    s.k,
+                    s.k_ci95,
+                    s.reduced_chi2
+                        .map(|r| format!("{r:.2}"))
+                        .unwrap_or_else(|| "n/a".into()),
+                    s.per_aspect_ratio
+                        .iter()
+                        .map(|c| format!("AR {} {:.3} +- {:.3}", c.aspect_ratio, c.c, c.c_ci95))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+                if let (Some(d), Some(n)) = (s.delta_chi2, s.delta_dof) {
+                    println!(
+                        "  against a free k per AR: delta chi2 = {d:.2} for {n} fewer parameters"
+                    );
+                }
+            }
             for e in fit.not_fitted.iter().chain(&fit.excluded) {
                 eprintln!("fit: {e}");
             }

@@ -602,12 +602,28 @@ fn draw_c_and_k(path: &Path, fit: &SweepFit) -> std::result::Result<(), String> 
         (&left, "C", |f| (f.c, f.c_ci95), fit.c_of_ar.as_ref()),
         (&right, "k", |f| (f.k, f.k_ci95), fit.k_of_ar.as_ref()),
     ];
+    // The shared-k fit: its C per AR beside the free-k C's, its k as a band.
+    let shared: Vec<(f64, f64, f64)> = fit
+        .shared_k
+        .iter()
+        .flat_map(|s| s.per_aspect_ratio.iter())
+        .map(|c| (c.aspect_ratio, c.c, c.c_ci95))
+        .collect();
     for (area, name, get, law) in panels {
+        let extra: Vec<f64> = match (name, &fit.shared_k) {
+            ("C", Some(_)) => shared.iter().flat_map(|s| [s.1 - s.2, s.1 + s.2]).collect(),
+            ("k", Some(s)) => vec![s.k - s.k_ci95, s.k + s.k_ci95],
+            _ => Vec::new(),
+        };
         let yr = pad(
-            range(per.iter().flat_map(|f| {
-                let (v, e) = get(f);
-                [v - e, v + e]
-            })),
+            range(
+                per.iter()
+                    .flat_map(|f| {
+                        let (v, e) = get(f);
+                        [v - e, v + e]
+                    })
+                    .chain(extra),
+            ),
             0.1,
         );
         let mut chart = ChartBuilder::on(area)
@@ -655,6 +671,42 @@ fn draw_c_and_k(path: &Path, fit: &SweepFit) -> std::result::Result<(), String> 
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], lc.stroke_width(2))
                 });
+        }
+        let sc = Palette99::pick(3).to_rgba();
+        match (name, &fit.shared_k) {
+            ("C", Some(s)) => {
+                // Drawn 6% to the right of the free-k points so both stay visible.
+                chart
+                    .draw_series(shared.iter().map(|&(a, v, e)| {
+                        PathElement::new(vec![(a * 1.06, v - e), (a * 1.06, v + e)], sc)
+                    }))
+                    .map_err(|e| format!("{e:?}"))?;
+                chart
+                    .draw_series(
+                        shared
+                            .iter()
+                            .map(|&(a, v, _)| TriangleMarker::new((a * 1.06, v), 5, sc.filled())),
+                    )
+                    .map_err(|e| format!("{e:?}"))?
+                    .label(format!("C at one shared k = {:.2} (95%)", s.k))
+                    .legend(move |(x, y)| TriangleMarker::new((x + 10, y), 5, sc.filled()));
+            }
+            ("k", Some(s)) => {
+                chart
+                    .draw_series(std::iter::once(Rectangle::new(
+                        [(a_lo, s.k - s.k_ci95), (a_hi, s.k + s.k_ci95)],
+                        sc.mix(0.2).filled(),
+                    )))
+                    .map_err(|e| format!("{e:?}"))?
+                    .label(format!(
+                        "one shared k = {:.2} +- {:.2} (95%)",
+                        s.k, s.k_ci95
+                    ))
+                    .legend(move |(x, y)| {
+                        Rectangle::new([(x, y - 4), (x + 20, y + 4)], sc.mix(0.2).filled())
+                    });
+            }
+            _ => {}
         }
         chart
             .configure_series_labels()

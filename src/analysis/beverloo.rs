@@ -325,6 +325,146 @@ pub struct Comparison {
     pub lead_in_standard_errors: Option<f64>,
 }
 
+/// `C` of one aspect ratio in the shared-`k` fit.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SharedC {
+    pub aspect_ratio: f64,
+    pub points: usize,
+    pub c: f64,
+    pub c_standard_error: f64,
+    pub c_ci95: f64,
+}
+
+/// One `k` for every aspect ratio, one `C` per aspect ratio, fitted jointly. Over a
+/// narrow range of D0 (a few particle sizes above jamming, as on a small machine)
+/// the per-AR `C` and `k` trade off almost perfectly (correlation near -1), so their
+/// intervals are wide even where W is measured to 5%; with `k` shared, `C(AR)` is
+/// determined by the rates' ratios at equal D0. Whether `k` really is shared is
+/// tested against the free-`k` fits: `delta_chi2` (shared minus the sum of per-AR
+/// chi2) is chi2-distributed with `delta_dof` degrees of freedom if it is.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SharedKFit {
+    pub k: f64,
+    pub k_standard_error: f64,
+    pub k_ci95: f64,
+    pub per_aspect_ratio: Vec<SharedC>,
+    pub chi2: f64,
+    pub dof: usize,
+    pub reduced_chi2: Option<f64>,
+    pub converged: bool,
+    /// C(AR) as a quadratic in ln AR, fitted to the shared-k C's.
+    pub c_of_ar: Option<ShapeLaw>,
+    /// Its chi2 minus the summed chi2 of the per-AR (free k) fits over the same ARs.
+    pub delta_chi2: Option<f64>,
+    pub delta_dof: Option<usize>,
+}
+
+/// The shared-`k` fit over every aspect ratio with at least one steady point (an AR
+/// with one point adds its own `C` and no information on `k`). `None` with fewer
+/// than two aspect ratios or no degree of freedom.
+pub fn fit_shared_k(points: &[RatePoint], per: &[BeverlooFit]) -> Option<SharedKFit> {
+    let mut ars: Vec<f64> = points.iter().map(|p| p.aspect_ratio).collect();
+    ars.sort_by(f64::total_cmp);
+    ars.dedup_by(|a, b| same(*a, *b));
+    let m = ars.len();
+    if m < 2 || points.len() <= m + 1 {
+        return None;
+    }
+    let group = |p: &RatePoint| ars.iter().position(|a| same(*a, p.aspect_ratio)).unwrap();
+    let k_max = points
+        .iter()
+        .map(|p| p.orifice_diameter / p.equivalent_diameter)
+        .fold(f64::INFINITY, f64::min);
+    // Start: k from the per-AR fits (inverse-variance mean), inside D0 > k d_v; each C
+    // then by weighted linear least squares at that k.
+    let (kw, kwsum) = per
+        .iter()
+        .filter(|f| f.k_standard_error > 0.0 && f.k.is_finite())
+        .fold((0.0, 0.0), |(s, w), f| {
+            let wi = f.k_standard_error.powi(-2);
+            (s + wi * f.k, w + wi)
+        });
+    let k0 = if kwsum > 0.0 { kw / kwsum } else { 1.5 }.clamp(0.0, 0.9 * k_max);
+    let shape = |p: &RatePoint, k: f64| {
+        let gap = p.orifice_diameter - k * p.equivalent_diameter;
+        (gap > 0.0).then(|| p.bulk_density * p.gravity.sqrt() * gap.powf(2.5))
+    };
+    let mut start = vec![0.0; m + 1];
+    for (g, &ar) in ars.iter().enumerate() {
+        let (num, den) =
+            points
+                .iter()
+                .filter(|p| same(p.aspect_ratio, ar))
+                .fold((0.0, 0.0), |(n, d), p| {
+                    let s = shape(p, k0).unwrap_or(0.0);
+                    (
+                        n + p.rate * s / p.rate_error.powi(2),
+                        d + s * s / p.rate_error.powi(2),
+                    )
+                });
+        start[g] = if den > 0.0 { num / den } else { 0.58 };
+    }
+    start[m] = k0;
+    let model = |q: &[f64]| -> Option<Vec<(f64, Vec<f64>)>> {
+        let k = q[m];
+        points
+            .iter()
+            .map(|p| {
+                let g = group(p);
+                let c = q[g];
+                let gap = p.orifice_diameter - k * p.equivalent_diameter;
+                if !(gap > 0.0) || !(c > 0.0) {
+                    return None;
+                }
+                let scale = p.bulk_density * p.gravity.sqrt();
+                let f = c * scale * gap.powf(2.5);
+                let mut grad = vec![0.0; m + 1];
+                grad[g] = -scale * gap.powf(2.5) / p.rate_error;
+                grad[m] = 2.5 * c * scale * gap.powf(1.5) * p.equivalent_diameter / p.rate_error;
+                Some(((p.rate - f) / p.rate_error, grad))
+            })
+            .collect()
+    };
+    let fit = levenberg_marquardt(&start, model, 400)?;
+    let se = fit.standard_errors();
+    let ci = fit.ci95();
+    let per_c: Vec<SharedC> = ars
+        .iter()
+        .enumerate()
+        .map(|(g, &ar)| SharedC {
+            aspect_ratio: ar,
+            points: points.iter().filter(|p| same(p.aspect_ratio, ar)).count(),
+            c: fit.params[g],
+            c_standard_error: se[g],
+            c_ci95: ci[g],
+        })
+        .collect();
+    let c_data: Vec<(f64, f64, f64)> = per_c
+        .iter()
+        .filter(|c| c.c_standard_error > 0.0)
+        .map(|c| (c.aspect_ratio, c.c, c.c_standard_error))
+        .collect();
+    // The free-k comparison needs every AR of this fit to have its own free-k fit.
+    let comparable = ars
+        .iter()
+        .all(|ar| per.iter().any(|f| same(f.aspect_ratio, *ar)));
+    let free_chi2: f64 = per.iter().map(|f| f.chi2).sum();
+    let free_dof: usize = per.iter().map(|f| f.dof).sum();
+    Some(SharedKFit {
+        k: fit.params[m],
+        k_standard_error: se[m],
+        k_ci95: ci[m],
+        per_aspect_ratio: per_c,
+        chi2: fit.chi2,
+        dof: fit.dof(),
+        reduced_chi2: fit.reduced_chi2().is_finite().then(|| fit.reduced_chi2()),
+        converged: fit.converged,
+        c_of_ar: fit_shape_law("C (shared k)", &c_data),
+        delta_chi2: comparable.then(|| fit.chi2 - free_chi2),
+        delta_dof: comparable.then(|| fit.dof().saturating_sub(free_dof)),
+    })
+}
+
 /// Everything `ellipdem fit` writes to `fit.json`.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct SweepFit {
@@ -336,6 +476,8 @@ pub struct SweepFit {
     pub comparisons: Vec<Comparison>,
     /// Rows not used, with their line and reason (not steady, ...).
     pub excluded: Vec<String>,
+    /// One k for all aspect ratios (see [`SharedKFit`]).
+    pub shared_k: Option<SharedKFit>,
 }
 
 fn same(a: f64, b: f64) -> bool {
@@ -409,6 +551,7 @@ pub fn fit_sweep(points: &[RatePoint], excluded: Vec<String>) -> SweepFit {
             rates,
         });
     }
+    let shared_k = fit_shared_k(points, &per);
     SweepFit {
         per_aspect_ratio: per,
         not_fitted,
@@ -416,6 +559,7 @@ pub fn fit_sweep(points: &[RatePoint], excluded: Vec<String>) -> SweepFit {
         k_of_ar: fit_shape_law("k", &k_data),
         comparisons,
         excluded,
+        shared_k,
     }
 }
 
@@ -501,8 +645,9 @@ impl SweepFit {
             "not_fitted": self.not_fitted,
             "c_of_ar": self.c_of_ar,
             "k_of_ar": self.k_of_ar,
-            "comparisons": self.comparisons,
+                        "comparisons": self.comparisons,
             "excluded": self.excluded,
+            "shared_k": self.shared_k,
         })
     }
 }
@@ -566,6 +711,52 @@ mod tests {
         }
         let f = fit_beverloo(1.0, &bad).unwrap();
         assert!(f.reduced_chi2.unwrap() > 10.0, "{f:?}");
+    }
+
+    /// Shared k: three ARs with C = 0.50, 0.58, 0.54 and one k = 1.8 come back (exact data
+    /// to 1e-7, noisy data within the intervals, tighter than any per-AR k); with k
+    /// differing by AR (1.2, 1.8, 2.4) the shared fit fails its chi2 against the free fits.
+    #[test]
+    fn shared_k_recovers_one_k_and_detects_several() {
+        let noise = [[0.0; 5]; 3];
+        let fit_of = |cs: [f64; 3], ks: [f64; 3], noise: &[[f64; 5]; 3]| {
+            let pts: Vec<RatePoint> = [0.5, 1.0, 2.0]
+                .iter()
+                .enumerate()
+                .flat_map(|(g, &ar)| synthetic(cs[g], ks[g], ar, &noise[g]))
+                .collect();
+            fit_sweep(&pts, vec![])
+        };
+        let exact = fit_of([0.50, 0.58, 0.54], [1.8; 3], &noise)
+            .shared_k
+            .unwrap();
+        assert!((exact.k - 1.8).abs() < 1e-7, "{exact:?}");
+        for (c, want) in exact.per_aspect_ratio.iter().zip([0.50, 0.58, 0.54]) {
+            assert!((c.c - want).abs() < 1e-7, "{exact:?}");
+        }
+        let noisy_noise = [
+            [0.8, -1.1, 0.4, 0.9, -0.7],
+            [-0.3, 0.6, -1.2, 0.2, 1.0],
+            [1.1, 0.1, -0.5, -0.9, 0.4],
+        ];
+        let sweep = fit_of([0.50, 0.58, 0.54], [1.8; 3], &noisy_noise);
+        let noisy = sweep.shared_k.unwrap();
+        assert!((noisy.k - 1.8).abs() < noisy.k_ci95, "{noisy:?}");
+        for (c, want) in noisy.per_aspect_ratio.iter().zip([0.50, 0.58, 0.54]) {
+            assert!((c.c - want).abs() < c.c_ci95, "{noisy:?}");
+        }
+        let tightest_free = sweep
+            .per_aspect_ratio
+            .iter()
+            .map(|f| f.k_ci95)
+            .fold(f64::INFINITY, f64::min);
+        assert!(noisy.k_ci95 < tightest_free, "{noisy:?}");
+        assert_eq!((noisy.dof, noisy.delta_dof), (11, Some(2)));
+        // Each AR's own k differs by 0.6 d_v: far outside 1% errors.
+        let several = fit_of([0.50, 0.58, 0.54], [1.2, 1.8, 2.4], &noise)
+            .shared_k
+            .unwrap();
+        assert!(several.delta_chi2.unwrap() > 100.0, "{several:?}");
     }
 
     /// C(AR) = 0.6 - 0.05 ln^2 AR and k(AR) = 1.5 + 0.3 ln^2 AR: the laws recover the
