@@ -460,7 +460,7 @@ pub fn fit_shared_k(points: &[RatePoint], per: &[BeverlooFit]) -> Option<SharedK
         reduced_chi2: fit.reduced_chi2().is_finite().then(|| fit.reduced_chi2()),
         converged: fit.converged,
         c_of_ar: fit_shape_law("C (shared k)", &c_data),
-        delta_chi2: comparable.then(|| fit.chi2 - free_chi2),
+        delta_chi2: comparable.then_some(fit.chi2 - free_chi2),
         delta_dof: comparable.then(|| fit.dof().saturating_sub(free_dof)),
     })
 }
