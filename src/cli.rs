@@ -452,8 +452,16 @@ pub fn run(cli: Cli) -> Result<()> {
             let sweep = crate::sweep::load(&file)?;
             if emit_commands {
                 let exe = std::env::args().next().unwrap_or_else(|| "ellipdem".into());
+                // Written for pipes (`| head`, a scheduler's reader): a reader that
+                // closes early ends the listing quietly instead of panicking in println!.
+                use std::io::Write;
+                let mut stdout = std::io::stdout().lock();
                 for line in crate::sweep::emit_commands(&sweep, &exe, backend.into())? {
-                    println!("{line}");
+                    match writeln!(stdout, "{line}") {
+                        Ok(()) => {}
+                        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),
+                        Err(e) => return Err(Error::io(std::path::Path::new("<stdout>"), e)),
+                    }
                 }
                 return Ok(());
             }
