@@ -523,10 +523,7 @@ pub fn table(rows: &[BenchRow]) -> String {
             "{:<28} {:<14} {:<9} {:>8} {:>6} {:>9.3} {:>12.4e} {:>7.2} {:>7.2} {:>8.0}\n",
             truncate(&r.backend, 28),
             r.shape.name(),
-            match r.scene {
-                BenchScene::Bed => "bed",
-                BenchScene::Discharge => "discharge",
-            },
+            r.scene.name(),
             r.particles,
             r.steps,
             r.wall_seconds,
@@ -557,10 +554,7 @@ pub fn stage_table(rows: &[BenchRow]) -> String {
             "{:<28} {:<14} {:<9} {:>8}: {}\n",
             truncate(&r.backend, 28),
             r.shape.name(),
-            match r.scene {
-                BenchScene::Bed => "bed",
-                BenchScene::Discharge => "discharge",
-            },
+            r.scene.name(),
             r.particles,
             parts.join(", ")
         ));
@@ -568,8 +562,23 @@ pub fn stage_table(rows: &[BenchRow]) -> String {
     out
 }
 
+/// The backend column: `cpu (f64 reference)`, or `gpu: ` and the adapter's name without
+/// its parenthesised details (printed in full above the table), cut to `n` characters.
 fn truncate(s: &str, n: usize) -> String {
-    s.chars().take(n).collect()
+    let short = match s.strip_prefix("gpu: ") {
+        Some(adapter) => format!("gpu: {}", adapter.split(" (").next().unwrap_or(adapter)),
+        None => s.to_string(),
+    };
+    short.chars().take(n).collect()
+}
+
+impl BenchScene {
+    fn name(self) -> &'static str {
+        match self {
+            BenchScene::Bed => "bed",
+            BenchScene::Discharge => "discharge",
+        }
+    }
 }
 
 /// CSV of rows (stages flattened).
