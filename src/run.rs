@@ -184,6 +184,7 @@ pub fn choose_engine(backend: Backend, scene: &Scene) -> Result<(Box<dyn Engine>
                     context.info.device_type
                 )
             };
+            let why = format!("{why}\n{}", context.report());
             let engine = GpuEngine::new(&setup, context, gpu_options(scene))?;
             Ok((Box::new(engine), why))
         }
@@ -191,10 +192,11 @@ pub fn choose_engine(backend: Backend, scene: &Scene) -> Result<(Box<dyn Engine>
             AdapterSearch::Hardware(adapter) => {
                 let context = Arc::new(GpuContext::from_adapter(adapter)?);
                 let name = context.describe();
+                let report = context.report();
                 match GpuEngine::new(&setup, context, gpu_options(scene)) {
                     Ok(engine) => Ok((
                         Box::new(engine),
-                        format!("auto: hardware GPU {name}; using the GPU engine"),
+                        format!("auto: hardware GPU {name}; using the GPU engine\n{report}"),
                     )),
                     Err(e) => cpu(format!(
                         "auto: the hardware GPU {name} cannot run this scene ({e}); using the CPU engine"
