@@ -187,10 +187,11 @@ pub enum Command {
     },
     /// Fit Beverloo's law per aspect ratio to a sweep.csv (C and k with 95% intervals,
     /// measured bulk densities), then C(AR) and k(AR); writes fit.json, beverloo.svg
-    /// and c_k.svg.
+    /// and c_k.svg. Several CSVs (e.g. sweeps with other fill seeds) are fitted together.
     Fit {
-        csv: PathBuf,
-        /// Output folder (default: the folder of the CSV).
+        #[arg(required = true)]
+        csv: Vec<PathBuf>,
+        /// Output folder (default: the folder of the first CSV).
         #[arg(long)]
         out: Option<PathBuf>,
     },
@@ -492,10 +493,24 @@ pub fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Command::Fit { csv, out } => {
-            let text = std::fs::read_to_string(&csv).map_err(|e| Error::io(&csv, e))?;
-            let (points, excluded) =
-                crate::analysis::beverloo::points_from_csv(&text, &csv.display().to_string())?;
+        Command::Fit { csv: csvs, out } => {
+            let mut points = Vec::new();
+            let mut excluded = Vec::new();
+            for path in &csvs {
+                let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+                let (p, e) =
+                    crate::analysis::beverloo::points_from_csv(&text, &path.display().to_string())?;
+                points.extend(p);
+                // Line numbers are per file: name the file once several are read.
+                excluded.extend(e.into_iter().map(|e| {
+                    if csvs.len() > 1 {
+                        format!("{}: {e}", path.display())
+                    } else {
+                        e
+                    }
+                }));
+            }
+            let csv = csvs[0].clone();
             let fit = crate::analysis::beverloo::fit_sweep(&points, excluded);
             let dir = out.unwrap_or_else(|| {
                 csv.parent()

@@ -266,6 +266,55 @@ fn collected_sweep_fits_back_known_c_and_k() {
     for svg in ["beverloo.svg", "c_k.svg"] {
         check_svg(&s.out.join(svg));
     }
+    // Two CSVs are fitted together: the same rows split over two files give the same
+    // fit, and excluded rows are named with their file.
+    let lines: Vec<&str> = csv.lines().collect();
+    let (first, second) = (dir.join("first.csv"), dir.join("second.csv"));
+    std::fs::write(&first, lines[..8].join("\n") + "\n").unwrap();
+    std::fs::write(
+        &second,
+        [&[lines[0]], &lines[8..]].concat().join("\n") + "\n",
+    )
+    .unwrap();
+    let split_out = dir.join("split_fit");
+    let out = Command::new(bin)
+        .args(["fit", first.to_str().unwrap(), second.to_str().unwrap()])
+        .args(["--out", split_out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("first.csv: line 2: status `jammed`"));
+    let split: Value =
+        serde_json::from_str(&std::fs::read_to_string(split_out.join("fit.json")).unwrap())
+            .unwrap();
+    // (Residuals carry per-file line numbers, so compare the fitted numbers.)
+    for (a, b) in split["per_aspect_ratio"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(fit["per_aspect_ratio"].as_array().unwrap())
+    {
+        for key in [
+            "aspect_ratio",
+            "points",
+            "c",
+            "k",
+            "c_ci95",
+            "k_ci95",
+            "dof",
+        ] {
+            assert_eq!(a[key], b[key], "{key}");
+        }
+    }
+    assert_eq!(split["shared_k"]["k"], fit["shared_k"]["k"]);
+    assert_eq!(
+        split["shared_k"]["per_aspect_ratio"],
+        fit["shared_k"]["per_aspect_ratio"]
+    );
     // Bad CSV input names the line and column.
     let bad = dir.join("bad.csv");
     std::fs::write(&bad, csv.replace("0.016,", "0.016x,")).unwrap();

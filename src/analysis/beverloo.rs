@@ -444,10 +444,12 @@ pub fn fit_shared_k(points: &[RatePoint], per: &[BeverlooFit]) -> Option<SharedK
         .filter(|c| c.c_standard_error > 0.0)
         .map(|c| (c.aspect_ratio, c.c, c.c_standard_error))
         .collect();
-    // The free-k comparison needs every AR of this fit to have its own free-k fit.
-    let comparable = ars
-        .iter()
-        .all(|ar| per.iter().any(|f| same(f.aspect_ratio, *ar)));
+    // The free-k comparison needs every AR of this fit to have its own free-k fit, or a
+    // single point (which its own C fits exactly: no chi2, no dof, in either fit).
+    let comparable = ars.iter().all(|ar| {
+        per.iter().any(|f| same(f.aspect_ratio, *ar))
+            || points.iter().filter(|p| same(p.aspect_ratio, *ar)).count() == 1
+    });
     let free_chi2: f64 = per.iter().map(|f| f.chi2).sum();
     let free_dof: usize = per.iter().map(|f| f.dof).sum();
     Some(SharedKFit {
