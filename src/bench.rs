@@ -573,7 +573,7 @@ fn truncate(s: &str, n: usize) -> String {
 }
 
 impl BenchScene {
-    fn name(self) -> &'static str {
+    pub fn name(self) -> &'static str {
         match self {
             BenchScene::Bed => "bed",
             BenchScene::Discharge => "discharge",

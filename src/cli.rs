@@ -311,6 +311,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 BenchBackendArg::All => &[BenchBackend::Cpu, BenchBackend::Gpu],
             };
             let mut rows = Vec::new();
+            let mut too_large = Vec::new();
             for (shape, scene, n) in ladder(quick, max_particles) {
                 let steps = steps_for(n, quick);
                 for &b in backends {
@@ -318,7 +319,7 @@ pub fn run(cli: Cli) -> Result<()> {
                         BenchBackend::Cpu => {
                             crate::bench::bench_row(BenchBackend::Cpu, shape, scene, n, 5, steps)?
                         }
-                        BenchBackend::Gpu => gpu_bench_row(
+                        BenchBackend::Gpu => match gpu_bench_row(
                             &gpu()?,
                             &GpuOptions::default(),
                             shape,
@@ -326,7 +327,25 @@ pub fn run(cli: Cli) -> Result<()> {
                             n,
                             5,
                             steps,
-                        )?,
+                        ) {
+                            Ok(row) => row,
+                            // "Up to the largest N that fits": a rung beyond the adapter's
+                            // limits is reported and skipped, the ladder goes on.
+                            Err(Error::GpuTooLarge {
+                                largest_particles, ..
+                            }) => {
+                                let line = format!(
+                                    "gpu: {} {} N = {n} does not fit this adapter (largest N that \
+                                     fits: {largest_particles}); skipped",
+                                    shape.name(),
+                                    scene.name()
+                                );
+                                eprintln!("{line}");
+                                too_large.push(line);
+                                continue;
+                            }
+                            Err(e) => return Err(e),
+                        },
                     };
                     eprint!(
                         "{}",
@@ -341,6 +360,9 @@ pub fn run(cli: Cli) -> Result<()> {
             }
             println!("{}", table(&rows));
             println!("{}", stage_table(&rows));
+            for line in &too_large {
+                println!("{line}");
+            }
             write(&rows, json.as_deref())?;
             Ok(())
         }

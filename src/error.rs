@@ -20,8 +20,15 @@ pub enum Error {
         particle: u32,
         cause: String,
     },
-    /// The GPU backend failed (no adapter, limits, device loss).
+    /// The GPU backend failed (no adapter, device loss, ...).
     Gpu(String),
+    /// The scene needs more than the adapter's limits allow; `largest_particles` fits.
+    /// Its own variant so that callers (the bench ladder) can tell "too large for this
+    /// adapter" from a failure.
+    GpuTooLarge {
+        message: String,
+        largest_particles: u64,
+    },
     /// File system trouble.
     Io { path: String, message: String },
 }
@@ -71,6 +78,7 @@ impl fmt::Display for Error {
                 )
             }
             Error::Gpu(message) => write!(f, "GPU backend: {message}"),
+            Error::GpuTooLarge { message, .. } => write!(f, "GPU backend: {message}"),
             Error::Io { path, message } => write!(f, "{path}: {message}"),
         }
     }

@@ -41,6 +41,11 @@ fn limits_check_names_the_limit_and_the_largest_count_that_fits() {
         .unwrap_or_else(|| panic!("{text}"));
     // The largest pair-force buffer that fits: 16 slots x 80 B per particle.
     assert_eq!(largest, (1u64 << 20) / (16 * 80));
+    // The same number reaches callers as data (the bench ladder skips such rungs).
+    assert!(
+        matches!(err, Error::GpuTooLarge { largest_particles, .. } if largest_particles == largest),
+        "{err:?}"
+    );
     let fits = |n: u64| {
         Sizes {
             particles: n,

@@ -110,12 +110,15 @@ impl Sizes {
                 hi = mid;
             }
         }
-        Err(Error::Gpu(format!(
-            "the scene does not fit the GPU: buffer `{name}` needs {bytes} B but the adapter's \
-             {limit_name} is {limit}; with neighbour_capacity {} and {} wall slots per particle the \
-             largest particle count that fits is {lo} (this scene has {})",
-            self.neighbour_capacity, self.wall_slots, self.particles
-        )))
+        Err(Error::GpuTooLarge {
+            message: format!(
+                "the scene does not fit the GPU: buffer `{name}` needs {bytes} B but the adapter's \
+                 {limit_name} is {limit}; with neighbour_capacity {} and {} wall slots per particle \
+                 the largest particle count that fits is {lo} (this scene has {})",
+                self.neighbour_capacity, self.wall_slots, self.particles
+            ),
+            largest_particles: lo,
+        })
     }
 }
 
