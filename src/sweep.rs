@@ -51,7 +51,11 @@
 //! `events_in_window`, `window_start`, `window_end` (s), `beverloo_valid_geometry`,
 //! `wall_time_seconds`, `particle_steps_per_second`, `backend`,
 //! `stagnant_angle_deg`, `stagnant_area` (m^2, r–z half plane), `mixed_area` (m^2),
-//! `janssen_mu_w_k` (settled bed), `out_dir`. Fields holding commas or quotes are
+//! `janssen_mu_w_k` (the as-poured settled bed, whose wall friction is not mobilised:
+//! not a friction measurement, see `ellipdem janssen`), `side_normal_stress_discharge`
+//! (Pa, the time-averaged side-wall normal stress during discharge, mean over the rows
+//! the bed touches), `wall_weight_share_discharge` (vertical force on the side wall /
+//! bed weight), `out_dir`. Fields holding commas or quotes are
 //! quoted (RFC 4180).
 
 use crate::config::json::show;
@@ -607,7 +611,7 @@ fn num(v: Option<&Value>) -> String {
 }
 
 /// Header of `sweep.csv` after `point` and the grid keys.
-pub const CSV_COLUMNS: [&str; 28] = [
+pub const CSV_COLUMNS: [&str; 30] = [
     "aspect_ratio",
     "orifice_diameter",
     "hopper_diameter",
@@ -633,6 +637,8 @@ pub const CSV_COLUMNS: [&str; 28] = [
     "stagnant_area",
     "mixed_area",
     "janssen_mu_w_k",
+    "side_normal_stress_discharge",
+    "wall_weight_share_discharge",
     "first_half_rate",
     "second_half_rate",
     "out_dir",
@@ -701,6 +707,12 @@ pub fn collect(sweep: &Sweep) -> Result<PathBuf> {
             num(get("/analysis/flow_fields/stagnant_zone/area")),
             num(get("/analysis/flow_fields/mixed_region/area")),
             num(get("/analysis/wall_stress/janssen_settled/mu_w_k")),
+            num(get(
+                "/analysis/wall_stress/discharge/mean_side_normal_stress",
+            )),
+            num(get(
+                "/analysis/wall_stress/discharge/side_wall_weight_share",
+            )),
             num(get("/discharge/first_half_rate")),
             num(get("/discharge/second_half_rate")),
             p.dir.display().to_string(),

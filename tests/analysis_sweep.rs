@@ -473,6 +473,15 @@ fn real_two_point_sweep_runs_and_resumes() {
                 .unwrap()
                 > 0.0
         );
+        // The discharge wall-stress scalars reach sweep.csv as they are in summary.json;
+        // a bed pressing outward gives a positive normal stress, and the side wall carries
+        // a fraction of the weight (Janssen: between 0 and 1).
+        let ws = &summary["analysis"]["wall_stress"]["discharge"];
+        let sigma = ws["mean_side_normal_stress"].as_f64().unwrap();
+        let share = ws["side_wall_weight_share"].as_f64().unwrap();
+        assert!(sigma > 0.0 && share > -0.1 && share < 1.0, "{ws}");
+        assert_eq!(row[col("side_normal_stress_discharge")], sigma.to_string());
+        assert_eq!(row[col("wall_weight_share_discharge")], share.to_string());
     }
     let out = Command::new(bin)
         .args([

@@ -649,7 +649,24 @@ impl WallStress {
 }
 
 fn profile_summary(p: &StressProfile, fit: Option<&JanssenFit>) -> Value {
+    // Mean over the rows that wall contacts reach (the bed's height on the wall), so a
+    // tall empty wall above the bed does not dilute it: the one number per run for
+    // comparing shapes (docs/RESULTS.md).
+    let touched: Vec<f64> = p
+        .side_normal
+        .iter()
+        .zip(&p.side_contacts)
+        .filter(|(s, c)| s.is_finite() && **c > 0.0)
+        .map(|(s, _)| *s)
+        .collect();
+    let mean_side_normal = if touched.is_empty() {
+        Value::Null
+    } else {
+        json!(touched.iter().sum::<f64>() / touched.len() as f64)
+    };
     json!({
+        "mean_side_normal_stress": mean_side_normal,
+        "side_wall_weight_share": if p.weight > 0.0 { json!(p.wall_force / p.weight) } else { Value::Null },
         "samples": p.samples,
         "plate_force": p.plate_force,
         "side_wall_vertical_force": p.wall_force,
