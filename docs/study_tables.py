@@ -86,7 +86,7 @@ def main(dirs):
             cells.append("; ".join(entries) if entries else "")
         pm, _, _ = mean_se(packing)
         print(f"| {ar:g} | " + " | ".join(cells) + f" | {pm:.3f} | {min(wall):.0f}–{max(wall):.0f} |")
-    print("\nSeveral entries in a cell: independent fills (seeds 1, 2).\n")
+    print("\nSeveral entries in a cell: independent fills (seeds 1, 2, 3 in order; a missing seed at that point did not run).\n")
 
     print("### Flow pattern per aspect ratio (runs that flowed)\n")
     print("| AR | stagnant-zone angle (deg from the plate) | stagnant volume / bed | mixed-region volume / bed | P2 of the axis to the flow (flowing bins) |")
