@@ -59,6 +59,20 @@ pub struct EngineSetup {
     pub sink_height: Option<f64>,
 }
 
+impl EngineSetup {
+    /// Mass (kg) and principal moments of inertia (kg m^2, body frame) of every particle,
+    /// the one computation both engines start from (so their rigid bodies are identical).
+    pub fn mass_properties(&self) -> (Vec<f64>, Vec<DVec3>) {
+        self.particles
+            .iter()
+            .map(|p| {
+                let mass = p.shape.mass(p.density);
+                (mass, p.shape.principal_inertia(mass))
+            })
+            .unzip()
+    }
+}
+
 /// Read-back state for observers and writers.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Snapshot {

@@ -200,16 +200,7 @@ impl CpuEngine {
     pub fn new(setup: &EngineSetup) -> Result<Self> {
         let n = setup.particles.len();
         let shapes: Vec<Ellipsoid> = setup.particles.iter().map(|p| p.shape).collect();
-        let mass: Vec<f64> = setup
-            .particles
-            .iter()
-            .map(|p| p.shape.mass(p.density))
-            .collect();
-        let inertia: Vec<DVec3> = shapes
-            .iter()
-            .zip(&mass)
-            .map(|(s, &m)| s.principal_inertia(m))
-            .collect();
+        let (mass, inertia) = setup.mass_properties();
         let bounding_radius: Vec<f64> = shapes.iter().map(|s| s.bounding_radius()).collect();
         let largest = bounding_radius.iter().cloned().fold(0.0, f64::max);
         let grid = GridSpec::covering(

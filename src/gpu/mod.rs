@@ -433,16 +433,7 @@ impl GpuEngine {
         }
         sizes.check(limits)?;
 
-        let mass: Vec<f64> = setup
-            .particles
-            .iter()
-            .map(|p| p.shape.mass(p.density))
-            .collect();
-        let inertia: Vec<DVec3> = shapes
-            .iter()
-            .zip(&mass)
-            .map(|(s, &m)| s.principal_inertia(m))
-            .collect();
+        let (mass, inertia) = setup.mass_properties();
         let specialization = with_walls(
             Specialization {
                 neighbour_capacity: capacity,
