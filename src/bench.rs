@@ -221,22 +221,20 @@ pub fn bench_row(
     warmup: u64,
     steps: u64,
 ) -> Result<BenchRow> {
-    let setup = bench_setup(shape, n, scene, 7);
-    let particles = setup.particles.len();
     match backend {
-        BenchBackend::Gpu => {
-            let context = Arc::new(GpuContext::new()?);
-            gpu_bench_row(
-                &context,
-                &GpuOptions::default(),
-                shape,
-                scene,
-                n,
-                warmup,
-                steps,
-            )
-        }
+        // One device per process (GpuContext::shared), not one per row.
+        BenchBackend::Gpu => gpu_bench_row(
+            &GpuContext::shared()?,
+            &GpuOptions::default(),
+            shape,
+            scene,
+            n,
+            warmup,
+            steps,
+        ),
         BenchBackend::Cpu => {
+            let setup = bench_setup(shape, n, scene, 7);
+            let particles = setup.particles.len();
             let mut engine = CpuEngine::new(&setup)?;
             engine.advance(warmup)?;
             let stats0 = engine.solver_stats();
