@@ -363,9 +363,7 @@ pub struct SharedKFit {
 /// with one point adds its own `C` and no information on `k`). `None` with fewer
 /// than two aspect ratios or no degree of freedom.
 pub fn fit_shared_k(points: &[RatePoint], per: &[BeverlooFit]) -> Option<SharedKFit> {
-    let mut ars: Vec<f64> = points.iter().map(|p| p.aspect_ratio).collect();
-    ars.sort_by(f64::total_cmp);
-    ars.dedup_by(|a, b| same(*a, *b));
+    let ars = distinct_values(points.iter().map(|p| p.aspect_ratio));
     let m = ars.len();
     if m < 2 || points.len() <= m + 1 {
         return None;
@@ -486,11 +484,17 @@ fn same(a: f64, b: f64) -> bool {
     (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1e-300)
 }
 
+/// The distinct values (by [`same`]), ascending: the aspect ratios or orifices of a sweep.
+fn distinct_values(values: impl Iterator<Item = f64>) -> Vec<f64> {
+    let mut v: Vec<f64> = values.collect();
+    v.sort_by(f64::total_cmp);
+    v.dedup_by(|a, b| same(*a, *b));
+    v
+}
+
 /// Groups the points by aspect ratio, fits Beverloo per group, then C(AR) and k(AR).
 pub fn fit_sweep(points: &[RatePoint], excluded: Vec<String>) -> SweepFit {
-    let mut ars: Vec<f64> = points.iter().map(|p| p.aspect_ratio).collect();
-    ars.sort_by(f64::total_cmp);
-    ars.dedup_by(|a, b| same(*a, *b));
+    let ars = distinct_values(points.iter().map(|p| p.aspect_ratio));
     let mut per = Vec::new();
     let mut not_fitted = Vec::new();
     for &ar in &ars {
@@ -514,9 +518,7 @@ pub fn fit_sweep(points: &[RatePoint], excluded: Vec<String>) -> SweepFit {
         .filter(|f| f.k_standard_error > 0.0)
         .map(|f| (f.aspect_ratio, f.k, f.k_standard_error))
         .collect();
-    let mut d0s: Vec<f64> = points.iter().map(|p| p.orifice_diameter).collect();
-    d0s.sort_by(f64::total_cmp);
-    d0s.dedup_by(|a, b| same(*a, *b));
+    let d0s = distinct_values(points.iter().map(|p| p.orifice_diameter));
     let mut comparisons = Vec::new();
     for &d0 in &d0s {
         let mut rates: Vec<(f64, f64, f64)> = Vec::new();

@@ -728,10 +728,7 @@ impl Observer for FlowFields {
     }
 
     fn load(&mut self, state: &Value) -> Result<()> {
-        self.state = serde_json::from_value(state.clone()).map_err(|e| Error::Input {
-            context: "checkpoint observer flow_fields".into(),
-            message: e.to_string(),
-        })?;
+        self.state = super::restore_state(self.name(), state)?;
         Ok(())
     }
 

@@ -62,6 +62,18 @@ pub trait Observer {
     fn observe(&mut self, observation: &Observation);
 }
 
+/// An observer's checkpointed state back from what its `save` wrote (serde), with an
+/// error naming the observer when the checkpoint does not match.
+pub(crate) fn restore_state<T: serde::de::DeserializeOwned>(
+    observer: &str,
+    state: &serde_json::Value,
+) -> crate::error::Result<T> {
+    serde_json::from_value(state.clone()).map_err(|e| crate::error::Error::Input {
+        context: format!("checkpoint observer {observer}"),
+        message: e.to_string(),
+    })
+}
+
 /// The observers every hopper run carries: the time-averaged (r, z) fields with the
 /// flow zones (`flow_fields`) and the wall stress with its Janssen fit (`wall_stress`).
 pub fn standard_observers(scene: &crate::scene::Scene) -> Vec<Box<dyn Observer>> {

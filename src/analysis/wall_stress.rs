@@ -691,10 +691,7 @@ impl Observer for WallStress {
     }
 
     fn load(&mut self, state: &Value) -> Result<()> {
-        self.state = serde_json::from_value(state.clone()).map_err(|e| Error::Input {
-            context: "checkpoint observer wall_stress".into(),
-            message: e.to_string(),
-        })?;
+        self.state = super::restore_state(self.name(), state)?;
         Ok(())
     }
 
