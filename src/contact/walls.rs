@@ -241,10 +241,23 @@ pub const MAX_PLATE_CONTACTS: usize = 3;
 /// the rim is a wall of zero curvature).
 pub fn plate_contacts(shape: &Ellipsoid, pose: &Pose, plate: &Plate) -> Vec<PlateContact> {
     let mut contacts = Vec::new();
+    for_each_plate_contact(shape, pose, plate, |c| contacts.push(c));
+    contacts
+}
+
+/// [`plate_contacts`] without a list: calls `visit` for each contact (face first, then
+/// the rim contacts in angular order), so the engines' per-step wall stage allocates
+/// nothing for the common face contact.
+pub fn for_each_plate_contact(
+    shape: &Ellipsoid,
+    pose: &Pose,
+    plate: &Plate,
+    mut visit: impl FnMut(PlateContact),
+) {
     let height_of_center = (pose.center - plate.center).dot(plate.normal);
     let reach = shape.bounding_radius();
     if height_of_center.abs() >= reach {
-        return contacts;
+        return;
     }
     let radial_of = |v: DVec3| v - plate.normal * v.dot(plate.normal);
     if height_of_center > 0.0 {
@@ -252,7 +265,7 @@ pub fn plate_contacts(shape: &Ellipsoid, pose: &Pose, plate: &Plate) -> Vec<Plat
         let height = (lowest - plate.center).dot(plate.normal);
         if height < 0.0 && radial_of(lowest - plate.center).length() >= plate.orifice_radius {
             let wall_point = lowest - plate.normal * height;
-            contacts.push(PlateContact {
+            visit(PlateContact {
                 feature: PlateFeature::Face,
                 geometry: flat_wall_geometry(
                     shape,
@@ -268,13 +281,12 @@ pub fn plate_contacts(shape: &Ellipsoid, pose: &Pose, plate: &Plate) -> Vec<Plat
     }
     if plate.orifice_radius > 0.0 {
         for rim in rim_contacts(shape, pose, plate) {
-            contacts.push(PlateContact {
+            visit(PlateContact {
                 feature: PlateFeature::Rim,
                 geometry: rim,
             });
         }
     }
-    contacts
 }
 
 /// Signed depth of a body-frame point inside the ellipsoid (positive inside) and the
@@ -408,9 +420,7 @@ fn rim_contacts(shape: &Ellipsoid, pose: &Pose, plate: &Plate) -> Vec<ContactGeo
     const SAMPLES: usize = 48;
     let start = phi_c - half_width;
     let step = 2.0 * half_width / SAMPLES as f64;
-    let samples: Vec<f64> = (0..=SAMPLES)
-        .map(|k| potential(start + step * k as f64))
-        .collect();
+    let samples: [f64; SAMPLES + 1] = std::array::from_fn(|k| potential(start + step * k as f64));
     let mut iterations = SAMPLES as u32 + 1;
     for k in 0..=SAMPLES {
         let left = if k == 0 {
