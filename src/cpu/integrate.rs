@@ -32,8 +32,22 @@ fn rotate_about_body_axis(
     (orientation * turn, m)
 }
 
-/// Free rigid-body rotation over `dt` by the symmetric splitting above.
+/// Free rigid-body rotation over `dt` by the symmetric splitting above; for an
+/// isotropic body (a sphere: all three moments equal) the exact flow instead.
 pub fn free_rotation(
+    orientation: DQuat,
+    momentum: DVec3,
+    inertia: DVec3,
+    dt: f64,
+) -> (DQuat, DVec3) {
+    if inertia.x == inertia.y && inertia.y == inertia.z {
+        return isotropic_rotation(orientation, momentum, inertia.x, dt);
+    }
+    split_free_rotation(orientation, momentum, inertia, dt)
+}
+
+/// The symmetric splitting `R1(h/2) R2(h/2) R3(h) R2(h/2) R1(h/2)` for any body.
+pub fn split_free_rotation(
     orientation: DQuat,
     momentum: DVec3,
     inertia: DVec3,
@@ -47,6 +61,26 @@ pub fn free_rotation(
     (q.normalize(), m)
 }
 
+/// Exact free flow of an isotropic body: `omega = pi / I` is constant, so the body
+/// turns about `pi` by `theta = dt |pi| / I` and `pi` (on the rotation axis) is
+/// unchanged. One sin/cos instead of the splitting's ten, and no splitting error.
+fn isotropic_rotation(
+    orientation: DQuat,
+    momentum: DVec3,
+    inertia: f64,
+    dt: f64,
+) -> (DQuat, DVec3) {
+    let size = momentum.length();
+    if size == 0.0 {
+        return (orientation, momentum);
+    }
+    let half_angle = 0.5 * dt * size / inertia;
+    let (s, c) = half_angle.sin_cos();
+    let axis = momentum * (s / size);
+    let turn = DQuat::from_xyzw(axis.x, axis.y, axis.z, c);
+    ((orientation * turn).normalize(), momentum)
+}
+
 /// World angular velocity from body angular momentum: `R (I^-1 pi)`.
 pub fn angular_velocity(orientation: DQuat, momentum: DVec3, inertia: DVec3) -> DVec3 {
     orientation * (momentum / inertia)
@@ -55,6 +89,32 @@ pub fn angular_velocity(orientation: DQuat, momentum: DVec3, inertia: DVec3) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The isotropic shortcut is the splitting's limit: both agree to the splitting's
+    /// O(dt^3) per step, and the shortcut keeps the world momentum exactly.
+    #[test]
+    fn isotropic_rotation_matches_the_splitting() {
+        let inertia = DVec3::splat(2.0);
+        let q0 = DQuat::from_rotation_y(0.7);
+        let m0 = DVec3::new(0.3, -1.1, 0.8);
+        let (mut q, mut m) = (q0, m0);
+        let (mut qs, mut ms) = (q0, m0);
+        let l0 = q0 * m0;
+        let dt = 1e-3;
+        for _ in 0..1000 {
+            (q, m) = free_rotation(q, m, inertia, dt);
+            (qs, ms) = split_free_rotation(qs, ms, inertia, dt);
+        }
+        assert!((q * m - l0).length() < 1e-13);
+        // After 1000 steps the two differ by at most ~1000 x (|omega| dt)^3.
+        assert!(q.dot(qs).abs() > 1.0 - 1e-12, "{q} vs {qs}");
+        // (|omega| dt)^3 = 4e-10 per step, 1000 steps.
+        assert!((ms - m).length() < 1e-6 * m0.length());
+        // The exact flow turned by |omega| t about pi.
+        let angle = m0.length() / 2.0 * dt * 1000.0;
+        let expected = q0 * DQuat::from_axis_angle(m0.normalize(), angle);
+        assert!(q.dot(expected).abs() > 1.0 - 1e-14);
+    }
 
     #[test]
     fn free_rotation_keeps_world_momentum_and_norm() {
