@@ -19,6 +19,10 @@ use std::sync::Arc;
     about = "DEM of ellipsoids flowing out of hoppers, on the GPU and an f64 CPU reference"
 )]
 pub struct Cli {
+    /// Worker threads of the CPU engine (default: one per core). Results are bitwise
+    /// the same for any count.
+    #[arg(long, global = true, value_name = "N")]
+    pub threads: Option<usize>,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -119,6 +123,12 @@ pub enum Command {
         /// Skip ladder rungs above this N (memory).
         #[arg(long, default_value_t = 1_000_000)]
         max_particles: usize,
+        /// Only these shapes (default: all three).
+        #[arg(long, value_enum, value_delimiter = ',')]
+        shape: Vec<crate::bench::BenchShape>,
+        /// Only these N (default: the ladder's, 1e3 and 1e4 with --quick, up to 1e6 without).
+        #[arg(long, value_delimiter = ',', value_name = "N")]
+        particles: Vec<usize>,
         /// Instead of the ladder: what the GPU's sphere specialisation gains, the same sphere
         /// bed (N = 1e4, 1e3 with --quick) through the sphere pipelines, the general ellipsoid
         /// pipelines, and those with spheres solved by Newton; prints the time ratios.
@@ -211,6 +221,22 @@ pub enum Command {
 }
 
 pub fn run(cli: Cli) -> Result<()> {
+    if let Some(threads) = cli.threads {
+        if !(1..=1024).contains(&threads) {
+            return Err(Error::Config {
+                field: "--threads".into(),
+                value: threads.to_string(),
+                allowed: "1 to 1024".into(),
+            });
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build_global()
+            .map_err(|e| Error::Input {
+                context: "--threads".into(),
+                message: e.to_string(),
+            })?;
+    }
     match cli.command {
         Command::Run {
             scene,
@@ -240,6 +266,8 @@ pub fn run(cli: Cli) -> Result<()> {
             backend,
             json,
             max_particles,
+            shape: shapes,
+            particles,
             specialisation,
             checkpoint,
         } => {
@@ -312,7 +340,25 @@ pub fn run(cli: Cli) -> Result<()> {
             };
             let mut rows = Vec::new();
             let mut too_large = Vec::new();
-            for (shape, scene, n) in ladder(quick, max_particles) {
+            let rungs = ladder(quick, max_particles)
+                .into_iter()
+                .filter(|(s, _, n)| {
+                    (shapes.is_empty() || shapes.contains(s))
+                        && (particles.is_empty() || particles.contains(n))
+                });
+            let extra: Vec<_> = particles
+                .iter()
+                .filter(|n| !ladder(quick, max_particles).iter().any(|r| r.2 == **n))
+                .flat_map(|&n| {
+                    crate::bench::BenchShape::ALL
+                        .into_iter()
+                        .filter(|s| shapes.is_empty() || shapes.contains(s))
+                        .flat_map(move |s| {
+                            [BenchScene::Bed, BenchScene::Discharge].map(|scene| (s, scene, n))
+                        })
+                })
+                .collect();
+            for (shape, scene, n) in rungs.chain(extra) {
                 let steps = steps_for(n, quick);
                 for &b in backends {
                     let row = match b {

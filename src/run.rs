@@ -7,7 +7,7 @@ use crate::analysis::bed::{bed_properties, surface_height, BedProperties};
 use crate::analysis::discharge::{estimate_rate, DischargeCounter, FlowStatus, RateEstimate};
 use crate::analysis::{standard_observers, Observation, Observer, Stage};
 use crate::config::scene::{self, DischargeMode, SceneConfig};
-use crate::cpu::CpuEngine;
+use crate::cpu::{CpuEngine, CpuOptions};
 use crate::engine::{Engine, EngineState, Snapshot};
 use crate::error::{Error, Result};
 use crate::gpu::{find_hardware, is_hardware, AdapterSearch, GpuContext, GpuEngine, GpuOptions};
@@ -159,6 +159,14 @@ pub fn gpu_options(scene: &Scene) -> GpuOptions {
     }
 }
 
+/// The CPU engine's settings for a scene: the skin from `contact.skin` when given.
+pub fn cpu_options(scene: &Scene) -> CpuOptions {
+    CpuOptions {
+        skin: scene.config.skin,
+        ..CpuOptions::default()
+    }
+}
+
 /// Builds the engine for `backend`.
 pub fn make_engine(backend: Backend, scene: &Scene) -> Result<Box<dyn Engine>> {
     Ok(choose_engine(backend, scene)?.0)
@@ -168,7 +176,13 @@ pub fn make_engine(backend: Backend, scene: &Scene) -> Result<Box<dyn Engine>> {
 pub fn choose_engine(backend: Backend, scene: &Scene) -> Result<(Box<dyn Engine>, String)> {
     let setup = scene.engine_setup();
     let cpu = |why: String| -> Result<(Box<dyn Engine>, String)> {
-        Ok((Box::new(CpuEngine::new(&setup)?), why))
+        let engine = CpuEngine::with_options(&setup, cpu_options(scene))?;
+        let why = format!(
+            "{why}; {} threads, neighbour skin {:.3e} m",
+            rayon::current_num_threads(),
+            engine.skin()
+        );
+        Ok((Box::new(engine), why))
     };
     match backend {
         Backend::Cpu => cpu("cpu: the f64 reference engine, as asked (--backend cpu)".into()),

@@ -24,6 +24,7 @@
 //! | `contact.overlap` | - | `projected` | or `deepest_distance` (the paper's) |
 //! | `contact.newton_tolerance` | - | 1e-12 | relative step tolerance of the deepest-point Newton |
 //! | `contact.max_newton_iterations` | - | 30 | Newton cap before the exact cold solve |
+//! | `contact.skin` | m | 0.2 d_v | CPU engine's neighbour-list skin: lists are rebuilt when a particle has moved half of it (docs/ENGINES.md); it changes speed, never results |
 //! | `time.dt` | s | `"auto"` | time step, or `"auto"` = `dt_fraction` x Rayleigh time |
 //! | `time.dt_fraction` | - | 0.2 | of the Rayleigh time (EDEM's auto step; VALIDATION §4), in (0, 0.5] |
 //! | `time.gravity` | m/s^2 | 9.81 | magnitude, along -z |
@@ -108,6 +109,8 @@ pub struct SceneConfig {
     pub wall_material: MaterialConfig,
     pub overlap: OverlapDefinition,
     pub newton_tolerance: f64,
+    /// CPU engine's neighbour skin (m); `None`: `cpu::DEFAULT_SKIN_FRACTION` of d_v.
+    pub skin: Option<f64>,
     pub max_newton_iterations: u32,
     pub dt: TimeStep,
     pub dt_fraction: f64,
@@ -165,7 +168,12 @@ const MATERIAL_KEYS: &[&str] = &[
     "normal_damping",
     "tangential_damping",
 ];
-const CONTACT_KEYS: &[&str] = &["overlap", "newton_tolerance", "max_newton_iterations"];
+const CONTACT_KEYS: &[&str] = &[
+    "overlap",
+    "newton_tolerance",
+    "max_newton_iterations",
+    "skin",
+];
 const TIME_KEYS: &[&str] = &["dt", "dt_fraction", "gravity"];
 const FILL_KEYS: &[&str] = &["seed", "settle_kinetic_energy", "max_time"];
 const DISCHARGE_KEYS: &[&str] = &["mode", "duration", "measure_from", "jam_time"];
@@ -676,6 +684,14 @@ pub fn from_value(root: Value, default_name: &str) -> Result<SceneConfig> {
     let wall_material = material_fn_wall(wall_section, &material)?;
 
     let contact = Section::optional(top_map, "contact", CONTACT_KEYS)?;
+    let skin = match &contact {
+        Some(c) if c.get("skin").is_some() => Some(c.number(
+            "skin",
+            None,
+            Range::new("a length (m)", 0.0, false, 1.0, false),
+        )?),
+        _ => None,
+    };
     let (overlap, newton_tolerance, max_newton_iterations) = match contact {
         None => (OverlapDefinition::Projected, 1e-12, 30),
         Some(c) => (
@@ -839,6 +855,7 @@ pub fn from_value(root: Value, default_name: &str) -> Result<SceneConfig> {
         overlap,
         newton_tolerance,
         max_newton_iterations,
+        skin,
         dt,
         dt_fraction,
         gravity,

@@ -1,258 +1,240 @@
-//! The f64 CPU reference engine: readable and obviously right, the yardstick the
-//! GPU engine is checked against.
+//! The f64 CPU reference engine: the yardstick the GPU engine is checked against, and
+//! the engine of every machine without a GPU (docs/ENGINES.md, "CPU engine").
 //!
 //! One step (velocity Verlet with the rotational splitting of [`integrate`]):
 //! 1. half kick of velocity and body angular momentum with last step's forces, drift
 //!    of positions, free rotation of orientations;
 //! 2. particles whose centre fell below the sink plane are parked and reported;
-//! 3. contacts at the new positions, with velocities predicted to the end of the step
+//! 3. the neighbour lists are rebuilt if some particle moved more than half the skin
+//!    ([`neighbours`]);
+//! 4. contacts at the new positions, with velocities predicted to the end of the step
 //!    (`v + dt/2 a_old`), so damping and the tangential spring see second-order
-//!    velocities;
-//! 4. second half kick with the new forces.
+//!    velocities ([`contacts`]);
+//! 5. second half kick with the new forces.
 //!
-//! Pairs are visited in the broad phase's canonical order and each pair's force is
-//! added to `i` and subtracted from `j`, so action equals reaction bitwise and a run
-//! is bitwise repeatable.
+//! Every stage runs on the current rayon pool. Each candidate writes only its own
+//! record and each particle sums its contacts in a fixed order (partners by ascending
+//! id, then walls), so a run is bitwise the same for any thread count and any memory
+//! order, and action equals reaction bitwise.
 
+pub mod bodies;
 pub mod broadphase;
+pub mod contacts;
+pub mod instability;
 pub mod integrate;
+pub mod neighbours;
+mod state;
 
-use crate::contact::geometry::{SolverSettings, WarmPoint};
-use crate::contact::law::{contact_force, BodyMotion, PairParams};
-use crate::contact::material::{hertz_contact_time, hertz_max_overlap};
-use crate::contact::walls::{cylinder_contact, plane_contact, plate_contacts};
-use crate::contact::{pair_contact, ContactGeometry, OverlapDefinition};
+pub use instability::{overlap_error, OverlapExcess, MAX_OVERLAP_FRACTION};
+
+use crate::contact::geometry::SolverSettings;
+use crate::contact::law::{BodyMotion, PairParams};
+use crate::contact::OverlapDefinition;
 use crate::engine::{
-    Discharge, Engine, EngineSetup, EngineState, PairHistory, PairLoad, SolverStats, Wall,
-    WallHistory, WallLoad,
+    Discharge, Engine, EngineSetup, EngineState, PairLoad, SolverStats, Wall, WallLoad, WallSpec,
 };
 use crate::error::{Error, Result};
-use crate::shape::{Ellipsoid, Pose};
-use broadphase::{CellList, GridSpec};
-use glam::{DMat3, DQuat, DVec3};
-use integrate::{angular_velocity, free_rotation};
-
-/// Result of one candidate pair, before it is applied.
-struct PairOutcome {
-    geometry: ContactGeometry,
-    warm: Option<crate::contact::PairWarmStart>,
-    law: Option<(crate::contact::law::ContactForce, DVec3)>,
-}
-
-/// Result of one particle–wall contact, before it is applied.
-struct WallOutcome {
-    wall: usize,
-    /// Solved by the Newton deepest-point solver (counts in the statistics).
-    newton: bool,
-    geometry: ContactGeometry,
-    warm: Option<WarmPoint>,
-    law: Option<(crate::contact::law::ContactForce, DVec3)>,
-}
+use crate::shape::Ellipsoid;
+use bodies::{Body, Kick, Particles};
+use broadphase::GridSpec;
+use contacts::{ChunkReport, ContactContext};
+use glam::{DQuat, DVec3};
+use neighbours::{NeighbourLists, Previous};
+use rayon::prelude::*;
 
 /// Wall-clock time spent per stage since the engine started (for `ellipdem bench`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct StageTimes {
     /// Kicks, drift, rotation, predicted velocities (s).
     pub integrate: f64,
-    /// Cell sort and candidate pairs (s).
+    /// Neighbour-list builds and the skin check (s).
     pub broad_phase: f64,
     /// Pair geometry and contact law (s).
     pub pairs: f64,
     /// Wall geometry and contact law (s).
     pub walls: f64,
-    /// Accumulating forces and histories in canonical order (s).
+    /// Summing each particle's contacts in canonical order, and the second kick (s).
     pub gather: f64,
 }
 
-/// Work below which threads cost more than they save.
-const PARALLEL_MIN_ITEMS: usize = 256;
+/// Default neighbour skin as a fraction of the smallest volume-equivalent diameter:
+/// LIGGGHTS' usual bin skin. `ellipdem bench` reports the trade-off it makes (list
+/// builds per 100 steps against candidates per particle).
+pub const DEFAULT_SKIN_FRACTION: f64 = 0.2;
 
-/// `items.map(f)` on all cores, results in input order. Each result depends only on
-/// its item, so the output is identical to the serial map.
-fn parallel_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync + Send) -> Vec<R> {
-    use rayon::prelude::*;
-    if items.len() < PARALLEL_MIN_ITEMS {
-        return items.iter().map(f).collect();
-    }
-    items.par_iter().with_min_len(64).map(f).collect()
+/// Slots per rayon task in per-particle loops.
+const PARTICLE_GRAIN: usize = 256;
+
+/// Settings of the CPU engine that change how it computes, never what.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CpuOptions {
+    /// Neighbour skin (m); `None`: [`DEFAULT_SKIN_FRACTION`] of the smallest
+    /// volume-equivalent diameter.
+    pub skin: Option<f64>,
+    /// Reorder particles in memory by grid cell at every list build.
+    pub reorder: bool,
+    /// Initial memory order (slot -> id), for tests that the order changes nothing.
+    pub initial_order: Option<Vec<u32>>,
+    /// At every step, check that the skinned lists hold every contact candidate a fresh
+    /// search finds (slow: for tests).
+    pub check_lists: bool,
 }
 
-/// The CPU engine's state is the engine-agnostic checkpoint state itself.
-pub type CpuState = EngineState;
+impl Default for CpuOptions {
+    fn default() -> Self {
+        Self {
+            skin: None,
+            reorder: true,
+            initial_order: None,
+            check_lists: false,
+        }
+    }
+}
+
+/// The default skin of a setup (see [`CpuOptions::skin`]).
+pub fn default_skin(setup: &EngineSetup) -> f64 {
+    let smallest = setup
+        .particles
+        .iter()
+        .map(|p| p.shape.equivalent_diameter())
+        .fold(f64::INFINITY, f64::min);
+    if smallest.is_finite() {
+        DEFAULT_SKIN_FRACTION * smallest
+    } else {
+        0.0
+    }
+}
 
 pub struct CpuEngine {
-    shapes: Vec<Ellipsoid>,
-    bounding_radius: Vec<f64>,
-    min_semi_axis: Vec<f64>,
-    mass: Vec<f64>,
-    inertia: Vec<DVec3>,
+    particles: Particles,
+    lists: NeighbourLists,
+    motions: Vec<BodyMotion>,
+    pair_reports: Vec<ChunkReport>,
+    wall_reports: Vec<ChunkReport>,
+    walls: Vec<WallSpec>,
     particle_params: PairParams,
-    gravity: DVec3,
-    dt: f64,
+    kick: Kick,
     overlap: OverlapDefinition,
     solver: SolverSettings,
     sink_height: Option<f64>,
     grid: GridSpec,
-    state: CpuState,
+    skin: f64,
+    reorder: bool,
+    check_lists: bool,
+    /// Some particle is not a sphere: pairs keep deepest-point warm starts.
+    keep_warm: bool,
+    /// Some pair type has rolling friction: motions carry the world inverse inertia.
+    rolling: bool,
+    step: u64,
+    stats: SolverStats,
     discharged: Vec<Discharge>,
-    wall_loads: Vec<WallLoad>,
-    pair_loads: Vec<PairLoad>,
+    needs_build: bool,
+    builds: u64,
+    record_loads: bool,
     stage_times: StageTimes,
-    /// Whether `state.force`/`torque` hold the forces of the current positions. The
+    /// Whether the bodies' force/torque hold the forces of the current positions. The
     /// first step computes them, so particles removed before it never interact.
     forces_ready: bool,
 }
 
-/// Overlaps beyond this fraction of the smaller minimum semi-axis mean the run has
-/// left the regime the contact model (and the deepest-point solver's uniqueness
-/// argument) holds in.
-pub const MAX_OVERLAP_FRACTION: f64 = 0.5;
-
-/// A contact whose overlap left the model's range, as an engine saw it: what
-/// [`overlap_error`] needs to name the cause (both engines report through it).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct OverlapExcess {
-    /// The lower id of a pair, or the particle touching a wall.
-    pub particle: u32,
-    /// The other particle, `None` for a wall.
-    pub partner: Option<u32>,
-    /// Normal overlap (m).
-    pub overlap: f64,
-    /// The smaller minimum semi-axis of the two bodies (m).
-    pub scale: f64,
-    /// `R*` of the contact (m).
-    pub reduced_radius: f64,
-    /// `m_ij` (kg), the particle's mass for a wall.
-    pub reduced_mass: f64,
-    /// Relative velocity along the normal (m/s), negative while approaching.
-    pub approach: f64,
-    /// `E*` of the pair type (Pa).
-    pub effective_modulus: f64,
-    pub dt: f64,
-    /// Found at the priming evaluation, before any step.
-    pub initial: bool,
-    /// Steps completed before the failing one.
-    pub step: u64,
-}
-
-/// The error for an overlap beyond [`MAX_OVERLAP_FRACTION`] of the smallest semi-axis,
-/// saying why: the initial state overlapped, the time step does not resolve the contact
-/// (fewer than ten steps per Hertz contact time at the impact speed; with the dt to
-/// use), or the material is too soft for the impact (Hertz itself predicts an overlap
-/// beyond the range; with the stiffness needed).
-pub fn overlap_error(x: &OverlapExcess) -> Error {
-    let overlap = x.overlap;
-    let scale = x.scale;
-    let limit = MAX_OVERLAP_FRACTION * scale;
-    // Speed of an elastic impact that would store the current Hertz energy
-    // (8/15) E* sqrt(R*) delta^(5/2) on top of the remaining approach speed.
-    let stored = 8.0 / 15.0 * x.effective_modulus * x.reduced_radius.sqrt() * overlap.powf(2.5);
-    let speed = (x.approach.min(0.0).powi(2) + 2.0 * stored / x.reduced_mass)
-        .sqrt()
-        .max(1e-12);
-    let contact_time =
-        hertz_contact_time(x.reduced_mass, x.reduced_radius, x.effective_modulus, speed);
-    let hertz_overlap =
-        hertz_max_overlap(x.reduced_mass, x.reduced_radius, x.effective_modulus, speed);
-    let partner = x
-        .partner
-        .map_or("a wall".to_string(), |j| format!("particle {j}"));
-    let dt = x.dt;
-    let cause = if x.initial {
-        format!(
-            "the initial state overlaps {partner} by {overlap:.3e} m, more than {:.0}% of the smallest \
-             semi-axis ({scale:.3e} m), beyond the contact model's range: start from positions with \
-             smaller overlaps (a denser insertion than the model allows)",
-            MAX_OVERLAP_FRACTION * 100.0
-        )
-    } else if contact_time < 10.0 * dt {
-        format!(
-            "overlap {overlap:.3e} m with {partner} exceeds {:.0}% of the smallest semi-axis ({scale:.3e} m): \
-             the time step dt = {dt:.3e} s resolves the {speed:.3} m/s contact (Hertz time {contact_time:.3e} s) \
-             in only {:.1} steps; use dt <= {:.3e} s (dt \"auto\" or a smaller time.dt_fraction)",
-            MAX_OVERLAP_FRACTION * 100.0,
-            contact_time / dt,
-            contact_time / 20.0
-        )
-    } else {
-        // delta_max scales as E*^(-2/5): the stiffness that keeps it in range.
-        let needed = x.effective_modulus * (hertz_overlap / limit).powf(2.5);
-        format!(
-            "overlap {overlap:.3e} m with {partner} exceeds {:.0}% of the smallest semi-axis ({scale:.3e} m): \
-             a {speed:.3} m/s impact at E* = {:.3e} Pa reaches a Hertz overlap of {hertz_overlap:.3e} m, so the \
-             material is too soft for this speed (the time step resolves the contact in {:.0} steps); raise \
-             youngs_modulus so that E* >= {needed:.3e} Pa, or lower the impact speed",
-            MAX_OVERLAP_FRACTION * 100.0,
-            x.effective_modulus,
-            contact_time / dt
-        )
-    };
-    // The step being computed (1-based), or 0 for the initial state: the same numbering
-    // as the non-finite check.
-    Error::Unstable {
-        step: if x.initial { 0 } else { x.step + 1 },
-        particle: x.particle,
-        cause,
-    }
-}
-
 impl CpuEngine {
     pub fn new(setup: &EngineSetup) -> Result<Self> {
+        Self::with_options(setup, CpuOptions::default())
+    }
+
+    pub fn with_options(setup: &EngineSetup, options: CpuOptions) -> Result<Self> {
         let n = setup.particles.len();
-        let shapes: Vec<Ellipsoid> = setup.particles.iter().map(|p| p.shape).collect();
+        let skin = options.skin.unwrap_or_else(|| default_skin(setup));
+        if !(skin >= 0.0 && skin.is_finite()) {
+            return Err(Error::Config {
+                field: "contact.skin".into(),
+                value: format!("{skin}"),
+                allowed: "a finite length >= 0 (m)".into(),
+            });
+        }
+        let shape: Vec<Ellipsoid> = setup.particles.iter().map(|p| p.shape).collect();
         let (mass, inertia) = setup.mass_properties();
-        let bounding_radius: Vec<f64> = shapes.iter().map(|s| s.bounding_radius()).collect();
+        let bounding_radius: Vec<f64> = shape.iter().map(|s| s.bounding_radius()).collect();
         let largest = bounding_radius.iter().cloned().fold(0.0, f64::max);
         let grid = GridSpec::covering(
             setup.domain_min,
             setup.domain_max,
-            (2.0 * largest).max(f64::MIN_POSITIVE),
+            (2.0 * largest + skin).max(f64::MIN_POSITIVE),
             (4 * n as u64).max(64),
         );
-        let orientation: Vec<DQuat> = setup
+        let body: Vec<Body> = setup
             .particles
             .iter()
-            .map(|p| p.orientation.normalize())
-            .collect();
-        let momentum = setup
-            .particles
-            .iter()
-            .zip(&orientation)
             .zip(&inertia)
-            .map(|((p, q), i)| (q.inverse() * p.angular_velocity) * *i)
+            .map(|(p, i)| {
+                let q = p.orientation.normalize();
+                Body {
+                    position: p.position,
+                    velocity: p.velocity,
+                    orientation: q,
+                    momentum: (q.inverse() * p.angular_velocity) * *i,
+                    force: DVec3::ZERO,
+                    torque: DVec3::ZERO,
+                }
+            })
             .collect();
-        Ok(Self {
-            min_semi_axis: shapes.iter().map(|s| s.semi_axes.min_element()).collect(),
-            shapes,
+        let mut particles = Particles {
+            id: (0..n as u32).collect(),
+            slot: (0..n as u32).collect(),
+            min_semi_axis: shape.iter().map(|s| s.semi_axes.min_element()).collect(),
+            built_at: body.iter().map(|b| b.position).collect(),
+            shape,
             bounding_radius,
             mass,
             inertia,
+            body,
+            active: vec![true; n],
+            fresh: vec![false; n],
+        };
+        if let Some(order) = &options.initial_order {
+            let mut seen = vec![false; n];
+            if order.len() != n || !order.iter().all(|&k| (k as usize) < n && !seen[k as usize]) {
+                return Err(Error::Input {
+                    context: "CpuOptions::initial_order".into(),
+                    message: format!("is not a permutation of the {n} particle ids"),
+                });
+            }
+            for &k in order {
+                seen[k as usize] = true;
+            }
+            particles.permute(order);
+        }
+        let rolling = setup.particle_params.rolling_friction > 0.0
+            || setup.walls.iter().any(|w| w.params.rolling_friction > 0.0);
+        Ok(Self {
+            keep_warm: particles.shape.iter().any(|s| !s.is_sphere()),
+            particles,
+            lists: NeighbourLists::default(),
+            motions: Vec::new(),
+            pair_reports: Vec::new(),
+            wall_reports: Vec::new(),
+            walls: setup.walls.clone(),
             particle_params: setup.particle_params,
-            gravity: setup.gravity,
-            dt: setup.dt,
+            kick: Kick {
+                dt: setup.dt,
+                gravity: setup.gravity,
+            },
             overlap: setup.overlap,
             solver: setup.solver,
             sink_height: setup.sink_height,
             grid,
-            state: CpuState {
-                step: 0,
-                position: setup.particles.iter().map(|p| p.position).collect(),
-                velocity: setup.particles.iter().map(|p| p.velocity).collect(),
-                orientation,
-                momentum,
-                force: vec![DVec3::ZERO; n],
-                torque: vec![DVec3::ZERO; n],
-                active: vec![true; n],
-                pair_history: vec![Vec::new(); n],
-                wall_history: vec![Vec::new(); n],
-                walls: setup.walls.clone(),
-                stats: SolverStats::default(),
-            },
+            skin,
+            reorder: options.reorder,
+            check_lists: options.check_lists,
+            rolling,
+            step: 0,
+            stats: SolverStats::default(),
             discharged: Vec::new(),
-            wall_loads: Vec::new(),
-            pair_loads: Vec::new(),
-            forces_ready: false,
+            needs_build: true,
+            builds: 0,
+            record_loads: true,
             stage_times: StageTimes::default(),
+            forces_ready: false,
         })
     }
 
@@ -261,384 +243,327 @@ impl CpuEngine {
     /// compare the forces of the initial state without taking a step.
     pub fn prime_forces(&mut self) -> Result<()> {
         if !self.forces_ready {
-            let motions = self.current_motions();
-            self.evaluate_contacts(&motions, 0.0)?;
+            if self.needs_build {
+                self.rebuild();
+            }
+            let rolling = self.rolling;
+            let p = &self.particles;
+            self.motions = (0..p.len())
+                .into_par_iter()
+                .with_min_len(PARTICLE_GRAIN)
+                .map(|k| {
+                    let b = &p.body[k];
+                    bodies::body_motion(b, b.velocity, b.momentum, p.mass[k], p.inertia[k], rolling)
+                })
+                .collect();
+            self.evaluate_contacts(0.0)?;
+            self.apply_forces(false)?;
             self.forces_ready = true;
         }
         Ok(())
     }
 
-    /// Restores a saved state (checkpoint) into an engine built from the same setup.
-    pub fn restore(&mut self, state: CpuState) -> Result<()> {
-        if state.position.len() != self.shapes.len() {
-            return Err(Error::Input {
-                context: "checkpoint".into(),
-                message: format!(
-                    "holds {} particles, the scene has {}",
-                    state.position.len(),
-                    self.shapes.len()
-                ),
-            });
-        }
-        self.state = state;
-        self.forces_ready = true;
-        Ok(())
+    /// Skin of the neighbour lists (m).
+    pub fn skin(&self) -> f64 {
+        self.skin
+    }
+
+    /// Neighbour-list builds since the engine started.
+    pub fn list_builds(&self) -> u64 {
+        self.builds
+    }
+
+    /// Particles in play.
+    pub fn active_count(&self) -> usize {
+        self.particles.active.iter().filter(|&&a| a).count()
+    }
+
+    /// Candidate pairs in the current lists.
+    pub fn candidate_pairs(&self) -> usize {
+        self.lists.ends.len()
+    }
+
+    /// Particle–wall candidates in the current lists.
+    pub fn wall_candidates(&self) -> usize {
+        self.lists.walls.len()
+    }
+
+    /// Host bytes the engine holds per particle: particle arrays, lists, histories and
+    /// per-step buffers, by capacity.
+    pub fn memory_per_particle(&self) -> f64 {
+        use std::mem::size_of;
+        let p = &self.particles;
+        let l = &self.lists;
+        let bytes = p.id.capacity() * 8
+            + p.shape.capacity() * size_of::<Ellipsoid>()
+            + p.bounding_radius.capacity() * 16
+            + p.mass.capacity() * 8
+            + p.inertia.capacity() * 24
+            + p.body.capacity() * size_of::<Body>()
+            + p.active.capacity() * 2
+            + p.built_at.capacity() * 24
+            + self.motions.capacity() * size_of::<BodyMotion>()
+            + l.ends.capacity() * 8
+            + l.pair_start.capacity() * 4
+            + l.pairs.capacity() * size_of::<neighbours::PairState>()
+            + l.warm.capacity() * size_of::<Option<crate::contact::PairWarmStart>>()
+            + l.incidence_start.capacity() * 4
+            + l.incidence.capacity() * 4
+            + l.wall_start.capacity() * 4
+            + l.walls
+                .iter()
+                .map(|r| {
+                    size_of::<neighbours::WallRecord>()
+                        + r.entries.capacity() * size_of::<neighbours::WallEntry>()
+                })
+                .sum::<usize>();
+        bytes as f64 / p.len().max(1) as f64
+    }
+
+    /// Whether each step keeps the contact loads that [`Engine::pair_loads`] and
+    /// [`Engine::wall_loads`] return (on by default; off saves a copy per contact).
+    pub fn set_record_loads(&mut self, on: bool) {
+        self.record_loads = on;
     }
 
     pub fn stage_times(&self) -> StageTimes {
         self.stage_times
     }
 
-    pub fn state(&self) -> &CpuState {
-        &self.state
+    /// The state by particle id (built on each call).
+    pub fn state(&self) -> EngineState {
+        self.engine_state()
     }
 
     pub fn mass(&self, i: usize) -> f64 {
-        self.mass[i]
+        self.particles.mass[self.slot(i)]
     }
 
     pub fn inertia(&self, i: usize) -> DVec3 {
-        self.inertia[i]
+        self.particles.inertia[self.slot(i)]
     }
 
     pub fn shape(&self, i: usize) -> &Ellipsoid {
-        &self.shapes[i]
+        &self.particles.shape[self.slot(i)]
     }
 
     /// Contact force (excluding gravity) on particle `i` at the last step.
     pub fn contact_force_on(&self, i: usize) -> DVec3 {
-        self.state.force[i]
+        self.particles.body[self.slot(i)].force
     }
 
     pub fn contact_torque_on(&self, i: usize) -> DVec3 {
-        self.state.torque[i]
+        self.particles.body[self.slot(i)].torque
     }
 
     /// World angular velocity of particle `i`.
     pub fn angular_velocity(&self, i: usize) -> DVec3 {
-        angular_velocity(
-            self.state.orientation[i],
-            self.state.momentum[i],
-            self.inertia[i],
-        )
+        self.particles.angular_velocity(self.slot(i))
     }
 
     /// Overrides a particle's motion (for tests that set up impacts).
     pub fn set_motion(&mut self, i: usize, velocity: DVec3, angular_velocity: DVec3) {
-        self.state.velocity[i] = velocity;
-        let q = self.state.orientation[i];
-        self.state.momentum[i] = (q.inverse() * angular_velocity) * self.inertia[i];
+        let k = self.slot(i);
+        let inertia = self.particles.inertia[k];
+        let b = &mut self.particles.body[k];
+        b.velocity = velocity;
+        b.momentum = (b.orientation.inverse() * angular_velocity) * inertia;
     }
 
-    fn inverse_inertia_world(&self, i: usize) -> DMat3 {
-        let r = DMat3::from_quat(self.state.orientation[i]);
-        r * DMat3::from_diagonal(DVec3::ONE / self.inertia[i]) * r.transpose()
+    fn slot(&self, id: usize) -> usize {
+        self.particles.slot[id] as usize
     }
 
-    fn motion(&self, i: usize, velocity: DVec3, momentum: DVec3) -> BodyMotion {
-        let s = &self.state;
-        let omega = |pi: DVec3| angular_velocity(s.orientation[i], pi, self.inertia[i]);
-        BodyMotion {
-            center: s.position[i],
-            velocity,
-            angular_velocity: omega(momentum),
-            mid_velocity: s.velocity[i],
-            mid_angular_velocity: omega(s.momentum[i]),
-            inverse_mass: 1.0 / self.mass[i],
-            inverse_inertia: self.inverse_inertia_world(i),
-        }
-    }
-
-    fn current_motions(&self) -> Vec<BodyMotion> {
-        (0..self.shapes.len())
-            .map(|i| self.motion(i, self.state.velocity[i], self.state.momentum[i]))
-            .collect()
-    }
-
-    /// Velocities for the contact law at the end of the drift: predicted to the end
-    /// of the step from the half-step values and the previous forces
-    /// (`v + dt/2 a_old`, `pi + dt/2 R^T tau_old`), and the half-step values themselves
-    /// (see `BodyMotion` for which term uses which).
-    fn predicted_motions(&self) -> Vec<BodyMotion> {
-        let half = 0.5 * self.dt;
-        (0..self.shapes.len())
-            .map(|i| {
-                let s = &self.state;
-                let v = s.velocity[i] + half * (s.force[i] / self.mass[i] + self.gravity);
-                let pi = s.momentum[i] + half * (s.orientation[i].inverse() * s.torque[i]);
-                self.motion(i, v, pi)
+    /// Kinetic energy (translational + rotational) of the active particles (J), summed
+    /// in id order.
+    pub fn kinetic_energy(&self) -> f64 {
+        let p = &self.particles;
+        p.slot
+            .iter()
+            .map(|&k| k as usize)
+            .filter(|&k| p.active[k])
+            .map(|k| {
+                let b = &p.body[k];
+                let omega_body = b.momentum / p.inertia[k];
+                0.5 * p.mass[k] * b.velocity.length_squared() + 0.5 * b.momentum.dot(omega_body)
             })
-            .collect()
+            .sum()
     }
 
-    fn pose(&self, i: usize) -> Pose {
-        Pose::new(self.state.position[i], self.state.orientation[i])
+    /// Rebuilds the neighbour lists at the current positions, reordering memory by cell
+    /// first and carrying every history across by id.
+    fn rebuild(&mut self) {
+        let old_id = self.particles.id.clone();
+        let old_slot = self.particles.slot.clone();
+        if self.reorder {
+            let order = neighbours::cell_order(&self.particles, &self.grid);
+            self.particles.permute(&order);
+        }
+        let old = std::mem::take(&mut self.lists);
+        self.lists = neighbours::build(
+            &self.particles,
+            &self.grid,
+            self.skin,
+            &self.walls,
+            self.keep_warm,
+            Some(Previous {
+                lists: &old,
+                id: &old_id,
+                slot: &old_slot,
+            }),
+        );
+        let p = &mut self.particles;
+        for (at, b) in p.built_at.iter_mut().zip(&p.body) {
+            *at = b.position;
+        }
+        p.fresh.iter_mut().for_each(|f| *f = false);
+        self.needs_build = false;
+        self.builds += 1;
     }
 
-    fn record_solve(stats: &mut SolverStats, g: &ContactGeometry) {
-        if g.iterations == 0 {
-            return;
+    /// Contact forces at the current positions from `self.motions` into the lists;
+    /// `history_dt` is the time over which tangential displacement accrues.
+    fn evaluate_contacts(&mut self, history_dt: f64) -> Result<()> {
+        let clock = std::time::Instant::now();
+        let ctx = ContactContext {
+            particles: &self.particles,
+            motions: &self.motions,
+            params: &self.particle_params,
+            walls: &self.walls,
+            overlap: self.overlap,
+            solver: &self.solver,
+            history_dt,
+            dt: self.kick.dt,
+            max_overlap_fraction: MAX_OVERLAP_FRACTION,
+            record_loads: self.record_loads,
+        };
+        contacts::evaluate_pairs(&ctx, &mut self.lists, &mut self.pair_reports);
+        let t_pairs = clock.elapsed().as_secs_f64();
+        contacts::evaluate_walls(&ctx, &mut self.lists, &mut self.wall_reports);
+        self.stage_times.pairs += t_pairs;
+        self.stage_times.walls += clock.elapsed().as_secs_f64() - t_pairs;
+        let mut stats = self.stats;
+        stats.pair_contacts = 0;
+        stats.wall_contacts = 0;
+        for r in self.pair_reports.iter().chain(&self.wall_reports) {
+            stats.solves += r.stats.solves;
+            stats.total_iterations += r.stats.total_iterations;
+            stats.max_iterations = stats.max_iterations.max(r.stats.max_iterations);
+            stats.not_converged += r.stats.not_converged;
+            stats.cold_starts += r.stats.cold_starts;
+            stats.pair_contacts += r.stats.pair_contacts;
+            stats.wall_contacts += r.stats.wall_contacts;
         }
-        stats.solves += 1;
-        stats.total_iterations += g.iterations as u64;
-        stats.max_iterations = stats.max_iterations.max(g.iterations);
-        if !g.converged {
-            stats.not_converged += 1;
-        }
-        if g.cold_start {
-            stats.cold_starts += 1;
-        }
+        self.check_overlaps()?;
+        self.stats = stats;
+        Ok(())
     }
 
-    /// Stops the run when an overlap leaves the contact model's range ([`overlap_error`]).
-    fn check_overlap(
-        &self,
-        i: usize,
-        j: Option<usize>,
-        geometry: &ContactGeometry,
-        params: &PairParams,
-        motions: &[BodyMotion],
-    ) -> Result<()> {
-        let scale = j.map_or(self.min_semi_axis[i], |j| {
-            self.min_semi_axis[i].min(self.min_semi_axis[j])
-        });
-        if geometry.overlap <= MAX_OVERLAP_FRACTION * scale {
-            return Ok(());
-        }
-        let (reduced_mass, approach) = match j {
-            Some(j) => (
-                1.0 / (1.0 / self.mass[i] + 1.0 / self.mass[j]),
-                (motions[j].velocity - motions[i].velocity).dot(geometry.normal),
-            ),
-            None => (self.mass[i], -motions[i].velocity.dot(geometry.normal)),
+    /// Stops the run when an overlap left the contact model's range ([`overlap_error`]):
+    /// the pair with the lowest ids first, then the wall contact of the lowest id.
+    fn check_overlaps(&self) -> Result<()> {
+        let p = &self.particles;
+        let ends = &self.lists.ends;
+        let pair = self
+            .pair_reports
+            .iter()
+            .filter_map(|r| r.excess)
+            .map(|(c, g)| {
+                let [a, b] = ends[c];
+                (a as usize, Some(b as usize), g)
+            })
+            .min_by_key(|(a, b, _)| (p.id[*a], b.map(|b| p.id[b])));
+        // For a wall contact the "partner" slot is the wall index.
+        let wall = || {
+            self.wall_reports
+                .iter()
+                .filter_map(|r| r.excess)
+                .map(|(c, g)| {
+                    let r = &self.lists.walls[c];
+                    (r.slot as usize, Some(r.wall as usize), g)
+                })
+                .min_by_key(|(a, w, _)| (p.id[*a], *w))
+        };
+        let (a, partner, geometry, is_pair) = match pair {
+            Some((a, b, g)) => (a, b, g, true),
+            None => match wall() {
+                Some((a, w, g)) => (a, w, g, false),
+                None => return Ok(()),
+            },
+        };
+        let other = partner.unwrap_or(0);
+        let (reduced_mass, approach, scale, params) = if is_pair {
+            (
+                1.0 / (1.0 / p.mass[a] + 1.0 / p.mass[other]),
+                (self.motions[other].velocity - self.motions[a].velocity).dot(geometry.normal),
+                p.min_semi_axis[a].min(p.min_semi_axis[other]),
+                self.particle_params,
+            )
+        } else {
+            (
+                p.mass[a],
+                -self.motions[a].velocity.dot(geometry.normal),
+                p.min_semi_axis[a],
+                self.walls[other].params,
+            )
         };
         Err(overlap_error(&OverlapExcess {
-            particle: i as u32,
-            partner: j.map(|j| j as u32),
+            particle: p.id[a],
+            partner: is_pair.then(|| p.id[other]),
             overlap: geometry.overlap,
             scale,
             reduced_radius: geometry.reduced_radius,
             reduced_mass,
             approach,
             effective_modulus: params.effective_modulus,
-            dt: self.dt,
+            dt: self.kick.dt,
             // Forces not yet primed: the overlap was there in the initial state.
             initial: !self.forces_ready,
-            step: self.state.step,
+            step: self.step,
         }))
     }
 
-    /// Geometry and law of one candidate pair: a pure function of the state, so pairs
-    /// can be evaluated on several threads and applied in canonical order.
-    fn pair_outcome(
-        &self,
-        i: usize,
-        j: usize,
-        motions: &[BodyMotion],
-        history_dt: f64,
-    ) -> PairOutcome {
-        let old = self.state.pair_history[i]
-            .iter()
-            .find(|h| h.partner == j as u32)
-            .copied();
-        let (geometry, warm) = pair_contact(
-            &self.shapes[i],
-            &self.pose(i),
-            &self.shapes[j],
-            &self.pose(j),
-            old.and_then(|h| h.warm),
-            self.overlap,
-            &self.solver,
-        );
-        let law = geometry.in_contact.then(|| {
-            contact_force(
-                &geometry,
-                &self.particle_params,
-                &motions[i],
-                &motions[j],
-                old.map_or(DVec3::ZERO, |h| h.tangential),
-                history_dt,
-                self.dt,
-            )
-        });
-        PairOutcome {
-            geometry,
-            warm,
-            law,
-        }
-    }
-
-    /// Contacts of particle `i` with every wall.
-    fn wall_outcomes(&self, i: usize, motions: &[BodyMotion], history_dt: f64) -> Vec<WallOutcome> {
-        let pose = self.pose(i);
-        let mut outcomes = Vec::new();
-        for (w, spec) in self.state.walls.iter().enumerate() {
-            let old: Vec<&WallHistory> = self.state.wall_history[i]
-                .iter()
-                .filter(|h| h.wall == w as u32)
-                .collect();
-            let mut found: Vec<(ContactGeometry, Option<WarmPoint>)> = Vec::new();
-            match &spec.wall {
-                Wall::Plane(plane) => {
-                    found.push((plane_contact(&self.shapes[i], &pose, plane), None))
-                }
-                Wall::Cylinder(cyl) => found.push(cylinder_contact(
-                    &self.shapes[i],
-                    &pose,
-                    cyl,
-                    old.first().and_then(|h| h.warm),
-                    self.overlap,
-                    &self.solver,
-                )),
-                Wall::Plate(plate) => {
-                    for c in plate_contacts(&self.shapes[i], &pose, plate) {
-                        found.push((c.geometry, None));
-                    }
-                }
-            }
-            for (geometry, warm) in found {
-                let law = geometry.in_contact.then(|| {
-                    // Nearest previous contact with this wall within the particle size.
-                    let previous = old
-                        .iter()
-                        .filter(|h| (h.point - geometry.point).length() < self.bounding_radius[i])
-                        .min_by(|a, b| {
-                            (a.point - geometry.point)
-                                .length()
-                                .total_cmp(&(b.point - geometry.point).length())
-                        });
-                    contact_force(
-                        &geometry,
-                        &spec.params,
-                        &motions[i],
-                        &BodyMotion::WALL,
-                        previous.map_or(DVec3::ZERO, |h| h.tangential),
-                        history_dt,
-                        self.dt,
-                    )
-                });
-                outcomes.push(WallOutcome {
-                    wall: w,
-                    newton: matches!(spec.wall, Wall::Cylinder(_)),
-                    geometry,
-                    warm,
-                    law,
-                });
-            }
-        }
-        outcomes
-    }
-
-    /// Contact forces and torques at the current positions, from `motions`;
-    /// `history_dt` is the time over which tangential displacement accrues.
-    fn evaluate_contacts(&mut self, motions: &[BodyMotion], history_dt: f64) -> Result<()> {
-        let n = self.shapes.len();
-        let mut force = vec![DVec3::ZERO; n];
-        let mut torque = vec![DVec3::ZERO; n];
-        let mut stats = self.state.stats;
-        stats.pair_contacts = 0;
-        stats.wall_contacts = 0;
-        self.pair_loads.clear();
-        self.wall_loads.clear();
-
+    /// Sums each particle's contacts into its force and torque (and, with `kick`, gives
+    /// it the second half kick), checking that the state stayed finite.
+    fn apply_forces(&mut self, kick: bool) -> Result<()> {
         let clock = std::time::Instant::now();
-        let cells = CellList::build(&self.grid, &self.state.position, &self.state.active);
-        let mut candidates = Vec::new();
-        cells.for_each_candidate(
-            &self.grid,
-            &self.state.position,
-            &self.bounding_radius,
-            |i, j| candidates.push((i, j)),
-        );
-        let t_broad = clock.elapsed().as_secs_f64();
-        let pair_outcomes = parallel_map(&candidates, |&(i, j)| {
-            self.pair_outcome(i, j, motions, history_dt)
-        });
-        let t_pairs = clock.elapsed().as_secs_f64();
-        let active: Vec<usize> = (0..n).filter(|&i| self.state.active[i]).collect();
-        let wall_outcomes = parallel_map(&active, |&i| self.wall_outcomes(i, motions, history_dt));
-        let t_walls = clock.elapsed().as_secs_f64();
-        self.stage_times.broad_phase += t_broad;
-        self.stage_times.pairs += t_pairs - t_broad;
-        self.stage_times.walls += t_walls - t_pairs;
-
-        // Apply in canonical order: +f on i, the same -f on j.
-        let mut pair_history: Vec<Vec<PairHistory>> = vec![Vec::new(); n];
-        for (&(i, j), outcome) in candidates.iter().zip(&pair_outcomes) {
-            let geometry = &outcome.geometry;
-            Self::record_solve(&mut stats, geometry);
-            let mut tangential = DVec3::ZERO;
-            if let Some((f, history)) = &outcome.law {
-                self.check_overlap(i, Some(j), geometry, &self.particle_params, motions)?;
-                tangential = *history;
-                force[i] += f.force_on_i;
-                force[j] -= f.force_on_i;
-                torque[i] += f.torque_on_i;
-                torque[j] += f.torque_on_j;
-                stats.pair_contacts += 1;
-                self.pair_loads.push(PairLoad {
-                    i: i as u32,
-                    j: j as u32,
-                    point: geometry.point,
-                    force_on_i: f.force_on_i,
-                    normal: geometry.normal,
-                    overlap: geometry.overlap,
-                });
-            }
-            if geometry.in_contact || outcome.warm.is_some() {
-                pair_history[i].push(PairHistory {
-                    partner: j as u32,
-                    tangential,
-                    warm: outcome.warm,
-                });
-            }
+        let lists = &self.lists;
+        let Particles {
+            body,
+            mass,
+            active,
+            id,
+            ..
+        } = &mut self.particles;
+        let step_kick = self.kick;
+        let failed = body
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(PARTICLE_GRAIN)
+            .filter_map(|(k, b)| {
+                if !active[k] {
+                    b.force = DVec3::ZERO;
+                    b.torque = DVec3::ZERO;
+                    return None;
+                }
+                let (f, t) = contacts::gather(lists, k);
+                b.force = f;
+                b.torque = t;
+                (kick && !step_kick.second_half(b, mass[k])).then_some(id[k])
+            })
+            .min();
+        self.stage_times.gather += clock.elapsed().as_secs_f64();
+        if let Some(particle) = failed {
+            let dt = self.kick.dt;
+            return Err(Error::Unstable {
+                step: self.step + 1,
+                particle,
+                cause: format!(
+                    "position or velocity is no longer finite: the time step dt = {dt:.3e} s is \
+                     likely too large for the stiffness (use dt \"auto\" or a smaller dt_fraction)"
+                ),
+            });
         }
-        let mut wall_history: Vec<Vec<WallHistory>> = vec![Vec::new(); n];
-        for (&i, outcomes) in active.iter().zip(&wall_outcomes) {
-            for outcome in outcomes {
-                let geometry = &outcome.geometry;
-                // The rim is solved by bracketed root finding, not Newton: keep it out
-                // of the Newton statistics.
-                if outcome.newton {
-                    Self::record_solve(&mut stats, geometry);
-                }
-                let mut history = WallHistory {
-                    wall: outcome.wall as u32,
-                    point: geometry.point,
-                    tangential: DVec3::ZERO,
-                    warm: outcome.warm,
-                };
-                if let Some((f, tangential)) = &outcome.law {
-                    self.check_overlap(
-                        i,
-                        None,
-                        geometry,
-                        &self.state.walls[outcome.wall].params,
-                        motions,
-                    )?;
-                    history.tangential = *tangential;
-                    force[i] += f.force_on_i;
-                    torque[i] += f.torque_on_i;
-                    stats.wall_contacts += 1;
-                    self.wall_loads.push(WallLoad {
-                        wall: outcome.wall as u32,
-                        particle: i as u32,
-                        point: geometry.point,
-                        force: -f.force_on_i,
-                        normal: geometry.normal,
-                    });
-                }
-                if geometry.in_contact || outcome.warm.is_some() {
-                    wall_history[i].push(history);
-                }
-            }
-        }
-        self.stage_times.gather += clock.elapsed().as_secs_f64() - t_walls;
-        self.state.force = force;
-        self.state.torque = torque;
-        self.state.pair_history = pair_history;
-        self.state.wall_history = wall_history;
-        self.state.stats = stats;
         Ok(())
     }
 
@@ -646,75 +571,123 @@ impl CpuEngine {
     pub fn step(&mut self) -> Result<()> {
         self.prime_forces()?;
         let clock = std::time::Instant::now();
-        let dt = self.dt;
-        let half = 0.5 * dt;
-        let n = self.shapes.len();
-        for i in 0..n {
-            if !self.state.active[i] {
-                continue;
-            }
-            let s = &mut self.state;
-            s.velocity[i] += half * (s.force[i] / self.mass[i] + self.gravity);
-            s.position[i] += dt * s.velocity[i];
-            s.momentum[i] += half * (s.orientation[i].inverse() * s.torque[i]);
-            let (q, pi) = free_rotation(s.orientation[i], s.momentum[i], self.inertia[i], dt);
-            s.orientation[i] = q;
-            s.momentum[i] = pi;
-        }
-        if let Some(sink) = self.sink_height {
-            for i in 0..n {
-                if self.state.active[i] && self.state.position[i].z < sink {
-                    self.state.active[i] = false;
-                    self.state.force[i] = DVec3::ZERO;
-                    self.state.torque[i] = DVec3::ZERO;
-                    self.discharged.push(Discharge {
-                        particle: i as u32,
-                        step: self.state.step + 1,
-                    });
+        let kick = self.kick;
+        let sink = self.sink_height;
+        let Particles {
+            body,
+            mass,
+            inertia,
+            active,
+            built_at,
+            ..
+        } = &mut self.particles;
+        let (moved, sunk) = body
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(PARTICLE_GRAIN)
+            .map(|(k, b)| {
+                if !active[k] {
+                    return (0.0, false);
                 }
-            }
+                kick.first_half_and_drift(b, mass[k], inertia[k]);
+                let below = sink.is_some_and(|s| b.position.z < s);
+                ((b.position - built_at[k]).length_squared(), below)
+            })
+            .reduce(|| (0.0, false), |x, y| (x.0.max(y.0), x.1 || y.1));
+        if sunk {
+            self.park_discharged();
         }
-        let motions = self.predicted_motions();
         self.stage_times.integrate += clock.elapsed().as_secs_f64();
-        self.evaluate_contacts(&motions, dt)?;
+
         let clock = std::time::Instant::now();
-        for i in 0..n {
-            if !self.state.active[i] {
-                continue;
-            }
-            let s = &mut self.state;
-            s.velocity[i] += half * (s.force[i] / self.mass[i] + self.gravity);
-            s.momentum[i] += half * (s.orientation[i].inverse() * s.torque[i]);
-            if !(s.position[i].is_finite()
-                && s.velocity[i].is_finite()
-                && s.momentum[i].is_finite())
-            {
-                return Err(Error::Unstable {
-                    step: s.step + 1,
-                    particle: i as u32,
-                    cause: format!(
-                        "position or velocity is no longer finite: the time step dt = {dt:.3e} s is \
-                         likely too large for the stiffness (use dt \"auto\" or a smaller dt_fraction)"
-                    ),
-                });
-            }
+        let half_skin = 0.5 * self.skin;
+        if self.needs_build || moved > half_skin * half_skin {
+            self.rebuild();
         }
+        if self.check_lists {
+            self.verify_lists()?;
+        }
+        self.stage_times.broad_phase += clock.elapsed().as_secs_f64();
+
+        let clock = std::time::Instant::now();
+        let rolling = self.rolling;
+        let p = &self.particles;
+        self.motions.resize(p.len(), BodyMotion::WALL);
+        self.motions
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(PARTICLE_GRAIN)
+            .for_each(|(k, m)| {
+                *m = kick.predicted_motion(&p.body[k], p.mass[k], p.inertia[k], rolling)
+            });
         self.stage_times.integrate += clock.elapsed().as_secs_f64();
-        self.state.step += 1;
+
+        self.evaluate_contacts(kick.dt)?;
+        self.apply_forces(true)?;
+        self.step += 1;
         Ok(())
     }
 
-    /// Kinetic energy (translational + rotational) of the active particles (J).
-    pub fn kinetic_energy(&self) -> f64 {
-        (0..self.shapes.len())
-            .filter(|&i| self.state.active[i])
-            .map(|i| {
-                let s = &self.state;
-                let omega_body = s.momentum[i] / self.inertia[i];
-                0.5 * self.mass[i] * s.velocity[i].length_squared()
-                    + 0.5 * s.momentum[i].dot(omega_body)
-            })
-            .sum()
+    /// Parks the particles whose centre is below the sink plane, reporting them in id
+    /// order.
+    fn park_discharged(&mut self) {
+        let Some(sink) = self.sink_height else { return };
+        let p = &mut self.particles;
+        let first = self.discharged.len();
+        for k in 0..p.len() {
+            if p.active[k] && p.body[k].position.z < sink {
+                p.active[k] = false;
+                p.body[k].force = DVec3::ZERO;
+                p.body[k].torque = DVec3::ZERO;
+                self.discharged.push(Discharge {
+                    particle: p.id[k],
+                    step: self.step + 1,
+                });
+            }
+        }
+        self.discharged[first..].sort_unstable_by_key(|d| d.particle);
+    }
+
+    /// Every pair of active particles whose bounding spheres overlap, and every
+    /// particle whose bounding sphere reaches a wall, found by a fresh search, must be
+    /// a candidate of the lists.
+    fn verify_lists(&self) -> Result<()> {
+        let p = &self.particles;
+        let positions: Vec<DVec3> = p.body.iter().map(|b| b.position).collect();
+        let cells = broadphase::CellList::build(&self.grid, &positions, &p.active);
+        let mut missing = None;
+        cells.for_each_candidate(&self.grid, &positions, &p.bounding_radius, |a, b| {
+            let (lo, hi) = if p.id[a] < p.id[b] { (a, b) } else { (b, a) };
+            if missing.is_none() && self.lists.find_pair(lo, p.id[hi], &p.id).is_none() {
+                missing = Some(format!("pair ({}, {})", p.id[lo], p.id[hi]));
+            }
+        });
+        for k in (0..p.len()).filter(|&k| p.active[k]) {
+            for (w, spec) in self.walls.iter().enumerate() {
+                let near = neighbours::near_wall(
+                    &spec.wall,
+                    p.body[k].position,
+                    p.bounding_radius[k],
+                    0.0,
+                );
+                let listed = self.lists.walls[self.lists.walls_of(k)]
+                    .iter()
+                    .any(|r| r.wall == w as u32);
+                if near && !listed && missing.is_none() {
+                    missing = Some(format!("particle {} at wall {w}", p.id[k]));
+                }
+            }
+        }
+        match missing {
+            None => Ok(()),
+            Some(what) => Err(Error::Input {
+                context: "cpu neighbour lists".into(),
+                message: format!(
+                    "step {}: the skinned lists miss the candidate {what} that a fresh search finds",
+                    self.step + 1
+                ),
+            }),
+        }
     }
 }
 
@@ -731,29 +704,34 @@ impl Engine for CpuEngine {
     }
 
     fn step_count(&self) -> u64 {
-        self.state.step
+        self.step
     }
 
     fn dt(&self) -> f64 {
-        self.dt
+        self.kick.dt
     }
 
     fn particle_count(&self) -> usize {
-        self.shapes.len()
+        self.particles.len()
     }
 
     fn snapshot(&mut self) -> Result<crate::engine::Snapshot> {
-        let s = &self.state;
+        let p = &self.particles;
+        let by_id = |f: &dyn Fn(usize) -> DVec3| -> Vec<DVec3> {
+            p.slot.iter().map(|&k| f(k as usize)).collect()
+        };
         Ok(crate::engine::Snapshot {
-            step: s.step,
-            time: s.step as f64 * self.dt,
-            position: s.position.clone(),
-            velocity: s.velocity.clone(),
-            orientation: s.orientation.clone(),
-            angular_velocity: (0..self.shapes.len())
-                .map(|i| self.angular_velocity(i))
+            step: self.step,
+            time: self.step as f64 * self.kick.dt,
+            position: by_id(&|k| p.body[k].position),
+            velocity: by_id(&|k| p.body[k].velocity),
+            orientation: p
+                .slot
+                .iter()
+                .map(|&k| p.body[k as usize].orientation)
                 .collect(),
-            active: s.active.clone(),
+            angular_velocity: by_id(&|k| p.angular_velocity(k)),
+            active: p.slot.iter().map(|&k| p.active[k as usize]).collect(),
         })
     }
 
@@ -762,50 +740,64 @@ impl Engine for CpuEngine {
     }
 
     fn place(&mut self, id: u32, position: DVec3, orientation: DQuat) -> Result<()> {
-        let i = id as usize;
-        let s = &mut self.state;
-        s.position[i] = position;
-        s.orientation[i] = orientation.normalize();
-        s.velocity[i] = DVec3::ZERO;
-        s.momentum[i] = DVec3::ZERO;
-        s.force[i] = DVec3::ZERO;
-        s.torque[i] = DVec3::ZERO;
-        s.active[i] = true;
-        s.wall_history[i].clear();
-        for list in s.pair_history.iter_mut() {
-            list.retain(|h| h.partner != id);
-        }
-        s.pair_history[i].clear();
+        let k = self.slot(id as usize);
+        let p = &mut self.particles;
+        p.body[k] = Body {
+            position,
+            velocity: DVec3::ZERO,
+            orientation: orientation.normalize(),
+            momentum: DVec3::ZERO,
+            force: DVec3::ZERO,
+            torque: DVec3::ZERO,
+        };
+        p.active[k] = true;
+        // Fresh contact history: the next list build carries none for it.
+        p.fresh[k] = true;
+        self.needs_build = true;
         Ok(())
     }
 
     fn remove(&mut self, id: u32) -> Result<()> {
-        let i = id as usize;
-        self.state.active[i] = false;
-        self.state.force[i] = DVec3::ZERO;
-        self.state.torque[i] = DVec3::ZERO;
+        let k = self.slot(id as usize);
+        let b = &mut self.particles.body[k];
+        self.particles.active[k] = false;
+        b.force = DVec3::ZERO;
+        b.torque = DVec3::ZERO;
         Ok(())
     }
 
     fn set_wall(&mut self, index: usize, wall: Wall) -> Result<()> {
-        self.state.walls[index].wall = wall;
+        self.walls[index].wall = wall;
+        self.needs_build = true;
         Ok(())
     }
 
     fn solver_stats(&self) -> SolverStats {
-        self.state.stats
+        self.stats
     }
 
     fn wall_loads(&mut self) -> Result<Vec<WallLoad>> {
-        Ok(self.wall_loads.clone())
+        let mut loads: Vec<WallLoad> = self
+            .wall_reports
+            .iter()
+            .flat_map(|r| r.wall_loads.iter().copied())
+            .collect();
+        loads.sort_by_key(|l| (l.particle, l.wall));
+        Ok(loads)
     }
 
     fn pair_loads(&mut self) -> Result<Vec<PairLoad>> {
-        Ok(self.pair_loads.clone())
+        let mut loads: Vec<PairLoad> = self
+            .pair_reports
+            .iter()
+            .flat_map(|r| r.pair_loads.iter().copied())
+            .collect();
+        loads.sort_by_key(|l| (l.i, l.j));
+        Ok(loads)
     }
 
     fn save_state(&mut self) -> Result<EngineState> {
-        Ok(self.state.clone())
+        Ok(self.engine_state())
     }
 
     fn load_state(&mut self, state: EngineState) -> Result<()> {

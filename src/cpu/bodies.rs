@@ -1,0 +1,165 @@
+//! Particle storage of the CPU engine, in memory ("slot") order.
+//!
+//! Slots are reordered by grid cell at every neighbour-list build (see
+//! [`super::neighbours`]), so particles that touch sit near each other in memory; the
+//! id of each slot and the slot of each id are kept, and everything the engine reports
+//! is keyed by id. Per-particle arithmetic is the same whatever the slot, so the order
+//! never changes a result (docs/ENGINES.md, "CPU engine").
+
+use crate::contact::law::BodyMotion;
+use crate::shape::{Ellipsoid, Pose};
+use glam::{DMat3, DQuat, DVec3};
+
+use super::integrate::{angular_velocity, free_rotation};
+
+/// The dynamic state of one particle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Body {
+    pub position: DVec3,
+    pub velocity: DVec3,
+    pub orientation: DQuat,
+    /// Body-frame angular momentum `pi = I omega_body`.
+    pub momentum: DVec3,
+    /// Contact force and torque (world) of the last evaluation.
+    pub force: DVec3,
+    pub torque: DVec3,
+}
+
+/// Every particle, in slot order.
+#[derive(Clone, Debug, Default)]
+pub struct Particles {
+    /// Particle id of each slot.
+    pub id: Vec<u32>,
+    /// Slot of each particle id.
+    pub slot: Vec<u32>,
+    pub shape: Vec<Ellipsoid>,
+    pub bounding_radius: Vec<f64>,
+    pub min_semi_axis: Vec<f64>,
+    pub mass: Vec<f64>,
+    /// Principal moments (body frame).
+    pub inertia: Vec<DVec3>,
+    pub body: Vec<Body>,
+    pub active: Vec<bool>,
+    /// Placed since the last list build: starts with no contact history.
+    pub fresh: Vec<bool>,
+    /// Position at the last list build (for the skin criterion).
+    pub built_at: Vec<DVec3>,
+}
+
+impl Particles {
+    pub fn len(&self) -> usize {
+        self.id.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.id.is_empty()
+    }
+
+    pub fn pose(&self, k: usize) -> Pose {
+        Pose::new(self.body[k].position, self.body[k].orientation)
+    }
+
+    /// Reorders the slots: new slot `k` holds what slot `order[k]` held.
+    pub fn permute(&mut self, order: &[u32]) {
+        fn apply<T: Copy>(v: &mut Vec<T>, order: &[u32]) {
+            *v = order.iter().map(|&k| v[k as usize]).collect();
+        }
+        apply(&mut self.id, order);
+        apply(&mut self.shape, order);
+        apply(&mut self.bounding_radius, order);
+        apply(&mut self.min_semi_axis, order);
+        apply(&mut self.mass, order);
+        apply(&mut self.inertia, order);
+        apply(&mut self.body, order);
+        apply(&mut self.active, order);
+        apply(&mut self.fresh, order);
+        apply(&mut self.built_at, order);
+        for (k, &id) in self.id.iter().enumerate() {
+            self.slot[id as usize] = k as u32;
+        }
+    }
+
+    /// World angular velocity of slot `k`.
+    pub fn angular_velocity(&self, k: usize) -> DVec3 {
+        let b = &self.body[k];
+        angular_velocity(b.orientation, b.momentum, self.inertia[k])
+    }
+}
+
+/// What both half kicks need.
+#[derive(Clone, Copy, Debug)]
+pub struct Kick {
+    pub dt: f64,
+    pub gravity: DVec3,
+}
+
+impl Kick {
+    /// Velocity Verlet's first half kick with last step's forces, the drift, and the
+    /// free rotation (SPEC §4, `integrate`). The arithmetic is the reference's, term
+    /// for term.
+    pub fn first_half_and_drift(&self, b: &mut Body, mass: f64, inertia: DVec3) {
+        let half = 0.5 * self.dt;
+        b.velocity += half * (b.force / mass + self.gravity);
+        b.position += self.dt * b.velocity;
+        b.momentum += half * (b.orientation.inverse() * b.torque);
+        let (q, pi) = free_rotation(b.orientation, b.momentum, inertia, self.dt);
+        b.orientation = q;
+        b.momentum = pi;
+    }
+
+    /// The second half kick with the new forces; false when the state is no longer
+    /// finite.
+    pub fn second_half(&self, b: &mut Body, mass: f64) -> bool {
+        let half = 0.5 * self.dt;
+        b.velocity += half * (b.force / mass + self.gravity);
+        b.momentum += half * (b.orientation.inverse() * b.torque);
+        b.position.is_finite() && b.velocity.is_finite() && b.momentum.is_finite()
+    }
+
+    /// Velocities for the contact law at the end of the drift: predicted to the end of
+    /// the step (`v + dt/2 a_old`, `pi + dt/2 R^T tau_old`) and the mid-step values
+    /// themselves (see `BodyMotion` for which term uses which). `with_inertia`: the
+    /// world inverse inertia, which only the rolling torque reads.
+    pub fn predicted_motion(
+        &self,
+        b: &Body,
+        mass: f64,
+        inertia: DVec3,
+        with_inertia: bool,
+    ) -> BodyMotion {
+        let half = 0.5 * self.dt;
+        let v = b.velocity + half * (b.force / mass + self.gravity);
+        let pi = b.momentum + half * (b.orientation.inverse() * b.torque);
+        body_motion(b, v, pi, mass, inertia, with_inertia)
+    }
+}
+
+/// The contact law's view of a body moving with `velocity` and body momentum `momentum`.
+pub fn body_motion(
+    b: &Body,
+    velocity: DVec3,
+    momentum: DVec3,
+    mass: f64,
+    inertia: DVec3,
+    with_inertia: bool,
+) -> BodyMotion {
+    let omega = |pi: DVec3| angular_velocity(b.orientation, pi, inertia);
+    let inverse_inertia = if !with_inertia {
+        DMat3::ZERO
+    } else if inertia.x == inertia.y && inertia.y == inertia.z {
+        // Isotropic: R I^-1 R^T is I^-1 itself, exactly.
+        DMat3::from_diagonal(DVec3::splat(1.0 / inertia.x))
+    } else {
+        let r = DMat3::from_quat(b.orientation);
+        r * DMat3::from_diagonal(DVec3::ONE / inertia) * r.transpose()
+    };
+    BodyMotion {
+        center: b.position,
+        velocity,
+        angular_velocity: omega(momentum),
+        mid_velocity: b.velocity,
+        mid_angular_velocity: omega(b.momentum),
+        inverse_mass: 1.0 / mass,
+        inverse_inertia,
+    }
+}

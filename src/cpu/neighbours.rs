@@ -1,0 +1,347 @@
+//! Verlet neighbour lists with a skin (docs/ENGINES.md, "Neighbour lists"): candidate
+//! pairs are the pairs whose bounding spheres are closer than the skin, particle–wall
+//! candidates the particles whose bounding sphere is within the skin of a wall. The
+//! lists are rebuilt only when some particle has moved more than half the skin since
+//! the last build (then no pair can have closed the skin: each end moved less than
+//! half of it), when a particle is placed, when a wall changes, and after a restore.
+//! Bounding spheres are centred on the particle centre, so rotation never changes them.
+//!
+//! Contact histories live in the lists, one record per candidate, and are carried
+//! across rebuilds by particle id. Every step tests the exact bounding-sphere overlap
+//! of each candidate exactly as a fresh search would, so the skin changes which pairs
+//! are looked at, never a result.
+
+use super::bodies::Particles;
+use super::broadphase::GridSpec;
+use crate::contact::PairWarmStart;
+use crate::engine::{Wall, WallHistory, WallSpec};
+use glam::DVec3;
+use rayon::prelude::*;
+
+/// Per-pair state that survives from step to step, and the pair's result this step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PairState {
+    /// Accumulated tangential displacement (m); zero when not touching.
+    pub tangential: DVec3,
+    /// In contact at the last evaluation (the forces below are valid).
+    pub touching: bool,
+    pub force_on_i: DVec3,
+    pub torque_on_i: DVec3,
+    pub torque_on_j: DVec3,
+}
+
+/// One contact of a particle with a wall: its history and, when touching, its load.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WallEntry {
+    pub history: WallHistory,
+    /// Force and torque on the particle, and the normal into the wall, when touching.
+    pub load: Option<(DVec3, DVec3, DVec3)>,
+}
+
+/// A particle near a wall, with the contacts it has with it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WallRecord {
+    pub slot: u32,
+    pub wall: u32,
+    /// Capacity: one contact for a plane or cylinder, three for a plate (face and two
+    /// rim arcs); reserved at the build so that steps do not allocate.
+    pub entries: Vec<WallEntry>,
+}
+
+/// Marks an incidence entry in which the slot is the pair's second particle.
+pub const PARTNER_BIT: u32 = 1 << 31;
+
+/// The candidate lists of one build.
+#[derive(Clone, Debug, Default)]
+pub struct NeighbourLists {
+    /// Slots `(i, j)` of each candidate pair, `id(i) < id(j)`, grouped by `i` in slot
+    /// order: the pairs of slot `k` are `pair_start[k]..pair_start[k+1]`.
+    pub ends: Vec<[u32; 2]>,
+    pub pair_start: Vec<u32>,
+    pub pairs: Vec<PairState>,
+    /// Warm starts of the deepest-point solver, parallel to `pairs`; empty when every
+    /// particle is a sphere (the closed form needs none).
+    pub warm: Vec<Option<PairWarmStart>>,
+    /// For each slot, its pairs ordered by the other particle's id (`PARTNER_BIT` set
+    /// where the slot is `j`): the order in which forces are summed, so a sum never
+    /// depends on memory order or thread count.
+    pub incidence_start: Vec<u32>,
+    pub incidence: Vec<u32>,
+    /// Wall candidates ordered by slot, then wall: slot `k`'s are
+    /// `wall_start[k]..wall_start[k+1]`.
+    pub walls: Vec<WallRecord>,
+    pub wall_start: Vec<u32>,
+}
+
+/// Whether a particle whose bounding sphere (`center`, `reach`) might touch `wall`
+/// before it moves by `skin`: conservative versions of the walls' own bounding tests
+/// (`contact::walls`), widened by the skin.
+pub fn near_wall(wall: &Wall, center: DVec3, reach: f64, skin: f64) -> bool {
+    match wall {
+        Wall::Plane(p) => (center - p.point).dot(p.normal) < reach + skin,
+        Wall::Cylinder(c) => {
+            let v = center - c.axis_point;
+            let radial = v - c.axis * v.dot(c.axis);
+            radial.length() + reach + skin > c.radius
+        }
+        Wall::Plate(p) => (center - p.center).dot(p.normal).abs() < reach + skin,
+    }
+}
+
+/// Contacts one particle can have with one wall at once.
+pub fn wall_capacity(wall: &Wall) -> usize {
+    match wall {
+        Wall::Plate(_) => crate::contact::walls::MAX_PLATE_CONTACTS,
+        _ => 1,
+    }
+}
+
+/// Slots per chunk of parallel work in list building.
+const BUILD_CHUNK: usize = 256;
+
+impl NeighbourLists {
+    /// Pairs of slot `k` (as owner).
+    /// (Empty before the first build.)
+    pub fn pairs_of(&self, k: usize) -> std::ops::Range<usize> {
+        match self.pair_start.get(k..k + 2) {
+            Some(r) => r[0] as usize..r[1] as usize,
+            None => 0..0,
+        }
+    }
+
+    /// Wall candidates of slot `k` (empty before the first build).
+    pub fn walls_of(&self, k: usize) -> std::ops::Range<usize> {
+        match self.wall_start.get(k..k + 2) {
+            Some(r) => r[0] as usize..r[1] as usize,
+            None => 0..0,
+        }
+    }
+
+    /// The stored state of pair `(id_i, id_j)`, `id_i < id_j`, if it is a candidate.
+    pub fn find_pair(&self, particles_slot_of_i: usize, id_j: u32, id: &[u32]) -> Option<usize> {
+        self.pairs_of(particles_slot_of_i)
+            .find(|&p| id[self.ends[p][1] as usize] == id_j)
+    }
+}
+
+/// The previous lists with the ids they were built with, to carry histories from.
+pub struct Previous<'a> {
+    pub lists: &'a NeighbourLists,
+    /// Slot -> id and id -> slot of the previous build.
+    pub id: &'a [u32],
+    pub slot: &'a [u32],
+}
+
+/// New memory order: active particles by grid cell (stable), then inactive ones.
+pub fn cell_order(particles: &Particles, grid: &GridSpec) -> Vec<u32> {
+    let n = particles.len();
+    let cells = grid.cell_count();
+    let cell_of: Vec<u32> = (0..n)
+        .map(|k| {
+            if particles.active[k] {
+                grid.cell_index(particles.body[k].position)
+            } else {
+                cells as u32
+            }
+        })
+        .collect();
+    let mut start = vec![0u32; cells + 2];
+    for &c in &cell_of {
+        start[c as usize + 1] += 1;
+    }
+    for c in 0..=cells {
+        start[c + 1] += start[c];
+    }
+    let mut order = vec![0u32; n];
+    for (k, &c) in cell_of.iter().enumerate() {
+        order[start[c as usize] as usize] = k as u32;
+        start[c as usize] += 1;
+    }
+    order
+}
+
+/// Builds the lists for the particles as they are now (`skin` wide), carrying contact
+/// histories from `previous` by particle id (none for fresh particles).
+pub fn build(
+    particles: &Particles,
+    grid: &GridSpec,
+    skin: f64,
+    walls: &[WallSpec],
+    keep_warm: bool,
+    previous: Option<Previous>,
+) -> NeighbourLists {
+    let n = particles.len();
+    // Cell list over slots: the ids of cell c, as slots, in slot order.
+    let cells = grid.cell_count();
+    let cell_of: Vec<u32> = (0..n)
+        .map(|k| grid.cell_index(particles.body[k].position))
+        .collect();
+    let mut cell_start = vec![0u32; cells + 1];
+    for (k, &c) in cell_of.iter().enumerate() {
+        if particles.active[k] {
+            cell_start[c as usize + 1] += 1;
+        }
+    }
+    for c in 0..cells {
+        cell_start[c + 1] += cell_start[c];
+    }
+    let mut cursor = cell_start.clone();
+    let mut in_cell = vec![0u32; cell_start[cells] as usize];
+    for (k, &c) in cell_of.iter().enumerate() {
+        if particles.active[k] {
+            in_cell[cursor[c as usize] as usize] = k as u32;
+            cursor[c as usize] += 1;
+        }
+    }
+
+    // Candidate pairs, owned by the lower id, found chunk by chunk in parallel.
+    let slots: Vec<usize> = (0..n).collect();
+    let found: Vec<Vec<[u32; 2]>> = slots
+        .par_chunks(BUILD_CHUNK)
+        .map(|chunk| {
+            let mut out = Vec::new();
+            for &a in chunk {
+                if !particles.active[a] {
+                    continue;
+                }
+                let pa = particles.body[a].position;
+                let ida = particles.id[a];
+                let ra = particles.bounding_radius[a] + skin;
+                let c = grid.cell_coords(pa);
+                for dz in -1i64..=1 {
+                    for dy in -1i64..=1 {
+                        for dx in -1i64..=1 {
+                            let (x, y, z) = (c[0] as i64 + dx, c[1] as i64 + dy, c[2] as i64 + dz);
+                            if x < 0
+                                || y < 0
+                                || z < 0
+                                || x >= grid.dims[0] as i64
+                                || y >= grid.dims[1] as i64
+                                || z >= grid.dims[2] as i64
+                            {
+                                continue;
+                            }
+                            let cell = grid.linear_index([x as u32, y as u32, z as u32]) as usize;
+                            let range = cell_start[cell] as usize..cell_start[cell + 1] as usize;
+                            for &b in &in_cell[range] {
+                                let b = b as usize;
+                                if particles.id[b] <= ida {
+                                    continue;
+                                }
+                                let reach = ra + particles.bounding_radius[b];
+                                if (particles.body[b].position - pa).length_squared()
+                                    < reach * reach
+                                {
+                                    out.push([a as u32, b as u32]);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            out
+        })
+        .collect();
+    let ends: Vec<[u32; 2]> = found.concat();
+    let mut pair_start = vec![0u32; n + 1];
+    for e in &ends {
+        pair_start[e[0] as usize + 1] += 1;
+    }
+    for k in 0..n {
+        pair_start[k + 1] += pair_start[k];
+    }
+
+    // Histories carried over by id.
+    let carried: Vec<(PairState, Option<PairWarmStart>)> = ends
+        .par_iter()
+        .map(|&[a, b]| {
+            let (a, b) = (a as usize, b as usize);
+            let none = (PairState::default(), None);
+            let Some(prev) = &previous else { return none };
+            if particles.fresh[a] || particles.fresh[b] {
+                return none;
+            }
+            let (ida, idb) = (particles.id[a], particles.id[b]);
+            let old_owner = prev.slot[ida as usize] as usize;
+            match prev.lists.find_pair(old_owner, idb, prev.id) {
+                Some(p) => (
+                    prev.lists.pairs[p],
+                    prev.lists.warm.get(p).copied().flatten(),
+                ),
+                None => none,
+            }
+        })
+        .collect();
+    let (pairs, warm): (Vec<PairState>, Vec<Option<PairWarmStart>>) = carried.into_iter().unzip();
+    let warm = if keep_warm { warm } else { Vec::new() };
+
+    // Incidence: each slot's pairs by the other particle's id.
+    let mut incidence_start = vec![0u32; n + 1];
+    for e in &ends {
+        incidence_start[e[0] as usize + 1] += 1;
+        incidence_start[e[1] as usize + 1] += 1;
+    }
+    for k in 0..n {
+        incidence_start[k + 1] += incidence_start[k];
+    }
+    let mut fill = incidence_start.clone();
+    let mut incidence = vec![0u32; ends.len() * 2];
+    for (p, e) in ends.iter().enumerate() {
+        incidence[fill[e[0] as usize] as usize] = p as u32;
+        fill[e[0] as usize] += 1;
+        incidence[fill[e[1] as usize] as usize] = p as u32 | PARTNER_BIT;
+        fill[e[1] as usize] += 1;
+    }
+    let other_id = |entry: u32| {
+        let p = (entry & !PARTNER_BIT) as usize;
+        let side = if entry & PARTNER_BIT != 0 { 0 } else { 1 };
+        particles.id[ends[p][side] as usize]
+    };
+    for k in 0..n {
+        let range = incidence_start[k] as usize..incidence_start[k + 1] as usize;
+        incidence[range].sort_unstable_by_key(|&e| other_id(e));
+    }
+
+    // Wall candidates, with their histories carried over.
+    let mut wall_records = Vec::new();
+    let mut wall_start = vec![0u32; n + 1];
+    for k in 0..n {
+        if particles.active[k] {
+            let center = particles.body[k].position;
+            for (w, spec) in walls.iter().enumerate() {
+                if !near_wall(&spec.wall, center, particles.bounding_radius[k], skin) {
+                    continue;
+                }
+                let mut entries = Vec::with_capacity(wall_capacity(&spec.wall));
+                if let Some(prev) = &previous {
+                    if !particles.fresh[k] {
+                        let old = prev.slot[particles.id[k] as usize] as usize;
+                        if let Some(r) = prev.lists.walls[prev.lists.walls_of(old)]
+                            .iter()
+                            .find(|r| r.wall == w as u32)
+                        {
+                            entries.extend_from_slice(&r.entries);
+                        }
+                    }
+                }
+                wall_records.push(WallRecord {
+                    slot: k as u32,
+                    wall: w as u32,
+                    entries,
+                });
+            }
+        }
+        wall_start[k + 1] = wall_records.len() as u32;
+    }
+
+    NeighbourLists {
+        ends,
+        pair_start,
+        pairs,
+        warm,
+        incidence_start,
+        incidence,
+        walls: wall_records,
+        wall_start,
+    }
+}
