@@ -24,11 +24,13 @@ use serde::Serialize;
 use std::sync::Arc;
 use std::time::Instant;
 
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum BenchShape {
     Sphere,
+    #[value(name = "oblate")]
     OblateAr05,
+    #[value(name = "prolate")]
     ProlateAr2,
 }
 
@@ -185,6 +187,11 @@ pub struct BenchRow {
     /// Engine memory per particle (bytes): host RAM for the CPU engine, device
     /// buffers for the GPU engine.
     pub memory_bytes_per_particle: f64,
+    /// Neighbour-list builds per 100 timed steps (the GPU engine rebuilds every step).
+    pub list_builds_per_100_steps: f64,
+    /// Candidate pairs per particle (2 x pairs / N) in the lists at the end, where the
+    /// backend keeps lists across steps.
+    pub candidates_per_particle: Option<f64>,
     /// Wall time by stage (s) within the timed steps, where the backend measures it.
     pub stages: serde_json::Value,
 }
@@ -195,21 +202,6 @@ pub enum BenchBackend {
     Cpu,
     /// The GPU engine with default options on the preferred adapter (hardware, else software).
     Gpu,
-}
-
-/// Rough host memory of the CPU engine per particle: the state arrays, the pair and
-/// wall histories, the broad-phase lists and the per-step contact outcomes.
-fn cpu_memory_per_particle(engine: &CpuEngine) -> f64 {
-    let s = engine.state();
-    let n = s.position.len().max(1) as f64;
-    let per_particle = std::mem::size_of::<DVec3>() * 6 + std::mem::size_of::<DQuat>() + 1 + 8 * 4;
-    let pairs: usize = s.pair_history.iter().map(|h| h.capacity()).sum();
-    let walls: usize = s.wall_history.iter().map(|h| h.capacity()).sum();
-    let history = pairs * std::mem::size_of::<crate::engine::PairHistory>()
-        + walls * std::mem::size_of::<crate::engine::WallHistory>();
-    // Candidate pair outcomes (~two per particle live during the contact stage).
-    let outcomes = 4.0 * 200.0;
-    per_particle as f64 + history as f64 / n + outcomes
 }
 
 /// Runs one benchmark row: `warmup` steps, then `steps` timed steps.
@@ -236,15 +228,18 @@ pub fn bench_row(
             let setup = bench_setup(shape, n, scene, 7);
             let particles = setup.particles.len();
             let mut engine = CpuEngine::new(&setup)?;
+            // Observers read loads only at output steps; a bench has none.
+            engine.set_record_loads(false);
             engine.advance(warmup)?;
             let stats0 = engine.solver_stats();
             let stages0 = engine.stage_times();
+            let builds0 = engine.list_builds();
             let clock = Instant::now();
             engine.advance(steps)?;
             let wall = clock.elapsed().as_secs_f64();
             let stats = engine.solver_stats();
             let stages = engine.stage_times();
-            let active = engine.state().active.iter().filter(|&&a| a).count().max(1);
+            let active = engine.active_count().max(1);
             let solves = stats.solves - stats0.solves;
             Ok(BenchRow {
                 backend: engine.describe(),
@@ -261,7 +256,12 @@ pub fn bench_row(
                 } else {
                     0.0
                 },
-                memory_bytes_per_particle: cpu_memory_per_particle(&engine),
+                memory_bytes_per_particle: engine.memory_per_particle(),
+                list_builds_per_100_steps: 100.0 * (engine.list_builds() - builds0) as f64
+                    / steps as f64,
+                candidates_per_particle: Some(
+                    2.0 * engine.candidate_pairs() as f64 / active as f64,
+                ),
                 stages: serde_json::json!({
                     "integrate": stages.integrate - stages0.integrate,
                     "broad_phase": stages.broad_phase - stages0.broad_phase,
@@ -313,6 +313,8 @@ pub fn gpu_bench_row(
         wall_contacts_per_particle: m.wall_contacts as f64 / m.active as f64,
         newton_iterations_per_solve: m.iterations_per_solve,
         memory_bytes_per_particle: engine.device_bytes() as f64 / particles as f64,
+        list_builds_per_100_steps: 100.0,
+        candidates_per_particle: None,
         stages: m.stages,
     })
 }
@@ -513,12 +515,23 @@ pub fn ladder(quick: bool, max_particles: usize) -> Vec<(BenchShape, BenchScene,
 /// A text table of rows.
 pub fn table(rows: &[BenchRow]) -> String {
     let mut out = format!(
-        "{:<28} {:<14} {:<9} {:>8} {:>6} {:>9} {:>12} {:>7} {:>7} {:>8}\n",
-        "backend", "shape", "scene", "N", "steps", "wall s", "p-steps/s", "c/p", "it/sol", "B/part"
+        "{:<28} {:<14} {:<9} {:>8} {:>6} {:>9} {:>12} {:>7} {:>7} {:>8} {:>7} {:>7}\n",
+        "backend",
+        "shape",
+        "scene",
+        "N",
+        "steps",
+        "wall s",
+        "p-steps/s",
+        "c/p",
+        "it/sol",
+        "B/part",
+        "cand/p",
+        "bld/100"
     );
     for r in rows {
         out.push_str(&format!(
-            "{:<28} {:<14} {:<9} {:>8} {:>6} {:>9.3} {:>12.4e} {:>7.2} {:>7.2} {:>8.0}\n",
+            "{:<28} {:<14} {:<9} {:>8} {:>6} {:>9.3} {:>12.4e} {:>7.2} {:>7.2} {:>8.0} {:>7} {:>7.1}\n",
             truncate(&r.backend, 28),
             r.shape.name(),
             r.scene.name(),
@@ -528,7 +541,10 @@ pub fn table(rows: &[BenchRow]) -> String {
             r.particle_steps_per_second,
             r.contacts_per_particle,
             r.newton_iterations_per_solve,
-            r.memory_bytes_per_particle
+            r.memory_bytes_per_particle,
+            r.candidates_per_particle
+                .map_or("-".to_string(), |c| format!("{c:.2}")),
+            r.list_builds_per_100_steps
         ));
     }
     out
@@ -583,11 +599,12 @@ impl BenchScene {
 pub fn csv(rows: &[BenchRow]) -> String {
     let mut out = String::from(
         "backend,shape,scene,particles,steps,wall_seconds,particle_steps_per_second,contacts_per_particle,\
-         wall_contacts_per_particle,newton_iterations_per_solve,memory_bytes_per_particle,stages\n",
+         wall_contacts_per_particle,newton_iterations_per_solve,memory_bytes_per_particle,\
+         candidates_per_particle,list_builds_per_100_steps,stages\n",
     );
     for r in rows {
         out.push_str(&format!(
-            "\"{}\",{},{:?},{},{},{},{},{},{},{},{},\"{}\"\n",
+            "\"{}\",{},{:?},{},{},{},{},{},{},{},{},{},{},\"{}\"\n",
             r.backend.replace('"', "'"),
             r.shape.name(),
             r.scene,
@@ -599,6 +616,9 @@ pub fn csv(rows: &[BenchRow]) -> String {
             r.wall_contacts_per_particle,
             r.newton_iterations_per_solve,
             r.memory_bytes_per_particle,
+            r.candidates_per_particle
+                .map_or(String::new(), |c| c.to_string()),
+            r.list_builds_per_100_steps,
             r.stages.to_string().replace('"', "'")
         ));
     }
