@@ -97,6 +97,11 @@ pub enum Command {
         /// Override any scene key, e.g. --set hopper.orifice_diameter=0.05 (repeatable).
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
+        /// Skip the fill: place the particles of this settled bed at rest and open the
+        /// orifice at once. A LIGGGHTS/LAMMPS dump of spheres (`ITEM: ATOMS ... x y z
+        /// radius`); its atoms set particles.count. Example: --bed benches/peer/bed.dump
+        #[arg(long, value_name = "FILE", conflicts_with = "resume")]
+        bed: Option<PathBuf>,
         /// Continue the run whose checkpoint is in DIR (scene and outputs from there).
         #[arg(long, value_name = "DIR", conflicts_with_all = ["scene", "set", "out"])]
         resume: Option<PathBuf>,
@@ -246,6 +251,7 @@ pub fn run(cli: Cli) -> Result<()> {
             resume,
             quiet,
             stop_after,
+            bed,
         } => {
             let opts = crate::run::RunOptions {
                 backend: backend.into(),
@@ -258,7 +264,10 @@ pub fn run(cli: Cli) -> Result<()> {
                 return Ok(());
             }
             let config = load_scene(scene.as_deref(), &set)?;
-            crate::run::run(config, &opts)?;
+            match bed {
+                Some(bed) => crate::run::run_from_bed(config, &bed, &opts)?,
+                None => crate::run::run(config, &opts)?,
+            };
             Ok(())
         }
         Command::Bench {

@@ -340,7 +340,13 @@ pub fn run_observed(
         eprintln!("{why}");
     }
     park_all(engine.as_mut())?;
-    let host = HostState {
+    let host = fresh_host(&scene);
+    drive(engine.as_mut(), &scene, host, &out, opts, None, extra)
+}
+
+/// The host state of a run that has not started.
+fn fresh_host(scene: &Scene) -> HostState {
+    HostState {
         rng: ChaCha8Rng::seed_from_u64(scene.config.seed),
         fill: FillProgress::default(),
         bed: None,
@@ -350,7 +356,7 @@ pub fn run_observed(
         csv_rows: 0,
         snapshots: Vec::new(),
         next_snapshot_step: 0,
-        next_checkpoint_step: checkpoint_steps(&scene),
+        next_checkpoint_step: checkpoint_steps(scene),
         jammed: false,
         stop_reason: StopReason::Duration,
         window_end: None,
@@ -359,8 +365,109 @@ pub fn run_observed(
         particle_steps: 0,
         fill_steps: 0,
         observers: Default::default(),
+    }
+}
+
+/// Runs a scene's discharge from a settled bed written by another code (see
+/// [`crate::io::bed`]): its particles are placed at rest where the bed has them, the
+/// bed sets `particles.count`, and the run goes straight to opening the orifice.
+pub fn run_from_bed(
+    mut config: SceneConfig,
+    bed_path: &Path,
+    opts: &RunOptions,
+) -> Result<RunSummary> {
+    let bed = crate::io::bed::read_dump(bed_path)?;
+    if bed.is_empty() {
+        return Err(Error::Input {
+            context: format!("bed {}", bed_path.display()),
+            message: "holds no particles".into(),
+        });
+    }
+    config.amount = crate::config::scene::Amount::Count(bed.len());
+    // The echo (and checkpoints, which rebuild the scene from it) say the same.
+    if let Some(particles) = config
+        .source
+        .get_mut("particles")
+        .and_then(|v| v.as_object_mut())
+    {
+        particles.remove("fill_height");
+        particles.insert("count".into(), bed.len().into());
+    }
+    let out = output_dir(&config, opts);
+    std::fs::create_dir_all(&out).map_err(|e| Error::io(&out, e))?;
+    let scene = Scene::from_config(config)?;
+    check_bed(&scene, &bed, bed_path)?;
+    let (mut engine, why) = choose_engine(opts.backend, &scene)?;
+    if !opts.quiet {
+        eprintln!("{why}");
+        eprintln!(
+            "bed: {} particles from {}, placed at rest",
+            bed.len(),
+            bed_path.display()
+        );
+    }
+    park_all(engine.as_mut())?;
+    for (i, p) in bed.iter().enumerate() {
+        engine.place(i as u32, p.position, glam::DQuat::IDENTITY)?;
+    }
+    let mut host = fresh_host(&scene);
+    host.fill = FillProgress {
+        inserted: bed.len(),
+        settling: false,
+        done: true,
+        batches: 0,
+        kinetic_energy_per_particle: 0.0,
     };
-    drive(engine.as_mut(), &scene, host, &out, opts, None, extra)
+    drive(engine.as_mut(), &scene, host, &out, opts, None, &mut [])
+}
+
+/// A bed must be spheres of the scene's size, inside the hopper: a particle may press
+/// into a wall by at most 10% of its radius (a settled bed's own overlaps).
+fn check_bed(scene: &Scene, bed: &[crate::io::bed::BedParticle], path: &Path) -> Result<()> {
+    let a = scene.shape.semi_axes;
+    let context = || format!("bed {}", path.display());
+    if !scene.shape.is_sphere() {
+        return Err(Error::Input {
+            context: context(),
+            message: format!(
+                "a dump bed holds spheres; the scene's particles.shape has semi-axes {a}"
+            ),
+        });
+    }
+    let r = a.x;
+    for (i, p) in bed.iter().enumerate() {
+        let mismatch = (p.radius - r).abs() > 1e-6 * r;
+        let radial = p.position.truncate().length() + p.radius - scene.hopper_radius;
+        let below = -(p.position.z - p.radius);
+        let above = p.position.z + p.radius - scene.wall_height;
+        let problem = if mismatch {
+            Some(format!(
+                "radius {} m differs from the scene's particle radius {r} m",
+                p.radius
+            ))
+        } else if radial > 0.1 * r {
+            Some(format!(
+                "lies {radial:.3e} m outside the cylinder of radius {} m",
+                scene.hopper_radius
+            ))
+        } else if below > 0.1 * r {
+            Some(format!("lies {below:.3e} m below the plate"))
+        } else if above > 0.0 {
+            Some(format!(
+                "reaches {above:.3e} m above hopper.wall_height = {} m",
+                scene.wall_height
+            ))
+        } else {
+            None
+        };
+        if let Some(problem) = problem {
+            return Err(Error::Input {
+                context: context(),
+                message: format!("particle {i} (at {}) {problem}", p.position),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Continues a run from the checkpoint in `dir`.
