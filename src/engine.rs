@@ -217,4 +217,22 @@ pub trait Engine {
     fn save_state(&mut self) -> Result<EngineState>;
     /// Restores a state saved from an engine built from the same setup.
     fn load_state(&mut self, state: EngineState) -> Result<()>;
+    /// Whether the following steps keep the contact loads [`Engine::wall_loads`] and
+    /// [`Engine::pair_loads`] return. Returns false where the engine cannot leave them
+    /// out (the loads are then always there).
+    fn set_record_loads(&mut self, _on: bool) -> bool {
+        false
+    }
+}
+
+/// Advances `steps` steps keeping contact loads only at the last, the only step an
+/// observer reads them from. The same trajectory as `engine.advance(steps)`.
+pub fn advance_for_observers(engine: &mut dyn Engine, steps: u64) -> Result<()> {
+    if steps > 1 && engine.set_record_loads(false) {
+        let result = engine.advance(steps - 1);
+        engine.set_record_loads(true);
+        result?;
+        return engine.advance(1);
+    }
+    engine.advance(steps)
 }

@@ -677,7 +677,7 @@ fn drive(
             break;
         }
         let steps = chunk.min(total_steps - done_steps);
-        engine.advance(steps)?;
+        crate::engine::advance_for_observers(engine, steps)?;
         let events = engine.take_discharged()?;
         let t = (engine.step_count() - opened) as f64 * dt;
         for e in &events {

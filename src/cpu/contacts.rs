@@ -11,6 +11,7 @@ use crate::contact::law::{contact_force, BodyMotion, PairParams};
 use crate::contact::walls::{cylinder_contact, for_each_plate_contact, plane_contact};
 use crate::contact::{pair_contact, ContactGeometry, OverlapDefinition, PairWarmStart};
 use crate::engine::{PairLoad, SolverStats, Wall, WallHistory, WallLoad, WallSpec};
+use crate::shape::Pose;
 use glam::DVec3;
 use rayon::prelude::*;
 
@@ -57,6 +58,8 @@ impl ChunkReport {
 pub struct ContactContext<'a> {
     pub particles: &'a Particles,
     pub motions: &'a [BodyMotion],
+    /// Centre and bounding radius by slot (the same numbers as the particles').
+    pub bounds: &'a [[f64; 4]],
     pub params: &'a PairParams,
     pub walls: &'a [WallSpec],
     pub overlap: OverlapDefinition,
@@ -68,6 +71,8 @@ pub struct ContactContext<'a> {
     pub max_overlap_fraction: f64,
     /// Keep each contact's load for observers.
     pub record_loads: bool,
+    /// Every particle is a sphere.
+    pub spheres_only: bool,
 }
 
 impl ContactContext<'_> {
@@ -82,20 +87,41 @@ impl ContactContext<'_> {
     ) {
         let (a, b) = (ends[0] as usize, ends[1] as usize);
         let p = self.particles;
+        // The bounding-sphere test `pair_contact` starts with, on the stored radii (the
+        // same numbers): most candidates of a skinned list stop here.
+        let (ba, bb) = (self.bounds[a], self.bounds[b]);
+        let reach = ba[3] + bb[3];
+        let separation = DVec3::new(bb[0], bb[1], bb[2]) - DVec3::new(ba[0], ba[1], ba[2]);
+        let apart = separation.length_squared() >= reach * reach;
+        if apart || !(p.active[a] && p.active[b]) {
+            if let Some(w) = warm {
+                *w = None;
+            }
+            if state.touching {
+                state.touching = false;
+                state.tangential = DVec3::ZERO;
+            }
+            return;
+        }
         let old_warm = warm.as_ref().and_then(|w| **w);
-        let (geometry, next_warm) = if p.active[a] && p.active[b] {
-            pair_contact(
-                &p.shape[a],
-                &p.pose(a),
-                &p.shape[b],
-                &p.pose(b),
-                old_warm,
-                self.overlap,
-                self.solver,
-            )
-        } else {
-            (ContactGeometry::none(0, true), None)
+        // Sphere pairs need only the centres (the closed form ignores orientation).
+        let pose = |k: usize, b: [f64; 4]| {
+            let center = DVec3::new(b[0], b[1], b[2]);
+            if self.spheres_only {
+                Pose::new(center, glam::DQuat::IDENTITY)
+            } else {
+                Pose::new(center, p.body[k].orientation)
+            }
         };
+        let (geometry, next_warm) = pair_contact(
+            &p.shape[a],
+            &pose(a, ba),
+            &p.shape[b],
+            &pose(b, bb),
+            old_warm,
+            self.overlap,
+            self.solver,
+        );
         if let Some(w) = warm {
             *w = next_warm;
         }

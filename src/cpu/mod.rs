@@ -109,6 +109,8 @@ pub struct CpuEngine {
     particles: Particles,
     lists: NeighbourLists,
     motions: Vec<BodyMotion>,
+    /// Centre and bounding radius of each slot, compact for the candidates' first test.
+    bounds: Vec<[f64; 4]>,
     pair_reports: Vec<ChunkReport>,
     wall_reports: Vec<ChunkReport>,
     walls: Vec<WallSpec>,
@@ -211,6 +213,7 @@ impl CpuEngine {
             particles,
             lists: NeighbourLists::default(),
             motions: Vec::new(),
+            bounds: Vec::new(),
             pair_reports: Vec::new(),
             wall_reports: Vec::new(),
             walls: setup.walls.clone(),
@@ -256,6 +259,7 @@ impl CpuEngine {
                     bodies::body_motion(b, b.velocity, b.momentum, p.mass[k], p.inertia[k], rolling)
                 })
                 .collect();
+            self.update_bounds();
             self.evaluate_contacts(0.0)?;
             self.apply_forces(false)?;
             self.forces_ready = true;
@@ -318,12 +322,6 @@ impl CpuEngine {
                 })
                 .sum::<usize>();
         bytes as f64 / p.len().max(1) as f64
-    }
-
-    /// Whether each step keeps the contact loads that [`Engine::pair_loads`] and
-    /// [`Engine::wall_loads`] return (on by default; off saves a copy per contact).
-    pub fn set_record_loads(&mut self, on: bool) {
-        self.record_loads = on;
     }
 
     pub fn stage_times(&self) -> StageTimes {
@@ -390,6 +388,19 @@ impl CpuEngine {
             .sum()
     }
 
+    fn update_bounds(&mut self) {
+        let p = &self.particles;
+        self.bounds.resize(p.len(), [0.0; 4]);
+        self.bounds
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(PARTICLE_GRAIN)
+            .for_each(|(k, b)| {
+                let x = p.body[k].position;
+                *b = [x.x, x.y, x.z, p.bounding_radius[k]];
+            });
+    }
+
     /// Rebuilds the neighbour lists at the current positions, reordering memory by cell
     /// first and carrying every history across by id.
     fn rebuild(&mut self) {
@@ -428,6 +439,7 @@ impl CpuEngine {
         let ctx = ContactContext {
             particles: &self.particles,
             motions: &self.motions,
+            bounds: &self.bounds,
             params: &self.particle_params,
             walls: &self.walls,
             overlap: self.overlap,
@@ -436,6 +448,7 @@ impl CpuEngine {
             dt: self.kick.dt,
             max_overlap_fraction: MAX_OVERLAP_FRACTION,
             record_loads: self.record_loads,
+            spheres_only: !self.keep_warm,
         };
         contacts::evaluate_pairs(&ctx, &mut self.lists, &mut self.pair_reports);
         let t_pairs = clock.elapsed().as_secs_f64();
@@ -620,6 +633,7 @@ impl CpuEngine {
             .for_each(|(k, m)| {
                 *m = kick.predicted_motion(&p.body[k], p.mass[k], p.inertia[k], rolling)
             });
+        self.update_bounds();
         self.stage_times.integrate += clock.elapsed().as_secs_f64();
 
         self.evaluate_contacts(kick.dt)?;
@@ -802,5 +816,10 @@ impl Engine for CpuEngine {
 
     fn load_state(&mut self, state: EngineState) -> Result<()> {
         self.restore(state)
+    }
+
+    fn set_record_loads(&mut self, on: bool) -> bool {
+        self.record_loads = on;
+        true
     }
 }

@@ -132,32 +132,36 @@ pub struct Previous<'a> {
     pub slot: &'a [u32],
 }
 
-/// New memory order: active particles by grid cell (stable), then inactive ones.
+/// Interleaves the bits of three cell coordinates (Morton / Z-order): cells close in
+/// space get close keys in all three directions, not only along x.
+fn morton(c: [u32; 3]) -> u64 {
+    fn spread(v: u32) -> u64 {
+        let mut x = (v as u64) & 0x1f_ffff;
+        x = (x | x << 32) & 0x1f00000000ffff;
+        x = (x | x << 16) & 0x1f0000ff0000ff;
+        x = (x | x << 8) & 0x100f00f00f00f00f;
+        x = (x | x << 4) & 0x10c30c30c30c30c3;
+        (x | x << 2) & 0x1249249249249249
+    }
+    spread(c[0]) | spread(c[1]) << 1 | spread(c[2]) << 2
+}
+
+/// New memory order: active particles along the Morton curve of their grid cells
+/// (stable within a cell), then inactive ones.
 pub fn cell_order(particles: &Particles, grid: &GridSpec) -> Vec<u32> {
     let n = particles.len();
-    let cells = grid.cell_count();
-    let cell_of: Vec<u32> = (0..n)
+    let mut keyed: Vec<(u64, u32)> = (0..n)
         .map(|k| {
-            if particles.active[k] {
-                grid.cell_index(particles.body[k].position)
+            let key = if particles.active[k] {
+                morton(grid.cell_coords(particles.body[k].position))
             } else {
-                cells as u32
-            }
+                u64::MAX
+            };
+            (key, k as u32)
         })
         .collect();
-    let mut start = vec![0u32; cells + 2];
-    for &c in &cell_of {
-        start[c as usize + 1] += 1;
-    }
-    for c in 0..=cells {
-        start[c + 1] += start[c];
-    }
-    let mut order = vec![0u32; n];
-    for (k, &c) in cell_of.iter().enumerate() {
-        order[start[c as usize] as usize] = k as u32;
-        start[c as usize] += 1;
-    }
-    order
+    keyed.sort_unstable();
+    keyed.into_iter().map(|(_, k)| k).collect()
 }
 
 /// Builds the lists for the particles as they are now (`skin` wide), carrying contact
@@ -343,5 +347,22 @@ pub fn build(
         incidence,
         walls: wall_records,
         wall_start,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The record sizes docs/ENGINES.md quotes.
+    #[test]
+    fn record_sizes_are_as_documented() {
+        use std::mem::size_of;
+        assert_eq!(size_of::<PairState>(), 104);
+        assert_eq!(size_of::<Option<PairWarmStart>>(), 72);
+        assert_eq!(size_of::<WallEntry>(), 176);
+        assert_eq!(size_of::<WallRecord>(), 32);
+        assert_eq!(size_of::<super::super::bodies::Body>(), 152);
+        assert_eq!(size_of::<crate::contact::law::BodyMotion>(), 200);
     }
 }

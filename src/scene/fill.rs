@@ -255,7 +255,7 @@ pub fn fill_step(
         }
     }
     let chunk = (fill_chunk_time(scene) / scene.dt).round().max(1.0) as u64;
-    engine.advance(chunk)?;
+    crate::engine::advance_for_observers(engine, chunk)?;
     Ok(false)
 }
 
