@@ -4,7 +4,7 @@
 //! scene order), so results are bitwise the same for any thread count and any memory
 //! order, and the pair's `j` receives exactly `-f` (action equals reaction bitwise).
 
-use super::bodies::Particles;
+use super::bodies::{Motion, Particles};
 use super::neighbours::{NeighbourLists, PairState, WallEntry, WallRecord, PARTNER_BIT};
 use crate::contact::geometry::{SolverSettings, WarmPoint};
 use crate::contact::law::{contact_force, BodyMotion, PairParams};
@@ -12,7 +12,7 @@ use crate::contact::walls::{cylinder_contact, for_each_plate_contact, plane_cont
 use crate::contact::{pair_contact, ContactGeometry, OverlapDefinition, PairWarmStart};
 use crate::engine::{PairLoad, SolverStats, Wall, WallHistory, WallLoad, WallSpec};
 use crate::shape::Pose;
-use glam::DVec3;
+use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
 /// Candidates per chunk of parallel work; each chunk reports into its own [`ChunkReport`].
@@ -57,7 +57,9 @@ impl ChunkReport {
 /// Everything a contact evaluation reads besides the candidate itself.
 pub struct ContactContext<'a> {
     pub particles: &'a Particles,
-    pub motions: &'a [BodyMotion],
+    pub motions: &'a [Motion],
+    /// World inverse inertia by slot; empty without rolling friction (nothing reads it).
+    pub inverse_inertia: &'a [DMat3],
     /// Centre and bounding radius by slot (the same numbers as the particles').
     pub bounds: &'a [[f64; 4]],
     pub params: &'a PairParams,
@@ -76,6 +78,13 @@ pub struct ContactContext<'a> {
 }
 
 impl ContactContext<'_> {
+    /// The contact law's view of slot `k`.
+    fn body(&self, k: usize) -> BodyMotion {
+        let b = self.bounds[k];
+        let inverse_inertia = self.inverse_inertia.get(k).copied().unwrap_or(DMat3::ZERO);
+        self.motions[k].with(DVec3::new(b[0], b[1], b[2]), inverse_inertia)
+    }
+
     /// One candidate pair: geometry and law, written into its own state.
     fn pair(
         &self,
@@ -134,8 +143,8 @@ impl ContactContext<'_> {
         let (f, history) = contact_force(
             &geometry,
             self.params,
-            &self.motions[a],
-            &self.motions[b],
+            &self.body(a),
+            &self.body(b),
             state.tangential,
             self.history_dt,
             self.dt,
@@ -207,7 +216,7 @@ impl ContactContext<'_> {
                 let (f, tangential) = contact_force(
                     &geometry,
                     &spec.params,
-                    &self.motions[k],
+                    &self.body(k),
                     &BodyMotion::WALL,
                     previous.map_or(DVec3::ZERO, |h| h.tangential),
                     self.history_dt,

@@ -35,10 +35,10 @@ use crate::engine::{
 };
 use crate::error::{Error, Result};
 use crate::shape::Ellipsoid;
-use bodies::{Body, Kick, Particles};
+use bodies::{Body, Kick, Motion, Particles};
 use broadphase::GridSpec;
 use contacts::{ChunkReport, ContactContext};
-use glam::{DQuat, DVec3};
+use glam::{DMat3, DQuat, DVec3};
 use neighbours::{NeighbourLists, Previous};
 use rayon::prelude::*;
 
@@ -108,7 +108,9 @@ pub fn default_skin(setup: &EngineSetup) -> f64 {
 pub struct CpuEngine {
     particles: Particles,
     lists: NeighbourLists,
-    motions: Vec<BodyMotion>,
+    motions: Vec<Motion>,
+    /// World inverse inertia by slot, only with rolling friction.
+    inverse_inertia: Vec<DMat3>,
     /// Centre and bounding radius of each slot, compact for the candidates' first test.
     bounds: Vec<[f64; 4]>,
     pair_reports: Vec<ChunkReport>,
@@ -213,6 +215,7 @@ impl CpuEngine {
             particles,
             lists: NeighbourLists::default(),
             motions: Vec::new(),
+            inverse_inertia: Vec::new(),
             bounds: Vec::new(),
             pair_reports: Vec::new(),
             wall_reports: Vec::new(),
@@ -251,14 +254,17 @@ impl CpuEngine {
             }
             let rolling = self.rolling;
             let p = &self.particles;
-            self.motions = (0..p.len())
-                .into_par_iter()
-                .with_min_len(PARTICLE_GRAIN)
-                .map(|k| {
-                    let b = &p.body[k];
-                    bodies::body_motion(b, b.velocity, b.momentum, p.mass[k], p.inertia[k], rolling)
-                })
-                .collect();
+            let motion = |k: usize| {
+                let b = &p.body[k];
+                bodies::body_motion(b, b.velocity, b.momentum, p.mass[k], p.inertia[k], rolling)
+            };
+            store_motions(
+                &mut self.motions,
+                &mut self.inverse_inertia,
+                rolling,
+                p.len(),
+                motion,
+            );
             self.update_bounds();
             self.evaluate_contacts(0.0)?;
             self.apply_forces(false)?;
@@ -306,7 +312,8 @@ impl CpuEngine {
             + p.body.capacity() * size_of::<Body>()
             + p.active.capacity() * 2
             + p.built_at.capacity() * 24
-            + self.motions.capacity() * size_of::<BodyMotion>()
+            + self.motions.capacity() * size_of::<Motion>()
+            + self.inverse_inertia.capacity() * size_of::<DMat3>()
             + l.ends.capacity() * 8
             + l.pair_start.capacity() * 4
             + l.pairs.capacity() * size_of::<neighbours::PairState>()
@@ -439,6 +446,7 @@ impl CpuEngine {
         let ctx = ContactContext {
             particles: &self.particles,
             motions: &self.motions,
+            inverse_inertia: &self.inverse_inertia,
             bounds: &self.bounds,
             params: &self.particle_params,
             walls: &self.walls,
@@ -625,14 +633,14 @@ impl CpuEngine {
         let clock = std::time::Instant::now();
         let rolling = self.rolling;
         let p = &self.particles;
-        self.motions.resize(p.len(), BodyMotion::WALL);
-        self.motions
-            .par_iter_mut()
-            .enumerate()
-            .with_min_len(PARTICLE_GRAIN)
-            .for_each(|(k, m)| {
-                *m = kick.predicted_motion(&p.body[k], p.mass[k], p.inertia[k], rolling)
-            });
+        let motion = |k: usize| kick.predicted_motion(&p.body[k], p.mass[k], p.inertia[k], rolling);
+        store_motions(
+            &mut self.motions,
+            &mut self.inverse_inertia,
+            rolling,
+            p.len(),
+            motion,
+        );
         self.update_bounds();
         self.stage_times.integrate += clock.elapsed().as_secs_f64();
 
@@ -702,6 +710,37 @@ impl CpuEngine {
                 ),
             }),
         }
+    }
+}
+
+/// The motion of every slot, split into the compact arrays the contact stage reads
+/// (the world inverse inertia only with rolling friction).
+fn store_motions(
+    motions: &mut Vec<Motion>,
+    inverse_inertia: &mut Vec<DMat3>,
+    rolling: bool,
+    n: usize,
+    motion: impl Fn(usize) -> BodyMotion + Sync,
+) {
+    motions.resize(n, Motion::default());
+    if rolling {
+        inverse_inertia.resize(n, DMat3::ZERO);
+        motions
+            .par_iter_mut()
+            .zip(inverse_inertia.par_iter_mut())
+            .enumerate()
+            .with_min_len(PARTICLE_GRAIN)
+            .for_each(|(k, (m, i))| {
+                let full = motion(k);
+                *m = Motion::of(&full);
+                *i = full.inverse_inertia;
+            });
+    } else {
+        motions
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(PARTICLE_GRAIN)
+            .for_each(|(k, m)| *m = Motion::of(&motion(k)));
     }
 }
 
