@@ -280,12 +280,12 @@ pub fn for_each_plate_contact(
         }
     }
     if plate.orifice_radius > 0.0 {
-        for rim in rim_contacts(shape, pose, plate) {
+        rim_contacts(shape, pose, plate, |rim| {
             visit(PlateContact {
                 feature: PlateFeature::Rim,
                 geometry: rim,
-            });
-        }
+            })
+        });
     }
 }
 
@@ -368,9 +368,19 @@ fn medial_nearest_point(semi_axes: DVec3, p: DVec3) -> DVec3 {
     x + dir.normalize() * spare
 }
 
-/// The rim contacts (see [`plate_contacts`]).
-fn rim_contacts(shape: &Ellipsoid, pose: &Pose, plate: &Plate) -> Vec<ContactGeometry> {
-    let mut found = Vec::new();
+/// Rim points remembered to drop duplicate contacts (two samples converging on one
+/// point); a real rim has at most two arcs, so this is ample.
+const RIM_SEEN: usize = 8;
+
+/// The rim contacts (see [`plate_contacts`]), each passed to `visit`; allocates nothing.
+fn rim_contacts(
+    shape: &Ellipsoid,
+    pose: &Pose,
+    plate: &Plate,
+    mut visit: impl FnMut(ContactGeometry),
+) {
+    let mut seen = [DVec3::ZERO; RIM_SEEN];
+    let mut seen_count = 0;
     let radius = plate.orifice_radius;
     let (ex, ey) = tangent_basis(plate.normal);
     let offset = pose.center - plate.center;
@@ -388,7 +398,7 @@ fn rim_contacts(shape: &Ellipsoid, pose: &Pose, plate: &Plate) -> Vec<ContactGeo
         2.0
     };
     if kappa >= 1.0 {
-        return found;
+        return;
     }
     let phi_c = radial.dot(ey).atan2(radial.dot(ex));
     let half_width = if kappa <= -1.0 {
@@ -486,14 +496,17 @@ fn rim_contacts(shape: &Ellipsoid, pose: &Pose, plate: &Plate) -> Vec<ContactGeo
         let mut geometry =
             flat_wall_geometry(shape, pose, deepest, rim_point, normal, depth, iterations);
         geometry.iterations = iterations;
-        if found
+        if seen[..seen_count]
             .iter()
-            .all(|g: &ContactGeometry| (g.deepest_j - rim_point).length() > 1e-9 * reach)
+            .all(|p| (*p - rim_point).length() > 1e-9 * reach)
         {
-            found.push(geometry);
+            if seen_count < RIM_SEEN {
+                seen[seen_count] = rim_point;
+                seen_count += 1;
+            }
+            visit(geometry);
         }
     }
-    found
 }
 
 /// Root of `f` on `[lo, hi]` where `f(lo)` and `f(hi)` differ in sign (or the endpoint

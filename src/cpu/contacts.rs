@@ -15,8 +15,14 @@ use crate::shape::Pose;
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
-/// Candidates per chunk of parallel work; each chunk reports into its own [`ChunkReport`].
-pub const CHUNK: usize = 512;
+/// Candidate pairs per chunk of parallel work; each chunk reports into its own
+/// [`ChunkReport`]. Chunking never changes a result (each candidate writes only its
+/// own record; reports are merged order-free or by id).
+pub const CHUNK: usize = 256;
+
+/// Particle–wall candidates per chunk: fewer than pairs, and each may need a Newton
+/// solve (cylinder) or a rim search, so smaller chunks keep both threads busy.
+pub const WALL_CHUNK: usize = 32;
 
 /// What one chunk of candidates tallies: integer statistics (order-free sums), the
 /// first overlap beyond the model's range, and the loads for observers.
@@ -308,16 +314,16 @@ pub fn evaluate_walls(
     lists: &mut NeighbourLists,
     reports: &mut Vec<ChunkReport>,
 ) {
-    reports.resize_with(lists.walls.len().div_ceil(CHUNK), ChunkReport::default);
+    reports.resize_with(lists.walls.len().div_ceil(WALL_CHUNK), ChunkReport::default);
     lists
         .walls
-        .par_chunks_mut(CHUNK)
+        .par_chunks_mut(WALL_CHUNK)
         .zip(reports.par_iter_mut())
         .enumerate()
         .for_each(|(c, (records, report))| {
             report.reset();
             for (k, r) in records.iter_mut().enumerate() {
-                ctx.wall(r, report, c * CHUNK + k);
+                ctx.wall(r, report, c * WALL_CHUNK + k);
             }
         });
 }

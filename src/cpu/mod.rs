@@ -63,7 +63,7 @@ pub struct StageTimes {
 pub const DEFAULT_SKIN_FRACTION: f64 = 0.2;
 
 /// Slots per rayon task in per-particle loops.
-const PARTICLE_GRAIN: usize = 256;
+const PARTICLE_GRAIN: usize = 128;
 
 /// Settings of the CPU engine that change how it computes, never what.
 #[derive(Clone, Debug, PartialEq)]
