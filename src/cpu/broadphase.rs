@@ -63,6 +63,25 @@ impl GridSpec {
     pub fn cell_index(&self, p: DVec3) -> u32 {
         self.linear_index(self.cell_coords(p))
     }
+
+    /// Linear indices of the cells around (and including) cell `c` that lie in the
+    /// grid, in the canonical order `(dz, dy, dx)` from -1 to 1.
+    pub fn neighbour_cells(&self, c: [u32; 3]) -> impl Iterator<Item = usize> + '_ {
+        (-1i64..=1).flat_map(move |dz| {
+            (-1i64..=1).flat_map(move |dy| {
+                (-1i64..=1).filter_map(move |dx| {
+                    let (x, y, z) = (c[0] as i64 + dx, c[1] as i64 + dy, c[2] as i64 + dz);
+                    let inside = x >= 0
+                        && y >= 0
+                        && z >= 0
+                        && x < self.dims[0] as i64
+                        && y < self.dims[1] as i64
+                        && z < self.dims[2] as i64;
+                    inside.then(|| self.linear_index([x as u32, y as u32, z as u32]) as usize)
+                })
+            })
+        })
+    }
 }
 
 /// Particles sorted by cell: `sorted[cell_start[c]..cell_start[c+1]]` are the ids in
@@ -143,31 +162,16 @@ impl CellList {
         mut visit: impl FnMut(usize),
     ) {
         let c = grid.cell_coords(positions[i]);
-        for dz in -1i64..=1 {
-            for dy in -1i64..=1 {
-                for dx in -1i64..=1 {
-                    let (x, y, z) = (c[0] as i64 + dx, c[1] as i64 + dy, c[2] as i64 + dz);
-                    if x < 0
-                        || y < 0
-                        || z < 0
-                        || x >= grid.dims[0] as i64
-                        || y >= grid.dims[1] as i64
-                        || z >= grid.dims[2] as i64
-                    {
-                        continue;
-                    }
-                    let cell = grid.linear_index([x as u32, y as u32, z as u32]) as usize;
-                    let range = self.cell_start[cell] as usize..self.cell_start[cell + 1] as usize;
-                    for &j in &self.sorted[range] {
-                        let j = j as usize;
-                        if j == i {
-                            continue;
-                        }
-                        let reach = bounding_radius[i] + bounding_radius[j];
-                        if (positions[j] - positions[i]).length_squared() < reach * reach {
-                            visit(j);
-                        }
-                    }
+        for cell in grid.neighbour_cells(c) {
+            let range = self.cell_start[cell] as usize..self.cell_start[cell + 1] as usize;
+            for &j in &self.sorted[range] {
+                let j = j as usize;
+                if j == i {
+                    continue;
+                }
+                let reach = bounding_radius[i] + bounding_radius[j];
+                if (positions[j] - positions[i]).length_squared() < reach * reach {
+                    visit(j);
                 }
             }
         }

@@ -259,13 +259,15 @@ impl CpuEngine {
                 bodies::body_motion(b, b.velocity, b.momentum, p.mass[k], p.inertia[k], rolling)
             };
             store_motions(
-                &mut self.motions,
-                &mut self.inverse_inertia,
+                (
+                    &mut self.motions,
+                    &mut self.inverse_inertia,
+                    &mut self.bounds,
+                ),
                 rolling,
-                p.len(),
+                &p.bounding_radius,
                 motion,
             );
-            self.update_bounds();
             self.evaluate_contacts(0.0)?;
             self.apply_forces(false)?;
             self.forces_ready = true;
@@ -393,19 +395,6 @@ impl CpuEngine {
                 0.5 * p.mass[k] * b.velocity.length_squared() + 0.5 * b.momentum.dot(omega_body)
             })
             .sum()
-    }
-
-    fn update_bounds(&mut self) {
-        let p = &self.particles;
-        self.bounds.resize(p.len(), [0.0; 4]);
-        self.bounds
-            .par_iter_mut()
-            .enumerate()
-            .with_min_len(PARTICLE_GRAIN)
-            .for_each(|(k, b)| {
-                let x = p.body[k].position;
-                *b = [x.x, x.y, x.z, p.bounding_radius[k]];
-            });
     }
 
     /// Rebuilds the neighbour lists at the current positions, reordering memory by cell
@@ -635,13 +624,15 @@ impl CpuEngine {
         let p = &self.particles;
         let motion = |k: usize| kick.predicted_motion(&p.body[k], p.mass[k], p.inertia[k], rolling);
         store_motions(
-            &mut self.motions,
-            &mut self.inverse_inertia,
+            (
+                &mut self.motions,
+                &mut self.inverse_inertia,
+                &mut self.bounds,
+            ),
             rolling,
-            p.len(),
+            &p.bounding_radius,
             motion,
         );
-        self.update_bounds();
         self.stage_times.integrate += clock.elapsed().as_secs_f64();
 
         self.evaluate_contacts(kick.dt)?;
@@ -714,33 +705,44 @@ impl CpuEngine {
 }
 
 /// The motion of every slot, split into the compact arrays the contact stage reads
-/// (the world inverse inertia only with rolling friction).
+/// (the world inverse inertia only with rolling friction), and each slot's centre and
+/// bounding radius, in one parallel pass.
 fn store_motions(
-    motions: &mut Vec<Motion>,
-    inverse_inertia: &mut Vec<DMat3>,
+    arrays: (&mut Vec<Motion>, &mut Vec<DMat3>, &mut Vec<[f64; 4]>),
     rolling: bool,
-    n: usize,
+    bounding_radius: &[f64],
     motion: impl Fn(usize) -> BodyMotion + Sync,
 ) {
+    let (motions, inverse_inertia, bounds) = arrays;
+    let n = bounding_radius.len();
     motions.resize(n, Motion::default());
+    bounds.resize(n, [0.0; 4]);
+    let bound = |k: usize, full: &BodyMotion| {
+        let x = full.center;
+        [x.x, x.y, x.z, bounding_radius[k]]
+    };
     if rolling {
         inverse_inertia.resize(n, DMat3::ZERO);
-        motions
-            .par_iter_mut()
-            .zip(inverse_inertia.par_iter_mut())
+        (motions, inverse_inertia, bounds)
+            .into_par_iter()
             .enumerate()
             .with_min_len(PARTICLE_GRAIN)
-            .for_each(|(k, (m, i))| {
+            .for_each(|(k, (m, i, b))| {
                 let full = motion(k);
                 *m = Motion::of(&full);
                 *i = full.inverse_inertia;
+                *b = bound(k, &full);
             });
     } else {
-        motions
-            .par_iter_mut()
+        (motions, bounds)
+            .into_par_iter()
             .enumerate()
             .with_min_len(PARTICLE_GRAIN)
-            .for_each(|(k, m)| *m = Motion::of(&motion(k)));
+            .for_each(|(k, (m, b))| {
+                let full = motion(k);
+                *m = Motion::of(&full);
+                *b = bound(k, &full);
+            });
     }
 }
 

@@ -212,33 +212,16 @@ pub fn build(
                 let ida = particles.id[a];
                 let ra = particles.bounding_radius[a] + skin;
                 let c = grid.cell_coords(pa);
-                for dz in -1i64..=1 {
-                    for dy in -1i64..=1 {
-                        for dx in -1i64..=1 {
-                            let (x, y, z) = (c[0] as i64 + dx, c[1] as i64 + dy, c[2] as i64 + dz);
-                            if x < 0
-                                || y < 0
-                                || z < 0
-                                || x >= grid.dims[0] as i64
-                                || y >= grid.dims[1] as i64
-                                || z >= grid.dims[2] as i64
-                            {
-                                continue;
-                            }
-                            let cell = grid.linear_index([x as u32, y as u32, z as u32]) as usize;
-                            let range = cell_start[cell] as usize..cell_start[cell + 1] as usize;
-                            for &b in &in_cell[range] {
-                                let b = b as usize;
-                                if particles.id[b] <= ida {
-                                    continue;
-                                }
-                                let reach = ra + particles.bounding_radius[b];
-                                if (particles.body[b].position - pa).length_squared()
-                                    < reach * reach
-                                {
-                                    out.push([a as u32, b as u32]);
-                                }
-                            }
+                for cell in grid.neighbour_cells(c) {
+                    let range = cell_start[cell] as usize..cell_start[cell + 1] as usize;
+                    for &b in &in_cell[range] {
+                        let b = b as usize;
+                        if particles.id[b] <= ida {
+                            continue;
+                        }
+                        let reach = ra + particles.bounding_radius[b];
+                        if (particles.body[b].position - pa).length_squared() < reach * reach {
+                            out.push([a as u32, b as u32]);
                         }
                     }
                 }
