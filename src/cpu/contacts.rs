@@ -5,7 +5,7 @@
 //! order, and the pair's `j` receives exactly `-f` (action equals reaction bitwise).
 
 use super::bodies::{Motion, Particles};
-use super::neighbours::{NeighbourLists, PairState, WallEntry, WallRecord, PARTNER_BIT};
+use super::neighbours::{NeighbourLists, PairState, WallEntry, WallRecord};
 use crate::contact::geometry::{SolverSettings, WarmPoint};
 use crate::contact::law::{contact_force, BodyMotion, PairParams};
 use crate::contact::walls::{cylinder_contact, for_each_plate_contact, plane_contact};
@@ -334,17 +334,19 @@ pub fn gather(lists: &NeighbourLists, k: usize) -> (DVec3, DVec3) {
     let mut force = DVec3::ZERO;
     let mut torque = DVec3::ZERO;
     let range = lists.incidence_start[k] as usize..lists.incidence_start[k + 1] as usize;
-    for &entry in &lists.incidence[range] {
-        let s = &lists.pairs[(entry & !PARTNER_BIT) as usize];
-        if !s.touching {
-            continue;
-        }
-        if entry & PARTNER_BIT == 0 {
-            force += s.force_on_i;
-            torque += s.torque_on_i;
-        } else {
+    // Partners of lower id (pairs they own), ascending...
+    for &p in &lists.incidence[range] {
+        let s = &lists.pairs[p as usize];
+        if s.touching {
             force -= s.force_on_i;
             torque += s.torque_on_j;
+        }
+    }
+    // ...then partners of higher id (pairs k owns), ascending, in sequence.
+    for s in &lists.pairs[lists.pairs_of(k)] {
+        if s.touching {
+            force += s.force_on_i;
+            torque += s.torque_on_i;
         }
     }
     for record in &lists.walls[lists.walls_of(k)] {

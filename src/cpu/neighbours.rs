@@ -48,23 +48,21 @@ pub struct WallRecord {
     pub entries: Vec<WallEntry>,
 }
 
-/// Marks an incidence entry in which the slot is the pair's second particle.
-pub const PARTNER_BIT: u32 = 1 << 31;
-
 /// The candidate lists of one build.
 #[derive(Clone, Debug, Default)]
 pub struct NeighbourLists {
     /// Slots `(i, j)` of each candidate pair, `id(i) < id(j)`, grouped by `i` in slot
-    /// order: the pairs of slot `k` are `pair_start[k]..pair_start[k+1]`.
+    /// order, each group by ascending `id(j)`: the pairs of slot `k` are
+    /// `pair_start[k]..pair_start[k+1]`.
     pub ends: Vec<[u32; 2]>,
     pub pair_start: Vec<u32>,
     pub pairs: Vec<PairState>,
     /// Warm starts of the deepest-point solver, parallel to `pairs`; empty when every
     /// particle is a sphere (the closed form needs none).
     pub warm: Vec<Option<PairWarmStart>>,
-    /// For each slot, its pairs ordered by the other particle's id (`PARTNER_BIT` set
-    /// where the slot is `j`): the order in which forces are summed, so a sum never
-    /// depends on memory order or thread count.
+    /// For each slot, the pairs in which it is `j`, by ascending `id(i)`. A slot's force
+    /// is summed over these, then over its own pairs: in ascending partner id, so a sum
+    /// never depends on memory order or thread count.
     pub incidence_start: Vec<u32>,
     pub incidence: Vec<u32>,
     /// Wall candidates ordered by slot, then wall: slot `k`'s are
@@ -229,13 +227,19 @@ pub fn build(
             out
         })
         .collect();
-    let ends: Vec<[u32; 2]> = found.concat();
+    let mut ends: Vec<[u32; 2]> = found.concat();
     let mut pair_start = vec![0u32; n + 1];
     for e in &ends {
         pair_start[e[0] as usize + 1] += 1;
     }
     for k in 0..n {
         pair_start[k + 1] += pair_start[k];
+    }
+    // Each slot's own pairs by the partner's id: the second half of its force sum,
+    // read in sequence.
+    for k in 0..n {
+        let range = pair_start[k] as usize..pair_start[k + 1] as usize;
+        ends[range].sort_unstable_by_key(|e| particles.id[e[1] as usize]);
     }
 
     // Histories carried over by id.
@@ -262,31 +266,24 @@ pub fn build(
     let (pairs, warm): (Vec<PairState>, Vec<Option<PairWarmStart>>) = carried.into_iter().unzip();
     let warm = if keep_warm { warm } else { Vec::new() };
 
-    // Incidence: each slot's pairs by the other particle's id.
+    // Incidence: the pairs in which each slot is the second particle, by the first
+    // particle's id (all below the slot's own id): the first half of its force sum.
     let mut incidence_start = vec![0u32; n + 1];
     for e in &ends {
-        incidence_start[e[0] as usize + 1] += 1;
         incidence_start[e[1] as usize + 1] += 1;
     }
     for k in 0..n {
         incidence_start[k + 1] += incidence_start[k];
     }
     let mut fill = incidence_start.clone();
-    let mut incidence = vec![0u32; ends.len() * 2];
+    let mut incidence = vec![0u32; ends.len()];
     for (p, e) in ends.iter().enumerate() {
-        incidence[fill[e[0] as usize] as usize] = p as u32;
-        fill[e[0] as usize] += 1;
-        incidence[fill[e[1] as usize] as usize] = p as u32 | PARTNER_BIT;
+        incidence[fill[e[1] as usize] as usize] = p as u32;
         fill[e[1] as usize] += 1;
     }
-    let other_id = |entry: u32| {
-        let p = (entry & !PARTNER_BIT) as usize;
-        let side = if entry & PARTNER_BIT != 0 { 0 } else { 1 };
-        particles.id[ends[p][side] as usize]
-    };
     for k in 0..n {
         let range = incidence_start[k] as usize..incidence_start[k + 1] as usize;
-        incidence[range].sort_unstable_by_key(|&e| other_id(e));
+        incidence[range].sort_unstable_by_key(|&p| particles.id[ends[p as usize][0] as usize]);
     }
 
     // Wall candidates, with their histories carried over.
