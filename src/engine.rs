@@ -182,6 +182,37 @@ pub struct EngineState {
     pub stats: SolverStats,
 }
 
+impl EngineState {
+    /// Refuses a state whose per-particle arrays or wall list do not match an engine of
+    /// `particles` particles and `walls` walls (a checkpoint of another scene).
+    pub fn check_sizes(&self, particles: usize, walls: usize) -> Result<()> {
+        let lengths = [
+            ("position", self.position.len()),
+            ("velocity", self.velocity.len()),
+            ("orientation", self.orientation.len()),
+            ("momentum", self.momentum.len()),
+            ("force", self.force.len()),
+            ("torque", self.torque.len()),
+            ("active", self.active.len()),
+            ("pair_history", self.pair_history.len()),
+            ("wall_history", self.wall_history.len()),
+        ];
+        if let Some((name, len)) = lengths.iter().find(|(_, len)| *len != particles) {
+            return Err(crate::error::Error::Input {
+                context: "checkpoint".into(),
+                message: format!("{name} holds {len} particles, the scene has {particles}"),
+            });
+        }
+        if self.walls.len() != walls {
+            return Err(crate::error::Error::Input {
+                context: "checkpoint".into(),
+                message: format!("holds {} walls, the scene has {walls}", self.walls.len()),
+            });
+        }
+        Ok(())
+    }
+}
+
 /// A DEM engine. Both backends implement the same spec (SPEC.md).
 ///
 /// Forces are first evaluated by the first step, so particles removed with

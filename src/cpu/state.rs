@@ -66,33 +66,7 @@ impl CpuEngine {
     /// The lists are rebuilt at once, carrying the saved histories.
     pub fn restore(&mut self, state: EngineState) -> Result<()> {
         let n = self.particles.len();
-        let lengths = [
-            ("position", state.position.len()),
-            ("velocity", state.velocity.len()),
-            ("orientation", state.orientation.len()),
-            ("momentum", state.momentum.len()),
-            ("force", state.force.len()),
-            ("torque", state.torque.len()),
-            ("active", state.active.len()),
-            ("pair_history", state.pair_history.len()),
-            ("wall_history", state.wall_history.len()),
-        ];
-        if let Some((name, len)) = lengths.iter().find(|(_, len)| *len != n) {
-            return Err(Error::Input {
-                context: "checkpoint".into(),
-                message: format!("`{name}` holds {len} particles, the scene has {n}"),
-            });
-        }
-        if state.walls.len() != self.walls.len() {
-            return Err(Error::Input {
-                context: "checkpoint".into(),
-                message: format!(
-                    "holds {} walls, the scene has {}",
-                    state.walls.len(),
-                    self.walls.len()
-                ),
-            });
-        }
+        state.check_sizes(n, self.walls.len())?;
         // Back to id order, then the saved histories as lists in id space.
         let by_id: Vec<u32> = self.particles.slot.clone();
         self.particles.permute(&by_id);

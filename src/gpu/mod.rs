@@ -1507,35 +1507,7 @@ impl Engine for GpuEngine {
     /// yet taken.
     fn load_state(&mut self, state: EngineState) -> Result<()> {
         let n = self.n;
-        let lengths = [
-            ("position", state.position.len()),
-            ("velocity", state.velocity.len()),
-            ("orientation", state.orientation.len()),
-            ("momentum", state.momentum.len()),
-            ("force", state.force.len()),
-            ("torque", state.torque.len()),
-            ("active", state.active.len()),
-            ("pair_history", state.pair_history.len()),
-            ("wall_history", state.wall_history.len()),
-        ];
-        for (name, len) in lengths {
-            if len != n {
-                return Err(Error::Input {
-                    context: "checkpoint".into(),
-                    message: format!("{name} holds {len} particles, the scene has {n}"),
-                });
-            }
-        }
-        if state.walls.len() != self.scene_walls.len() {
-            return Err(Error::Input {
-                context: "checkpoint".into(),
-                message: format!(
-                    "holds {} walls, the scene has {}",
-                    state.walls.len(),
-                    self.scene_walls.len()
-                ),
-            });
-        }
+        state.check_sizes(n, self.scene_walls.len())?;
         for (w, spec) in state.walls.iter().enumerate() {
             if *spec != self.scene_walls[w] {
                 self.set_wall_spec(w, *spec)?;
