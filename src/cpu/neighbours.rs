@@ -12,7 +12,7 @@
 //! are looked at, never a result.
 
 use super::bodies::Particles;
-use super::broadphase::GridSpec;
+use super::broadphase::{CellList, GridSpec};
 use crate::contact::PairWarmStart;
 use crate::engine::{Wall, WallHistory, WallSpec};
 use glam::DVec3;
@@ -173,28 +173,10 @@ pub fn build(
     previous: Option<Previous>,
 ) -> NeighbourLists {
     let n = particles.len();
-    // Cell list over slots: the ids of cell c, as slots, in slot order.
-    let cells = grid.cell_count();
-    let cell_of: Vec<u32> = (0..n)
-        .map(|k| grid.cell_index(particles.body[k].position))
-        .collect();
-    let mut cell_start = vec![0u32; cells + 1];
-    for (k, &c) in cell_of.iter().enumerate() {
-        if particles.active[k] {
-            cell_start[c as usize + 1] += 1;
-        }
-    }
-    for c in 0..cells {
-        cell_start[c + 1] += cell_start[c];
-    }
-    let mut cursor = cell_start.clone();
-    let mut in_cell = vec![0u32; cell_start[cells] as usize];
-    for (k, &c) in cell_of.iter().enumerate() {
-        if particles.active[k] {
-            in_cell[cursor[c as usize] as usize] = k as u32;
-            cursor[c as usize] += 1;
-        }
-    }
+    // Cell list over slots: the active slots of each cell, ascending.
+    let positions: Vec<DVec3> = particles.body.iter().map(|b| b.position).collect();
+    let cells = CellList::build(grid, &positions, &particles.active);
+    let (cell_start, in_cell) = (&cells.cell_start, &cells.sorted);
 
     // Candidate pairs, owned by the lower id, found chunk by chunk in parallel.
     let slots: Vec<usize> = (0..n).collect();
