@@ -252,22 +252,7 @@ impl CpuEngine {
             if self.needs_build {
                 self.rebuild();
             }
-            let rolling = self.rolling;
-            let p = &self.particles;
-            let motion = |k: usize| {
-                let b = &p.body[k];
-                bodies::body_motion(b, b.velocity, b.momentum, p.mass[k], p.inertia[k], rolling)
-            };
-            store_motions(
-                (
-                    &mut self.motions,
-                    &mut self.inverse_inertia,
-                    &mut self.bounds,
-                ),
-                rolling,
-                &p.bounding_radius,
-                motion,
-            );
+            self.update_motions(false);
             self.evaluate_contacts(0.0)?;
             self.apply_forces(false)?;
             self.forces_ready = true;
@@ -395,6 +380,31 @@ impl CpuEngine {
                 0.5 * p.mass[k] * b.velocity.length_squared() + 0.5 * b.momentum.dot(omega_body)
             })
             .sum()
+    }
+
+    /// The motions the contact law reads: with `predicted`, velocities predicted to the
+    /// end of the step (a step); without, the current ones (priming the first forces).
+    fn update_motions(&mut self, predicted: bool) {
+        let (kick, rolling) = (self.kick, self.rolling);
+        let p = &self.particles;
+        let motion = |k: usize| {
+            let b = &p.body[k];
+            if predicted {
+                kick.predicted_motion(b, p.mass[k], p.inertia[k], rolling)
+            } else {
+                bodies::body_motion(b, b.velocity, b.momentum, p.mass[k], p.inertia[k], rolling)
+            }
+        };
+        store_motions(
+            (
+                &mut self.motions,
+                &mut self.inverse_inertia,
+                &mut self.bounds,
+            ),
+            rolling,
+            &p.bounding_radius,
+            motion,
+        );
     }
 
     /// Rebuilds the neighbour lists at the current positions, reordering memory by cell
@@ -620,19 +630,7 @@ impl CpuEngine {
         self.stage_times.broad_phase += clock.elapsed().as_secs_f64();
 
         let clock = std::time::Instant::now();
-        let rolling = self.rolling;
-        let p = &self.particles;
-        let motion = |k: usize| kick.predicted_motion(&p.body[k], p.mass[k], p.inertia[k], rolling);
-        store_motions(
-            (
-                &mut self.motions,
-                &mut self.inverse_inertia,
-                &mut self.bounds,
-            ),
-            rolling,
-            &p.bounding_radius,
-            motion,
-        );
+        self.update_motions(true);
         self.stage_times.integrate += clock.elapsed().as_secs_f64();
 
         self.evaluate_contacts(kick.dt)?;
