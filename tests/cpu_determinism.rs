@@ -143,8 +143,9 @@ fn spheroid_hopper_is_bitwise_invariant_to_threads_order_and_skin() {
     check_invariance(Ellipsoid::spheroid(0.005, 2.0), 300, 1500);
 }
 
-/// Every particle's contact force is the sum of its pair forces in ascending partner id,
-/// `+f` where it is the lower id and exactly `-f` where it is the higher: checked bit
+/// Every particle's contact force is the sum of its pair forces, `+f` where it is the
+/// lower id and exactly `-f` where it is the higher, in the engine's canonical order
+/// (partners of higher id ascending, then partners of lower id ascending): checked bit
 /// for bit against the loads the engine reports, in a wall-free, gravity-free cluster.
 #[test]
 fn action_equals_reaction_bitwise() {
@@ -174,7 +175,7 @@ fn action_equals_reaction_bitwise() {
     }
     let mut total = DVec3::ZERO;
     for (i, t) in terms.iter_mut().enumerate() {
-        t.sort_by_key(|(partner, _)| *partner);
+        t.sort_by_key(|(partner, _)| ((*partner as usize) < i, *partner));
         let sum = t.iter().fold(DVec3::ZERO, |acc, (_, f)| acc + *f);
         assert_eq!(sum, engine.contact_force_on(i), "particle {i}");
         total += engine.contact_force_on(i);

@@ -145,6 +145,20 @@ pub fn deepest_point(
 ) -> DeepestPoint {
     let shape_matrix =
         *rotation * DMat3::from_diagonal(shape.inverse_square_axes()) * rotation.transpose();
+    deepest_point_with(shape, rotation, &shape_matrix, other, warm, settings)
+}
+
+/// [`deepest_point`] with the body's shape matrix `R diag(a^-2) R^T` given (as
+/// `Ellipsoid::shape_matrix` computes it, so the answer has the same bits).
+pub fn deepest_point_with(
+    shape: &Ellipsoid,
+    rotation: &DMat3,
+    shape_matrix: &DMat3,
+    other: &Quadric,
+    warm: Option<WarmPoint>,
+    settings: &SolverSettings,
+) -> DeepestPoint {
+    let shape_matrix = *shape_matrix;
     let scale = shape.bounding_radius();
     if let Some(w) = warm {
         if w.multiplier > 0.0 {

@@ -98,6 +98,7 @@ pub struct ContactForce {
 }
 
 /// Hertz elastic normal force magnitude, `(4/3) E* sqrt(R*) delta_n^(3/2)` (Hertz 1882).
+#[inline]
 pub fn hertz_normal_force(effective_modulus: f64, reduced_radius: f64, normal_overlap: f64) -> f64 {
     4.0 / 3.0 * effective_modulus * reduced_radius.sqrt() * normal_overlap * normal_overlap.sqrt()
 }
@@ -105,6 +106,7 @@ pub fn hertz_normal_force(effective_modulus: f64, reduced_radius: f64, normal_ov
 /// Normal damping coefficient `c_n sqrt(8 m_ij E* sqrt(R* delta_n))` (N s/m): `c_n` times
 /// the critical damping `2 sqrt(m k_n)` of the tangent stiffness `k_n = 2 E* sqrt(R* delta)`
 /// (Tsuji et al. 1992 with alpha = sqrt(6) c_n).
+#[inline]
 pub fn normal_damping_coefficient(
     normal_damping: f64,
     reduced_mass: f64,
@@ -117,6 +119,7 @@ pub fn normal_damping_coefficient(
 }
 
 /// Mindlin–Deresiewicz slip limit `delta_t,max = mu_s (2-nu)/(2(1-nu)) delta_n`.
+#[inline]
 pub fn tangential_slip_limit(
     sliding_friction: f64,
     poisson_ratio: f64,
@@ -127,6 +130,7 @@ pub fn tangential_slip_limit(
 
 /// Carries the tangential displacement history into the current tangent plane,
 /// keeping its length (the contact rotated since last step), then adds `v_t dt`.
+#[inline]
 pub fn rotate_tangential_history(
     history: DVec3,
     normal: DVec3,
@@ -155,6 +159,7 @@ pub fn rotate_tangential_history(
 /// sphere launched at 1 m/s lost 1% of its speed in one step). Friction above
 /// `mu_s |f_cn|` does not exist, so the total is scaled back onto the limit, as
 /// LIGGGHTS and EDEM do, and the contact counts as sliding that step.
+#[inline]
 pub fn mindlin_tangential_force(
     params: &PairParams,
     elastic_normal_force: f64,
@@ -202,6 +207,7 @@ pub const ROLLING_REGULARISATION_CONTACTS: f64 = 16.0;
 /// `m_rot = w_hat.I_i^-1 w_hat + w_hat.I_j^-1 w_hat`) the torque turns viscous,
 /// `-|w_rel| / (K dt m_rot) w_hat`: continuous at `w_c`, and each contact removes at
 /// most `1/K` of the relative spin per step, so it stops the rotation without chatter.
+#[inline]
 pub fn rolling_torque(
     rolling_friction: f64,
     normal_force: f64,
@@ -233,6 +239,7 @@ pub fn rolling_torque(
 /// (the time step, or 0 when forces are first primed at t = 0); `dt` the time step,
 /// which sizes the rolling torque's viscous branch either way. Returns the forces
 /// and the new history.
+#[inline]
 pub fn contact_force(
     geometry: &ContactGeometry,
     params: &PairParams,

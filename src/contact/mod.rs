@@ -13,7 +13,7 @@ pub mod material;
 pub mod walls;
 
 use crate::shape::{Curvature, Ellipsoid, Pose};
-use geometry::{deepest_point, DeepestPoint, Quadric, SolverSettings, WarmPoint};
+use geometry::{deepest_point_with, DeepestPoint, Quadric, SolverSettings, WarmPoint};
 use glam::{DMat3, DVec3};
 
 /// Which quantity is the normal overlap `delta_n` (SPEC §2).
@@ -135,6 +135,61 @@ pub fn reduced_radius(ci: &Curvature, cj: &Curvature, normal: DVec3) -> f64 {
     }
 }
 
+/// An ellipsoid where it is, with the two matrices its deepest-point solves read, `R`
+/// and the shape matrix `Q = R diag(a^-2) R^T`: an engine that solves many pairs builds
+/// them once per body and step. The pose-taking functions here build them the same
+/// way, so both routes give the same bits.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlacedEllipsoid {
+    pub shape: Ellipsoid,
+    pub pose: Pose,
+    pub rotation: DMat3,
+    pub shape_matrix: DMat3,
+}
+
+impl PlacedEllipsoid {
+    pub fn new(shape: Ellipsoid, pose: Pose) -> Self {
+        Self {
+            shape,
+            pose,
+            rotation: pose.rotation(),
+            shape_matrix: shape.shape_matrix(&pose),
+        }
+    }
+}
+
+/// What the cheap tests before a deepest-point solve decide.
+enum Prefilter {
+    /// Bounding spheres apart: no contact, no warm start kept.
+    Apart,
+    /// Two spheres: the closed form.
+    Spheres(ContactGeometry),
+    /// Separated along the centre line: no contact, the warm start kept.
+    Separated,
+    /// Solve both deepest points.
+    Solve,
+}
+
+fn prefilter(shape_i: &Ellipsoid, pose_i: &Pose, shape_j: &Ellipsoid, pose_j: &Pose) -> Prefilter {
+    let separation = pose_j.center - pose_i.center;
+    let reach = shape_i.bounding_radius() + shape_j.bounding_radius();
+    if separation.length_squared() >= reach * reach {
+        return Prefilter::Apart;
+    }
+    if shape_i.is_sphere() && shape_j.is_sphere() {
+        return Prefilter::Spheres(sphere_pair(
+            shape_i.semi_axes.x,
+            pose_i,
+            shape_j.semi_axes.x,
+            pose_j,
+        ));
+    }
+    if separated_along_center_line(shape_i, pose_i, shape_j, pose_j) {
+        return Prefilter::Separated;
+    }
+    Prefilter::Solve
+}
+
 /// Contact between two ellipsoids. Spheres take the closed form; others solve both
 /// deepest points (warm-started when `warm` is given). Returns the geometry and the
 /// warm start for the next step (`None` when the bounding spheres are apart).
@@ -147,29 +202,38 @@ pub fn pair_contact(
     overlap_definition: OverlapDefinition,
     settings: &SolverSettings,
 ) -> (ContactGeometry, Option<PairWarmStart>) {
-    let separation = pose_j.center - pose_i.center;
-    let reach = shape_i.bounding_radius() + shape_j.bounding_radius();
-    if separation.length_squared() >= reach * reach {
-        return (ContactGeometry::none(0, true), None);
+    match prefilter(shape_i, pose_i, shape_j, pose_j) {
+        Prefilter::Apart => (ContactGeometry::none(0, true), None),
+        Prefilter::Spheres(g) => (g, None),
+        Prefilter::Separated => (ContactGeometry::none(0, true), warm),
+        Prefilter::Solve => ellipsoid_pair(
+            shape_i,
+            pose_i,
+            shape_j,
+            pose_j,
+            warm,
+            overlap_definition,
+            settings,
+        ),
     }
-    if shape_i.is_sphere() && shape_j.is_sphere() {
-        return (
-            sphere_pair(shape_i.semi_axes.x, pose_i, shape_j.semi_axes.x, pose_j),
-            None,
-        );
+}
+
+/// [`pair_contact`] for bodies whose matrices are built already.
+pub fn placed_pair_contact(
+    body_i: &PlacedEllipsoid,
+    body_j: &PlacedEllipsoid,
+    warm: Option<PairWarmStart>,
+    overlap_definition: OverlapDefinition,
+    settings: &SolverSettings,
+) -> (ContactGeometry, Option<PairWarmStart>) {
+    match prefilter(&body_i.shape, &body_i.pose, &body_j.shape, &body_j.pose) {
+        Prefilter::Apart => (ContactGeometry::none(0, true), None),
+        Prefilter::Spheres(g) => (g, None),
+        Prefilter::Separated => (ContactGeometry::none(0, true), warm),
+        Prefilter::Solve => {
+            placed_ellipsoid_pair(body_i, body_j, warm, overlap_definition, settings)
+        }
     }
-    if separated_along_center_line(shape_i, pose_i, shape_j, pose_j) {
-        return (ContactGeometry::none(0, true), warm);
-    }
-    ellipsoid_pair(
-        shape_i,
-        pose_i,
-        shape_j,
-        pose_j,
-        warm,
-        overlap_definition,
-        settings,
-    )
 }
 
 /// Exact-or-conservative prefilter (SPEC §2): the slabs of the two bodies along the
@@ -229,15 +293,37 @@ pub fn pair_deepest_points(
     warm: Option<PairWarmStart>,
     settings: &SolverSettings,
 ) -> (DeepestPoint, DeepestPoint) {
-    let rot_i = pose_i.rotation();
-    let rot_j = pose_j.rotation();
-    let separation = pose_j.center - pose_i.center;
+    placed_deepest_points(
+        &PlacedEllipsoid::new(*shape_i, *pose_i),
+        &PlacedEllipsoid::new(*shape_j, *pose_j),
+        warm,
+        settings,
+    )
+}
+
+fn placed_deepest_points(
+    body_i: &PlacedEllipsoid,
+    body_j: &PlacedEllipsoid,
+    warm: Option<PairWarmStart>,
+    settings: &SolverSettings,
+) -> (DeepestPoint, DeepestPoint) {
+    let separation = body_j.pose.center - body_i.pose.center;
     // Each solve works relative to its own body's centre, so the swapped call of the
     // pair sees exactly negated offsets and returns bitwise-mirrored points.
-    let potential_j = Quadric::ellipsoid(shape_j.shape_matrix(pose_j), separation);
-    let potential_i = Quadric::ellipsoid(shape_i.shape_matrix(pose_i), -separation);
-    let point_i = deepest_point(shape_i, &rot_i, &potential_j, warm.map(|w| w.i), settings);
-    let point_j = deepest_point(shape_j, &rot_j, &potential_i, warm.map(|w| w.j), settings);
+    let potential_j = Quadric::ellipsoid(body_j.shape_matrix, separation);
+    let potential_i = Quadric::ellipsoid(body_i.shape_matrix, -separation);
+    let solve = |body: &PlacedEllipsoid, other: &Quadric, warm: Option<WarmPoint>| {
+        deepest_point_with(
+            &body.shape,
+            &body.rotation,
+            &body.shape_matrix,
+            other,
+            warm,
+            settings,
+        )
+    };
+    let point_i = solve(body_i, &potential_j, warm.map(|w| w.i));
+    let point_j = solve(body_j, &potential_i, warm.map(|w| w.j));
     (point_i, point_j)
 }
 
@@ -252,16 +338,32 @@ pub fn ellipsoid_pair(
     overlap_definition: OverlapDefinition,
     settings: &SolverSettings,
 ) -> (ContactGeometry, Option<PairWarmStart>) {
-    let (point_i, point_j) = pair_deepest_points(shape_i, pose_i, shape_j, pose_j, warm, settings);
-    let rot_i = pose_i.rotation();
-    let rot_j = pose_j.rotation();
+    placed_ellipsoid_pair(
+        &PlacedEllipsoid::new(*shape_i, *pose_i),
+        &PlacedEllipsoid::new(*shape_j, *pose_j),
+        warm,
+        overlap_definition,
+        settings,
+    )
+}
+
+/// [`ellipsoid_pair`] for bodies whose matrices are built already.
+pub fn placed_ellipsoid_pair(
+    body_i: &PlacedEllipsoid,
+    body_j: &PlacedEllipsoid,
+    warm: Option<PairWarmStart>,
+    overlap_definition: OverlapDefinition,
+    settings: &SolverSettings,
+) -> (ContactGeometry, Option<PairWarmStart>) {
+    let (point_i, point_j) = placed_deepest_points(body_i, body_j, warm, settings);
+    let (pose_i, pose_j) = (&body_i.pose, &body_j.pose);
     let next_warm = PairWarmStart {
         i: WarmPoint {
-            body_offset: rot_i.transpose() * point_i.offset,
+            body_offset: body_i.rotation.transpose() * point_i.offset,
             multiplier: point_i.multiplier,
         },
         j: WarmPoint {
-            body_offset: rot_j.transpose() * point_j.offset,
+            body_offset: body_j.rotation.transpose() * point_j.offset,
             multiplier: point_j.multiplier,
         },
     };
@@ -275,13 +377,13 @@ pub fn ellipsoid_pair(
     }
     let deepest_i = pose_i.center + point_i.offset;
     let deepest_j = pose_j.center + point_j.offset;
-    let outward_i = (shape_i.shape_matrix(pose_i) * point_i.offset).normalize();
-    let outward_j = (shape_j.shape_matrix(pose_j) * point_j.offset).normalize();
+    let outward_i = (body_i.shape_matrix * point_i.offset).normalize();
+    let outward_j = (body_j.shape_matrix * point_j.offset).normalize();
     // Mean of i's outward normal at C_i and j's inward normal at C_j (never C_i - C_j).
     let normal = (outward_i - outward_j).normalize();
     let overlap = overlap_definition.overlap(deepest_i, deepest_j, normal);
-    let curvature_i = shape_i.principal_curvatures(pose_i, deepest_i);
-    let curvature_j = shape_j.principal_curvatures(pose_j, deepest_j);
+    let curvature_i = body_i.shape.principal_curvatures(pose_i, deepest_i);
+    let curvature_j = body_j.shape.principal_curvatures(pose_j, deepest_j);
     (
         ContactGeometry {
             in_contact: overlap > 0.0,

@@ -1,24 +1,30 @@
-//! The contact stage of the CPU engine: every candidate pair and particle–wall
-//! candidate evaluated in parallel into its own record, then one gather per particle
-//! that sums its contacts in a fixed order (partners by ascending id, then walls in
-//! scene order), so results are bitwise the same for any thread count and any memory
-//! order, and the pair's `j` receives exactly `-f` (action equals reaction bitwise).
+//! The contact stage of the CPU engine: the candidate pairs evaluated in parallel by
+//! groups of owner slots, each slot summing its own pairs (by the partner's ascending
+//! id) as it goes and leaving each partner its load; the particle–wall candidates each
+//! into their own record; then one gather per particle that adds, in a fixed order,
+//! the loads its lower-id partners left it (by ascending id) and its walls (in scene
+//! order). So results are bitwise the same for any thread count and any memory order,
+//! and the pair's `j` receives exactly `-f` (action equals reaction bitwise).
 
 use super::bodies::{Motion, Particles};
-use super::neighbours::{NeighbourLists, PairState, WallEntry, WallRecord};
+use super::neighbours::{NeighbourLists, OwnLoad, PairState, PartnerLoad, WallEntry, WallRecord};
 use crate::contact::geometry::{SolverSettings, WarmPoint};
-use crate::contact::law::{contact_force, BodyMotion, PairParams};
+use crate::contact::law::{contact_force, BodyMotion, ContactForce, PairParams};
 use crate::contact::walls::{cylinder_contact, for_each_plate_contact, plane_contact};
-use crate::contact::{pair_contact, ContactGeometry, OverlapDefinition, PairWarmStart};
+use crate::contact::{
+    placed_pair_contact, sphere_pair, ContactGeometry, OverlapDefinition, PairWarmStart,
+    PlacedEllipsoid,
+};
 use crate::engine::{PairLoad, SolverStats, Wall, WallHistory, WallLoad, WallSpec};
 use crate::shape::Pose;
-use glam::{DMat3, DVec3};
+use glam::{DMat3, DQuat, DVec3};
 use rayon::prelude::*;
 
-/// Candidate pairs per chunk of parallel work; each chunk reports into its own
-/// [`ChunkReport`]. Chunking never changes a result (each candidate writes only its
-/// own record; reports are merged order-free or by id).
-pub const CHUNK: usize = 256;
+/// Owner slots per chunk of parallel pair work (about 100 to 500 candidate pairs); each
+/// chunk reports into its own [`ChunkReport`]. Chunking never changes a result (each
+/// candidate writes only its own records, each slot's own sum stays in one chunk, and
+/// reports are merged order-free or by id).
+pub const SLOT_CHUNK: usize = 32;
 
 /// Particle–wall candidates per chunk: fewer than pairs, and each may need a Newton
 /// solve (cylinder) or a rim search, so smaller chunks keep both threads busy.
@@ -68,6 +74,8 @@ pub struct ContactContext<'a> {
     pub inverse_inertia: &'a [DMat3],
     /// Centre and bounding radius by slot (the same numbers as the particles').
     pub bounds: &'a [[f64; 4]],
+    /// Rotation and shape matrix by slot; empty when every particle is a sphere.
+    pub matrices: &'a [[DMat3; 2]],
     pub params: &'a PairParams,
     pub walls: &'a [WallSpec],
     pub overlap: OverlapDefinition,
@@ -91,7 +99,8 @@ impl ContactContext<'_> {
         self.motions[k].with(DVec3::new(b[0], b[1], b[2]), inverse_inertia)
     }
 
-    /// One candidate pair: geometry and law, written into its own state.
+    /// One candidate pair: geometry and law, its history updated in `state`; the
+    /// forces when it touches.
     fn pair(
         &self,
         ends: [u32; 2],
@@ -99,7 +108,7 @@ impl ContactContext<'_> {
         warm: Option<&mut Option<PairWarmStart>>,
         report: &mut ChunkReport,
         index: usize,
-    ) {
+    ) -> Option<ContactForce> {
         let (a, b) = (ends[0] as usize, ends[1] as usize);
         let p = self.particles;
         // The bounding-sphere test `pair_contact` starts with, on the stored radii (the
@@ -116,27 +125,31 @@ impl ContactContext<'_> {
                 state.touching = false;
                 state.tangential = DVec3::ZERO;
             }
-            return;
+            return None;
         }
-        let old_warm = warm.as_ref().and_then(|w| **w);
-        // Sphere pairs need only the centres (the closed form ignores orientation).
-        let pose = |k: usize, b: [f64; 4]| {
-            let center = DVec3::new(b[0], b[1], b[2]);
-            if self.spheres_only {
-                Pose::new(center, glam::DQuat::IDENTITY)
-            } else {
-                Pose::new(center, p.body[k].orientation)
-            }
+        let (geometry, next_warm) = if self.spheres_only {
+            // Sphere pairs take the closed form directly: the bounding radius is the
+            // radius, and orientation plays no part (what `pair_contact` does for them).
+            let pose = |b: [f64; 4]| Pose::new(DVec3::new(b[0], b[1], b[2]), DQuat::IDENTITY);
+            (sphere_pair(ba[3], &pose(ba), bb[3], &pose(bb)), None)
+        } else {
+            let placed = |k: usize, b: [f64; 4]| {
+                let [rotation, shape_matrix] = self.matrices[k];
+                PlacedEllipsoid {
+                    shape: p.shape[k],
+                    pose: Pose::new(DVec3::new(b[0], b[1], b[2]), p.body[k].orientation),
+                    rotation,
+                    shape_matrix,
+                }
+            };
+            placed_pair_contact(
+                &placed(a, ba),
+                &placed(b, bb),
+                warm.as_ref().and_then(|w| **w),
+                self.overlap,
+                self.solver,
+            )
         };
-        let (geometry, next_warm) = pair_contact(
-            &p.shape[a],
-            &pose(a, ba),
-            &p.shape[b],
-            &pose(b, bb),
-            old_warm,
-            self.overlap,
-            self.solver,
-        );
         if let Some(w) = warm {
             *w = next_warm;
         }
@@ -144,7 +157,7 @@ impl ContactContext<'_> {
         if !geometry.in_contact {
             state.touching = false;
             state.tangential = DVec3::ZERO;
-            return;
+            return None;
         }
         let (f, history) = contact_force(
             &geometry,
@@ -157,9 +170,6 @@ impl ContactContext<'_> {
         );
         state.touching = true;
         state.tangential = history;
-        state.force_on_i = f.force_on_i;
-        state.torque_on_i = f.torque_on_i;
-        state.torque_on_j = f.torque_on_j;
         report.stats.pair_contacts += 1;
         let scale = p.min_semi_axis[a].min(p.min_semi_axis[b]);
         if report.excess.is_none() && geometry.overlap > self.max_overlap_fraction * scale {
@@ -175,6 +185,36 @@ impl ContactContext<'_> {
                 overlap: geometry.overlap,
             });
         }
+        Some(f)
+    }
+
+    /// The pairs of one slot (`view`: its range of the lists, starting at candidate
+    /// `first`), in sequence: the slot's own sum, and each partner's load.
+    fn slot_pairs(&self, first: usize, view: SlotPairs, report: &mut ChunkReport) -> OwnLoad {
+        let mut own = OwnLoad::default();
+        let SlotPairs {
+            ends,
+            pairs,
+            partner_loads,
+            mut warm,
+        } = view;
+        for (q, ((e, s), load)) in ends.iter().zip(pairs).zip(partner_loads).enumerate() {
+            let was_touching = s.touching;
+            let w = warm.as_mut().map(|w| &mut w[q]);
+            match self.pair(*e, s, w, report, first + q) {
+                Some(f) => {
+                    own.force += f.force_on_i;
+                    own.torque += f.torque_on_i;
+                    *load = PartnerLoad {
+                        force_on_i: f.force_on_i,
+                        torque_on_j: f.torque_on_j,
+                    };
+                }
+                None if was_touching => *load = PartnerLoad::IDLE,
+                None => {}
+            }
+        }
+        own
     }
 
     /// One particle near one wall: its contacts with it, matched to their histories.
@@ -269,43 +309,98 @@ impl ContactContext<'_> {
     }
 }
 
-/// Evaluates every candidate pair, in parallel chunks.
+/// A run of slots' share of the pair arrays (their pairs are contiguous).
+struct SlotPairs<'a> {
+    ends: &'a [[u32; 2]],
+    pairs: &'a mut [PairState],
+    partner_loads: &'a mut [PartnerLoad],
+    /// `None` when the lists keep no warm starts (spheres only).
+    warm: Option<&'a mut [Option<PairWarmStart>]>,
+}
+
+impl<'a> SlotPairs<'a> {
+    /// The first `mid` pairs, and the rest.
+    fn split_at(self, mid: usize) -> (SlotPairs<'a>, SlotPairs<'a>) {
+        let (e0, e1) = self.ends.split_at(mid);
+        let (p0, p1) = self.pairs.split_at_mut(mid);
+        let (l0, l1) = self.partner_loads.split_at_mut(mid);
+        let (w0, w1) = match self.warm {
+            Some(w) => {
+                let (w0, w1) = w.split_at_mut(mid);
+                (Some(w0), Some(w1))
+            }
+            None => (None, None),
+        };
+        let view = |ends, pairs, partner_loads, warm| SlotPairs {
+            ends,
+            pairs,
+            partner_loads,
+            warm,
+        };
+        (view(e0, p0, l0, w0), view(e1, p1, l1, w1))
+    }
+}
+
+/// Evaluates every candidate pair, [`SLOT_CHUNK`] owner slots to a chunk, chunks in
+/// parallel (split in halves without allocating).
 pub fn evaluate_pairs(
     ctx: &ContactContext,
     lists: &mut NeighbourLists,
     reports: &mut Vec<ChunkReport>,
 ) {
-    reports.resize_with(lists.ends.len().div_ceil(CHUNK), ChunkReport::default);
+    let n = lists.own_loads.len();
+    reports.resize_with(n.div_ceil(SLOT_CHUNK), ChunkReport::default);
     let NeighbourLists {
-        ends, pairs, warm, ..
+        ends,
+        pair_start,
+        pairs,
+        partner_loads,
+        own_loads,
+        warm,
+        ..
     } = lists;
-    if warm.is_empty() {
-        (ends.par_chunks(CHUNK), pairs.par_chunks_mut(CHUNK))
-            .into_par_iter()
-            .zip(reports.par_iter_mut())
-            .enumerate()
-            .for_each(|(c, ((ends, states), report))| {
-                report.reset();
-                for (k, (e, s)) in ends.iter().zip(states).enumerate() {
-                    ctx.pair(*e, s, None, report, c * CHUNK + k);
-                }
-            });
-    } else {
-        (
-            ends.par_chunks(CHUNK),
-            pairs.par_chunks_mut(CHUNK),
-            warm.par_chunks_mut(CHUNK),
-        )
-            .into_par_iter()
-            .zip(reports.par_iter_mut())
-            .enumerate()
-            .for_each(|(c, ((ends, states, warm), report))| {
-                report.reset();
-                for (k, ((e, s), w)) in ends.iter().zip(states).zip(warm).enumerate() {
-                    ctx.pair(*e, s, Some(w), report, c * CHUNK + k);
-                }
-            });
+    let view = SlotPairs {
+        ends,
+        pairs,
+        partner_loads,
+        warm: (!warm.is_empty()).then_some(&mut warm[..]),
+    };
+    evaluate_slots(ctx, pair_start, 0, view, own_loads, reports);
+}
+
+/// Slots `first_slot..first_slot + own.len()`, whose pairs are `view`, one chunk per
+/// report: a single chunk in sequence, more by halves in parallel.
+fn evaluate_slots(
+    ctx: &ContactContext,
+    pair_start: &[u32],
+    first_slot: usize,
+    view: SlotPairs,
+    own: &mut [OwnLoad],
+    reports: &mut [ChunkReport],
+) {
+    if let [report] = reports {
+        report.reset();
+        let mut rest = view;
+        for (k, own) in (first_slot..).zip(own.iter_mut()) {
+            let (start, end) = (pair_start[k] as usize, pair_start[k + 1] as usize);
+            let (mine, tail) = rest.split_at(end - start);
+            *own = ctx.slot_pairs(start, mine, report);
+            rest = tail;
+        }
+        return;
     }
+    if reports.is_empty() {
+        return;
+    }
+    let half = reports.len() / 2;
+    let mid_slot = first_slot + half * SLOT_CHUNK;
+    let (r0, r1) = reports.split_at_mut(half);
+    let (o0, o1) = own.split_at_mut(half * SLOT_CHUNK);
+    let (v0, v1) = view.split_at((pair_start[mid_slot] - pair_start[first_slot]) as usize);
+    rayon::join(
+        || evaluate_slots(ctx, pair_start, first_slot, v0, o0, r0),
+        || evaluate_slots(ctx, pair_start, mid_slot, v1, o1, r1),
+    );
 }
 
 /// Evaluates every particle–wall candidate, in parallel chunks.
@@ -328,26 +423,21 @@ pub fn evaluate_walls(
         });
 }
 
-/// Force and torque on slot `k` from its contacts: pairs by the partner's ascending id,
-/// then walls in scene order, each wall's contacts in the order the wall gave them.
+/// Force and torque on slot `k` from its contacts: its own pairs (partners of higher
+/// id, ascending, summed as they were evaluated), then the loads its partners of lower
+/// id left it (ascending), then walls in scene order, each wall's contacts in the
+/// order the wall gave them.
 pub fn gather(lists: &NeighbourLists, k: usize) -> (DVec3, DVec3) {
-    let mut force = DVec3::ZERO;
-    let mut torque = DVec3::ZERO;
+    let OwnLoad {
+        mut force,
+        mut torque,
+    } = lists.own_loads[k];
     let range = lists.incidence_start[k] as usize..lists.incidence_start[k + 1] as usize;
-    // Partners of lower id (pairs they own), ascending...
+    // Idle pairs hold +0 and -0, which change no sum: no branch.
     for &p in &lists.incidence[range] {
-        let s = &lists.pairs[p as usize];
-        if s.touching {
-            force -= s.force_on_i;
-            torque += s.torque_on_j;
-        }
-    }
-    // ...then partners of higher id (pairs k owns), ascending, in sequence.
-    for s in &lists.pairs[lists.pairs_of(k)] {
-        if s.touching {
-            force += s.force_on_i;
-            torque += s.torque_on_i;
-        }
+        let load = &lists.partner_loads[p as usize];
+        force -= load.force_on_i;
+        torque += load.torque_on_j;
     }
     for record in &lists.walls[lists.walls_of(k)] {
         for entry in &record.entries {

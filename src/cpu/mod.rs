@@ -29,7 +29,7 @@ pub use instability::{overlap_error, OverlapExcess, MAX_OVERLAP_FRACTION};
 
 use crate::contact::geometry::SolverSettings;
 use crate::contact::law::{BodyMotion, PairParams};
-use crate::contact::OverlapDefinition;
+use crate::contact::{OverlapDefinition, PlacedEllipsoid};
 use crate::engine::{
     Discharge, Engine, EngineSetup, EngineState, PairLoad, SolverStats, Wall, WallLoad, WallSpec,
 };
@@ -113,6 +113,9 @@ pub struct CpuEngine {
     inverse_inertia: Vec<DMat3>,
     /// Centre and bounding radius of each slot, compact for the candidates' first test.
     bounds: Vec<[f64; 4]>,
+    /// Rotation and shape matrix of each slot, built once per step for the pairs'
+    /// deepest-point solves; empty when every particle is a sphere.
+    matrices: Vec<[DMat3; 2]>,
     pair_reports: Vec<ChunkReport>,
     wall_reports: Vec<ChunkReport>,
     walls: Vec<WallSpec>,
@@ -217,6 +220,7 @@ impl CpuEngine {
             motions: Vec::new(),
             inverse_inertia: Vec::new(),
             bounds: Vec::new(),
+            matrices: Vec::new(),
             pair_reports: Vec::new(),
             wall_reports: Vec::new(),
             walls: setup.walls.clone(),
@@ -301,9 +305,12 @@ impl CpuEngine {
             + p.built_at.capacity() * 24
             + self.motions.capacity() * size_of::<Motion>()
             + self.inverse_inertia.capacity() * size_of::<DMat3>()
+            + self.matrices.capacity() * size_of::<[DMat3; 2]>()
             + l.ends.capacity() * 8
             + l.pair_start.capacity() * 4
             + l.pairs.capacity() * size_of::<neighbours::PairState>()
+            + l.partner_loads.capacity() * size_of::<neighbours::PartnerLoad>()
+            + l.own_loads.capacity() * size_of::<neighbours::OwnLoad>()
             + l.warm.capacity() * size_of::<Option<crate::contact::PairWarmStart>>()
             + l.incidence_start.capacity() * 4
             + l.incidence.capacity() * 4
@@ -405,6 +412,17 @@ impl CpuEngine {
             &p.bounding_radius,
             motion,
         );
+        if self.keep_warm {
+            self.matrices.resize(p.len(), [DMat3::ZERO; 2]);
+            self.matrices
+                .par_iter_mut()
+                .enumerate()
+                .with_min_len(PARTICLE_GRAIN)
+                .for_each(|(k, m)| {
+                    let placed = PlacedEllipsoid::new(p.shape[k], p.pose(k));
+                    *m = [placed.rotation, placed.shape_matrix];
+                });
+        }
     }
 
     /// Rebuilds the neighbour lists at the current positions, reordering memory by cell
@@ -447,6 +465,7 @@ impl CpuEngine {
             motions: &self.motions,
             inverse_inertia: &self.inverse_inertia,
             bounds: &self.bounds,
+            matrices: &self.matrices,
             params: &self.particle_params,
             walls: &self.walls,
             overlap: self.overlap,

@@ -18,16 +18,38 @@ use crate::engine::{Wall, WallHistory, WallSpec};
 use glam::DVec3;
 use rayon::prelude::*;
 
-/// Per-pair state that survives from step to step, and the pair's result this step.
+/// Per-pair state that survives from step to step.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PairState {
     /// Accumulated tangential displacement (m); zero when not touching.
     pub tangential: DVec3,
-    /// In contact at the last evaluation (the forces below are valid).
+    /// In contact at the last evaluation.
     pub touching: bool,
+}
+
+/// What a pair's second particle `j` receives, kept for its gather: `-force_on_i` and
+/// `torque_on_j`. A pair that does not touch holds [`PartnerLoad::IDLE`], whose `+0`
+/// force and `-0` torque leave any sum bitwise unchanged (`x - (+0) = x` and
+/// `x + (-0) = x` for every `x`, signed zeros included), so the gather needs no branch.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PartnerLoad {
     pub force_on_i: DVec3,
-    pub torque_on_i: DVec3,
     pub torque_on_j: DVec3,
+}
+
+impl PartnerLoad {
+    pub const IDLE: PartnerLoad = PartnerLoad {
+        force_on_i: DVec3::ZERO,
+        torque_on_j: DVec3::new(-0.0, -0.0, -0.0),
+    };
+}
+
+/// The sum of a slot's own pairs (those where it is `i`), by the partner's ascending
+/// id, accumulated while they are evaluated.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct OwnLoad {
+    pub force: DVec3,
+    pub torque: DVec3,
 }
 
 /// One contact of a particle with a wall: its history and, when touching, its load.
@@ -57,12 +79,16 @@ pub struct NeighbourLists {
     pub ends: Vec<[u32; 2]>,
     pub pair_start: Vec<u32>,
     pub pairs: Vec<PairState>,
+    /// What each pair's `j` receives, parallel to `pairs`.
+    pub partner_loads: Vec<PartnerLoad>,
+    /// Each slot's own-pair sum of the last evaluation.
+    pub own_loads: Vec<OwnLoad>,
     /// Warm starts of the deepest-point solver, parallel to `pairs`; empty when every
     /// particle is a sphere (the closed form needs none).
     pub warm: Vec<Option<PairWarmStart>>,
     /// For each slot, the pairs in which it is `j`, by ascending `id(i)`. A slot's force
-    /// is summed over these, then over its own pairs: in ascending partner id, so a sum
-    /// never depends on memory order or thread count.
+    /// is its own-pair sum, then these, then its walls: each part in ascending partner
+    /// id, so a sum never depends on memory order or thread count.
     pub incidence_start: Vec<u32>,
     pub incidence: Vec<u32>,
     /// Wall candidates ordered by slot, then wall: slot `k`'s are
@@ -301,6 +327,8 @@ pub fn build(
     }
 
     NeighbourLists {
+        partner_loads: vec![PartnerLoad::IDLE; ends.len()],
+        own_loads: vec![OwnLoad::default(); n],
         ends,
         pair_start,
         pairs,
@@ -320,7 +348,9 @@ mod tests {
     #[test]
     fn record_sizes_are_as_documented() {
         use std::mem::size_of;
-        assert_eq!(size_of::<PairState>(), 104);
+        assert_eq!(size_of::<PairState>(), 32);
+        assert_eq!(size_of::<PartnerLoad>(), 48);
+        assert_eq!(size_of::<OwnLoad>(), 48);
         assert_eq!(size_of::<Option<PairWarmStart>>(), 72);
         assert_eq!(size_of::<WallEntry>(), 176);
         assert_eq!(size_of::<WallRecord>(), 32);
