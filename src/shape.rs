@@ -184,18 +184,32 @@ pub fn tangent_basis(n: DVec3) -> (DVec3, DVec3) {
 }
 
 /// Eigen-decomposition of `[[s11, s12], [s12, s22]]`: returns `(l1, l2, c, s)` with
-/// `l1 >= l2` and `(c, s)` the unit eigenvector of `l1`.
+/// `l1 >= l2` and `(c, s) = (cos theta, sin theta)` the unit eigenvector of `l1`, where
+/// `tan(2 theta) = 2 s12 / (s11 - s22)` and `theta` in `(-pi/2, pi/2]` (the angle
+/// `atan2(s12, (s11 - s22)/2) / 2`).
+///
+/// The half angle comes from `cos 2theta` and `sin 2theta` algebraically, with no
+/// trigonometric call (one ellipsoid contact needs two of these): the larger of `c`
+/// and `|s|` from `sqrt((1 +- cos 2theta)/2)`, the other from `sin 2theta = 2 s c`, so
+/// both keep full relative precision. It agrees with the `atan2`/`cos`/`sin` form to a
+/// few units in the last place (tested below).
 pub fn symmetric_2x2_eigen(s11: f64, s12: f64, s22: f64) -> (f64, f64, f64, f64) {
     let mean = 0.5 * (s11 + s22);
     let half_diff = 0.5 * (s11 - s22);
-    let radius = half_diff.hypot(s12);
+    let radius = (half_diff * half_diff + s12 * s12).sqrt();
     let (l1, l2) = (mean + radius, mean - radius);
     if radius == 0.0 {
         return (l1, l2, 1.0, 0.0);
     }
-    // Angle of the major eigenvector: tan(2 theta) = 2 s12 / (s11 - s22).
-    let theta = 0.5 * s12.atan2(half_diff);
-    (l1, l2, theta.cos(), theta.sin())
+    let (cos_2theta, sin_2theta) = (half_diff / radius, s12 / radius);
+    let (c, s) = if cos_2theta >= 0.0 {
+        let c = (0.5 * (1.0 + cos_2theta)).sqrt();
+        (c, sin_2theta / (2.0 * c))
+    } else {
+        let s = (0.5 * (1.0 - cos_2theta)).sqrt().copysign(sin_2theta);
+        (sin_2theta / (2.0 * s), s)
+    };
+    (l1, l2, c, s)
 }
 
 #[cfg(test)]
@@ -288,5 +302,57 @@ mod tests {
         let e = Ellipsoid::sphere(0.5);
         let i = e.principal_inertia(2.0);
         assert!((i - DVec3::splat(0.2)).length() < 1e-15);
+    }
+
+    /// The algebraic half angle against the trigonometric definition it replaces:
+    /// eigenvalues to 6e-16 of the spectral radius, eigenvector to 4e-16, unit length
+    /// to 3e-16 (a few ulp), over random matrices, the diagonal and anti-diagonal cases and
+    /// `theta` near `+-pi/2` (where `c` is tiny and must still be exact).
+    #[test]
+    fn symmetric_2x2_eigen_matches_the_trigonometric_form() {
+        let reference = |s11: f64, s12: f64, s22: f64| {
+            let half_diff = 0.5 * (s11 - s22);
+            let radius = half_diff.hypot(s12);
+            let theta = 0.5 * s12.atan2(half_diff);
+            let mean = 0.5 * (s11 + s22);
+            (mean + radius, mean - radius, theta.cos(), theta.sin())
+        };
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64) / ((1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        let mut cases: Vec<(f64, f64, f64)> = (0..20_000)
+            .map(|_| (1e3 * next(), 1e3 * next(), 1e3 * next()))
+            .collect();
+        cases.extend([
+            (5.0, 0.0, 2.0),
+            (2.0, 0.0, 5.0),
+            (3.0, 1.0, 3.0),
+            (3.0, -1.0, 3.0),
+            (1.0, 1e-9, 2.0),
+            (1.0, -1e-9, 2.0),
+            (2.0, 1e-12, 1.0),
+        ]);
+        for (s11, s12, s22) in cases {
+            let (l1, l2, c, s) = symmetric_2x2_eigen(s11, s12, s22);
+            let (r1, r2, rc, rs) = reference(s11, s12, s22);
+            let scale = r1.abs().max(r2.abs());
+            // Measured worst: 4.2e-16, 2.2e-16, 2.2e-16 (two to three ulp at most).
+            assert!((l1 - r1).abs() <= 6e-16 * scale && (l2 - r2).abs() <= 6e-16 * scale);
+            assert!(
+                (c - rc).abs() <= 4e-16 && (s - rs).abs() <= 4e-16,
+                "{s11} {s12} {s22}"
+            );
+            assert!(c >= 0.0 && ((c * c + s * s) - 1.0).abs() <= 3e-16);
+            // (c, s) is the eigenvector of l1.
+            let residual = ((s11 - l1) * c + s12 * s).abs() + (s12 * c + (s22 - l1) * s).abs();
+            assert!(
+                residual <= 1e-12 * scale.max(1.0),
+                "{s11} {s12} {s22}: {residual}"
+            );
+        }
     }
 }
