@@ -3,6 +3,7 @@
 //! orchestrates: the engine (CPU or GPU) does the physics, observers read snapshots
 //! and discharge events.
 
+mod resume;
 use crate::analysis::bed::{bed_properties, surface_height, BedProperties};
 use crate::analysis::discharge::{estimate_rate, DischargeCounter, FlowStatus, RateEstimate};
 use crate::analysis::{standard_observers, Observation, Observer, Stage};
@@ -12,7 +13,7 @@ use crate::engine::{Engine, EngineState, Snapshot};
 use crate::error::{Error, Result};
 use crate::gpu::{find_hardware, is_hardware, AdapterSearch, GpuContext, GpuEngine, GpuOptions};
 use crate::io::checkpoint;
-use crate::io::csv::CsvWriter;
+use crate::io::csv::{CsvFingerprint, CsvWriter};
 use crate::io::vtk::{write_pvd, write_vtu};
 use crate::scene::fill::{fill_step, park_all, recycle_spots, settle_threshold, FillProgress};
 use crate::scene::{Scene, PACKING_ESTIMATE, PLATE_WALL};
@@ -126,11 +127,25 @@ pub struct HostState {
     /// Observer states by name, for resume.
     #[serde(default)]
     pub observers: std::collections::BTreeMap<String, Value>,
+    /// What `discharge.csv` held when the checkpoint was written (absent in version 1).
+    #[serde(default)]
+    pub csv_written: Option<CsvFingerprint>,
+    /// The run ended (its summary is written): resuming it does nothing.
+    #[serde(default)]
+    pub finished: bool,
 }
+
+/// The checkpoint format this build writes. Version 1 lacked the scene and CSV
+/// fingerprints and the finished flag; it is still read.
+pub const CHECKPOINT_VERSION: u32 = 2;
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Checkpoint {
     pub version: u32,
+    /// FNV-1a of the scene as stored below (absent in version 1): a resume refuses a
+    /// scene edited since, which would mix two runs in one output folder.
+    #[serde(default)]
+    pub scene_fnv1a: Option<u64>,
     pub scene: Value,
     pub scene_name: String,
     pub backend: String,
@@ -365,6 +380,8 @@ fn fresh_host(scene: &Scene) -> HostState {
         particle_steps: 0,
         fill_steps: 0,
         observers: Default::default(),
+        csv_written: None,
+        finished: false,
     }
 }
 
@@ -481,18 +498,36 @@ pub fn resume_observed(
     extra: &mut [&mut dyn Observer],
 ) -> Result<RunSummary> {
     let cp: Checkpoint = checkpoint::load(dir)?;
+    resume::check_version_and_scene(&cp, dir)?;
     let config = scene::from_value(cp.scene.clone(), &cp.scene_name)?;
     let scene = Scene::from_config(config)?;
+    resume::check_host_arrays(&cp, &scene, dir)?;
+    if let Some(done) = resume::finished_run(&cp, &scene, dir)? {
+        if !opts.quiet {
+            eprintln!(
+                "ellipdem: the run in {} has finished ({:?}); nothing to resume (its results: {})",
+                dir.display(),
+                cp.host.stop_reason,
+                dir.join(SUMMARY_JSON).display()
+            );
+        }
+        return Ok(done);
+    }
     let (mut engine, why) = choose_engine(opts.backend, &scene)?;
     if !opts.quiet {
         eprintln!("{why} (resuming a run checkpointed on {})", cp.backend);
     }
     engine.load_state(cp.engine)?;
     let csv = if cp.host.opened_at_step.is_some() {
-        Some(CsvWriter::resume(
+        let (writer, note) = CsvWriter::resume(
             &dir.join(DISCHARGE_CSV),
             cp.host.csv_rows,
-        )?)
+            cp.host.csv_written,
+        )?;
+        if let (Some(note), false) = (note, opts.quiet) {
+            eprintln!("ellipdem: {note}");
+        }
+        Some(writer)
     } else {
         None
     };
@@ -521,7 +556,8 @@ fn save_checkpoint(
         .map(|o| (o.name().to_string(), o.save()))
         .collect();
     let cp = Checkpoint {
-        version: 1,
+        version: CHECKPOINT_VERSION,
+        scene_fnv1a: Some(resume::scene_fingerprint(&scene.config.source)),
         scene: scene.config.source.clone(),
         scene_name: scene.config.name.clone(),
         backend: engine.describe(),
@@ -646,6 +682,7 @@ fn drive(
             engine.time(),
         ))?;
         host.csv_rows = 1;
+        host.csv_written = Some(writer.written());
         csv = Some(writer);
         // Saturating: an interval of 0 (none) is u64::MAX steps.
         host.next_snapshot_step = u64::MAX;
@@ -714,6 +751,7 @@ fn drive(
         let remaining = in_hopper(&snap);
         csv.row(&csv_row(t, &host.counter, remaining, engine.time()))?;
         host.csv_rows += 1;
+        host.csv_written = Some(csv.written());
         if engine.step_count() >= host.next_snapshot_step {
             write_snapshot(&snap, scene, &mut host, out, t)?;
             host.next_snapshot_step = engine.step_count().saturating_add(snapshot_steps);
@@ -812,6 +850,7 @@ fn drive(
         serde_json::to_string_pretty(&summary).unwrap_or_default(),
     )
     .map_err(|e| Error::io(&path, e))?;
+    host.finished = true;
     save_checkpoint(engine, scene, &host, observers, out)?;
     let message = match (rate.status, rate.rate, rate.standard_error) {
         (FlowStatus::Steady, Some(w), Some(err)) => format!(
