@@ -189,6 +189,15 @@ pub fn make_engine(backend: Backend, scene: &Scene) -> Result<Box<dyn Engine>> {
 
 /// Builds the engine for `backend`, with one line saying which engine and why.
 pub fn choose_engine(backend: Backend, scene: &Scene) -> Result<(Box<dyn Engine>, String)> {
+    // Before anything is allocated, whenever the CPU engine may run (`auto` too, which
+    // falls back to it): a scene too large for this machine's memory is an error.
+    if backend != Backend::Gpu {
+        let skin = scene
+            .config
+            .skin
+            .unwrap_or(crate::cpu::DEFAULT_SKIN_FRACTION * scene.shape.equivalent_diameter());
+        crate::cpu::footprint::check_host_memory(scene.capacity, &scene.shape, skin)?;
+    }
     let setup = scene.engine_setup();
     let cpu = |why: String| -> Result<(Box<dyn Engine>, String)> {
         let engine = CpuEngine::with_options(&setup, cpu_options(scene))?;

@@ -20,6 +20,7 @@
 pub mod bodies;
 pub mod broadphase;
 pub mod contacts;
+pub mod footprint;
 pub mod instability;
 pub mod integrate;
 pub mod neighbours;

@@ -6,6 +6,7 @@
 //! side wall, [`PLATE_WALL`] the bottom plate (orifice closed during the fill).
 
 pub mod fill;
+pub mod runnable;
 
 use crate::config::scene::{Amount, Damping, MaterialConfig, SceneConfig, TimeStep};
 use crate::contact::geometry::SolverSettings;
@@ -140,7 +141,7 @@ impl Scene {
                 ),
             ));
         }
-        Ok(Self {
+        let scene = Self {
             particle_params: particle_pair_params(&particle_material),
             wall_params: wall_pair_params(&particle_material, &wall_material),
             config,
@@ -157,7 +158,9 @@ impl Scene {
             hertz_time: hertz,
             impact_speed,
             capacity,
-        })
+        };
+        runnable::check_runnable(&scene)?;
+        Ok(scene)
     }
 
     /// The walls: the side cylinder and the bottom plate, orifice open or closed.

@@ -1,0 +1,89 @@
+//! Host memory a CPU run will need, estimated before anything is allocated, so that a
+//! scene too large for the machine is refused with the estimate and the limit instead
+//! of aborting inside an allocation.
+
+use crate::error::{Error, Result};
+use crate::shape::Ellipsoid;
+
+/// Bytes per particle besides its candidate pairs: the engine's particle arrays (body
+/// 152, mass properties and bookkeeping about 110, bounds and motions 136, own load
+/// 48, body matrices 144 for ellipsoids) and the run's host copies (snapshot about 110,
+/// height band, setup), rounded up.
+const PARTICLE_BYTES: f64 = 800.0;
+
+/// Bytes per candidate pair: ends, state, partner load and incidence (92), plus the
+/// deepest-point warm start (72) for ellipsoids (docs/ENGINES.md, "Contact records").
+fn pair_bytes(shape: &Ellipsoid) -> f64 {
+    if shape.is_sphere() {
+        92.0
+    } else {
+        164.0
+    }
+}
+
+/// Estimated host bytes per particle for `shape` with neighbour skin `skin`: candidate
+/// pairs are the neighbours within `2 a_max + skin`, at most about `(reach / r_v)^3` of
+/// them in a dense packing (the bench measures 0.6 to 0.95 of that), half of them
+/// owned.
+pub fn estimated_bytes_per_particle(shape: &Ellipsoid, skin: f64) -> f64 {
+    let r_v = 0.5 * shape.equivalent_diameter();
+    let reach = 2.0 * shape.bounding_radius() + skin;
+    PARTICLE_BYTES + 0.5 * (reach / r_v).powi(3) * pair_bytes(shape)
+}
+
+/// Memory the system can give this process now (Linux `MemAvailable`), if known.
+pub fn available_bytes() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024.0)
+}
+
+/// Refuses `particles` particles of `shape` when their estimated footprint exceeds
+/// the memory available (no check where that is unknown).
+pub fn check_host_memory(particles: usize, shape: &Ellipsoid, skin: f64) -> Result<()> {
+    let Some(available) = available_bytes() else {
+        return Ok(());
+    };
+    let per_particle = estimated_bytes_per_particle(shape, skin);
+    let needed = particles as f64 * per_particle;
+    if needed <= available {
+        return Ok(());
+    }
+    Err(Error::config(
+        "particles.count",
+        particles,
+        format!(
+            "at most {} particles on this machine: the CPU engine needs about {:.0} bytes per \
+             particle for this shape, {:.1} GB in all, and {:.1} GB of memory is available",
+            (available / per_particle) as u64,
+            per_particle,
+            needed / 1e9,
+            available / 1e9
+        ),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The estimate covers what the engine measures (`CpuEngine::memory_per_particle`
+    /// in the bench: 1.1-1.3 KB spheres, 1.9 KB AR 0.5, 3.0-3.5 KB AR 2, skin 0.2 d_v)
+    /// without overstating it by more than 2x.
+    #[test]
+    fn estimate_brackets_the_measured_footprint() {
+        for (shape, measured) in [
+            (Ellipsoid::sphere(0.0025), 1300.0),
+            (Ellipsoid::spheroid(0.005, 0.5), 1900.0),
+            (Ellipsoid::spheroid(0.005, 2.0), 3500.0),
+        ] {
+            let skin = 0.2 * shape.equivalent_diameter();
+            let estimate = estimated_bytes_per_particle(&shape, skin);
+            assert!(
+                estimate >= measured && estimate <= 2.0 * measured,
+                "{shape:?}: {estimate}"
+            );
+        }
+    }
+}
