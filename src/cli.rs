@@ -259,6 +259,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 quiet,
                 stop_after,
             };
+            crate::run::interrupt::install();
             if let Some(dir) = resume {
                 crate::run::resume(&dir, &opts)?;
                 return Ok(());
@@ -527,6 +528,7 @@ pub fn run(cli: Cli) -> Result<()> {
             backend,
             quiet,
         } => {
+            crate::run::interrupt::install();
             let sweep = crate::sweep::load(&file)?;
             if emit_commands {
                 let exe = std::env::args().next().unwrap_or_else(|| "ellipdem".into());

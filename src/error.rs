@@ -31,6 +31,8 @@ pub enum Error {
     },
     /// File system trouble.
     Io { path: String, message: String },
+    /// SIGINT or SIGTERM stopped the run after a step, with a checkpoint written.
+    Interrupted { time: f64, dir: String },
 }
 
 pub type Result<T> = std::result::Result<T, Error>;
@@ -80,6 +82,11 @@ impl fmt::Display for Error {
             Error::Gpu(message) => write!(f, "GPU backend: {message}"),
             Error::GpuTooLarge { message, .. } => write!(f, "GPU backend: {message}"),
             Error::Io { path, message } => write!(f, "{path}: {message}"),
+            Error::Interrupted { time, dir } => write!(
+                f,
+                "interrupted (SIGINT or SIGTERM) at t = {time:.4} s; a checkpoint is written: \
+                 continue with `ellipdem run --resume {dir}`"
+            ),
         }
     }
 }

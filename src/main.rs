@@ -6,6 +6,8 @@ fn main() {
         eprintln!("error: {e}");
         std::process::exit(match e {
             ellipdem::Error::Config { .. } | ellipdem::Error::Input { .. } => 2,
+            // 128 + SIGINT, as shells report a run stopped by Ctrl-C.
+            ellipdem::Error::Interrupted { .. } => 130,
             _ => 1,
         });
     }

@@ -3,6 +3,7 @@
 //! orchestrates: the engine (CPU or GPU) does the physics, observers read snapshots
 //! and discharge events.
 
+pub mod interrupt;
 mod resume;
 use crate::analysis::bed::{bed_properties, surface_height, BedProperties};
 use crate::analysis::discharge::{estimate_rate, DischargeCounter, FlowStatus, RateEstimate};
@@ -640,6 +641,10 @@ fn drive(
             let snap = engine.snapshot()?;
             notify(engine, observers, Stage::Fill, None, &snap)?;
         }
+        if interrupt::raised() {
+            save_checkpoint(engine, scene, &host, observers, out)?;
+            return Err(interrupt::interrupted(engine.time(), out));
+        }
         if engine.step_count() >= host.next_checkpoint_step {
             save_checkpoint(engine, scene, &host, observers, out)?;
             host.next_checkpoint_step = engine.step_count().saturating_add(ckpt_steps);
@@ -806,6 +811,12 @@ fn drive(
         if scene.config.discharge_mode == DischargeMode::Empty && remaining == 0 {
             host.stop_reason = StopReason::Emptied;
             break;
+        }
+        if interrupt::raised() {
+            reporter.finish();
+            host.discharge_wall_seconds = wall_before + clock.elapsed().as_secs_f64();
+            save_checkpoint(engine, scene, &host, observers, out)?;
+            return Err(interrupt::interrupted(t, out));
         }
         if engine.step_count() >= host.next_checkpoint_step {
             host.discharge_wall_seconds = wall_before + clock.elapsed().as_secs_f64();

@@ -149,3 +149,67 @@ fn resume_refuses_what_would_mix_or_lose_runs() {
         "a finished run changed on resume"
     );
 }
+
+/// SIGTERM mid-discharge: the run finishes its interval, writes a checkpoint, says how
+/// to resume and exits with status 130 (it died at once, with no message); resumed, it
+/// gives bitwise the uninterrupted run's `discharge.csv` and final state.
+#[cfg(unix)]
+#[test]
+fn a_signal_stops_the_run_with_a_checkpoint_to_resume_from() {
+    let longer = ["--set", "discharge.duration=0.4"];
+    let straight = dir("signal-straight");
+    let mut sets = vec!["discharge.duration=0.4".to_string()];
+    run(
+        scene::parse(SCENE, "s", &sets).unwrap(),
+        &options(&straight, None),
+    )
+    .unwrap();
+    sets.clear();
+    let d = dir("signalled");
+    let scene_file = d.join("scene.json");
+    std::fs::write(&scene_file, SCENE).unwrap();
+    let bin = env!("CARGO_BIN_EXE_ellipdem");
+    let child = std::process::Command::new(bin)
+        .args([
+            "run",
+            scene_file.to_str().unwrap(),
+            "--backend",
+            "cpu",
+            "--quiet",
+        ])
+        .args(longer)
+        .args(["--out", d.to_str().unwrap()])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let csv = d.join(DISCHARGE_CSV);
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while std::fs::read_to_string(&csv).map_or(0, |t| t.lines().count()) < 10
+        && std::time::Instant::now() < deadline
+    {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let killed = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{stderr}");
+    assert!(stderr.contains("--resume"), "{stderr}");
+    assert!(!d.join(SUMMARY_JSON).exists(), "finished before the signal");
+    let resumed = resume(&d, &options(&d, None)).unwrap();
+    assert!(resumed.finished);
+    assert_eq!(
+        std::fs::read_to_string(&csv).unwrap(),
+        std::fs::read_to_string(straight.join(DISCHARGE_CSV)).unwrap()
+    );
+    let state = |d: &Path| {
+        let cp: Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join("checkpoint.json")).unwrap())
+                .unwrap();
+        cp["engine"].clone()
+    };
+    assert_eq!(state(&straight), state(&d));
+}
