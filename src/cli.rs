@@ -87,6 +87,9 @@ pub enum BenchBackendArg {
 pub enum Command {
     /// Fill a hopper, discharge it and measure the discharge rate. Without SCENE, runs
     /// the embedded default scene (configs/default.json).
+    #[command(
+        after_help = "Example: ellipdem run configs/default.json --out out --set particles.count=500"
+    )]
     Run {
         scene: Option<PathBuf>,
         #[arg(long, value_enum, default_value = "auto")]
@@ -115,6 +118,9 @@ pub enum Command {
     },
     /// Headless benchmark ladder: N = 1e3..1e6 for spheres, oblate AR 0.5 and prolate
     /// AR 2, dense bed and discharging hopper; prints a table, writes JSON and CSV.
+    #[command(
+        after_help = "Example: ellipdem bench --quick --shape sphere,prolate --json bench.json"
+    )]
     Bench {
         /// N = 1e3 and 1e4 only, fewer steps.
         #[arg(long)]
@@ -147,6 +153,7 @@ pub enum Command {
     /// Error against run time: sweep dt, Newton tolerance and cap, overlap definition;
     /// errors of contact forces, trajectories, elastic-collision energy (and W with
     /// --discharge) against the finest f64 run; writes accuracy.csv and accuracy.svg.
+    #[command(after_help = "Example: ellipdem accuracy configs/default.json --out accuracy")]
     Accuracy {
         scene: Option<PathBuf>,
         #[arg(long, default_value = "out/accuracy")]
@@ -166,6 +173,7 @@ pub enum Command {
     },
     /// Janssen test: fill the scene's hopper, lower the base slowly to mobilise the
     /// wall friction, fit Janssen to the wall stress; writes janssen.{csv,svg,json}.
+    #[command(after_help = "Example: ellipdem janssen configs/default.json --out janssen")]
     Janssen {
         scene: Option<PathBuf>,
         #[arg(long, default_value = "out/janssen")]
@@ -177,6 +185,9 @@ pub enum Command {
     },
     /// Validate a scene without running it; prints the resolved scene (time step,
     /// Rayleigh time, particle count, Beverloo validity) as JSON.
+    #[command(
+        after_help = "Example: ellipdem check configs/default.json --set time.dt_fraction=0.1"
+    )]
     Check {
         scene: Option<PathBuf>,
         #[arg(long = "set", value_name = "PATH=VALUE")]
@@ -186,6 +197,7 @@ pub enum Command {
     /// finished points are skipped, interrupted ones resumed) and collect every
     /// summary.json into <out>/sweep.csv. The sweep file format is documented in
     /// src/sweep.rs and the README.
+    #[command(after_help = "Example: ellipdem sweep configs/sweeps/spheres_2core.json")]
     Sweep {
         file: PathBuf,
         /// Print one `ellipdem run ...` command per unfinished point (for a scheduler,
@@ -203,6 +215,7 @@ pub enum Command {
     /// Fit Beverloo's law per aspect ratio to a sweep.csv (C and k with 95% intervals,
     /// measured bulk densities), then C(AR) and k(AR); writes fit.json, beverloo.svg
     /// and c_k.svg. Several CSVs (e.g. sweeps with other fill seeds) are fitted together.
+    #[command(after_help = "Example: ellipdem fit out/sweep/sweep.csv --out fit")]
     Fit {
         #[arg(required = true)]
         csv: Vec<PathBuf>,
@@ -212,6 +225,9 @@ pub enum Command {
     },
     /// Contact geometry of the cases in FILE.json, as JSON on stdout (for cross-checks
     /// against outside references).
+    #[command(
+        after_help = "Example: ellipdem contact cases.json --overlap projected (case format: src/config/contact_cases.rs)"
+    )]
     Contact {
         file: PathBuf,
         /// Normal overlap definition (SPEC §2).
@@ -222,7 +238,36 @@ pub enum Command {
     },
     /// Lists the GPU adapters (name, backend, device type, key limits); the first is the one
     /// `--backend gpu` takes. `WGPU_BACKEND` restricts the backends searched.
+    #[command(after_help = "Example: WGPU_BACKEND=vulkan ellipdem adapters")]
     Adapters,
+}
+
+/// Gives the process an `XDG_RUNTIME_DIR` where it has none (headless machines, CI,
+/// containers): probing GPU adapters loads Mesa's window-system code, which prints
+/// "error: XDG_RUNTIME_DIR is invalid or not set in the environment." twice without
+/// one, a line that reads like an error of ours. The directory is private to the user
+/// (`<temp>/ellipdem-runtime-<uid>`, mode 0700) and left in place for the next run. Call
+/// it before any thread starts: it sets an environment variable.
+pub fn provide_runtime_dir() {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::{DirBuilderExt, MetadataExt};
+        let usable = std::env::var_os("XDG_RUNTIME_DIR")
+            .is_some_and(|d| !d.is_empty() && std::path::Path::new(&d).is_dir());
+        if usable {
+            return;
+        }
+        let Ok(uid) = std::fs::metadata("/proc/self").map(|m| m.uid()) else {
+            return;
+        };
+        let dir = std::env::temp_dir().join(format!("ellipdem-runtime-{uid}"));
+        let made = std::fs::DirBuilder::new().mode(0o700).create(&dir);
+        let ours = std::fs::metadata(&dir)
+            .is_ok_and(|m| m.is_dir() && m.uid() == uid && m.mode() & 0o077 == 0);
+        if (made.is_ok() || dir.is_dir()) && ours {
+            std::env::set_var("XDG_RUNTIME_DIR", &dir);
+        }
+    }
 }
 
 pub fn run(cli: Cli) -> Result<()> {

@@ -1,6 +1,8 @@
 use clap::Parser;
 
 fn main() {
+    // First, while this is the only thread.
+    ellipdem::cli::provide_runtime_dir();
     let cli = ellipdem::cli::Cli::parse();
     if let Err(e) = ellipdem::cli::run(cli) {
         eprintln!("error: {e}");

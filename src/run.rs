@@ -350,6 +350,27 @@ pub fn run(config: SceneConfig, opts: &RunOptions) -> Result<RunSummary> {
     run_observed(config, opts, &mut [])
 }
 
+/// Creates the output folder of a fresh run, removing what an earlier run left there
+/// that this run might not overwrite: its snapshots (`snapshot_NNNNN.vtu`,
+/// `snapshots.pvd`), summary and checkpoint. Nothing else in the folder is touched.
+fn prepare_output_dir(out: &Path) -> Result<()> {
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let entries = std::fs::read_dir(out).map_err(|e| Error::io(out, e))?;
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        let snapshot = name
+            .strip_prefix("snapshot_")
+            .and_then(|r| r.strip_suffix(".vtu"));
+        let stale = snapshot.is_some_and(|n| n.len() == 5 && n.bytes().all(|b| b.is_ascii_digit()))
+            || ["snapshots.pvd", SUMMARY_JSON, checkpoint::CHECKPOINT_FILE].contains(&&*name);
+        if stale {
+            std::fs::remove_file(entry.path()).map_err(|e| Error::io(entry.path(), e))?;
+        }
+    }
+    Ok(())
+}
+
 /// Runs a scene from the start, showing every host interval to the standard
 /// observers and to `extra`.
 pub fn run_observed(
@@ -358,7 +379,7 @@ pub fn run_observed(
     extra: &mut [&mut dyn Observer],
 ) -> Result<RunSummary> {
     let out = output_dir(&config, opts);
-    std::fs::create_dir_all(&out).map_err(|e| Error::io(&out, e))?;
+    prepare_output_dir(&out)?;
     let scene = Scene::from_config(config)?;
     let (mut engine, why) = choose_engine(opts.backend, &scene)?;
     if !opts.quiet {
@@ -421,7 +442,7 @@ pub fn run_from_bed(
         particles.insert("count".into(), bed.len().into());
     }
     let out = output_dir(&config, opts);
-    std::fs::create_dir_all(&out).map_err(|e| Error::io(&out, e))?;
+    prepare_output_dir(&out)?;
     let scene = Scene::from_config(config)?;
     check_bed(&scene, &bed, bed_path)?;
     let (mut engine, why) = choose_engine(opts.backend, &scene)?;
@@ -885,10 +906,9 @@ fn drive(
                 .unwrap_or_default()
         ),
     };
-    // The result goes to stdout (progress goes to stderr).
-    if !opts.quiet {
-        println!("{message}");
-    }
+    // The result goes to stdout, with --quiet too (--quiet silences the progress on
+    // stderr, not the answer).
+    println!("{message}");
     Ok(RunSummary {
         rate,
         bed,
