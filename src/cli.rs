@@ -719,6 +719,22 @@ pub fn run(cli: Cli) -> Result<()> {
                     )?
                 }
             };
+            // Within the parser's range every solve converges; one that did not is an
+            // error naming its case, never "contact": false with "converged": false.
+            if let Some((k, c)) = cases
+                .iter()
+                .enumerate()
+                .zip(&geometries)
+                .find_map(|(c, g)| (!g.converged).then_some(c))
+            {
+                return Err(Error::Input {
+                    context: format!("cases[{k}] (id {})", c.id),
+                    message: format!(
+                        "the deepest-point solve did not converge in {} iterations",
+                        geometries[k].iterations
+                    ),
+                });
+            }
             let results: Vec<Value> = cases
                 .iter()
                 .zip(&geometries)

@@ -109,3 +109,60 @@ fn bad_input_names_case_and_field() {
         assert!(!err.contains("panicked"), "{err}");
     }
 }
+
+/// Hostile cases that were answered wrongly without an error (or, on the GPU, failed
+/// with a shader validation error): each is refused naming its case and field, on
+/// either backend, before anything is built.
+#[test]
+fn out_of_range_cases_are_refused_on_both_backends() {
+    let case = |i: &str, j: &str| {
+        format!(r#"{{"cases": [{{"id": "x", "kind": "pair", "body_i": {i}, "body_j": {j}}}]}}"#)
+    };
+    let body = |axes: &str, center: &str, q: &str| {
+        format!(r#"{{"semi_axes": {axes}, "center": {center}, "quaternion": {q}}}"#)
+    };
+    let unit = "[1, 0, 0, 0]";
+    let sphere = |r: f64, x: f64| body(&format!("[{r}, {r}, {r}]"), &format!("[{x}, 0, 0]"), unit);
+    let cases = [
+        (
+            case(
+                &body("[0.003, 0.002, 0.001]", "[0, 0, 0]", "[1e200, 1e200, 0, 0]"),
+                &sphere(0.002, 0.004),
+            ),
+            "cases[0].body_i.quaternion",
+        ),
+        (
+            case(&sphere(0.005, 0.0), &sphere(0.005, 0.0)),
+            "cases[0].body_j.center",
+        ),
+        (
+            case(&sphere(0.01, 0.0), &sphere(0.001, 0.002)),
+            "cases[0].body_j.center",
+        ),
+        (
+            case(
+                &body("[1e300, 1e300, 1e300]", "[0, 0, 0]", unit),
+                &sphere(0.002, 0.004),
+            ),
+            "cases[0].body_i.semi_axes[0]",
+        ),
+        (
+            case(
+                &body("[0.01, 1e-4, 1e-4]", "[0, 0, 0]", unit),
+                &sphere(0.002, 0.014),
+            ),
+            "cases[0].body_i.semi_axes",
+        ),
+    ];
+    for (input, field) in &cases {
+        for backend in ["cpu", "gpu"] {
+            let (code, out, err) = run(input, &["--backend", backend]);
+            assert_eq!(code, 2, "{backend} {field}: {out} {err}");
+            assert!(
+                err.contains(&format!("`{field}`")),
+                "{backend} {field}: {err}"
+            );
+            assert!(out.is_empty(), "{backend} {field}: {out}");
+        }
+    }
+}

@@ -73,12 +73,14 @@ impl<'a> Fields<'a> {
         let v = self.required(key)?;
         let a = numbers_at(&path, v, 4)?;
         let q = DQuat::from_xyzw(a[1], a[2], a[3], a[0]);
+        // Bounded both ways before normalising: [1e200, 1e200, 0, 0] has an infinite
+        // norm in f64 and normalised to zero, a silently wrong orientation.
         let len = q.length();
-        if !(len > 1e-12) {
+        if !(1e-6..=1e6).contains(&len) {
             return Err(Error::config(
                 path,
                 show(v),
-                "a non-zero quaternion [w, x, y, z]",
+                "a quaternion [w, x, y, z] with norm in [1e-6, 1e6] (it is normalised)",
             ));
         }
         Ok(q / len)
