@@ -1,4 +1,4 @@
-// Contact geometry shared by every shape variant (SPEC §2-3): result helpers, the Hertz reduced
+// Contact geometry shared by every shape variant (docs/PHYSICS.md §2-3): result helpers, the Hertz reduced
 // radius, the sphere pair in closed form, flat walls and the plate face. Mirrors
 // src/contact/mod.rs and the flat-wall parts of src/contact/walls.rs. Everything is relative to
 // the centre of body i; anchored quantities (anchor.wgsl) carry the large distances.

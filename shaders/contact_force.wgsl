@@ -1,4 +1,4 @@
-// The contact law of SPEC §3 (the paper's Table 1, signs fixed). Mirrors src/contact/law.rs
+// The contact law of docs/PHYSICS.md §3 (the paper's Table 1, signs fixed). Mirrors src/contact/law.rs
 // function for function: stateless expressions over a parameter struct, in f32. Everything is
 // relative to the centre of i; `lever_i`, `lever_j` are the contact point relative to each centre.
 

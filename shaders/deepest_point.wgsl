@@ -1,4 +1,4 @@
-// Deepest points by the geometric potential method (SPEC §2; Lin & Ng). Mirrors
+// Deepest points by the geometric potential method (docs/PHYSICS.md §2; Lin & Ng). Mirrors
 // src/contact/geometry.rs in f32: Newton on the four Lagrange unknowns from a warm start, and the
 // exact Moré–Sorensen secular cold start whenever Newton leaves the lambda > 0 branch or hits its
 // cap. Only ellipsoid pipelines contain this file (tests/shaders_validate.rs proves the sphere

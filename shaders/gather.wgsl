@@ -1,4 +1,4 @@
-// Forces and torques per particle by gathering, then the second half kick (SPEC §4;
+// Forces and torques per particle by gathering, then the second half kick (docs/PHYSICS.md §4;
 // cpu::CpuEngine::step). No float atomics: each particle sums its own list in list order (the
 // canonical neighbour order), taking +force_on_i from the slots it owns and exactly -force_on_i
 // (and torque_on_j) from its partners' slots, then its wall slots in wall order. Every sum has a

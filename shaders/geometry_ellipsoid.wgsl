@@ -4,7 +4,7 @@
 
 // mirrors contact::separated_along_center_line: the support extents of both bodies along the
 // centre line, |diag(a) R^T u|, do not reach each other, so the plane normal to u separates them.
-// Exact-or-conservative (SPEC §2) in f32 too: the sum must fall short of the distance by more than
+// Exact-or-conservative (docs/PHYSICS.md §2) in f32 too: the sum must fall short of the distance by more than
 // the rounding of the extents and of the f32 separation (8 eps of the distance), so a pair that
 // touches within rounding still goes to the solver.
 fn separated_along_center_line(axes_i: vec3<f32>, rot_i: mat3x3<f32>, axes_j: vec3<f32>, rot_j: mat3x3<f32>, d: vec3<f32>) -> bool {
@@ -49,7 +49,7 @@ fn pair_geometry(
     let next_j = vec4<f32>(transpose(rot_j) * point_j.offset, point_j.multiplier);
     let iterations = point_i.iterations + point_j.iterations;
     let converged = point_i.converged && point_j.converged;
-    // Contact iff the deepest point of each lies inside the other (SPEC §2).
+    // Contact iff the deepest point of each lies inside the other (docs/PHYSICS.md §2).
     if !(point_i.potential < 0.0 && point_j.potential < 0.0) {
         var none = contact_none(iterations, converged);
         none.solve.z = select(0u, 1u, point_i.cold_start || point_j.cold_start);

@@ -1,4 +1,4 @@
-// Shape variant for scenes of spheres only (SPEC §2: "a sphere-only scene never runs the Newton
+// Shape variant for scenes of spheres only (docs/PHYSICS.md §2: "a sphere-only scene never runs the Newton
 // solver"). Defines the same three functions as geometry_ellipsoid.wgsl in closed form; the
 // pipelines of such a scene are assembled from this file instead, so they contain no deepest-point
 // code at all (tests/shaders_validate.rs checks the naga modules).

@@ -1,4 +1,4 @@
-// Spatial hashing (SPEC §2 broad phase). Mirrors src/cpu/broadphase.rs: cell index per particle
+// Spatial hashing (docs/PHYSICS.md §2 broad phase). Mirrors src/cpu/broadphase.rs: cell index per particle
 // (positions outside the grid clamp onto its boundary cells), a counting sort (counts here, the
 // prefix scan in scan.wgsl, then the scatter) and a per-cell sort so that ids ascend within each
 // cell exactly as CellList::build leaves them, whatever order the atomics ran in.

@@ -1,4 +1,4 @@
-// Motion (SPEC §4), first half of the step. Mirrors cpu::CpuEngine::step and src/cpu/integrate.rs:
+// Motion (docs/PHYSICS.md §4), first half of the step. Mirrors cpu::CpuEngine::step and src/cpu/integrate.rs:
 // half kick of velocity and body angular momentum with last step's forces, drift of the anchored
 // position, free rotation by the Dullweber–Leimkuhler–McLachlan splitting, sink parking, and the
 // velocities of the contact law (mid-step and predicted to the end of the step).

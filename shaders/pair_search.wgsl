@@ -1,4 +1,4 @@
-// Pair search (SPEC §2 broad phase). Mirrors cpu::broadphase::CellList::for_each_neighbour_of:
+// Pair search (docs/PHYSICS.md §2 broad phase). Mirrors cpu::broadphase::CellList::for_each_neighbour_of:
 // every active j != i whose bounding sphere overlaps that of i, in the canonical order (neighbour
 // cells (dz, dy, dx) from -1 to 1, ids ascending within a cell), into i's list of fixed capacity
 // NEIGHBOUR_CAPACITY. Lists hold partners on both sides: the lower id owns the pair's state and

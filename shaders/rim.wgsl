@@ -1,4 +1,4 @@
-// The orifice rim against an ellipsoid (SPEC §5). Mirrors contact::walls::rim_contacts and its
+// The orifice rim against an ellipsoid (docs/PHYSICS.md §5). Mirrors contact::walls::rim_contacts and its
 // helpers in f32, with the rim parametrised by the angle psi from the rim point nearest the
 // centre's radial direction (contact_detect.wgsl, RimFrame) instead of the absolute angle phi:
 // the samples sit at the same places (phi = phi_c + psi), and every rim point is a small, precise

@@ -1,4 +1,4 @@
-// Particle–wall contacts (SPEC §3 "Walls", §5), one thread per particle. Mirrors the wall loop of
+// Particle–wall contacts (docs/PHYSICS.md §3 "Walls", §5), one thread per particle. Mirrors the wall loop of
 // cpu::CpuEngine::evaluate_contacts with contact::walls: a plane, the inside of a cylinder, the
 // bottom plate (face contact plus up to two rim contacts). Each wall owns consecutive contact
 // slots (1 for planes and cylinders, SLOTS_PER_WALL for plates); a contact takes its tangential

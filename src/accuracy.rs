@@ -1,4 +1,4 @@
-//! Error against run time (issue 5, item 3): sweep the knobs that trade accuracy for
+//! Error against run time: sweep the knobs that trade accuracy for
 //! speed and measure each setting against the finest f64 run.
 //!
 //! Knobs: the time step as a fraction of the Rayleigh time, the deepest-point Newton

@@ -1,4 +1,4 @@
-//! Headless benchmarks (issue 5): a ladder of N for spheres, oblate AR 0.5 and
+//! Headless benchmarks: a ladder of N for spheres, oblate AR 0.5 and
 //! prolate AR 2, in a dense bed and in a discharging hopper, on each backend.
 //! Speed is reported as particle-steps per second with N, contacts per particle,
 //! Newton iterations per contact and the adapter; never asserted in tests.

@@ -230,7 +230,7 @@ pub enum Command {
     )]
     Contact {
         file: PathBuf,
-        /// Normal overlap definition (SPEC §2).
+        /// Normal overlap definition (docs/PHYSICS.md §2).
         #[arg(long, value_enum, default_value = "projected")]
         overlap: OverlapArg,
         #[arg(long, value_enum, default_value = "cpu")]

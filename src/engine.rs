@@ -213,7 +213,7 @@ impl EngineState {
     }
 }
 
-/// A DEM engine. Both backends implement the same spec (SPEC.md).
+/// A DEM engine. Both backends implement the same model (docs/PHYSICS.md).
 ///
 /// Forces are first evaluated by the first step, so particles removed with
 /// [`Engine::remove`] before any step (the fill parks those not yet inserted) never

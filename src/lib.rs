@@ -1,6 +1,6 @@
 //! ellipdem: a discrete element method engine for ellipsoidal particles in hoppers,
-//! with an f64 CPU reference engine and WGSL GPU kernels implementing one spec
-//! (`SPEC.md`, kept beside the repository as `../shared/SPEC.md`).
+//! with an f64 CPU reference engine and WGSL GPU kernels implementing one model
+//! (docs/PHYSICS.md), validated as docs/VALIDATION.md lists.
 //!
 //! Data flows one way: [`config`] -> scene -> [`engine::EngineSetup`] -> engine
 //! ([`cpu`] or `gpu`) -> observers -> writers.

@@ -1,4 +1,4 @@
-//! SVG plots (issue 6) with plotters' SVG backend: discharge rate against orifice
+//! SVG plots with plotters' SVG backend: discharge rate against orifice
 //! diameter with the Beverloo fit per aspect ratio, C and k against aspect ratio
 //! with their fitted laws, velocity and solid-fraction maps with the stagnant zone
 //! outlined, and wall-stress profiles with the Janssen curve.

@@ -1,4 +1,4 @@
-//! The hopper job (issue 3): fill, open the orifice, discharge, count, and write
+//! The hopper job: fill, open the orifice, discharge, count, and write
 //! `discharge.csv`, `summary.json`, VTU snapshots and checkpoints. The host only
 //! orchestrates: the engine (CPU or GPU) does the physics, observers read snapshots
 //! and discharge events.
@@ -84,7 +84,7 @@ pub enum StopReason {
 
 /// Empty mode measures W only while the free surface is above `max(D, 2 D0)`: below
 /// about the hopper diameter the Janssen saturation is lost and W depends on the fill
-/// height (SPEC §5, VALIDATION §7).
+/// height (docs/PHYSICS.md §5, docs/VALIDATION.md §7).
 pub fn empty_window_floor(scene: &Scene) -> f64 {
     scene
         .config

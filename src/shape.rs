@@ -1,6 +1,6 @@
-//! Ellipsoid geometry (SPEC §1): semi-axes along the body axes, a body-to-world
+//! Ellipsoid geometry (docs/PHYSICS.md §1): semi-axes along the body axes, a body-to-world
 //! quaternion, mass properties, the shape function and its derivatives, and the
-//! principal curvatures that the Hertz reduced radius needs (SPEC §2).
+//! principal curvatures that the Hertz reduced radius needs (docs/PHYSICS.md §2).
 //!
 //! Mirrored in WGSL by `shaders/common/ellipsoid.wgsl`.
 
@@ -58,7 +58,7 @@ impl Ellipsoid {
         Self::new(DVec3::splat(radius))
     }
 
-    /// Spheroid with its symmetry axis on body z (SPEC §1): `a1 = a2 = (d_v/2) AR^(-1/3)`,
+    /// Spheroid with its symmetry axis on body z (docs/PHYSICS.md §1): `a1 = a2 = (d_v/2) AR^(-1/3)`,
     /// `a3 = (d_v/2) AR^(2/3)`, so the volume equals that of a sphere of diameter `d_v`.
     pub fn spheroid(equivalent_diameter: f64, aspect_ratio: f64) -> Self {
         let r = 0.5 * equivalent_diameter;
@@ -97,7 +97,7 @@ impl Ellipsoid {
     }
 
     /// Smallest principal radius of curvature anywhere on the surface, `a_min²/a_max`
-    /// (at the tip of the longest axis). Sets the Rayleigh time step (SPEC §4).
+    /// (at the tip of the longest axis). Sets the Rayleigh time step (docs/PHYSICS.md §4).
     pub fn min_radius_of_curvature(&self) -> f64 {
         let a_min = self.semi_axes.min_element();
         a_min * a_min / self.semi_axes.max_element()

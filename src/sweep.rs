@@ -1,4 +1,4 @@
-//! Parameter sweeps (issue 6): `ellipdem sweep SWEEP.json` runs one independent
+//! Parameter sweeps: `ellipdem sweep SWEEP.json` runs one independent
 //! hopper run per grid point, skips finished points, resumes interrupted ones from
 //! their checkpoints, can instead print one command per unfinished point for any
 //! scheduler (`--emit-commands`), and collects every `summary.json` into `sweep.csv`.

@@ -1,4 +1,4 @@
-//! Real-run checks of the discharge law (issue 6; VALIDATION §7), through the sweep
+//! Real-run checks of the discharge law (docs/VALIDATION.md §7), through the sweep
 //! machinery and the Beverloo fit exactly as `ellipdem sweep` and `ellipdem fit` run
 //! them. Each needs several full hopper runs, minutes on two cores, so they are
 //! ignored by default; run them with
@@ -7,7 +7,7 @@
 //! cargo test --release --test analysis_beverloo -- --ignored --nocapture
 //! ```
 //!
-//! Soft spheres (E = 1e6 Pa, d = 4 mm) keep the time step large; VALIDATION §7 asks
+//! Soft spheres (E = 1e6 Pa, d = 4 mm) keep the time step large; docs/VALIDATION.md §7 asks
 //! that any reduced-E speed-up be shown not to change W, which these small scenes do
 //! not attempt (they test the analysis chain and the law's form, not the stiffness).
 
@@ -64,7 +64,7 @@ const SPHERES: &str = r#"{
 }"#;
 
 /// A sphere sweep over D0/d = 4 to 5.9 fits the 5/2 law with C in 0.5–0.7 and k in
-/// 1.0–2.9 (VALIDATION §7; Nedderman's sphere ranges are 0.55–0.65 and 1.3–2.9).
+/// 1.0–2.9 (docs/VALIDATION.md §7; Nedderman's sphere ranges are 0.55–0.65 and 1.3–2.9).
 /// Four runs, about 10–20 minutes on two cores. The hopper is narrower than the
 /// Beverloo validity limit D > 2.5 D0 for the larger orifices (D/D0 = 2–3), the
 /// price of a test this size.

@@ -1,4 +1,4 @@
-//! Field averaging and flow zones on synthetic snapshots (issue 6): mass
+//! Field averaging and flow zones on synthetic snapshots: mass
 //! conservation of the solid-fraction field, its local accuracy, velocity and
 //! orientation averages with known answers, coordination from pair loads, and the
 //! stagnant-zone angle and mixed region of constructed fields.

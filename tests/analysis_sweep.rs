@@ -1,4 +1,4 @@
-//! `ellipdem sweep` and `ellipdem fit` (issue 6): grid expansion, the aspect-ratio
+//! `ellipdem sweep` and `ellipdem fit`: grid expansion, the aspect-ratio
 //! mapping, resumability and `--emit-commands`, input errors that name the field,
 //! sweep.csv collection, the Beverloo fit of a collected sweep with known C and k,
 //! and a real two-point sweep run end to end through the binary.

@@ -1,4 +1,4 @@
-//! Wall stress and Janssen (issue 6; VALIDATION §6): binning of synthetic wall
+//! Wall stress and Janssen (docs/VALIDATION.md §6): binning of synthetic wall
 //! loads, the force-balance vertical stress, the Janssen fit on an exact and a noisy
 //! synthetic profile, and the real test: fill a bed, lower the base to mobilise the
 //! wall friction, and recover the input wall friction from the fit.
@@ -181,7 +181,7 @@ fn janssen_fit_recovers_a_synthetic_profile() {
     }
 }
 
-/// The Janssen test bed (VALIDATION §6): about 1000 spheres (d = 5 mm, soft E = 1e6
+/// The Janssen test bed (docs/VALIDATION.md §6): about 1000 spheres (d = 5 mm, soft E = 1e6
 /// Pa for speed) filled to 2.5 D in a 40 mm cylinder, particle friction 0.5, wall
 /// friction 0.4.
 const JANSSEN_BED: &str = r#"{
@@ -221,7 +221,7 @@ fn janssen_report(name: &str) -> ellipdem::analysis::wall_stress::JanssenReport 
 
 /// Fill, lower the base by d/3 at 0.02 m/s (`JanssenProcedure::for_scene`), fit the
 /// force-balance sigma_v with the measured column density (about 6 s on two cores).
-/// Gates: the Janssen form fits, R^2 > 0.98 (VALIDATION §6); the free-amplitude fit
+/// Gates: the Janssen form fits, R^2 > 0.98 (docs/VALIDATION.md §6); the free-amplitude fit
 /// agrees with the column weight, A / (rho_b g lambda) within 10% of 1; Janssen's
 /// wall friction mu_w K / K agrees with the mobilised tau/sigma_h within 10% (the
 /// law's own consistency); the mobilised friction is at most the input (Coulomb's

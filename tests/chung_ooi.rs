@@ -1,5 +1,5 @@
 //! Chung & Ooi (2011) benchmark tests 1–5 and 7 and the restitution calibration
-//! (VALIDATION.md §1–2), through the full CPU engine.
+//! (docs/VALIDATION.md §1–2), through the full CPU engine.
 
 mod common;
 
@@ -90,7 +90,7 @@ fn rk4(x: f64, v: f64, h: f64, acc: &dyn Fn(f64) -> f64) -> (f64, f64) {
 
 /// Test 1: two identical spheres head-on, elastic. Published: glass F_max 10.697 kN,
 /// delta_max 274.11 um, t_c 40.339 us; limestone 7.108 kN, 368.30 um, 54.20 us.
-/// Gates (VALIDATION §1): 0.5% on F_max and delta_max, max(0.5%, 2 dt/t_c) on t_c,
+/// Gates (docs/VALIDATION.md §1): 0.5% on F_max and delta_max, max(0.5%, 2 dt/t_c) on t_c,
 /// F(t) within 1% of F_max of the Hertz curve, e = 1 within 1e-4.
 #[test]
 fn test1_sphere_sphere_elastic() {
@@ -262,7 +262,7 @@ fn restitution_on_floor(
     eng.state().velocity[0].z / speed
 }
 
-/// Test 3 and VALIDATION §2 (ii): the c_n calibration gives back e within 0.003 at
+/// Test 3 and docs/VALIDATION.md §2 (ii): the c_n calibration gives back e within 0.003 at
 /// dt = t_c/50, for Al oxide and cast iron at 3.9 m/s.
 #[test]
 fn test3_restitution_recovered() {
@@ -282,7 +282,7 @@ fn test3_restitution_recovered() {
     }
 }
 
-/// Issue 2 and VALIDATION §2 (i): restitution does not depend on impact speed from
+/// docs/VALIDATION.md §2 (i): restitution does not depend on impact speed from
 /// 0.01 to 10 m/s (within 1e-3 of each other and 0.003 of the target).
 #[test]
 fn restitution_independent_of_impact_speed() {
@@ -372,7 +372,7 @@ fn test5_normalised_oblique_impact() {
             // it slides) removes 0.4% (steel) to 1.4% (polyethylene, nu = 0.4) of the
             // Coulomb impulse; the published steel curve shows the same (-4.95). That
             // shifts x - 7 by a constant +0.02 to +0.07, which is 2.4% at x = 10: gate
-            // the slip at VALIDATION's upper 3%.
+            // the slip at the benchmark's upper 3% (docs/VALIDATION.md §1).
             assert!(
                 (slip_norm / (x - 7.0) - 1.0).abs() < 0.03,
                 "E={e_mod} x={x}: slip {slip_norm}"

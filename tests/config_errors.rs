@@ -1,4 +1,4 @@
-//! Scene validation (issue 3): every documented error names the field, the value
+//! Scene validation: every documented error names the field, the value
 //! and the allowed range, exits non-zero and never panics; generated malformed scenes
 //! (wrong types, negative sizes, NaN, orifice wider than the hopper, dt above the
 //! stability limit) all fail cleanly.

@@ -1,4 +1,4 @@
-//! Contact geometry of ellipsoid pairs (SPEC §2; issue 2 item 3): sphere special
+//! Contact geometry of ellipsoid pairs (docs/PHYSICS.md §2): sphere special
 //! case, swap symmetry, rigid-motion invariance, analytic coaxial overlaps from 1e-6
 //! to 10% of the minor axis, and 1e5 random pairs with AR 0.2–5.
 

@@ -103,7 +103,7 @@ fn summary(name: &str, mut errors: Vec<f64>) {
 /// 1e4 random pairs, AR 0.2 to 5 (spheroids and triaxial ellipsoids), overlaps log-uniform from
 /// 1e-6 to 5% of the minor axis, placed anywhere in a 0.3 m hopper: overlap within 8 eps x size
 /// (the f32 floor of surface points relative to the centre of i; measured max about 6), normal
-/// and R* within 8 eps ar^2, every solve converged; for both overlap definitions of SPEC §2.
+/// and R* within 8 eps ar^2, every solve converged; for both overlap definitions of docs/PHYSICS.md §2.
 #[test]
 fn contact_geometry_of_random_pairs() {
     let Some(ctx) = context() else { return };

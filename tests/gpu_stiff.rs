@@ -1,4 +1,4 @@
-//! Issue 4 item 3: f32 precision on stiff materials. E = 1e11 Pa, 2 mm particles, resting in a
+//! f32 precision on stiff materials. E = 1e11 Pa, 2 mm particles, resting in a
 //! 0.3 m hopper: the GPU's overlaps and normal forces of resting contacts against the f64 reference.
 //!
 //! The scene is a free-standing column 0.3 m tall at x = 0.14 m (next to the side wall of a

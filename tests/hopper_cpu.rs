@@ -1,4 +1,4 @@
-//! The hopper job end to end on the CPU engine (issue 3): fill, discharge, rate,
+//! The hopper job end to end on the CPU engine: fill, discharge, rate,
 //! containment, mass conservation, jamming, restart equivalence, kill and resume.
 
 use ellipdem::analysis::discharge::FlowStatus;

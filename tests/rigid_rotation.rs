@@ -1,4 +1,4 @@
-//! Torque-free asymmetric ellipsoid (Euler–Poinsot; VALIDATION §5): world angular
+//! Torque-free asymmetric ellipsoid (Euler–Poinsot; docs/VALIDATION.md §5): world angular
 //! momentum and energy conserved, the analytic Jacobi-elliptic solution with period
 //! 4K(k)/lambda, and observed convergence order 2 +- 0.2.
 
@@ -97,7 +97,7 @@ fn body_omega(e: &CpuEngine) -> DVec3 {
 
 #[test]
 fn published_inertia_and_period() {
-    // VALIDATION §5: I = (6.2832, 12.566, 16.336)e-11, omega0 = (10, 0, 10): k^2 = 0.641026,
+    // docs/VALIDATION.md §5: I = (6.2832, 12.566, 16.336)e-11, omega0 = (10, 0, 10): k^2 = 0.641026,
     // T = 1.152707 s.
     let e = spinning_ellipsoid(DVec3::new(10.0, 0.0, 10.0), 1e-4);
     let i = e.inertia(0);

@@ -1,4 +1,4 @@
-//! Analytic friction and rolling tests (VALIDATION §3; Ai, Chen, Rotter & Ooi 2011):
+//! Analytic friction and rolling tests (docs/VALIDATION.md §3; Ai, Chen, Rotter & Ooi 2011):
 //! slip-to-roll of a sphere launched without spin, and constant rolling resistance.
 
 mod common;

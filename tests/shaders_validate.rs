@@ -99,7 +99,7 @@ fn function_names(m: &naga::Module) -> Vec<String> {
         .collect()
 }
 
-/// SPEC §2: a sphere-only scene never runs the Newton solver. Its pipelines are assembled
+/// docs/PHYSICS.md §2: a sphere-only scene never runs the Newton solver. Its pipelines are assembled
 /// without it, so no function of the solver, hence no call to one, exists in their modules;
 /// the ellipsoid variant has them (so this test would notice a change of assembly).
 #[test]

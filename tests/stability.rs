@@ -1,4 +1,4 @@
-//! Numerical stability on stiff and extreme cases (issue 5, item 4), CPU engine:
+//! Numerical stability on stiff and extreme cases, CPU engine:
 //! Young's modulus 1e6 to 1e11 Pa with the automatic time step, aspect ratios 0.2 and
 //! 5, 10 m/s impacts on walls and between ellipsoids, dense starts with overlaps of
 //! 10% of the minor axis, AR = 1 +- 1e-6 through the ellipsoid path, particles of

@@ -2,7 +2,7 @@
 //
 // A coordinate x is held as an i32 count of quanta plus an f32 remainder, x = k QUANTUM + r,
 // with QUANTUM a power of two about 2^-13 of the largest bounding diameter and |r| <= QUANTUM/2
-// after every drift. Why (error budget, SPEC §2-4 with f32 arithmetic):
+// after every drift. Why (error budget, docs/PHYSICS.md §2-4 with f32 arithmetic):
 // - A plain f32 coordinate near 0.3 m carries 3e-8 m of rounding, as large as the resting overlap
 //   of stiff particles (4e-8 m for E = 1e11 Pa, 2 mm, at the bottom of a 0.3 m bed), and drops
 //   the 1e-10 m per-step increments v dt of slow particles entirely.

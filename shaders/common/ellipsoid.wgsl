@@ -1,4 +1,4 @@
-// Ellipsoid geometry (SPEC §1). Mirrors src/shape.rs. Points are offsets from the body's centre
+// Ellipsoid geometry (docs/PHYSICS.md §1). Mirrors src/shape.rs. Points are offsets from the body's centre
 // in world axes; `rot` is R(q), body to world.
 
 // mirrors shape::Ellipsoid::inverse_square_axes

@@ -1,4 +1,4 @@
-// Quaternions as vec4<f32> (x, y, z, w), rotating body to world (SPEC §1). Mirrors the glam
+// Quaternions as vec4<f32> (x, y, z, w), rotating body to world (docs/PHYSICS.md §1). Mirrors the glam
 // DQuat operations the CPU reference uses.
 
 // q * v * q^-1 for a unit quaternion.

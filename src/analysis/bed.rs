@@ -1,5 +1,5 @@
 //! Settled-bed observables: free-surface height, packing fraction and bulk density
-//! away from the walls and the free surface (SPEC §5 "Fill").
+//! away from the walls and the free surface (docs/PHYSICS.md §5 "Fill").
 
 use crate::engine::Snapshot;
 use crate::shape::{Ellipsoid, Pose};

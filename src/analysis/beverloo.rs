@@ -1,7 +1,7 @@
-//! The modified Beverloo fit (issue 6): per aspect ratio, `C` and `k` of
+//! The modified Beverloo fit: per aspect ratio, `C` and `k` of
 //!
 //! ```text
-//! W = C rho_b sqrt(g) (D0 - k d_v)^(5/2)        (SPEC §5; Nedderman 1992, VALIDATION §7)
+//! W = C rho_b sqrt(g) (D0 - k d_v)^(5/2)        (docs/PHYSICS.md §5; Nedderman 1992, docs/VALIDATION.md §7)
 //! ```
 //!
 //! by weighted nonlinear least squares over the orifice diameters of a sweep, with

@@ -1,4 +1,4 @@
-//! Discharge counting and the discharge rate `W` (SPEC §5): slope of discharged mass
+//! Discharge counting and the discharge rate `W` (docs/PHYSICS.md §5): slope of discharged mass
 //! against time over the steady window, with a standard error from block averaging
 //! (Flyvbjerg & Petersen 1989) that accounts for the correlation of the flux, and a
 //! status that says when no steady window exists.

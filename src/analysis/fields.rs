@@ -1,5 +1,5 @@
-//! Time-averaged axisymmetric (r, z) fields of the discharge (SPEC §5 "Flow
-//! pattern"; issue 6): solid fraction, velocity, speed, granular temperature,
+//! Time-averaged axisymmetric (r, z) fields of the discharge (docs/PHYSICS.md §5 "Flow
+//! pattern"): solid fraction, velocity, speed, granular temperature,
 //! coordination number, orientation order and initial-height band statistics, and
 //! from them the flow zones ([`super::zones`]).
 //!

@@ -1,4 +1,4 @@
-//! Wall stress (SPEC §5; VALIDATION §6; issue 6): time-averaged normal and shear
+//! Wall stress (docs/PHYSICS.md §5; docs/VALIDATION.md §6): time-averaged normal and shear
 //! stress on the side wall against height and on the bottom plate against radius,
 //! from the engines' read-back wall contact forces, and Janssen's law fitted to the
 //! side-wall profile.
@@ -21,7 +21,7 @@
 //!   shear force above z) / (pi R^2)`. It needs no stress tensor and is exact in
 //!   equilibrium up to the cut through the particles at `z`.
 //!
-//! # Janssen (VALIDATION §6)
+//! # Janssen (docs/VALIDATION.md §6)
 //! `sigma_v(d) = rho_b g D / (4 mu_w K) (1 - exp(-4 mu_w K d / D))`, `sigma_h = K
 //! sigma_v`, `tau_w = mu_w sigma_h`, with `d` the depth below the free surface.
 //! Fitted rows: more than one `d_v` below the surface (the rough surface makes depth
@@ -46,7 +46,7 @@
 //!   4)(1 - exp(-d / lambda_t))` needs no K).
 //!
 //! Wall friction must be mobilised for Janssen to hold: a freshly poured bed is not
-//! in the limiting state (VALIDATION §6: reverse-Janssen overshoots depend on the
+//! in the limiting state (docs/VALIDATION.md §6: reverse-Janssen overshoots depend on the
 //! pour). [`janssen_test`] fills a bed, then lowers the base plate slowly so the
 //! whole bed slides down along the wall, and fits the profile measured during the
 //! slide. The observer's fit of the *settled* bed (before the orifice opens) is

@@ -1,4 +1,4 @@
-//! Flow zones from the time-averaged fields (SPEC §5; issue 6): the stagnant zone
+//! Flow zones from the time-averaged fields (docs/PHYSICS.md §5): the stagnant zone
 //! at the bottom corner with its angle, and the mixed region near the side wall.
 //!
 //! # Stagnant zone

@@ -13,20 +13,20 @@
 //! | `particles.fill_height` | m | - | fill until the settled bed reaches this height (or `count`) |
 //! | `particles.shape` | - | required | `{"kind": "sphere", "diameter"}`, `{"kind": "spheroid", "aspect_ratio", "equivalent_diameter"}`, `{"kind": "ellipsoid", "semi_axes"}` |
 //! | `particles.density` | kg/m^3 | 2500 | glass beads, as the paper's group uses |
-//! | `material.youngs_modulus` | Pa | 1e7 | the reduced modulus of the Yu group's hopper studies (flow is insensitive to E at this stiffness; VALIDATION §7) |
+//! | `material.youngs_modulus` | Pa | 1e7 | the reduced modulus of the Yu group's hopper studies (flow is insensitive to E at this stiffness; docs/VALIDATION.md §7) |
 //! | `material.poisson_ratio` | - | 0.29 | as above |
 //! | `material.sliding_friction` | - | 0.4 | Coulomb `mu_s` |
 //! | `material.rolling_friction` | m | 5e-5 | lever arm `mu_r` (0.5% of a 10 mm particle) |
-//! | `material.restitution` | - | - | coefficient of restitution, calibrated to `c_n` (VALIDATION §2) |
+//! | `material.restitution` | - | - | coefficient of restitution, calibrated to `c_n` (docs/VALIDATION.md §2) |
 //! | `material.normal_damping` | - | 0.3 | `c_n`, fraction of critical (the paper's value; e = 0.42 with clipping); give this or `restitution` |
 //! | `material.tangential_damping` | - | 0.3 | `c_t` |
-//! | `wall_material.*` | | as `material` | particle–wall properties (SPEC §3) |
+//! | `wall_material.*` | | as `material` | particle–wall properties (docs/PHYSICS.md §3) |
 //! | `contact.overlap` | - | `projected` | or `deepest_distance` (the paper's) |
 //! | `contact.newton_tolerance` | - | 1e-12 | relative step tolerance of the deepest-point Newton |
 //! | `contact.max_newton_iterations` | - | 30 | Newton cap before the exact cold solve |
 //! | `contact.skin` | m | 0.2 d_v | CPU engine's neighbour-list skin: lists are rebuilt when a particle has moved half of it (docs/ENGINES.md); it changes speed, never results |
 //! | `time.dt` | s | `"auto"` | time step, or `"auto"` = `dt_fraction` x Rayleigh time |
-//! | `time.dt_fraction` | - | 0.2 | of the Rayleigh time (EDEM's auto step; VALIDATION §4), in (0, 0.5] |
+//! | `time.dt_fraction` | - | 0.2 | of the Rayleigh time (EDEM's auto step; docs/VALIDATION.md §4), in (0, 0.5] |
 //! | `time.gravity` | m/s^2 | 9.81 | magnitude, along -z |
 //! | `fill.seed` | - | 1 | seed of insertion positions and orientations (ChaCha8) |
 //! | `fill.settle_kinetic_energy` | J | 1e-4 m g d_v | kinetic energy per particle below which the bed counts as settled |

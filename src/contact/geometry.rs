@@ -1,4 +1,4 @@
-//! Deepest points by the geometric potential method (SPEC §2; Lin & Ng 1995, 1997).
+//! Deepest points by the geometric potential method (docs/PHYSICS.md §2; Lin & Ng 1995, 1997).
 //!
 //! `C_i` is the point of the surface of ellipsoid `i` where the other body's potential
 //! `G` is smallest. With `x` measured from the centre of `i`, it solves the Lagrange
@@ -40,7 +40,7 @@ pub struct SolverSettings {
 }
 
 impl SolverSettings {
-    /// The reference: converged to near machine precision (issue 2, item 3).
+    /// The reference: converged to near machine precision.
     pub const REFERENCE: SolverSettings = SolverSettings {
         tolerance: 1e-12,
         max_newton_iterations: 30,

@@ -1,4 +1,4 @@
-//! The contact law of SPEC §3 (the source paper's Table 1, signs fixed): Hertz normal
+//! The contact law of docs/PHYSICS.md §3 (the source paper's Table 1, signs fixed): Hertz normal
 //! force, damping as a fraction of critical, Mindlin-type tangential force with
 //! `delta_t,max`, Coulomb sliding, tangential damping, history kept in the tangent
 //! plane, normal-offset torque and rolling friction with a length-valued coefficient.
@@ -12,7 +12,7 @@ use glam::{DMat3, DVec3};
 /// Parameters of one pair type, built from materials by `material::pair_params`.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PairParams {
-    /// `E*` (Pa): `E/(2(1-nu^2))` for identical materials (SPEC §3).
+    /// `E*` (Pa): `E/(2(1-nu^2))` for identical materials (docs/PHYSICS.md §3).
     pub effective_modulus: f64,
     /// Coulomb coefficient `mu_s`.
     pub sliding_friction: f64,
@@ -32,7 +32,7 @@ pub struct PairParams {
 /// Two velocity sets, because explicit damping is only conditionally stable. The
 /// normal damping uses the velocity predicted to the end of the step (`v + dt/2 a_old`):
 /// second-order accurate, so the calibrated restitution comes back within 0.003 at
-/// dt = t_c/50 (VALIDATION §2). But for `v' = -gamma v` that predictor rings once
+/// dt = t_c/50 (docs/VALIDATION.md §2). But for `v' = -gamma v` that predictor rings once
 /// `gamma dt > 2/3` and diverges above 4/3, while the mid-step velocity (after the first
 /// half kick) rings only above 1 and diverges above 2. Tangential modes couple to
 /// rotation (a sphere's effective tangential mass is 2/7 m) and add up over a
@@ -148,7 +148,7 @@ pub fn rotate_tangential_history(
     carried + tangential_velocity * dt
 }
 
-/// Tangential force on `i` and the updated history (SPEC §3): the Walton–Braun /
+/// Tangential force on `i` and the updated history (docs/PHYSICS.md §3): the Walton–Braun /
 /// Langston curve `mu_s |f_cn| (1 - (1 - |delta_t|/delta_t,max)^(3/2))` along the history,
 /// with damping `c_t sqrt(6 mu_s m_ij |f_cn| sqrt(1 - x)/delta_t,max) v_t`, below the slip
 /// limit; Coulomb sliding at `mu_s |f_cn|` with the history held at the limit beyond it.
@@ -201,7 +201,7 @@ pub fn mindlin_tangential_force(
 pub const ROLLING_REGULARISATION_CONTACTS: f64 = 16.0;
 
 /// Rolling-friction torque on `i`: `-mu_r |f_n| w_hat`, `w_hat` along `w_i - w_j`
-/// (SPEC §3). Near `w_rel = 0` the constant torque would flip sign every step (and the
+/// (docs/PHYSICS.md §3). Near `w_rel = 0` the constant torque would flip sign every step (and the
 /// flips of several contacts add up), so below the angular speed
 /// `w_c = K mu_r |f_n| dt m_rot` (`K` = [`ROLLING_REGULARISATION_CONTACTS`],
 /// `m_rot = w_hat.I_i^-1 w_hat + w_hat.I_j^-1 w_hat`) the torque turns viscous,
@@ -329,7 +329,7 @@ mod tests {
         }
     }
 
-    /// VALIDATION §3: quasi-static shear at fixed overlap follows the Mindlin curve,
+    /// docs/VALIDATION.md §3: quasi-static shear at fixed overlap follows the Mindlin curve,
     /// reaches mu F_n at delta_t,max and stays there; initial stiffness 8 G* a.
     #[test]
     fn mindlin_curve_limit_and_initial_stiffness() {

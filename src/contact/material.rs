@@ -1,6 +1,6 @@
 //! Materials, the mixing rules that turn two materials into [`PairParams`], the
-//! calibration of `c_n` from a coefficient of restitution (VALIDATION §2), and the
-//! critical time steps (VALIDATION §4).
+//! calibration of `c_n` from a coefficient of restitution (docs/VALIDATION.md §2), and the
+//! critical time steps (docs/VALIDATION.md §4).
 
 use super::law::PairParams;
 
@@ -29,7 +29,7 @@ impl Material {
 }
 
 /// `1/E* = (1-nu_a^2)/E_a + (1-nu_b^2)/E_b` (Johnson); equals `E/(2(1-nu^2))` for equal
-/// materials, as SPEC §3 has it.
+/// materials, as docs/PHYSICS.md §3 has it.
 pub fn effective_modulus(a: &Material, b: &Material) -> f64 {
     1.0 / ((1.0 - a.poisson_ratio.powi(2)) / a.youngs_modulus
         + (1.0 - b.poisson_ratio.powi(2)) / b.youngs_modulus)
@@ -47,7 +47,7 @@ pub fn particle_pair_params(particle: &Material) -> PairParams {
     }
 }
 
-/// Particle–wall parameters (SPEC §3): mixed `E*`, the wall's friction, rolling
+/// Particle–wall parameters (docs/PHYSICS.md §3): mixed `E*`, the wall's friction, rolling
 /// friction and damping, the particle's `nu` in `delta_t,max`.
 pub fn wall_pair_params(particle: &Material, wall: &Material) -> PairParams {
     PairParams {
@@ -61,7 +61,7 @@ pub fn wall_pair_params(particle: &Material, wall: &Material) -> PairParams {
 }
 
 /// Coefficient of restitution of the damped Hertz law with the attractive total force
-/// clipped to zero (VALIDATION §2, variant B), for damping fraction `c_n`.
+/// clipped to zero (docs/VALIDATION.md §2, variant B), for damping fraction `c_n`.
 ///
 /// The law reduces to one dimensionless ODE whatever the material, size and speed:
 /// with `K = (4/3) E* sqrt(R*)`, `delta = delta_0 x`, `t = T tau`, `delta_0 = (m v0^2/K)^(2/5)`
@@ -149,15 +149,15 @@ pub fn damping_for_restitution(restitution: f64) -> Result<f64, String> {
     Ok(0.5 * (lo + hi))
 }
 
-/// Rayleigh time `t_R = pi R sqrt(rho/G) / (0.1631 nu + 0.8766)` (VALIDATION §4) with `R`
-/// the smallest principal radius of curvature of the particle surface (SPEC §4).
+/// Rayleigh time `t_R = pi R sqrt(rho/G) / (0.1631 nu + 0.8766)` (docs/VALIDATION.md §4) with `R`
+/// the smallest principal radius of curvature of the particle surface (docs/PHYSICS.md §4).
 pub fn rayleigh_time(min_radius_of_curvature: f64, density: f64, material: &Material) -> f64 {
     std::f64::consts::PI * min_radius_of_curvature * (density / material.shear_modulus()).sqrt()
         / (0.1631 * material.poisson_ratio + 0.8766)
 }
 
 /// Hertz contact duration at impact speed `v`: `t_H = 2.9433 (m*^2/(R* E*^2 v))^(1/5)
-/// (15/16)^(2/5)`, i.e. `2.9433 delta_max / v` (VALIDATION §1, exact constant).
+/// (15/16)^(2/5)`, i.e. `2.9433 delta_max / v` (docs/VALIDATION.md §1, exact constant).
 pub fn hertz_contact_time(
     reduced_mass: f64,
     reduced_radius: f64,
@@ -182,7 +182,7 @@ pub fn hertz_max_overlap(
 mod tests {
     use super::*;
 
-    /// VALIDATION §2, variant B table (direct ODE solution, computed outside this project).
+    /// docs/VALIDATION.md §2, variant B table (direct ODE solution, computed outside this project).
     #[test]
     fn restitution_table_variant_b() {
         for (c, e) in [
@@ -209,7 +209,7 @@ mod tests {
         assert!(damping_for_restitution(f64::NAN).is_err());
     }
 
-    /// VALIDATION §4 worked values of t_R.
+    /// docs/VALIDATION.md §4 worked values of t_R.
     #[test]
     fn rayleigh_time_worked_values() {
         let glass = Material {

@@ -1,4 +1,4 @@
-//! Contact detection and the contact law (SPEC §2–3).
+//! Contact detection and the contact law (docs/PHYSICS.md §2–3).
 //!
 //! - [`geometry`]: the deepest-point solver shared by pairs and walls.
 //! - [`walls`]: plane, cylinder inside, flat bottom plate with orifice rim.
@@ -16,7 +16,7 @@ use crate::shape::{Curvature, Ellipsoid, Pose};
 use geometry::{deepest_point_with, DeepestPoint, Quadric, SolverSettings, WarmPoint};
 use glam::{DMat3, DVec3};
 
-/// Which quantity is the normal overlap `delta_n` (SPEC §2).
+/// Which quantity is the normal overlap `delta_n` (docs/PHYSICS.md §2).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum OverlapDefinition {
@@ -236,7 +236,7 @@ pub fn placed_pair_contact(
     }
 }
 
-/// Exact-or-conservative prefilter (SPEC §2): the slabs of the two bodies along the
+/// Exact-or-conservative prefilter (docs/PHYSICS.md §2): the slabs of the two bodies along the
 /// centre line, `h_i(u) + h_j(-u)` with `h(u) = sqrt(u^T R diag(a^2) R^T u)` the support
 /// extent, do not reach each other, so the plane normal to `u` separates them and they
 /// cannot touch. Never drops a real contact; rejects about half of the bounding-sphere
@@ -369,7 +369,7 @@ pub fn placed_ellipsoid_pair(
     };
     let iterations = point_i.iterations + point_j.iterations;
     let converged = point_i.converged && point_j.converged;
-    // Contact iff the deepest point of i lies inside j (SPEC §2).
+    // Contact iff the deepest point of i lies inside j (docs/PHYSICS.md §2).
     if !(point_i.potential < 0.0 && point_j.potential < 0.0) {
         let mut none = ContactGeometry::none(iterations, converged);
         none.cold_start = point_i.cold_start || point_j.cold_start;

@@ -1,4 +1,4 @@
-//! Particle–wall contact geometry (SPEC §3 "Walls", §5): a plane, the inside of a
+//! Particle–wall contact geometry (docs/PHYSICS.md §3 "Walls", §5): a plane, the inside of a
 //! vertical cylinder, and the flat bottom plate with its central orifice rim.
 //!
 //! Every wall contact reports its normal from the particle into the wall, the
@@ -237,8 +237,8 @@ pub const MAX_PLATE_CONTACTS: usize = 3;
 /// above it, its nearest surface point is the lowest point, and its depth is the plane
 /// overlap (for overlaps below the radius of curvature), so face and rim hand over with
 /// the same overlap, normal, contact point and reduced radius: the force does not jump.
-/// The rim uses the flat-wall reduced radius for that reason (documented in SPEC terms:
-/// the rim is a wall of zero curvature).
+/// The rim uses the flat-wall reduced radius for that reason (docs/PHYSICS.md §3,
+/// "Walls": the rim is a wall of zero curvature).
 pub fn plate_contacts(shape: &Ellipsoid, pose: &Pose, plate: &Plate) -> Vec<PlateContact> {
     let mut contacts = Vec::new();
     for_each_plate_contact(shape, pose, plate, |c| contacts.push(c));

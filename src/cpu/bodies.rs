@@ -132,7 +132,7 @@ pub struct Kick {
 
 impl Kick {
     /// Velocity Verlet's first half kick with last step's forces, the drift, and the
-    /// free rotation (SPEC §4, `integrate`). The arithmetic is the reference's, term
+    /// free rotation (docs/PHYSICS.md §4, `integrate`). The arithmetic is the reference's, term
     /// for term.
     pub fn first_half_and_drift(&self, b: &mut Body, mass: f64, inertia: DVec3) {
         let half = 0.5 * self.dt;

@@ -1,4 +1,4 @@
-//! Uniform-grid broad phase (SPEC §2), linear in N: cell index per particle, a
+//! Uniform-grid broad phase (docs/PHYSICS.md §2), linear in N: cell index per particle, a
 //! counting sort that keeps particle ids ascending within each cell, and a search of
 //! the 27 neighbour cells in a fixed order. `shaders/hash.wgsl` and
 //! `shaders/pair_search.wgsl` produce exactly this order.

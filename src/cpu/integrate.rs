@@ -1,4 +1,4 @@
-//! Motion (SPEC §4): velocity Verlet for translation and, for rotation, the
+//! Motion (docs/PHYSICS.md §4): velocity Verlet for translation and, for rotation, the
 //! symplectic splitting of Dullweber, Leimkuhler & McLachlan (J. Chem. Phys. 107,
 //! 5840, 1997): half kicks of the body-frame angular momentum by the torque, and the
 //! free rigid-body flow split into exact rotations about the principal axes,

@@ -1,4 +1,4 @@
-//! Filling the hopper (SPEC §5): batches of particles placed by random sequential
+//! Filling the hopper (docs/PHYSICS.md §5): batches of particles placed by random sequential
 //! addition (exact ellipsoid overlap test, random orientations) in a zone above
 //! everything already in the hopper, poured under gravity with the orifice closed,
 //! then settled until the kinetic energy per particle falls below a threshold.

@@ -1,4 +1,4 @@
-//! The hopper scene (SPEC §5) built from a validated config: geometry, walls,
+//! The hopper scene (docs/PHYSICS.md §5) built from a validated config: geometry, walls,
 //! materials mixed into pair parameters, the time step, and the engine setup.
 //!
 //! Frame: hopper axis along z through the origin, flat bottom plate at z = 0 with the
@@ -29,12 +29,12 @@ pub const PLATE_WALL: usize = 1;
 pub const PACKING_ESTIMATE: f64 = 0.6;
 
 /// Largest time step accepted, as a fraction of the Rayleigh time. EDEM's "normal
-/// range" tops out at 0.4 t_R for low coordination (VALIDATION §4); above 0.5 t_R
+/// range" tops out at 0.4 t_R for low coordination (docs/VALIDATION.md §4); above 0.5 t_R
 /// explicit integration of dense packings is no longer trustworthy.
 pub const MAX_DT_FRACTION: f64 = 0.5;
 
 /// Fewest time steps per Hertz contact at the largest expected impact speed (EDEM
-/// asks for at least 6, preferably 10; VALIDATION §4).
+/// asks for at least 6, preferably 10; docs/VALIDATION.md §4).
 pub const MIN_STEPS_PER_CONTACT: f64 = 8.0;
 
 #[derive(Clone, Debug)]
@@ -248,7 +248,7 @@ impl Scene {
         }
     }
 
-    /// Beverloo validity (SPEC §5): `D > 2.5 D0` and `D > D0 + 30 d_v`.
+    /// Beverloo validity (docs/PHYSICS.md §5): `D > 2.5 D0` and `D > D0 + 30 d_v`.
     pub fn beverloo_valid(&self) -> bool {
         let d = self.config.hopper_diameter;
         let d0 = self.config.orifice_diameter;
