@@ -545,9 +545,17 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Check { scene, set } => {
             let config = load_scene(scene.as_deref(), &set)?;
             let s = crate::scene::Scene::from_config(config)?;
+            // A fill height gives a capacity: the fill stops once the bed reaches the
+            // height, usually with fewer particles.
+            let particles = match s.config.amount {
+                crate::config::scene::Amount::Count(n) => json!(n),
+                crate::config::scene::Amount::FillHeight(_) => {
+                    json!(format!("up to {}", s.capacity))
+                }
+            };
             let report = json!({
                 "name": s.config.name,
-                "particles": s.capacity,
+                "particles": particles,
                 "shape_semi_axes": s.shape.semi_axes.to_array(),
                 "particle_mass": s.particle_mass,
                 "dt": s.dt,

@@ -90,3 +90,31 @@ fn a_scene_too_large_for_memory_is_refused_before_allocating() {
         "{e}"
     );
 }
+
+/// With a fill height the particle count is a capacity, and `check` says so.
+#[test]
+fn check_calls_a_capacity_a_capacity() {
+    let out = Command::new(env!("CARGO_BIN_EXE_ellipdem"))
+        .args([
+            "check",
+            "--set",
+            "particles.fill_height=0.05",
+            "--set",
+            "particles.count=null",
+        ])
+        .output()
+        .unwrap();
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(
+        report["particles"]
+            .as_str()
+            .is_some_and(|s| s.starts_with("up to ")),
+        "{report}"
+    );
+    let out = Command::new(env!("CARGO_BIN_EXE_ellipdem"))
+        .arg("check")
+        .output()
+        .unwrap();
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["particles"], 900);
+}
