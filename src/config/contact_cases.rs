@@ -54,7 +54,7 @@ fn body(path: &str, value: &Value) -> Result<CaseBody> {
         if !(MIN_SEMI_AXIS..=MAX_SEMI_AXIS).contains(a) {
             return Err(Error::config(
                 format!("{}[{k}]", join(path, "semi_axes")),
-                a,
+                format!("{a:e}"),
                 format!("a length in [{MIN_SEMI_AXIS:e}, {MAX_SEMI_AXIS}] m"),
             ));
         }
