@@ -162,6 +162,7 @@ fn out_of_range_cases_are_refused_on_both_backends() {
                 err.contains(&format!("`{field}`")),
                 "{backend} {field}: {err}"
             );
+            assert!(err.contains("(case id \"x\")"), "{backend} {field}: {err}");
             assert!(out.is_empty(), "{backend} {field}: {out}");
         }
     }

@@ -102,69 +102,89 @@ pub fn parse(text: &str) -> Result<Vec<ContactCase>> {
     let mut out = Vec::with_capacity(list.len());
     for (k, case) in list.iter().enumerate() {
         let path = format!("cases[{k}]");
-        let f = Fields::new(&path, case)?;
-        let id = f.get("id").cloned().unwrap_or(Value::from(k));
-        let kind_name = f.string("kind")?;
-        let body_i = body(&join(&path, "body_i"), f.required("body_i")?)?;
-        let kind = match kind_name {
-            "pair" => {
-                let body_j = body(&join(&path, "body_j"), f.required("body_j")?)?;
-                check_pair_depth(&path, &body_i, &body_j)?;
-                CaseKind::Pair(body_j)
-            }
-            "plane" => {
-                let ppath = join(&path, "plane");
-                let p = Fields::new(&ppath, f.required("plane")?)?;
-                let plane = Plane {
-                    point: p.vec3("point")?,
-                    normal: unit(&ppath, &p, "normal")?,
-                };
-                check_wall_depth(
-                    &path,
-                    &body_i,
-                    (body_i.pose.center - plane.point).dot(plane.normal),
-                )?;
-                CaseKind::Plane(plane)
-            }
-            "cylinder" => {
-                let cpath = join(&path, "cylinder");
-                let c = Fields::new(&cpath, f.required("cylinder")?)?;
-                let radius = c.number("radius")?;
-                if !(radius > 0.0) {
-                    return Err(Error::config(
-                        join(&cpath, "radius"),
-                        radius,
-                        "a positive length (m)",
-                    ));
-                }
-                let cyl = Cylinder {
-                    axis_point: c.vec3("axis_point")?,
-                    axis: unit(&cpath, &c, "axis_direction")?,
-                    radius,
-                };
-                let rel = body_i.pose.center - cyl.axis_point;
-                let radial = (rel - cyl.axis * rel.dot(cyl.axis)).length();
-                if radial >= radius {
-                    return Err(Error::config(
-                        join(&join(&path, "body_i"), "center"),
-                        format!("{radial} m from the axis"),
-                        format!("inside the cylinder (below its radius {radius} m)"),
-                    ));
-                }
-                check_wall_depth(&path, &body_i, radius - radial)?;
-                CaseKind::Cylinder(cyl)
-            }
-            other => {
-                return Err(Error::config(
-                    join(&path, "kind"),
-                    format!("\"{other}\""),
-                    "one of \"pair\", \"plane\", \"cylinder\"",
-                ))
-            }
-        };
-        out.push(ContactCase { id, body_i, kind });
+        let id = case.get("id").cloned().unwrap_or(Value::from(k));
+        out.push(parse_case(&path, case, id.clone()).map_err(|e| name_case(e, &id))?);
     }
     Ok(out)
+}
+
+/// A case's error also names the case's `id`, as the user wrote it.
+fn name_case(error: Error, id: &Value) -> Error {
+    match error {
+        Error::Config {
+            field,
+            value,
+            allowed,
+        } => Error::Config {
+            field,
+            value: format!("{value} (case id {id})"),
+            allowed,
+        },
+        other => other,
+    }
+}
+
+fn parse_case(path: &str, case: &Value, id: Value) -> Result<ContactCase> {
+    let f = Fields::new(path, case)?;
+    let kind_name = f.string("kind")?;
+    let body_i = body(&join(path, "body_i"), f.required("body_i")?)?;
+    let kind = match kind_name {
+        "pair" => {
+            let body_j = body(&join(path, "body_j"), f.required("body_j")?)?;
+            check_pair_depth(path, &body_i, &body_j)?;
+            CaseKind::Pair(body_j)
+        }
+        "plane" => {
+            let ppath = join(path, "plane");
+            let p = Fields::new(&ppath, f.required("plane")?)?;
+            let plane = Plane {
+                point: p.vec3("point")?,
+                normal: unit(&ppath, &p, "normal")?,
+            };
+            check_wall_depth(
+                path,
+                &body_i,
+                (body_i.pose.center - plane.point).dot(plane.normal),
+            )?;
+            CaseKind::Plane(plane)
+        }
+        "cylinder" => {
+            let cpath = join(path, "cylinder");
+            let c = Fields::new(&cpath, f.required("cylinder")?)?;
+            let radius = c.number("radius")?;
+            if !(radius > 0.0) {
+                return Err(Error::config(
+                    join(&cpath, "radius"),
+                    radius,
+                    "a positive length (m)",
+                ));
+            }
+            let cyl = Cylinder {
+                axis_point: c.vec3("axis_point")?,
+                axis: unit(&cpath, &c, "axis_direction")?,
+                radius,
+            };
+            let rel = body_i.pose.center - cyl.axis_point;
+            let radial = (rel - cyl.axis * rel.dot(cyl.axis)).length();
+            if radial >= radius {
+                return Err(Error::config(
+                    join(&join(path, "body_i"), "center"),
+                    format!("{radial} m from the axis"),
+                    format!("inside the cylinder (below its radius {radius} m)"),
+                ));
+            }
+            check_wall_depth(path, &body_i, radius - radial)?;
+            CaseKind::Cylinder(cyl)
+        }
+        other => {
+            return Err(Error::config(
+                join(path, "kind"),
+                format!("\"{other}\""),
+                "one of \"pair\", \"plane\", \"cylinder\"",
+            ))
+        }
+    };
+    Ok(ContactCase { id, body_i, kind })
 }
 
 /// Each body contains the sphere of its smallest semi-axis `b` about its centre. When
