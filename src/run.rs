@@ -196,7 +196,7 @@ pub fn choose_engine(backend: Backend, scene: &Scene) -> Result<(Box<dyn Engine>
         let skin = scene
             .config
             .skin
-            .unwrap_or(crate::cpu::DEFAULT_SKIN_FRACTION * scene.shape.equivalent_diameter());
+            .unwrap_or_else(|| crate::cpu::default_skin_for(scene.shape.equivalent_diameter()));
         crate::cpu::footprint::check_host_memory(scene.capacity, &scene.shape, skin)?;
     }
     let setup = scene.engine_setup();
@@ -871,14 +871,7 @@ fn drive(
     reporter.finish();
     host.discharge_wall_seconds = wall_before + clock.elapsed().as_secs_f64();
     let t_end = (engine.step_count() - opened) as f64 * dt;
-    let window_end = host.window_end.unwrap_or(t_end).min(t_end);
-    let rate = estimate_rate(
-        &host.counter,
-        scene.config.measure_from.min(window_end),
-        window_end,
-        scene.config.output_every,
-        host.jammed,
-    );
+    let rate = final_rate(&host, scene, t_end);
     let mut summary = summary_json(engine, scene, &host, &bed, &rate, t_end);
     let mut analysis = serde_json::Map::new();
     for o in observers.iter_mut() {
@@ -917,6 +910,19 @@ fn drive(
         out_dir: out.to_path_buf(),
         finished: true,
     })
+}
+
+/// The discharge rate of a run that ended `t_end` after the orifice opened: over the
+/// measuring window, which an emptying run closes when its surface fell too low.
+fn final_rate(host: &HostState, scene: &Scene, t_end: f64) -> RateEstimate {
+    let window_end = host.window_end.unwrap_or(t_end).min(t_end);
+    estimate_rate(
+        &host.counter,
+        scene.config.measure_from.min(window_end),
+        window_end,
+        scene.config.output_every,
+        host.jammed,
+    )
 }
 
 /// Shows the current state to the observers, reading back loads only if asked.

@@ -202,11 +202,8 @@ pub fn pair_contact(
     overlap_definition: OverlapDefinition,
     settings: &SolverSettings,
 ) -> (ContactGeometry, Option<PairWarmStart>) {
-    match prefilter(shape_i, pose_i, shape_j, pose_j) {
-        Prefilter::Apart => (ContactGeometry::none(0, true), None),
-        Prefilter::Spheres(g) => (g, None),
-        Prefilter::Separated => (ContactGeometry::none(0, true), warm),
-        Prefilter::Solve => ellipsoid_pair(
+    screened_pair(shape_i, pose_i, shape_j, pose_j, warm, || {
+        ellipsoid_pair(
             shape_i,
             pose_i,
             shape_j,
@@ -214,8 +211,8 @@ pub fn pair_contact(
             warm,
             overlap_definition,
             settings,
-        ),
-    }
+        )
+    })
 }
 
 /// [`pair_contact`] for bodies whose matrices are built already.
@@ -226,13 +223,27 @@ pub fn placed_pair_contact(
     overlap_definition: OverlapDefinition,
     settings: &SolverSettings,
 ) -> (ContactGeometry, Option<PairWarmStart>) {
-    match prefilter(&body_i.shape, &body_i.pose, &body_j.shape, &body_j.pose) {
+    let (i, j) = (body_i, body_j);
+    screened_pair(&i.shape, &i.pose, &j.shape, &j.pose, warm, || {
+        placed_ellipsoid_pair(body_i, body_j, warm, overlap_definition, settings)
+    })
+}
+
+/// What the prefilter decides, with `solve` (the deepest-point solve) run only for
+/// the pairs it leaves: one mechanism for both entry points.
+fn screened_pair(
+    shape_i: &Ellipsoid,
+    pose_i: &Pose,
+    shape_j: &Ellipsoid,
+    pose_j: &Pose,
+    warm: Option<PairWarmStart>,
+    solve: impl FnOnce() -> (ContactGeometry, Option<PairWarmStart>),
+) -> (ContactGeometry, Option<PairWarmStart>) {
+    match prefilter(shape_i, pose_i, shape_j, pose_j) {
         Prefilter::Apart => (ContactGeometry::none(0, true), None),
         Prefilter::Spheres(g) => (g, None),
         Prefilter::Separated => (ContactGeometry::none(0, true), warm),
-        Prefilter::Solve => {
-            placed_ellipsoid_pair(body_i, body_j, warm, overlap_definition, settings)
-        }
+        Prefilter::Solve => solve(),
     }
 }
 

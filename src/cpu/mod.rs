@@ -100,10 +100,16 @@ pub fn default_skin(setup: &EngineSetup) -> f64 {
         .map(|p| p.shape.equivalent_diameter())
         .fold(f64::INFINITY, f64::min);
     if smallest.is_finite() {
-        DEFAULT_SKIN_FRACTION * smallest
+        default_skin_for(smallest)
     } else {
         0.0
     }
+}
+
+/// The default skin for particles whose smallest volume-equivalent diameter is
+/// `diameter`.
+pub fn default_skin_for(diameter: f64) -> f64 {
+    DEFAULT_SKIN_FRACTION * diameter
 }
 
 pub struct CpuEngine {

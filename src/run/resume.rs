@@ -5,7 +5,6 @@
 //! fingerprint when it is reopened (`io::csv::CsvWriter::resume`).
 
 use super::{Checkpoint, RunSummary, StopReason, CHECKPOINT_VERSION, SUMMARY_JSON};
-use crate::analysis::discharge::estimate_rate;
 use crate::error::{Error, Result};
 use crate::io::csv::{fnv1a, FNV_OFFSET};
 use crate::scene::Scene;
@@ -92,16 +91,8 @@ pub fn finished_run(cp: &Checkpoint, scene: &Scene, dir: &Path) -> Result<Option
         .ok()
         .and_then(|text| serde_json::from_str(&text).ok())
         .unwrap_or(Value::Null);
-    let t_end = done as f64 * dt;
-    let window_end = host.window_end.unwrap_or(t_end).min(t_end);
     Ok(Some(RunSummary {
-        rate: estimate_rate(
-            &host.counter,
-            scene.config.measure_from.min(window_end),
-            window_end,
-            scene.config.output_every,
-            host.jammed,
-        ),
+        rate: super::final_rate(host, scene, done as f64 * dt),
         bed,
         backend: cp.backend.clone(),
         summary,
