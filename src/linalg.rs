@@ -75,6 +75,60 @@ pub fn solve_spd(a: &DMat3, b: DVec3) -> Option<DVec3> {
     Some(DVec3::new(x1, x2, x3))
 }
 
+/// `A = L D L^T` of a symmetric positive definite 3x3 matrix: Cholesky without square
+/// roots (Golub & Van Loan, Matrix Computations, §4.1.2), with the three pivots kept as
+/// reciprocals. A Newton iteration of the deepest-point solve factorises once and
+/// solves twice, and then pays three divisions instead of three square roots and
+/// fifteen divisions, off its serial dependency chain (docs/ENGINES.md,
+/// "Arithmetic of the hot loops"). Backward stable for positive definite `A`, as Cholesky is.
+#[derive(Clone, Copy, Debug)]
+pub struct Ldlt3 {
+    l21: f64,
+    l31: f64,
+    l32: f64,
+    inverse_pivots: DVec3,
+}
+
+impl Ldlt3 {
+    /// `None` if `A` is not numerically positive definite (a pivot is not positive).
+    pub fn factor(a: &DMat3) -> Option<Self> {
+        let (a11, a22, a33) = (a.x_axis.x, a.y_axis.y, a.z_axis.z);
+        let (a21, a31, a32) = (a.x_axis.y, a.x_axis.z, a.y_axis.z);
+        if !(a11 > 0.0) {
+            return None;
+        }
+        let inv_d1 = 1.0 / a11;
+        let (l21, l31) = (a21 * inv_d1, a31 * inv_d1);
+        let d2 = a22 - l21 * a21;
+        if !(d2 > 0.0) {
+            return None;
+        }
+        let inv_d2 = 1.0 / d2;
+        let l32 = (a32 - l31 * a21) * inv_d2;
+        let d3 = a33 - l31 * a31 - l32 * l32 * d2;
+        if !(d3 > 0.0) {
+            return None;
+        }
+        Some(Self {
+            l21,
+            l31,
+            l32,
+            inverse_pivots: DVec3::new(inv_d1, inv_d2, 1.0 / d3),
+        })
+    }
+
+    /// `x` with `A x = b`.
+    pub fn solve(&self, b: DVec3) -> DVec3 {
+        let z2 = b.y - self.l21 * b.x;
+        let z3 = b.z - self.l31 * b.x - self.l32 * z2;
+        let y = DVec3::new(b.x, z2, z3) * self.inverse_pivots;
+        let x3 = y.z;
+        let x2 = y.y - self.l32 * x3;
+        let x1 = y.x - self.l21 * x2 - self.l31 * x3;
+        DVec3::new(x1, x2, x3)
+    }
+}
+
 /// Outer product `u v^T`.
 pub fn outer(u: DVec3, v: DVec3) -> DMat3 {
     DMat3::from_cols(u * v.x, u * v.y, u * v.z)
@@ -107,5 +161,40 @@ mod tests {
         let x = solve_spd(&m, b).unwrap();
         assert!((m * x - b).length() < 1e-14);
         assert!(solve_spd(&DMat3::from_diagonal(DVec3::new(1.0, -1.0, 1.0)), b).is_none());
+    }
+
+    /// LDL^T against Cholesky on random SPD matrices of condition up to 1e6 (a Newton
+    /// Hessian `Q_G + lambda Q_i` at axis ratio 5 has about 1e3): both are backward
+    /// stable, so their solutions agree to a few `cond * eps`, and the residual of each
+    /// is at rounding level.
+    #[test]
+    fn ldlt_matches_cholesky_and_rejects_indefinite() {
+        let mut seed = 7u64;
+        let mut uniform = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..2000 {
+            let q = glam::DQuat::from_xyzw(
+                uniform() - 0.5,
+                uniform() - 0.5,
+                uniform() - 0.5,
+                uniform() - 0.5,
+            )
+            .normalize();
+            let r = DMat3::from_quat(q);
+            let cond = 10f64.powf(6.0 * uniform());
+            let d = DVec3::new(1.0, 1.0 + (cond - 1.0) * uniform(), cond);
+            let m = r * DMat3::from_diagonal(d) * r.transpose();
+            let b = DVec3::new(uniform() - 0.5, uniform() - 0.5, uniform() - 0.5);
+            let x = Ldlt3::factor(&m).unwrap().solve(b);
+            let reference = solve_spd(&m, b).unwrap();
+            let size = reference.length().max(b.length());
+            assert!((x - reference).length() <= 50.0 * cond * f64::EPSILON * size);
+            assert!((m * x - b).length() <= 50.0 * f64::EPSILON * cond * b.length());
+        }
+        let indefinite = DMat3::from_diagonal(DVec3::new(1.0, -1.0, 1.0));
+        assert!(Ldlt3::factor(&indefinite).is_none());
+        assert!(Ldlt3::factor(&DMat3::from_diagonal(DVec3::new(1.0, 1.0, 0.0))).is_none());
     }
 }

@@ -22,22 +22,31 @@
 //! `G` is any quadric: another ellipsoid's shape function, a plane, or the inside of a
 //! cylinder, so one solver serves pairs and walls. Mirrored by `shaders/contact_detect.wgsl`.
 
-use crate::linalg::{solve_spd, symmetric_eigenvalues, symmetric_eigenvector};
+use crate::linalg::{solve_spd, symmetric_eigenvalues, symmetric_eigenvector, Ldlt3};
 use crate::shape::Ellipsoid;
 use glam::{DMat3, DVec3};
 
 /// Iteration caps and tolerance of the deepest-point solve.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SolverSettings {
-    /// Newton stops when the step is below `tolerance` times the body's largest
-    /// semi-axis. 1e-12 in f64 leaves the answer at machine precision, since the step
-    /// after it would be of order 1e-24.
+    /// Distance allowed between the answer and the exact deepest point, as a fraction
+    /// of the body's largest semi-axis `s`. Newton converges quadratically, so the error
+    /// left after a step `dx` is at most `K |dx|^2 / s`; it stops once that bound,
+    /// with `K` = [`NEWTON_ERROR_CONSTANT`], is below `tolerance s`, which saves the
+    /// step that would only confirm convergence. 1e-12 is near machine precision.
     pub tolerance: f64,
     /// Newton iterations from a warm start before falling back to the exact cold solve.
     pub max_newton_iterations: u32,
     /// Safeguarded secular-equation iterations of the cold solve.
     pub max_secular_iterations: u32,
 }
+
+/// Bound on `K = |x_{k+1} - x*| s / |dx_k|^2`, Newton's quadratic-convergence constant for
+/// the deepest-point system, made dimensionless by the body's largest semi-axis `s`.
+/// The largest measured over spheroids of aspect ratio 0.2 to 5, overlaps of 1e-4 to
+/// 5e-2 and warm starts up to 1e-2 `s` off is about 1e3
+/// (`newton_stops_within_tolerance_of_the_exact_point`).
+pub const NEWTON_ERROR_CONSTANT: f64 = 1e3;
 
 impl SolverSettings {
     /// The reference: converged to near machine precision.
@@ -179,7 +188,8 @@ pub fn deepest_point_with(
 
 /// Newton on the four Lagrange unknowns. The 4x4 KKT system
 /// `[[H, g], [2 g^T, 0]] (dx, dlambda) = -(r1, r2)` with `H = Q_G + lambda Q_i`,
-/// `g = Q_i x` is solved by its Schur complement, so only `H` is factorised.
+/// `g = Q_i x` is solved by its Schur complement, so only `H` is factorised (once, as
+/// `L D L^T`, for both right-hand sides).
 fn newton_lagrange(
     shape_matrix: &DMat3,
     other: &Quadric,
@@ -198,9 +208,10 @@ fn newton_lagrange(
         let r1 = other.half_gradient(x) + lambda * g;
         let r2 = x.dot(g) - 1.0;
         let h = other.q + *shape_matrix * lambda;
-        let (Some(a), Some(b)) = (solve_spd(&h, r1), solve_spd(&h, g)) else {
+        let Some(factors) = Ldlt3::factor(&h) else {
             break;
         };
+        let (a, b) = (factors.solve(r1), factors.solve(g));
         let d_lambda = (0.5 * r2 - g.dot(a)) / g.dot(b);
         let dx = -(a + b * d_lambda);
         x += dx;
@@ -208,7 +219,7 @@ fn newton_lagrange(
         if !(x.is_finite() && lambda.is_finite()) {
             break;
         }
-        if dx.length() <= settings.tolerance * scale {
+        if NEWTON_ERROR_CONSTANT * dx.length_squared() <= settings.tolerance * scale * scale {
             converged = true;
             break;
         }
@@ -423,5 +434,67 @@ mod tests {
         );
         assert!(warm.converged && !warm.cold_start);
         assert!((warm.offset - cold.offset).length() < 1e-15);
+    }
+
+    /// The stopping rule against the exact point (Newton run to its fixed point) over
+    /// 20 000 random overlapping spheroid pairs spanning the validated range (aspect
+    /// ratios 0.2 to 5, overlaps 1e-4 to 5e-2 of the contact extent, warm starts from
+    /// the solution of a configuration moved by 1e-4 to 1e-2 of the size): every
+    /// answer is within `tolerance` of the largest semi-axis, and the constant behind
+    /// the rule holds (`K` stays below [`NEWTON_ERROR_CONSTANT`] wherever the error is
+    /// above rounding).
+    #[test]
+    fn newton_stops_within_tolerance_of_the_exact_point() {
+        let seed = std::cell::Cell::new(11u64);
+        let uniform = || {
+            let next = seed.get().wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed.set(next);
+            (next >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let settings = SolverSettings::REFERENCE;
+        let (mut worst_error, mut worst_constant) = (0.0f64, 0.0f64);
+        for _ in 0..20_000 {
+            let vector = || DVec3::new(uniform(), uniform(), uniform()) - DVec3::splat(0.5);
+            let body = || {
+                let shape = Ellipsoid::spheroid(0.004, 0.2 * 25f64.powf(uniform()));
+                let q = DQuat::from_xyzw(uniform(), uniform(), uniform(), uniform());
+                let r = DMat3::from_quat((q - DQuat::from_xyzw(0.5, 0.5, 0.5, 0.5)).normalize());
+                let m = r * DMat3::from_diagonal(shape.inverse_square_axes()) * r.transpose();
+                (shape, r, m)
+            };
+            let ((si, ri, mi), (sj, rj, mj)) = (body(), body());
+            let u = vector().normalize();
+            let nudge = vector() * 0.004;
+            let (overlap, size) = (10f64.powf(-4.0 + 2.7 * uniform()), 10f64.powf(-4.0 + 2.0 * uniform()));
+            let extent = |s: &Ellipsoid, r: &DMat3| (s.semi_axes * (r.transpose() * u)).length();
+            let d = (extent(&si, &ri) + extent(&sj, &rj)) * (1.0 - overlap);
+            let nudge = nudge * size;
+            let previous = deepest_point(&si, &ri, &Quadric::ellipsoid(mj, u * d + nudge), None, &settings);
+            let other = Quadric::ellipsoid(mj, u * d);
+            let scale = si.bounding_radius();
+            let newton = |iterations: u32, tolerance: f64| {
+                let s = SolverSettings {
+                    tolerance,
+                    max_newton_iterations: iterations,
+                    ..settings
+                };
+                newton_lagrange(&mi, &other, previous.offset, previous.multiplier, scale, &s)
+            };
+            let exact = newton(12, 0.0).offset;
+            let answer = newton(settings.max_newton_iterations, settings.tolerance);
+            assert!(answer.converged && answer.multiplier > 0.0);
+            worst_error = worst_error.max((answer.offset - exact).length() / scale);
+            let mut last = previous.offset;
+            for k in 1..6 {
+                let x = newton(k, 0.0).offset;
+                let (step, error) = ((x - last).length(), (x - exact).length());
+                if error > 1e-14 * scale && step < 1e-3 * scale {
+                    worst_constant = worst_constant.max(error * scale / (step * step));
+                }
+                last = x;
+            }
+        }
+        assert!(worst_error <= settings.tolerance, "error {worst_error:e}");
+        assert!(worst_constant < NEWTON_ERROR_CONSTANT, "K {worst_constant:e}");
     }
 }
