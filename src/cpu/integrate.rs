@@ -9,8 +9,45 @@
 
 use glam::{DQuat, DVec3};
 
+/// Half angles below this take [`half_angle_sin_cos`]'s series: `|x| <= 1/16` keeps
+/// the first omitted terms (`x^13/13!`, `x^14/14!`) below `2^-80` relative, far under
+/// one unit in the last place. A step turns a particle by `omega dt / 2`, about 1e-3
+/// in a hopper, so the library call is the rare exception.
+const SERIES_HALF_ANGLE: f64 = 0.0625;
+
+// Taylor coefficients `(-1)^k / (2k+1)!` and `(-1)^k / (2k)!`, rounded once: the series
+// then costs multiplications and additions only.
+const S3: f64 = -1.0 / 6.0;
+const S5: f64 = 1.0 / 120.0;
+const S7: f64 = -1.0 / 5040.0;
+const S9: f64 = 1.0 / 362_880.0;
+const S11: f64 = -1.0 / 39_916_800.0;
+const C2: f64 = -0.5;
+const C4: f64 = 1.0 / 24.0;
+const C6: f64 = -1.0 / 720.0;
+const C8: f64 = 1.0 / 40_320.0;
+const C10: f64 = -1.0 / 3_628_800.0;
+const C12: f64 = 1.0 / 479_001_600.0;
+
+/// `(sin x, cos x)`: the Taylor series (Horner form) for `|x| <= 1/16`, the library
+/// otherwise. Within two units in the last place of the library's values (tested
+/// below) at a fraction of its cost: rotations are most of the integration stage of
+/// an ellipsoid scene (docs/ENGINES.md, "Arithmetic of the hot loops").
+#[inline]
+pub fn half_angle_sin_cos(x: f64) -> (f64, f64) {
+    if x.abs() > SERIES_HALF_ANGLE {
+        return x.sin_cos();
+    }
+    let x2 = x * x;
+    let sin = x + x * x2 * (S3 + x2 * (S5 + x2 * (S7 + x2 * (S9 + x2 * S11))));
+    let cos = 1.0 + x2 * (C2 + x2 * (C4 + x2 * (C6 + x2 * (C8 + x2 * (C10 + x2 * C12)))));
+    (sin, cos)
+}
+
 /// Exact flow of `H_k = pi_k^2 / (2 I_k)` for time `h`: the body turns about its axis
 /// `k` by `theta = h pi_k / I_k`, and the body-frame momentum turns back by `-theta`.
+/// The momentum's `sin theta` and `cos theta` come from the quaternion's half angle by
+/// the double-angle identities, so one rotation costs one sine and cosine, not two.
 fn rotate_about_body_axis(
     orientation: DQuat,
     momentum: DVec3,
@@ -19,8 +56,8 @@ fn rotate_about_body_axis(
     h: f64,
 ) -> (DQuat, DVec3) {
     let theta = h * momentum[axis] / inertia[axis];
-    let (s, c) = theta.sin_cos();
-    let (s2, c2) = (0.5 * theta).sin_cos();
+    let (s2, c2) = half_angle_sin_cos(0.5 * theta);
+    let (s, c) = (2.0 * s2 * c2, 1.0 - 2.0 * s2 * s2);
     let mut m = momentum;
     let mut q_axis = DVec3::ZERO;
     q_axis[axis] = s2;
@@ -75,7 +112,7 @@ fn isotropic_rotation(
         return (orientation, momentum);
     }
     let half_angle = 0.5 * dt * size / inertia;
-    let (s, c) = half_angle.sin_cos();
+    let (s, c) = half_angle_sin_cos(half_angle);
     let axis = momentum * (s / size);
     let turn = DQuat::from_xyzw(axis.x, axis.y, axis.z, c);
     ((orientation * turn).normalize(), momentum)
@@ -114,6 +151,27 @@ mod tests {
         let angle = m0.length() / 2.0 * dt * 1000.0;
         let expected = q0 * DQuat::from_axis_angle(m0.normalize(), angle);
         assert!(q.dot(expected).abs() > 1.0 - 1e-14);
+    }
+
+    /// The series against the library over its whole range and across the switch:
+    /// within 2 ulp of the value (the library itself is within 1 ulp of exact), and
+    /// the library's own values beyond `1/16`.
+    #[test]
+    fn half_angle_series_matches_the_library() {
+        let ulp = |v: f64| f64::EPSILON * v.abs().max(f64::MIN_POSITIVE);
+        for k in -20_000..=20_000 {
+            let x = SERIES_HALF_ANGLE * k as f64 / 20_000.0;
+            let (s, c) = half_angle_sin_cos(x);
+            let (s0, c0) = x.sin_cos();
+            assert!((s - s0).abs() <= 2.0 * ulp(s0), "sin {x}: {s} vs {s0}");
+            assert!((c - c0).abs() <= 2.0 * ulp(c0), "cos {x}: {c} vs {c0}");
+        }
+        for x in [1e-300, 1e-12, -3e-5, 0.0625 + 1e-12, 0.5, -2.0, 40.0] {
+            let (s, c) = half_angle_sin_cos(x);
+            let (s0, c0) = x.sin_cos();
+            assert!((s - s0).abs() <= 2.0 * ulp(s0) && (c - c0).abs() <= 2.0 * ulp(c0));
+        }
+        assert_eq!(half_angle_sin_cos(0.0), (0.0, 1.0));
     }
 
     #[test]
