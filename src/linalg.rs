@@ -171,7 +171,9 @@ mod tests {
     fn ldlt_matches_cholesky_and_rejects_indefinite() {
         let mut seed = 7u64;
         let mut uniform = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (seed >> 11) as f64 / (1u64 << 53) as f64
         };
         for _ in 0..2000 {

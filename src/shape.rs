@@ -151,23 +151,41 @@ impl Ellipsoid {
     /// on the tangent plane (`P = I - n n^T`); for the ellipsoid `H = 2 diag(a^-2)` in
     /// the body frame, so the 2x2 eigenproblem below is exact.
     pub fn principal_curvatures(&self, pose: &Pose, world: DVec3) -> Curvature {
-        let body = pose.to_body(world);
-        let inv_sq = self.inverse_square_axes();
-        let grad = 2.0 * body * inv_sq;
-        let grad_norm = grad.length();
-        let n = grad / grad_norm;
-        let (t1, t2) = tangent_basis(n);
-        let hess = |u: DVec3, v: DVec3| 2.0 * (u * v * inv_sq).element_sum() / grad_norm;
-        let (s11, s12, s22) = (hess(t1, t1), hess(t1, t2), hess(t2, t2));
-        let (k1, k2, c, s) = symmetric_2x2_eigen(s11, s12, s22);
-        let dir1 = c * t1 + s * t2;
-        let dir2 = -s * t1 + c * t2;
+        let (k1, k2, dir1, dir2) = self.body_curvatures(pose.to_body(world));
         Curvature {
             k1,
             k2,
             dir1: pose.orientation * dir1,
             dir2: pose.orientation * dir2,
         }
+    }
+
+    /// [`Self::principal_curvatures`] at the surface point `body` (body frame) of a
+    /// body with rotation matrix `rotation`: what a pair solve has at hand (the warm
+    /// start's body-frame point and the body's matrix), so no quaternion rotations.
+    pub fn principal_curvatures_in_body(&self, rotation: &DMat3, body: DVec3) -> Curvature {
+        let (k1, k2, dir1, dir2) = self.body_curvatures(body);
+        Curvature {
+            k1,
+            k2,
+            dir1: *rotation * dir1,
+            dir2: *rotation * dir2,
+        }
+    }
+
+    /// `(k1, k2, dir1, dir2)` at the surface point `body`, directions in the body
+    /// frame: the eigen-pairs of the shape operator `P H P / |grad F|` in the tangent
+    /// plane (`F = x^T diag(a^-2) x - 1`).
+    fn body_curvatures(&self, body: DVec3) -> (f64, f64, DVec3, DVec3) {
+        let inv_sq = self.inverse_square_axes();
+        let grad = 2.0 * body * inv_sq;
+        let inverse_norm = 1.0 / grad.length();
+        let n = grad * inverse_norm;
+        let (t1, t2) = tangent_basis(n);
+        let hess = |u: DVec3, v: DVec3| 2.0 * (u * v * inv_sq).element_sum() * inverse_norm;
+        let (s11, s12, s22) = (hess(t1, t1), hess(t1, t2), hess(t2, t2));
+        let (k1, k2, c, s) = symmetric_2x2_eigen(s11, s12, s22);
+        (k1, k2, c * t1 + s * t2, -s * t1 + c * t2)
     }
 }
 

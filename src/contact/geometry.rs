@@ -447,7 +447,10 @@ mod tests {
     fn newton_stops_within_tolerance_of_the_exact_point() {
         let seed = std::cell::Cell::new(11u64);
         let uniform = || {
-            let next = seed.get().wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let next = seed
+                .get()
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             seed.set(next);
             (next >> 11) as f64 / (1u64 << 53) as f64
         };
@@ -465,11 +468,20 @@ mod tests {
             let ((si, ri, mi), (sj, rj, mj)) = (body(), body());
             let u = vector().normalize();
             let nudge = vector() * 0.004;
-            let (overlap, size) = (10f64.powf(-4.0 + 2.7 * uniform()), 10f64.powf(-4.0 + 2.0 * uniform()));
+            let (overlap, size) = (
+                10f64.powf(-4.0 + 2.7 * uniform()),
+                10f64.powf(-4.0 + 2.0 * uniform()),
+            );
             let extent = |s: &Ellipsoid, r: &DMat3| (s.semi_axes * (r.transpose() * u)).length();
             let d = (extent(&si, &ri) + extent(&sj, &rj)) * (1.0 - overlap);
             let nudge = nudge * size;
-            let previous = deepest_point(&si, &ri, &Quadric::ellipsoid(mj, u * d + nudge), None, &settings);
+            let previous = deepest_point(
+                &si,
+                &ri,
+                &Quadric::ellipsoid(mj, u * d + nudge),
+                None,
+                &settings,
+            );
             let other = Quadric::ellipsoid(mj, u * d);
             let scale = si.bounding_radius();
             let newton = |iterations: u32, tolerance: f64| {
@@ -495,6 +507,9 @@ mod tests {
             }
         }
         assert!(worst_error <= settings.tolerance, "error {worst_error:e}");
-        assert!(worst_constant < NEWTON_ERROR_CONSTANT, "K {worst_constant:e}");
+        assert!(
+            worst_constant < NEWTON_ERROR_CONSTANT,
+            "K {worst_constant:e}"
+        );
     }
 }

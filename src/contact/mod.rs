@@ -170,8 +170,9 @@ enum Prefilter {
     Solve,
 }
 
-fn prefilter(shape_i: &Ellipsoid, pose_i: &Pose, shape_j: &Ellipsoid, pose_j: &Pose) -> Prefilter {
-    let separation = pose_j.center - pose_i.center;
+fn prefilter(body_i: &PlacedEllipsoid, body_j: &PlacedEllipsoid) -> Prefilter {
+    let (shape_i, shape_j) = (&body_i.shape, &body_j.shape);
+    let separation = body_j.pose.center - body_i.pose.center;
     let reach = shape_i.bounding_radius() + shape_j.bounding_radius();
     if separation.length_squared() >= reach * reach {
         return Prefilter::Apart;
@@ -179,12 +180,12 @@ fn prefilter(shape_i: &Ellipsoid, pose_i: &Pose, shape_j: &Ellipsoid, pose_j: &P
     if shape_i.is_sphere() && shape_j.is_sphere() {
         return Prefilter::Spheres(sphere_pair(
             shape_i.semi_axes.x,
-            pose_i,
+            &body_i.pose,
             shape_j.semi_axes.x,
-            pose_j,
+            &body_j.pose,
         ));
     }
-    if separated_along_center_line(shape_i, pose_i, shape_j, pose_j) {
+    if separated_along_center_line(body_i, body_j) {
         return Prefilter::Separated;
     }
     Prefilter::Solve
@@ -202,20 +203,17 @@ pub fn pair_contact(
     overlap_definition: OverlapDefinition,
     settings: &SolverSettings,
 ) -> (ContactGeometry, Option<PairWarmStart>) {
-    screened_pair(shape_i, pose_i, shape_j, pose_j, warm, || {
-        ellipsoid_pair(
-            shape_i,
-            pose_i,
-            shape_j,
-            pose_j,
-            warm,
-            overlap_definition,
-            settings,
-        )
-    })
+    placed_pair_contact(
+        &PlacedEllipsoid::new(*shape_i, *pose_i),
+        &PlacedEllipsoid::new(*shape_j, *pose_j),
+        warm,
+        overlap_definition,
+        settings,
+    )
 }
 
-/// [`pair_contact`] for bodies whose matrices are built already.
+/// [`pair_contact`] for bodies whose matrices are built already (an engine builds
+/// them once per body and step).
 pub fn placed_pair_contact(
     body_i: &PlacedEllipsoid,
     body_j: &PlacedEllipsoid,
@@ -223,51 +221,31 @@ pub fn placed_pair_contact(
     overlap_definition: OverlapDefinition,
     settings: &SolverSettings,
 ) -> (ContactGeometry, Option<PairWarmStart>) {
-    let (i, j) = (body_i, body_j);
-    screened_pair(&i.shape, &i.pose, &j.shape, &j.pose, warm, || {
-        placed_ellipsoid_pair(body_i, body_j, warm, overlap_definition, settings)
-    })
-}
-
-/// What the prefilter decides, with `solve` (the deepest-point solve) run only for
-/// the pairs it leaves: one mechanism for both entry points.
-fn screened_pair(
-    shape_i: &Ellipsoid,
-    pose_i: &Pose,
-    shape_j: &Ellipsoid,
-    pose_j: &Pose,
-    warm: Option<PairWarmStart>,
-    solve: impl FnOnce() -> (ContactGeometry, Option<PairWarmStart>),
-) -> (ContactGeometry, Option<PairWarmStart>) {
-    match prefilter(shape_i, pose_i, shape_j, pose_j) {
+    match prefilter(body_i, body_j) {
         Prefilter::Apart => (ContactGeometry::none(0, true), None),
         Prefilter::Spheres(g) => (g, None),
         Prefilter::Separated => (ContactGeometry::none(0, true), warm),
-        Prefilter::Solve => solve(),
+        Prefilter::Solve => {
+            placed_ellipsoid_pair(body_i, body_j, warm, overlap_definition, settings)
+        }
     }
 }
 
 /// Exact-or-conservative prefilter (docs/PHYSICS.md §2): the slabs of the two bodies along the
-/// centre line, `h_i(u) + h_j(-u)` with `h(u) = sqrt(u^T R diag(a^2) R^T u)` the support
-/// extent, do not reach each other, so the plane normal to `u` separates them and they
+/// centre line, `h_i(u) + h_j(-u)` with `h(u) = |diag(a) R^T u|` the support extent,
+/// do not reach each other, so the plane normal to `u` separates them and they
 /// cannot touch. Never drops a real contact; rejects about half of the bounding-sphere
-/// candidates of a dense spheroid packing for the price of two quaternion rotations.
-pub fn separated_along_center_line(
-    shape_i: &Ellipsoid,
-    pose_i: &Pose,
-    shape_j: &Ellipsoid,
-    pose_j: &Pose,
-) -> bool {
-    let separation = pose_j.center - pose_i.center;
+/// candidates of a dense spheroid packing for the price of two matrix products.
+pub fn separated_along_center_line(body_i: &PlacedEllipsoid, body_j: &PlacedEllipsoid) -> bool {
+    let separation = body_j.pose.center - body_i.pose.center;
     let distance = separation.length();
     if distance == 0.0 {
         return false;
     }
     let u = separation / distance;
-    let extent = |shape: &Ellipsoid, pose: &Pose| {
-        (shape.semi_axes * (pose.orientation.inverse() * u)).length()
-    };
-    extent(shape_i, pose_i) + extent(shape_j, pose_j) < distance
+    let extent =
+        |body: &PlacedEllipsoid| (body.shape.semi_axes * (body.rotation.transpose() * u)).length();
+    extent(body_i) + extent(body_j) < distance
 }
 
 /// Sphere–sphere closed form: `delta_n = r_i + r_j - |c_j - c_i|`, `R* = r_i r_j/(r_i + r_j)`.
@@ -393,8 +371,11 @@ pub fn placed_ellipsoid_pair(
     // Mean of i's outward normal at C_i and j's inward normal at C_j (never C_i - C_j).
     let normal = (outward_i - outward_j).normalize();
     let overlap = overlap_definition.overlap(deepest_i, deepest_j, normal);
-    let curvature_i = body_i.shape.principal_curvatures(pose_i, deepest_i);
-    let curvature_j = body_j.shape.principal_curvatures(pose_j, deepest_j);
+    // At the body-frame points the warm start keeps anyway.
+    let curvature_i =
+        (body_i.shape).principal_curvatures_in_body(&body_i.rotation, next_warm.i.body_offset);
+    let curvature_j =
+        (body_j.shape).principal_curvatures_in_body(&body_j.rotation, next_warm.j.body_offset);
     (
         ContactGeometry {
             in_contact: overlap > 0.0,
