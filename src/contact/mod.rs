@@ -135,27 +135,58 @@ pub fn reduced_radius(ci: &Curvature, cj: &Curvature, normal: DVec3) -> f64 {
     }
 }
 
-/// An ellipsoid where it is, with the two matrices its deepest-point solves read, `R`
-/// and the shape matrix `Q = R diag(a^-2) R^T`: an engine that solves many pairs builds
-/// them once per body and step. The pose-taking functions here build them the same
-/// way, so both routes give the same bits.
+/// The two matrices a body's deepest-point solves read, `R` and the shape matrix
+/// `Q = R diag(a^-2) R^T`: an engine that solves many pairs builds them once per body
+/// and step. The pose-taking functions here build them the same way, so both routes
+/// give the same bits.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PlacedEllipsoid {
-    pub shape: Ellipsoid,
-    pub pose: Pose,
+pub struct BodyMatrices {
     pub rotation: DMat3,
     pub shape_matrix: DMat3,
 }
 
-impl PlacedEllipsoid {
-    pub fn new(shape: Ellipsoid, pose: Pose) -> Self {
+impl BodyMatrices {
+    pub fn new(shape: &Ellipsoid, pose: &Pose) -> Self {
         Self {
-            shape,
-            pose,
             rotation: pose.rotation(),
-            shape_matrix: shape.shape_matrix(&pose),
+            shape_matrix: shape.shape_matrix(pose),
         }
     }
+}
+
+/// An ellipsoid where it is: a view of its shape, centre and matrices (no copies of
+/// the matrices for each of a body's candidate pairs).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlacedEllipsoid<'a> {
+    pub shape: &'a Ellipsoid,
+    pub center: DVec3,
+    pub matrices: &'a BodyMatrices,
+}
+
+/// Builds both bodies' matrices and runs `f` on their placed views: the pose-taking
+/// entry points' way into the placed ones.
+fn with_placed<R>(
+    shape_i: &Ellipsoid,
+    pose_i: &Pose,
+    shape_j: &Ellipsoid,
+    pose_j: &Pose,
+    f: impl FnOnce(&PlacedEllipsoid, &PlacedEllipsoid) -> R,
+) -> R {
+    let (matrices_i, matrices_j) = (
+        BodyMatrices::new(shape_i, pose_i),
+        BodyMatrices::new(shape_j, pose_j),
+    );
+    let body_i = PlacedEllipsoid {
+        shape: shape_i,
+        center: pose_i.center,
+        matrices: &matrices_i,
+    };
+    let body_j = PlacedEllipsoid {
+        shape: shape_j,
+        center: pose_j.center,
+        matrices: &matrices_j,
+    };
+    f(&body_i, &body_j)
 }
 
 /// What the cheap tests before a deepest-point solve decide.
@@ -171,18 +202,19 @@ enum Prefilter {
 }
 
 fn prefilter(body_i: &PlacedEllipsoid, body_j: &PlacedEllipsoid) -> Prefilter {
-    let (shape_i, shape_j) = (&body_i.shape, &body_j.shape);
-    let separation = body_j.pose.center - body_i.pose.center;
+    let (shape_i, shape_j) = (body_i.shape, body_j.shape);
+    let separation = body_j.center - body_i.center;
     let reach = shape_i.bounding_radius() + shape_j.bounding_radius();
     if separation.length_squared() >= reach * reach {
         return Prefilter::Apart;
     }
     if shape_i.is_sphere() && shape_j.is_sphere() {
+        let pose = |center| Pose::new(center, glam::DQuat::IDENTITY);
         return Prefilter::Spheres(sphere_pair(
             shape_i.semi_axes.x,
-            &body_i.pose,
+            &pose(body_i.center),
             shape_j.semi_axes.x,
-            &body_j.pose,
+            &pose(body_j.center),
         ));
     }
     if separated_along_center_line(body_i, body_j) {
@@ -203,13 +235,9 @@ pub fn pair_contact(
     overlap_definition: OverlapDefinition,
     settings: &SolverSettings,
 ) -> (ContactGeometry, Option<PairWarmStart>) {
-    placed_pair_contact(
-        &PlacedEllipsoid::new(*shape_i, *pose_i),
-        &PlacedEllipsoid::new(*shape_j, *pose_j),
-        warm,
-        overlap_definition,
-        settings,
-    )
+    with_placed(shape_i, pose_i, shape_j, pose_j, |i, j| {
+        placed_pair_contact(i, j, warm, overlap_definition, settings)
+    })
 }
 
 /// [`pair_contact`] for bodies whose matrices are built already (an engine builds
@@ -237,14 +265,15 @@ pub fn placed_pair_contact(
 /// cannot touch. Never drops a real contact; rejects about half of the bounding-sphere
 /// candidates of a dense spheroid packing for the price of two matrix products.
 pub fn separated_along_center_line(body_i: &PlacedEllipsoid, body_j: &PlacedEllipsoid) -> bool {
-    let separation = body_j.pose.center - body_i.pose.center;
+    let separation = body_j.center - body_i.center;
     let distance = separation.length();
     if distance == 0.0 {
         return false;
     }
     let u = separation / distance;
-    let extent =
-        |body: &PlacedEllipsoid| (body.shape.semi_axes * (body.rotation.transpose() * u)).length();
+    let extent = |body: &PlacedEllipsoid| {
+        (body.shape.semi_axes * (body.matrices.rotation.transpose() * u)).length()
+    };
     extent(body_i) + extent(body_j) < distance
 }
 
@@ -282,12 +311,9 @@ pub fn pair_deepest_points(
     warm: Option<PairWarmStart>,
     settings: &SolverSettings,
 ) -> (DeepestPoint, DeepestPoint) {
-    placed_deepest_points(
-        &PlacedEllipsoid::new(*shape_i, *pose_i),
-        &PlacedEllipsoid::new(*shape_j, *pose_j),
-        warm,
-        settings,
-    )
+    with_placed(shape_i, pose_i, shape_j, pose_j, |i, j| {
+        placed_deepest_points(i, j, warm, settings)
+    })
 }
 
 fn placed_deepest_points(
@@ -296,16 +322,16 @@ fn placed_deepest_points(
     warm: Option<PairWarmStart>,
     settings: &SolverSettings,
 ) -> (DeepestPoint, DeepestPoint) {
-    let separation = body_j.pose.center - body_i.pose.center;
+    let separation = body_j.center - body_i.center;
     // Each solve works relative to its own body's centre, so the swapped call of the
     // pair sees exactly negated offsets and returns bitwise-mirrored points.
-    let potential_j = Quadric::ellipsoid(body_j.shape_matrix, separation);
-    let potential_i = Quadric::ellipsoid(body_i.shape_matrix, -separation);
+    let potential_j = Quadric::ellipsoid(body_j.matrices.shape_matrix, separation);
+    let potential_i = Quadric::ellipsoid(body_i.matrices.shape_matrix, -separation);
     let solve = |body: &PlacedEllipsoid, other: &Quadric, warm: Option<WarmPoint>| {
         deepest_point_with(
-            &body.shape,
-            &body.rotation,
-            &body.shape_matrix,
+            body.shape,
+            &body.matrices.rotation,
+            &body.matrices.shape_matrix,
             other,
             warm,
             settings,
@@ -327,13 +353,9 @@ pub fn ellipsoid_pair(
     overlap_definition: OverlapDefinition,
     settings: &SolverSettings,
 ) -> (ContactGeometry, Option<PairWarmStart>) {
-    placed_ellipsoid_pair(
-        &PlacedEllipsoid::new(*shape_i, *pose_i),
-        &PlacedEllipsoid::new(*shape_j, *pose_j),
-        warm,
-        overlap_definition,
-        settings,
-    )
+    with_placed(shape_i, pose_i, shape_j, pose_j, |i, j| {
+        placed_ellipsoid_pair(i, j, warm, overlap_definition, settings)
+    })
 }
 
 /// [`ellipsoid_pair`] for bodies whose matrices are built already.
@@ -345,14 +367,13 @@ pub fn placed_ellipsoid_pair(
     settings: &SolverSettings,
 ) -> (ContactGeometry, Option<PairWarmStart>) {
     let (point_i, point_j) = placed_deepest_points(body_i, body_j, warm, settings);
-    let (pose_i, pose_j) = (&body_i.pose, &body_j.pose);
     let next_warm = PairWarmStart {
         i: WarmPoint {
-            body_offset: body_i.rotation.transpose() * point_i.offset,
+            body_offset: body_i.matrices.rotation.transpose() * point_i.offset,
             multiplier: point_i.multiplier,
         },
         j: WarmPoint {
-            body_offset: body_j.rotation.transpose() * point_j.offset,
+            body_offset: body_j.matrices.rotation.transpose() * point_j.offset,
             multiplier: point_j.multiplier,
         },
     };
@@ -364,18 +385,18 @@ pub fn placed_ellipsoid_pair(
         none.cold_start = point_i.cold_start || point_j.cold_start;
         return (none, Some(next_warm));
     }
-    let deepest_i = pose_i.center + point_i.offset;
-    let deepest_j = pose_j.center + point_j.offset;
-    let outward_i = (body_i.shape_matrix * point_i.offset).normalize();
-    let outward_j = (body_j.shape_matrix * point_j.offset).normalize();
+    let deepest_i = body_i.center + point_i.offset;
+    let deepest_j = body_j.center + point_j.offset;
+    let outward_i = (body_i.matrices.shape_matrix * point_i.offset).normalize();
+    let outward_j = (body_j.matrices.shape_matrix * point_j.offset).normalize();
     // Mean of i's outward normal at C_i and j's inward normal at C_j (never C_i - C_j).
     let normal = (outward_i - outward_j).normalize();
     let overlap = overlap_definition.overlap(deepest_i, deepest_j, normal);
     // At the body-frame points the warm start keeps anyway.
-    let curvature_i =
-        (body_i.shape).principal_curvatures_in_body(&body_i.rotation, next_warm.i.body_offset);
-    let curvature_j =
-        (body_j.shape).principal_curvatures_in_body(&body_j.rotation, next_warm.j.body_offset);
+    let curvature_i = (body_i.shape)
+        .principal_curvatures_in_body(&body_i.matrices.rotation, next_warm.i.body_offset);
+    let curvature_j = (body_j.shape)
+        .principal_curvatures_in_body(&body_j.matrices.rotation, next_warm.j.body_offset);
     (
         ContactGeometry {
             in_contact: overlap > 0.0,

@@ -12,8 +12,8 @@ use crate::contact::geometry::{SolverSettings, WarmPoint};
 use crate::contact::law::{contact_force, BodyMotion, ContactForce, PairParams};
 use crate::contact::walls::{cylinder_contact, for_each_plate_contact, plane_contact};
 use crate::contact::{
-    placed_pair_contact, sphere_pair, ContactGeometry, OverlapDefinition, PairWarmStart,
-    PlacedEllipsoid,
+    placed_pair_contact, sphere_pair, BodyMatrices, ContactGeometry, OverlapDefinition,
+    PairWarmStart, PlacedEllipsoid,
 };
 use crate::engine::{PairLoad, SolverStats, Wall, WallHistory, WallLoad, WallSpec};
 use crate::shape::Pose;
@@ -75,7 +75,7 @@ pub struct ContactContext<'a> {
     /// Centre and bounding radius by slot (the same numbers as the particles').
     pub bounds: &'a [[f64; 4]],
     /// Rotation and shape matrix by slot; empty when every particle is a sphere.
-    pub matrices: &'a [[DMat3; 2]],
+    pub matrices: &'a [BodyMatrices],
     pub params: &'a PairParams,
     pub walls: &'a [WallSpec],
     pub overlap: OverlapDefinition,
@@ -133,14 +133,10 @@ impl ContactContext<'_> {
             let pose = |b: [f64; 4]| Pose::new(DVec3::new(b[0], b[1], b[2]), DQuat::IDENTITY);
             (sphere_pair(ba[3], &pose(ba), bb[3], &pose(bb)), None)
         } else {
-            let placed = |k: usize, b: [f64; 4]| {
-                let [rotation, shape_matrix] = self.matrices[k];
-                PlacedEllipsoid {
-                    shape: p.shape[k],
-                    pose: Pose::new(DVec3::new(b[0], b[1], b[2]), p.body[k].orientation),
-                    rotation,
-                    shape_matrix,
-                }
+            let placed = |k: usize, b: [f64; 4]| PlacedEllipsoid {
+                shape: &p.shape[k],
+                center: DVec3::new(b[0], b[1], b[2]),
+                matrices: &self.matrices[k],
             };
             placed_pair_contact(
                 &placed(a, ba),

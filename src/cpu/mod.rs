@@ -30,7 +30,7 @@ pub use instability::{overlap_error, OverlapExcess, MAX_OVERLAP_FRACTION};
 
 use crate::contact::geometry::SolverSettings;
 use crate::contact::law::{BodyMotion, PairParams};
-use crate::contact::{OverlapDefinition, PlacedEllipsoid};
+use crate::contact::{BodyMatrices, OverlapDefinition};
 use crate::engine::{
     Discharge, Engine, EngineSetup, EngineState, PairLoad, SolverStats, Wall, WallLoad, WallSpec,
 };
@@ -122,7 +122,7 @@ pub struct CpuEngine {
     bounds: Vec<[f64; 4]>,
     /// Rotation and shape matrix of each slot, built once per step for the pairs'
     /// deepest-point solves; empty when every particle is a sphere.
-    matrices: Vec<[DMat3; 2]>,
+    matrices: Vec<BodyMatrices>,
     pair_reports: Vec<ChunkReport>,
     wall_reports: Vec<ChunkReport>,
     walls: Vec<WallSpec>,
@@ -312,7 +312,7 @@ impl CpuEngine {
             + p.built_at.capacity() * 24
             + self.motions.capacity() * size_of::<Motion>()
             + self.inverse_inertia.capacity() * size_of::<DMat3>()
-            + self.matrices.capacity() * size_of::<[DMat3; 2]>()
+            + self.matrices.capacity() * size_of::<BodyMatrices>()
             + l.ends.capacity() * 8
             + l.pair_start.capacity() * 4
             + l.pairs.capacity() * size_of::<neighbours::PairState>()
@@ -420,15 +420,16 @@ impl CpuEngine {
             motion,
         );
         if self.keep_warm {
-            self.matrices.resize(p.len(), [DMat3::ZERO; 2]);
+            let zero = BodyMatrices {
+                rotation: DMat3::ZERO,
+                shape_matrix: DMat3::ZERO,
+            };
+            self.matrices.resize(p.len(), zero);
             self.matrices
                 .par_iter_mut()
                 .enumerate()
                 .with_min_len(PARTICLE_GRAIN)
-                .for_each(|(k, m)| {
-                    let placed = PlacedEllipsoid::new(p.shape[k], p.pose(k));
-                    *m = [placed.rotation, placed.shape_matrix];
-                });
+                .for_each(|(k, m)| *m = BodyMatrices::new(&p.shape[k], &p.pose(k)));
         }
     }
 
