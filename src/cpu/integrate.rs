@@ -48,25 +48,31 @@ pub fn half_angle_sin_cos(x: f64) -> (f64, f64) {
 /// `k` by `theta = h pi_k / I_k`, and the body-frame momentum turns back by `-theta`.
 /// The momentum's `sin theta` and `cos theta` come from the quaternion's half angle by
 /// the double-angle identities, so one rotation costs one sine and cosine, not two.
-fn rotate_about_body_axis(
+/// The quaternion turn is `(sin(theta/2) e_k, cos(theta/2))`, so `q * turn` is written
+/// out with its zero terms dropped: 8 multiplications instead of the general 16.
+fn rotate_about_body_axis<const AXIS: usize>(
     orientation: DQuat,
     momentum: DVec3,
     inertia: DVec3,
-    axis: usize,
     h: f64,
 ) -> (DQuat, DVec3) {
-    let theta = h * momentum[axis] / inertia[axis];
+    let (k, a, b) = (AXIS, (AXIS + 1) % 3, (AXIS + 2) % 3);
+    let theta = h * momentum[k] / inertia[k];
     let (s2, c2) = half_angle_sin_cos(0.5 * theta);
     let (s, c) = (2.0 * s2 * c2, 1.0 - 2.0 * s2 * s2);
     let mut m = momentum;
-    let mut q_axis = DVec3::ZERO;
-    q_axis[axis] = s2;
-    let (a, b) = ((axis + 1) % 3, (axis + 2) % 3);
     // pi' = Rot_k(-theta) pi.
     m[a] = c * momentum[a] + s * momentum[b];
     m[b] = -s * momentum[a] + c * momentum[b];
-    let turn = DQuat::from_xyzw(q_axis.x, q_axis.y, q_axis.z, c2);
-    (orientation * turn, m)
+    // q * turn = (w s2 e_k + c2 v + s2 v x e_k, c2 w - s2 v_k), (v x e_k)_a = v_b,
+    // (v x e_k)_b = -v_a.
+    let (v, w) = (orientation.xyz(), orientation.w);
+    let mut turned = DVec3::ZERO;
+    turned[k] = c2 * v[k] + w * s2;
+    turned[a] = c2 * v[a] + s2 * v[b];
+    turned[b] = c2 * v[b] - s2 * v[a];
+    let q = DQuat::from_xyzw(turned.x, turned.y, turned.z, c2 * w - s2 * v[k]);
+    (q, m)
 }
 
 /// Free rigid-body rotation over `dt` by the symmetric splitting above; for an
@@ -90,11 +96,11 @@ pub fn split_free_rotation(
     inertia: DVec3,
     dt: f64,
 ) -> (DQuat, DVec3) {
-    let (q, m) = rotate_about_body_axis(orientation, momentum, inertia, 0, 0.5 * dt);
-    let (q, m) = rotate_about_body_axis(q, m, inertia, 1, 0.5 * dt);
-    let (q, m) = rotate_about_body_axis(q, m, inertia, 2, dt);
-    let (q, m) = rotate_about_body_axis(q, m, inertia, 1, 0.5 * dt);
-    let (q, m) = rotate_about_body_axis(q, m, inertia, 0, 0.5 * dt);
+    let (q, m) = rotate_about_body_axis::<0>(orientation, momentum, inertia, 0.5 * dt);
+    let (q, m) = rotate_about_body_axis::<1>(q, m, inertia, 0.5 * dt);
+    let (q, m) = rotate_about_body_axis::<2>(q, m, inertia, dt);
+    let (q, m) = rotate_about_body_axis::<1>(q, m, inertia, 0.5 * dt);
+    let (q, m) = rotate_about_body_axis::<0>(q, m, inertia, 0.5 * dt);
     (q.normalize(), m)
 }
 
@@ -172,6 +178,37 @@ mod tests {
             assert!((s - s0).abs() <= 2.0 * ulp(s0) && (c - c0).abs() <= 2.0 * ulp(c0));
         }
         assert_eq!(half_angle_sin_cos(0.0), (0.0, 1.0));
+    }
+
+    /// The product with the zero terms dropped is the general product: the dropped
+    /// terms are signed zeros, which change no nonzero sum, so the values are equal
+    /// (`==`, under which `-0 == +0`).
+    #[test]
+    fn sparse_turn_is_the_general_product() {
+        let inertia = DVec3::new(1.0, 2.0, 3.5);
+        let mut q = DQuat::from_euler(glam::EulerRot::XYZ, 0.3, -1.2, 2.2);
+        let m = DVec3::new(0.7, -0.4, 1.3);
+        for h in [1e-4, 3e-3, 0.2, 1.5] {
+            let general = |axis: usize, q: DQuat| {
+                let (s2, c2) = half_angle_sin_cos(0.5 * h * m[axis] / inertia[axis]);
+                let mut v = DVec3::ZERO;
+                v[axis] = s2;
+                q * DQuat::from_xyzw(v.x, v.y, v.z, c2)
+            };
+            assert_eq!(
+                rotate_about_body_axis::<0>(q, m, inertia, h).0,
+                general(0, q)
+            );
+            assert_eq!(
+                rotate_about_body_axis::<1>(q, m, inertia, h).0,
+                general(1, q)
+            );
+            assert_eq!(
+                rotate_about_body_axis::<2>(q, m, inertia, h).0,
+                general(2, q)
+            );
+            q = general(2, general(0, q));
+        }
     }
 
     #[test]
