@@ -230,7 +230,6 @@ pub fn bench_row(
             let mut engine = CpuEngine::new(&setup)?;
             // Observers read loads only at output steps; a bench has none.
             engine.set_record_loads(false);
-            engine.set_record_loads(false);
             engine.advance(warmup)?;
             let stats0 = engine.solver_stats();
             let stages0 = engine.stage_times();
