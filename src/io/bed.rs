@@ -1,17 +1,68 @@
-//! Settled beds from other codes: a LIGGGHTS/LAMMPS text dump of spheres
-//! (`ITEM: ATOMS id type x y z radius`, columns in any order, `id` and `type`
-//! optional), read so that a discharge can start from exactly the bed another code
-//! settled (docs/ENGINES.md, "Beds from other codes").
+//! Settled beds in the LIGGGHTS/LAMMPS text dump format (`ITEM: ATOMS id type x y z
+//! radius ...`, columns in any order, `id` and `type` optional), read so that a
+//! discharge can start from exactly the bed another code (or `ellipdem fill`) settled
+//! (docs/ENGINES.md, "Beds from other codes"). Ellipsoids add the semi-axes
+//! `shapex shapey shapez` (m, LIGGGHTS' superquadric convention) and the orientation
+//! `quatw quati quatj quatk` (LAMMPS' names); without them a particle is a sphere
+//! of `radius` in the identity orientation. [`write_dump`] writes every column with
+//! Rust's shortest round-trip formatting, so a bed reads back bit for bit.
 
 use crate::error::{Error, Result};
-use glam::DVec3;
+use glam::{DQuat, DVec3};
+use std::fmt::Write as _;
 use std::path::Path;
 
-/// One particle of a bed: centre (m) and radius (m).
+/// One particle of a bed: centre (m), semi-axes (m) and orientation.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BedParticle {
     pub position: DVec3,
+    /// The bounding radius: the sphere's radius, or the largest semi-axis.
     pub radius: f64,
+    pub semi_axes: DVec3,
+    pub orientation: DQuat,
+}
+
+/// Writes `particles` (in id order) as a dump at `step`, with the columns
+/// [`parse_dump`] reads back: `id type x y z radius shapex shapey shapez quatw quati
+/// quatj quatk`. `bounds` is the box, `[min, max]` (m).
+pub fn write_dump(
+    path: &Path,
+    step: u64,
+    bounds: [DVec3; 2],
+    particles: &[BedParticle],
+) -> Result<()> {
+    let [lo, hi] = bounds;
+    let mut text = format!(
+        "ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS ff ff ff\n\
+         {} {}\n{} {}\n{} {}\nITEM: ATOMS id type x y z radius shapex shapey shapez quatw quati quatj quatk\n",
+        particles.len(),
+        lo.x,
+        hi.x,
+        lo.y,
+        hi.y,
+        lo.z,
+        hi.z
+    );
+    for (k, p) in particles.iter().enumerate() {
+        let (x, a, q) = (p.position, p.semi_axes, p.orientation);
+        let _ = writeln!(
+            text,
+            "{} 1 {} {} {} {} {} {} {} {} {} {} {}",
+            k + 1,
+            x.x,
+            x.y,
+            x.z,
+            p.radius,
+            a.x,
+            a.y,
+            a.z,
+            q.w,
+            q.x,
+            q.y,
+            q.z
+        );
+    }
+    std::fs::write(path, text).map_err(|e| Error::io(path, e))
 }
 
 fn bad(path: &Path, line: usize, message: String) -> Error {
@@ -68,6 +119,9 @@ pub fn parse_dump(text: &str, path: &Path) -> Result<Vec<BedParticle>> {
         ));
     };
     let id = column("id");
+    let all = |names: &[&str]| names.iter().map(|n| column(n)).collect::<Option<Vec<_>>>();
+    let shape = all(&["shapex", "shapey", "shapez"]).map(|c| [c[0], c[1], c[2]]);
+    let quaternion = all(&["quatw", "quati", "quatj", "quatk"]).map(|c| [c[0], c[1], c[2], c[3]]);
     let mut rows = Vec::with_capacity(count);
     for (k, line) in lines.iter().enumerate().skip(header_at + 1).take(count) {
         let fields: Vec<&str> = line.split_whitespace().collect();
@@ -95,17 +149,41 @@ pub fn parse_dump(text: &str, path: &Path) -> Result<Vec<BedParticle>> {
                     )
                 })
         };
-        let particle = BedParticle {
-            position: DVec3::new(number(x)?, number(y)?, number(z)?),
-            radius: number(r)?,
+        let radius = number(r)?;
+        let semi_axes = match shape {
+            Some([sx, sy, sz]) => DVec3::new(number(sx)?, number(sy)?, number(sz)?),
+            None => DVec3::splat(radius),
         };
-        if particle.radius <= 0.0 {
+        let orientation = match quaternion {
+            Some([qw, qi, qj, qk]) => {
+                DQuat::from_xyzw(number(qi)?, number(qj)?, number(qk)?, number(qw)?)
+            }
+            None => DQuat::IDENTITY,
+        };
+        if radius <= 0.0 || semi_axes.min_element() <= 0.0 {
             return Err(bad(
                 path,
                 k + 1,
-                format!("radius = {} must be > 0", particle.radius),
+                format!("radius = {radius} and semi-axes {semi_axes} must be > 0"),
             ));
         }
+        // A written bed holds unit quaternions to rounding; anything else was edited.
+        if (orientation.length() - 1.0).abs() > 1e-9 {
+            return Err(bad(
+                path,
+                k + 1,
+                format!(
+                    "quaternion (quatw quati quatj quatk) = {orientation} has norm {}; it must be 1 within 1e-9",
+                    orientation.length()
+                ),
+            ));
+        }
+        let particle = BedParticle {
+            position: DVec3::new(number(x)?, number(y)?, number(z)?),
+            radius,
+            semi_axes,
+            orientation,
+        };
         let key = match id {
             Some(c) => number(c)?,
             None => k as f64,
@@ -156,5 +234,39 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("needs x, y, z and radius"));
+    }
+
+    /// What `write_dump` writes, `parse_dump` reads back bit for bit, ellipsoids
+    /// included; a quaternion that is not unit is refused.
+    #[test]
+    fn written_beds_read_back_bitwise() {
+        let path =
+            std::env::temp_dir().join(format!("ellipdem-bed-io-{}.dump", std::process::id()));
+        let q = DQuat::from_euler(glam::EulerRot::XYZ, 0.3, -1.1, 2.7);
+        let particles = vec![
+            BedParticle {
+                position: DVec3::new(0.1 / 3.0, -2e-3, 7.123456789e-3),
+                radius: 0.004,
+                semi_axes: DVec3::new(0.002, 0.002, 0.004),
+                orientation: q,
+            },
+            BedParticle {
+                position: DVec3::new(-0.01, 1.0 / 7.0, 0.02),
+                radius: 0.004,
+                semi_axes: DVec3::new(0.002, 0.002, 0.004),
+                orientation: DQuat::IDENTITY,
+            },
+        ];
+        let bounds = [DVec3::new(-0.05, -0.05, 0.0), DVec3::new(0.05, 0.05, 0.2)];
+        write_dump(&path, 42, bounds, &particles).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(parse_dump(&text, &path).unwrap(), particles);
+        let skewed = text.replacen(&format!(" {} ", q.w), &format!(" {} ", 2.0 * q.w), 1);
+        let error = parse_dump(&skewed, &path).unwrap_err().to_string();
+        assert!(
+            error.contains("quatw quati quatj quatk") && error.contains("norm"),
+            "{error}"
+        );
+        let _ = std::fs::remove_file(&path);
     }
 }
