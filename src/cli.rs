@@ -101,8 +101,10 @@ pub enum Command {
         #[arg(long = "set", value_name = "PATH=VALUE")]
         set: Vec<String>,
         /// Skip the fill: place the particles of this settled bed at rest and open the
-        /// orifice at once. A LIGGGHTS/LAMMPS dump of spheres (`ITEM: ATOMS ... x y z
-        /// radius`); its atoms set particles.count. Example: --bed benches/peer/bed.dump
+        /// orifice at once. A LIGGGHTS/LAMMPS dump (`ITEM: ATOMS ... x y z radius`, and
+        /// `shapex shapey shapez quatw quati quatj quatk` for ellipsoids), or the folder
+        /// `ellipdem fill` wrote; its atoms set particles.count. Example: --bed
+        /// benches/peer/bed.dump
         #[arg(long, value_name = "FILE", conflicts_with = "resume")]
         bed: Option<PathBuf>,
         /// Continue the run whose checkpoint is in DIR (scene and outputs from there).
@@ -115,6 +117,25 @@ pub enum Command {
         /// (for batch jobs with wall-time limits); continue with --resume.
         #[arg(long, value_name = "SECONDS")]
         stop_after: Option<f64>,
+    },
+    /// Fill a hopper and settle its bed, orifice closed, as `run` does, then write the
+    /// bed (OUT/bed.dump, OUT/fill.json) for any number of `run --bed OUT` discharges.
+    #[command(
+        after_help = "Example: ellipdem fill configs/default.json --out bed && ellipdem run configs/default.json --bed bed --set hopper.orifice_diameter=0.025"
+    )]
+    Fill {
+        scene: Option<PathBuf>,
+        #[arg(long, value_enum, default_value = "auto")]
+        backend: BackendArg,
+        /// Output folder of the bed (default: the scene's output.dir).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Override any scene key (repeatable), as for `run`.
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
+        /// No progress output.
+        #[arg(long)]
+        quiet: bool,
     },
     /// Headless benchmark ladder: N = 1e3..1e6 for spheres, oblate AR 0.5 and prolate
     /// AR 2, dense bed and discharging hopper; prints a table, writes JSON and CSV.
@@ -314,6 +335,31 @@ pub fn run(cli: Cli) -> Result<()> {
                 Some(bed) => crate::run::run_from_bed(config, &bed, &opts)?,
                 None => crate::run::run(config, &opts)?,
             };
+            Ok(())
+        }
+        Command::Fill {
+            scene,
+            backend,
+            out,
+            set,
+            quiet,
+        } => {
+            let opts = crate::run::RunOptions {
+                backend: backend.into(),
+                out_dir: out,
+                quiet,
+                stop_after: None,
+            };
+            crate::run::interrupt::install();
+            let config = load_scene(scene.as_deref(), &set)?;
+            let filled = crate::run::fill_bed(config, &opts)?;
+            if quiet {
+                println!(
+                    "{} particles settled: {}",
+                    filled.particles,
+                    filled.path.display()
+                );
+            }
             Ok(())
         }
         Command::Bench {

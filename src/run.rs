@@ -3,6 +3,7 @@
 //! orchestrates: the engine (CPU or GPU) does the physics, observers read snapshots
 //! and discharge events.
 
+mod bed;
 pub mod interrupt;
 mod resume;
 use crate::analysis::bed::{bed_properties, surface_height, BedProperties};
@@ -18,6 +19,7 @@ use crate::io::csv::{CsvFingerprint, CsvWriter};
 use crate::io::vtk::{write_pvd, write_vtu};
 use crate::scene::fill::{fill_step, park_all, recycle_spots, settle_threshold, FillProgress};
 use crate::scene::{Scene, PACKING_ESTIMATE, PLATE_WALL};
+pub use bed::{fill_bed, run_from_bed, FilledBed, BED_FILE, FILL_JSON};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -416,108 +418,6 @@ fn fresh_host(scene: &Scene) -> HostState {
     }
 }
 
-/// Runs a scene's discharge from a settled bed written by another code (see
-/// [`crate::io::bed`]): its particles are placed at rest where the bed has them, the
-/// bed sets `particles.count`, and the run goes straight to opening the orifice.
-pub fn run_from_bed(
-    mut config: SceneConfig,
-    bed_path: &Path,
-    opts: &RunOptions,
-) -> Result<RunSummary> {
-    let bed = crate::io::bed::read_dump(bed_path)?;
-    if bed.is_empty() {
-        return Err(Error::Input {
-            context: format!("bed {}", bed_path.display()),
-            message: "holds no particles".into(),
-        });
-    }
-    config.amount = crate::config::scene::Amount::Count(bed.len());
-    // The echo (and checkpoints, which rebuild the scene from it) say the same.
-    if let Some(particles) = config
-        .source
-        .get_mut("particles")
-        .and_then(|v| v.as_object_mut())
-    {
-        particles.remove("fill_height");
-        particles.insert("count".into(), bed.len().into());
-    }
-    let out = output_dir(&config, opts);
-    prepare_output_dir(&out)?;
-    let scene = Scene::from_config(config)?;
-    check_bed(&scene, &bed, bed_path)?;
-    let (mut engine, why) = choose_engine(opts.backend, &scene)?;
-    if !opts.quiet {
-        eprintln!("{why}");
-        eprintln!(
-            "bed: {} particles from {}, placed at rest",
-            bed.len(),
-            bed_path.display()
-        );
-    }
-    park_all(engine.as_mut())?;
-    for (i, p) in bed.iter().enumerate() {
-        engine.place(i as u32, p.position, glam::DQuat::IDENTITY)?;
-    }
-    let mut host = fresh_host(&scene);
-    host.fill = FillProgress {
-        inserted: bed.len(),
-        settling: false,
-        done: true,
-        batches: 0,
-        kinetic_energy_per_particle: 0.0,
-    };
-    drive(engine.as_mut(), &scene, host, &out, opts, None, &mut [])
-}
-
-/// A bed must be spheres of the scene's size, inside the hopper: a particle may press
-/// into a wall by at most 10% of its radius (a settled bed's own overlaps).
-fn check_bed(scene: &Scene, bed: &[crate::io::bed::BedParticle], path: &Path) -> Result<()> {
-    let a = scene.shape.semi_axes;
-    let context = || format!("bed {}", path.display());
-    if !scene.shape.is_sphere() {
-        return Err(Error::Input {
-            context: context(),
-            message: format!(
-                "a dump bed holds spheres; the scene's particles.shape has semi-axes {a}"
-            ),
-        });
-    }
-    let r = a.x;
-    for (i, p) in bed.iter().enumerate() {
-        let mismatch = (p.radius - r).abs() > 1e-6 * r;
-        let radial = p.position.truncate().length() + p.radius - scene.hopper_radius;
-        let below = -(p.position.z - p.radius);
-        let above = p.position.z + p.radius - scene.wall_height;
-        let problem = if mismatch {
-            Some(format!(
-                "radius {} m differs from the scene's particle radius {r} m",
-                p.radius
-            ))
-        } else if radial > 0.1 * r {
-            Some(format!(
-                "lies {radial:.3e} m outside the cylinder of radius {} m",
-                scene.hopper_radius
-            ))
-        } else if below > 0.1 * r {
-            Some(format!("lies {below:.3e} m below the plate"))
-        } else if above > 0.0 {
-            Some(format!(
-                "reaches {above:.3e} m above hopper.wall_height = {} m",
-                scene.wall_height
-            ))
-        } else {
-            None
-        };
-        if let Some(problem) = problem {
-            return Err(Error::Input {
-                context: context(),
-                message: format!("particle {i} (at {}) {problem}", p.position),
-            });
-        }
-    }
-    Ok(())
-}
-
 /// Continues a run from the checkpoint in `dir`.
 pub fn resume(dir: &Path, opts: &RunOptions) -> Result<RunSummary> {
     resume_observed(dir, opts, &mut [])
@@ -598,6 +498,55 @@ fn save_checkpoint(
     checkpoint::save(out, &cp)
 }
 
+/// The fill (docs/PHYSICS.md §4 and `scene::fill`): insertion batches, pouring and
+/// settling with the orifice closed, until the bed has settled; observers see every
+/// host interval, checkpoints are kept and an interrupt stops it with one.
+fn fill_phase(
+    engine: &mut dyn Engine,
+    scene: &Scene,
+    host: &mut HostState,
+    reporter: &mut Reporter,
+    observers: &mut [&mut dyn Observer],
+    out: &Path,
+) -> Result<()> {
+    let ckpt_steps = checkpoint_steps(scene);
+    let fill_clock = Instant::now();
+    let fill_wall_before = host.fill_wall_seconds;
+    while !host.fill.done {
+        let before = engine.step_count();
+        let active_before = host.fill.inserted as u64;
+        fill_step(engine, scene, &mut host.rng, &mut host.fill)?;
+        let advanced = engine.step_count() - before;
+        host.particle_steps += advanced * active_before.max(host.fill.inserted as u64);
+        host.fill_steps += advanced;
+        host.fill_wall_seconds = fill_wall_before + fill_clock.elapsed().as_secs_f64();
+        reporter.line(
+            format!(
+                "fill: t = {:.3} s, {} of {} particles in, kinetic energy {:.2e} J/particle (settled below {:.2e})",
+                engine.time(),
+                host.fill.inserted,
+                scene.capacity,
+                host.fill.kinetic_energy_per_particle,
+                settle_threshold(scene)
+            ),
+            false,
+        );
+        if !observers.is_empty() {
+            let snap = engine.snapshot()?;
+            notify(engine, observers, Stage::Fill, None, &snap)?;
+        }
+        if interrupt::raised() {
+            save_checkpoint(engine, scene, host, observers, out)?;
+            return Err(interrupt::interrupted(engine.time(), out));
+        }
+        if engine.step_count() >= host.next_checkpoint_step {
+            save_checkpoint(engine, scene, host, observers, out)?;
+            host.next_checkpoint_step = engine.step_count().saturating_add(ckpt_steps);
+        }
+    }
+    Ok(())
+}
+
 fn drive(
     engine: &mut dyn Engine,
     scene: &Scene,
@@ -636,41 +585,7 @@ fn drive(
         scene.config.overlap.name()
     ));
 
-    // Fill.
-    let fill_clock = Instant::now();
-    let fill_wall_before = host.fill_wall_seconds;
-    while !host.fill.done {
-        let before = engine.step_count();
-        let active_before = host.fill.inserted as u64;
-        fill_step(engine, scene, &mut host.rng, &mut host.fill)?;
-        let advanced = engine.step_count() - before;
-        host.particle_steps += advanced * active_before.max(host.fill.inserted as u64);
-        host.fill_steps += advanced;
-        host.fill_wall_seconds = fill_wall_before + fill_clock.elapsed().as_secs_f64();
-        reporter.line(
-            format!(
-                "fill: t = {:.3} s, {} of {} particles in, kinetic energy {:.2e} J/particle (settled below {:.2e})",
-                engine.time(),
-                host.fill.inserted,
-                scene.capacity,
-                host.fill.kinetic_energy_per_particle,
-                settle_threshold(scene)
-            ),
-            false,
-        );
-        if !observers.is_empty() {
-            let snap = engine.snapshot()?;
-            notify(engine, observers, Stage::Fill, None, &snap)?;
-        }
-        if interrupt::raised() {
-            save_checkpoint(engine, scene, &host, observers, out)?;
-            return Err(interrupt::interrupted(engine.time(), out));
-        }
-        if engine.step_count() >= host.next_checkpoint_step {
-            save_checkpoint(engine, scene, &host, observers, out)?;
-            host.next_checkpoint_step = engine.step_count().saturating_add(ckpt_steps);
-        }
-    }
+    fill_phase(engine, scene, &mut host, &mut reporter, observers, out)?;
 
     // Open the orifice.
     let chunk = steps_for(scene.config.output_every, dt);
