@@ -659,6 +659,13 @@ pub fn run(cli: Cli) -> Result<()> {
                 report.skipped,
                 report.csv.display()
             );
+            if sweep.share_beds {
+                println!(
+                    "sweep: {} shared bed(s) filled, {} point(s) discharged from a bed already there, \
+                     saving {:.1} s of fill",
+                    report.beds_filled, report.beds_reused, report.fill_seconds_saved
+                );
+            }
             if !report.failed.is_empty() {
                 return Err(Error::Input {
                     context: "sweep".into(),

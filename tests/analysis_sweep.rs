@@ -626,3 +626,57 @@ fn field_and_stress_plots_from_synthetic_inputs() {
         );
     }
 }
+
+/// `"share_beds": true`: three points over two orifices and two seeds need two beds;
+/// the sweep fills each once (the second orifice of a seed reuses its bed), and the
+/// points' discharges start from those beds (every particle of the bed in the hopper
+/// at the opening). `--emit-commands` on a fresh copy fills each bed once, before the
+/// points that need it, and each point discharges with `--bed`.
+#[test]
+fn shared_beds_fill_once_per_fill_identity() {
+    let dir = temp("sweep-beds");
+    let base = dir.join("base.json");
+    std::fs::write(&base, BASE).unwrap();
+    let file = dir.join("sweep.json");
+    let grid = json!({"hopper.orifice_diameter": [0.02, 0.024], "fill.seed": [3, 4]});
+    let text = json!({"sweep": {"base": base, "out": dir.join("out"), "grid": grid,
+        "set": {"discharge.duration": 0.08, "discharge.measure_from": 0.02}, "share_beds": true}});
+    std::fs::write(&file, text.to_string()).unwrap();
+    let s = sweep::load(&file).unwrap();
+    assert!(s.share_beds && s.points.len() == 4);
+    let lines = sweep::emit_commands(&s, "ellipdem", ellipdem::run::Backend::Cpu).unwrap();
+    let fills: Vec<&String> = lines.iter().filter(|l| l.contains(" fill ")).collect();
+    assert_eq!(fills.len(), 2, "{lines:#?}");
+    assert!(
+        lines[0].contains(" fill ") && lines.iter().filter(|l| l.contains("--bed")).count() == 4
+    );
+    let report = sweep::run_sweep(
+        &s,
+        &sweep::SweepOptions {
+            backend: ellipdem::run::Backend::Cpu,
+            quiet: true,
+            collect_only: false,
+        },
+    )
+    .unwrap();
+    assert!(report.failed.is_empty(), "{:?}", report.failed);
+    assert_eq!(
+        (report.ran, report.beds_filled, report.beds_reused),
+        (4, 2, 2)
+    );
+    assert!(report.fill_seconds_saved > 0.0);
+    for p in &s.points {
+        let bed = sweep::beds::bed_dir(&s.out, &p.config);
+        let filled = ellipdem::io::bed::read_dump(&bed.join(ellipdem::run::BED_FILE)).unwrap();
+        let csv = std::fs::read_to_string(p.dir.join(ellipdem::run::DISCHARGE_CSV)).unwrap();
+        let first: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
+        assert_eq!(
+            first[4].parse::<usize>().unwrap(),
+            filled.len(),
+            "{}",
+            p.name
+        );
+    }
+    let again = sweep::emit_commands(&s, "ellipdem", ellipdem::run::Backend::Cpu).unwrap();
+    assert!(again.is_empty(), "{again:#?}");
+}

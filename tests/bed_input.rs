@@ -126,7 +126,10 @@ fn one_filled_bed_feeds_several_discharges() {
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join(FILL_JSON)).unwrap()).unwrap();
     let whole = out_dir("whole");
-    let short = ["discharge.duration=0.01".to_string(), "discharge.measure_from=0".to_string()];
+    let short = [
+        "discharge.duration=0.01".to_string(),
+        "discharge.measure_from=0".to_string(),
+    ];
     let config = scene::parse(SPHEROIDS, "bed_spheroids", &short).unwrap();
     let run = ellipdem::run::run(config, &options(&whole)).unwrap();
     assert_eq!(run.summary["bed"], report["bed"]);

@@ -65,6 +65,8 @@ use crate::run::{Backend, RunOptions, SUMMARY_JSON};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 
+pub mod beds;
+
 pub const SWEEP_CSV: &str = "sweep.csv";
 pub const ERROR_TXT: &str = "error.txt";
 const ASPECT_RATIO_KEY: &str = "particles.shape.aspect_ratio";
@@ -79,6 +81,9 @@ pub struct Sweep {
     pub grid: Vec<(String, Vec<Value>)>,
     pub set: Vec<(String, Value)>,
     pub points: Vec<Point>,
+    /// Points that differ only in orifice, discharge or output settings discharge from
+    /// one shared bed (`beds`).
+    pub share_beds: bool,
 }
 
 /// One grid point.
@@ -184,7 +189,7 @@ pub fn parse(text: &str, source: &str) -> Result<Sweep> {
             "an object with base, out, grid",
         )
     })?;
-    const KEYS: [&str; 5] = ["description", "base", "out", "grid", "set"];
+    const KEYS: [&str; 6] = ["description", "base", "out", "grid", "set", "share_beds"];
     for key in s.keys() {
         if !KEYS.contains(&key.as_str()) {
             return Err(sweep_err(
@@ -279,6 +284,11 @@ pub fn parse(text: &str, source: &str) -> Result<Sweep> {
         }
         Some(v) => return Err(sweep_err("set", show(v), "an object of key path -> value")),
     };
+    let share_beds = match s.get("share_beds") {
+        None => false,
+        Some(Value::Bool(b)) => *b,
+        Some(v) => return Err(sweep_err("share_beds", show(v), "true or false")),
+    };
     let mut sweep = Sweep {
         base,
         base_text,
@@ -287,8 +297,22 @@ pub fn parse(text: &str, source: &str) -> Result<Sweep> {
         grid,
         set,
         points: Vec::new(),
+        share_beds,
     };
     sweep.points = sweep.expand(&base_value)?;
+    // A bed fixes the particle count (`run --bed` writes it into the point's scene), so
+    // a fill-height scene would no longer match its own folder on the next pass.
+    if let Some(p) = sweep
+        .points
+        .iter()
+        .find(|p| sweep.share_beds && matches!(p.config.amount, scene::Amount::FillHeight(_)))
+    {
+        return Err(sweep_err(
+            "share_beds",
+            format!("true with particles.fill_height (point `{}`)", p.name),
+            "false, or particles.count instead of particles.fill_height",
+        ));
+    }
     Ok(sweep)
 }
 
@@ -456,8 +480,9 @@ impl Point {
         Ok(())
     }
 
-    /// The shell command that runs (or resumes) this point.
-    pub fn command(&self, exe: &str, base: &Path, backend: &str) -> String {
+    /// The shell command that runs (or resumes) this point; with `bed`, its discharge
+    /// from that bed folder.
+    pub fn command(&self, exe: &str, base: &Path, backend: &str, bed: Option<&Path>) -> String {
         if self.state() == PointState::Partial {
             return format!(
                 "{} run --resume {} --backend {backend} --quiet",
@@ -474,9 +499,33 @@ impl Point {
             parts.push("--set".into());
             parts.push(shell_quote(o));
         }
+        if let Some(bed) = bed {
+            parts.extend(["--bed".into(), shell_quote(&bed.display().to_string())]);
+        }
         parts.extend([
             "--out".into(),
             shell_quote(&self.dir.display().to_string()),
+            "--backend".into(),
+            backend.into(),
+            "--quiet".into(),
+        ]);
+        parts.join(" ")
+    }
+
+    /// The shell command that fills this point's shared bed into `bed`.
+    pub fn fill_command(&self, exe: &str, base: &Path, backend: &str, bed: &Path) -> String {
+        let mut parts = vec![
+            shell_quote(exe),
+            "fill".into(),
+            shell_quote(&base.display().to_string()),
+        ];
+        for o in &self.overrides {
+            parts.push("--set".into());
+            parts.push(shell_quote(o));
+        }
+        parts.extend([
+            "--out".into(),
+            shell_quote(&bed.display().to_string()),
             "--backend".into(),
             backend.into(),
             "--quiet".into(),
@@ -514,14 +563,26 @@ fn backend_name(b: Backend) -> &'static str {
     }
 }
 
-/// Lines for `--emit-commands`: one per unfinished point.
+/// Lines for `--emit-commands`: one per unfinished point; with shared beds, first one
+/// `fill` per bed that is not on disk yet, each before the points that need it.
 pub fn emit_commands(sweep: &Sweep, exe: &str, backend: Backend) -> Result<Vec<String>> {
     let mut lines = Vec::new();
+    let mut filled = Vec::new();
+    let backend = backend_name(backend);
     for p in &sweep.points {
         p.check_folder()?;
-        if p.state() != PointState::Finished {
-            lines.push(p.command(exe, &sweep.base, backend_name(backend)));
+        if p.state() == PointState::Finished {
+            continue;
         }
+        let bed = (sweep.share_beds && p.state() != PointState::Partial)
+            .then(|| beds::bed_dir(&sweep.out, &p.config));
+        if let Some(bed) = &bed {
+            if !bed.join(crate::run::BED_FILE).is_file() && !filled.contains(bed) {
+                lines.push(p.fill_command(exe, &sweep.base, backend, bed));
+                filled.push(bed.clone());
+            }
+        }
+        lines.push(p.command(exe, &sweep.base, backend, bed.as_deref()));
     }
     Ok(lines)
 }
@@ -533,6 +594,11 @@ pub struct SweepReport {
     pub skipped: usize,
     pub failed: Vec<String>,
     pub csv: PathBuf,
+    /// Shared beds filled, and points that discharged from a bed already there.
+    pub beds_filled: usize,
+    pub beds_reused: usize,
+    /// Wall seconds of fill the reused beds saved (their own fill times).
+    pub fill_seconds_saved: f64,
 }
 
 /// Runs every unfinished point (in order; each is a full independent run), then
@@ -573,6 +639,18 @@ pub fn run_sweep(sweep: &Sweep, opts: &SweepOptions) -> Result<SweepReport> {
         };
         let result = if state == PointState::Partial {
             crate::run::resume(&p.dir, &run_opts)
+        } else if sweep.share_beds {
+            let bed = beds::bed_dir(&sweep.out, &p.config);
+            beds::ensure_bed(&bed, &p.config, &run_opts).and_then(|used| {
+                match used {
+                    beds::BedUse::Filled(_) => report.beds_filled += 1,
+                    beds::BedUse::Reused(seconds) => {
+                        report.beds_reused += 1;
+                        report.fill_seconds_saved += seconds;
+                    }
+                }
+                crate::run::run_from_bed(p.config.clone(), &bed, &run_opts)
+            })
         } else {
             crate::run::run(p.config.clone(), &run_opts)
         };
