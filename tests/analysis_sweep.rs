@@ -679,4 +679,13 @@ fn shared_beds_fill_once_per_fill_identity() {
     }
     let again = sweep::emit_commands(&s, "ellipdem", ellipdem::run::Backend::Cpu).unwrap();
     assert!(again.is_empty(), "{again:#?}");
+
+    // A fill-height scene cannot share beds: the field, the point and the way out.
+    let tall = BASE.replace(r#""count": 120"#, r#""fill_height": 0.03"#);
+    std::fs::write(&base, tall).unwrap();
+    let e = sweep::load(&file).unwrap_err().to_string();
+    assert!(
+        e.contains("share_beds") && e.contains("fill_height") && e.contains("particles.count"),
+        "{e}"
+    );
 }
