@@ -6,7 +6,7 @@
 mod bed;
 pub mod interrupt;
 mod resume;
-use crate::analysis::bed::{bed_properties, surface_height, BedProperties};
+use crate::analysis::bed::{scene_bed_properties, surface_height, BedProperties};
 use crate::analysis::discharge::{estimate_rate, DischargeCounter, FlowStatus, RateEstimate};
 use crate::analysis::{standard_observers, Observation, Observer, Stage};
 use crate::config::scene::{self, DischargeMode, SceneConfig};
@@ -596,13 +596,7 @@ fn drive(
     };
     if host.opened_at_step.is_none() {
         let snap = engine.snapshot()?;
-        let bed = bed_properties(
-            &snap,
-            &scene.shape,
-            scene.config.density,
-            scene.hopper_radius,
-            PACKING_ESTIMATE,
-        );
+        let bed = scene_bed_properties(&snap, scene);
         for i in 0..snap.position.len() {
             if snap.active[i] {
                 let band =

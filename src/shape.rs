@@ -138,6 +138,13 @@ impl Ellipsoid {
         self.gradient(pose, world).normalize()
     }
 
+    /// Half the body's width along the unit direction `body_direction` (body frame):
+    /// its support function `|diag(a) u|`. A plane normal to the direction through the
+    /// centre has the surface this far away on each side.
+    pub fn support_extent(&self, body_direction: DVec3) -> f64 {
+        (self.semi_axes * body_direction).length()
+    }
+
     /// Point of the surface farthest along `direction` (world, need not be unit).
     pub fn support_point(&self, pose: &Pose, direction: DVec3) -> DVec3 {
         let body_dir = pose.orientation.inverse() * direction;

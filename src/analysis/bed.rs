@@ -61,6 +61,18 @@ pub fn surface_height(
     top.iter().sum::<f64>() / top.len() as f64 + 0.5 * d_v
 }
 
+/// [`bed_properties`] of a scene's bed: its shape, density, hopper radius and the
+/// packing estimate every run measures with.
+pub fn scene_bed_properties(snapshot: &Snapshot, scene: &crate::scene::Scene) -> BedProperties {
+    bed_properties(
+        snapshot,
+        &scene.shape,
+        scene.config.density,
+        scene.hopper_radius,
+        crate::scene::PACKING_ESTIMATE,
+    )
+}
+
 /// Packing fraction by sampling points in the region `r < R - 2 d_v`,
 /// `2 d_v < z < surface - 2 d_v` (shrunk to one diameter for shallow beds) and testing
 /// each against the particles near it. One point per cubic cell of a third of the

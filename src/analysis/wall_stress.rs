@@ -52,7 +52,7 @@
 //! slide. The observer's fit of the *settled* bed (before the orifice opens) is
 //! reported too, as the poured state, with no mobilisation.
 
-use super::bed::{bed_properties, surface_height, BedProperties};
+use super::bed::{scene_bed_properties, surface_height, BedProperties};
 use super::fields::Grid;
 use super::fitting::levenberg_marquardt;
 use super::{Observation, Observer, Stage};
@@ -867,13 +867,7 @@ pub fn janssen_test(
     while !crate::scene::fill::fill_step(engine.as_mut(), &scene, &mut rng, &mut progress)? {}
     let fill_time = engine.time();
     let snap = engine.snapshot()?;
-    let bed = bed_properties(
-        &snap,
-        &scene.shape,
-        scene.config.density,
-        scene.hopper_radius,
-        PACKING_ESTIMATE,
-    );
+    let bed = scene_bed_properties(&snap, &scene);
     let d_v = scene.shape.equivalent_diameter();
     let surface0 = bed.surface_height;
     let grid = Grid::new(scene.hopper_radius, d_v, surface0 + 3.0 * d_v);

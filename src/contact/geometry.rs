@@ -472,7 +472,7 @@ mod tests {
                 10f64.powf(-4.0 + 2.7 * uniform()),
                 10f64.powf(-4.0 + 2.0 * uniform()),
             );
-            let extent = |s: &Ellipsoid, r: &DMat3| (s.semi_axes * (r.transpose() * u)).length();
+            let extent = |s: &Ellipsoid, r: &DMat3| s.support_extent(r.transpose() * u);
             let d = (extent(&si, &ri) + extent(&sj, &rj)) * (1.0 - overlap);
             let nudge = nudge * size;
             let previous = deepest_point(

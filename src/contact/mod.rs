@@ -272,7 +272,8 @@ pub fn separated_along_center_line(body_i: &PlacedEllipsoid, body_j: &PlacedElli
     }
     let u = separation / distance;
     let extent = |body: &PlacedEllipsoid| {
-        (body.shape.semi_axes * (body.matrices.rotation.transpose() * u)).length()
+        body.shape
+            .support_extent(body.matrices.rotation.transpose() * u)
     };
     extent(body_i) + extent(body_j) < distance
 }

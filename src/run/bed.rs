@@ -6,14 +6,14 @@ use super::{
     choose_engine, drive, fill_phase, fresh_host, output_dir, prepare_output_dir, Reporter,
     RunOptions, RunSummary,
 };
-use crate::analysis::bed::{bed_properties, BedProperties};
+use crate::analysis::bed::{scene_bed_properties, BedProperties};
 use crate::config::scene::SceneConfig;
 use crate::error::{Error, Result};
 use crate::io::bed::{read_dump, write_dump, BedParticle};
 use crate::scene::fill::{park_all, FillProgress};
-use crate::scene::{Scene, PACKING_ESTIMATE};
+use crate::scene::Scene;
 use crate::shape::Ellipsoid;
-use glam::{DQuat, DVec3};
+use glam::DVec3;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
@@ -64,13 +64,7 @@ pub fn fill_bed(config: SceneConfig, opts: &RunOptions) -> Result<FilledBed> {
             orientation: snap.orientation[i],
         })
         .collect();
-    let bed = bed_properties(
-        &snap,
-        &scene.shape,
-        scene.config.density,
-        scene.hopper_radius,
-        PACKING_ESTIMATE,
-    );
+    let bed = scene_bed_properties(&snap, &scene);
     let r = scene.hopper_radius;
     let bounds = [
         DVec3::new(-r, -r, scene.sink_height),
@@ -172,12 +166,6 @@ pub fn run_from_bed(
     drive(engine.as_mut(), &scene, host, &out, opts, None, &mut [])
 }
 
-/// Half the extent of `shape` in orientation `q` along unit `u`: its support
-/// function `|diag(a) R^T u|`.
-fn extent(shape: &Ellipsoid, q: DQuat, u: DVec3) -> f64 {
-    (shape.semi_axes * (q.inverse() * u)).length()
-}
-
 /// A bed must hold particles of the scene's shape, inside the hopper: a particle may
 /// press into a wall by at most 10% of its smallest semi-axis (a settled bed's own
 /// overlaps).
@@ -193,28 +181,32 @@ fn check_bed(scene: &Scene, bed: &[BedParticle], path: &Path) -> Result<()> {
         } else {
             DVec3::X
         };
-        let radial = horizontal.length() + extent(&scene.shape, p.orientation, outward)
-            - scene.hopper_radius;
-        let height = extent(&scene.shape, p.orientation, DVec3::Z);
+        let extent = |u: DVec3| scene.shape.support_extent(p.orientation.inverse() * u);
+        let radial = horizontal.length() + extent(outward) - scene.hopper_radius;
+        let height = extent(DVec3::Z);
         let below = -(p.position.z - height);
         let above = p.position.z + height - scene.wall_height;
         let problem = if mismatch {
-            let sphere = |v: DVec3| v.x == v.y && v.y == v.z;
-            Some(match (sphere(p.semi_axes), sphere(a)) {
-                (true, true) => format!(
-                    "radius {} m differs from the scene's particle radius {} m",
-                    p.semi_axes.x, a.x
-                ),
-                (true, false) => format!(
+            Some(
+                match (
+                    Ellipsoid::new(p.semi_axes).is_sphere(),
+                    scene.shape.is_sphere(),
+                ) {
+                    (true, true) => format!(
+                        "radius {} m differs from the scene's particle radius {} m",
+                        p.semi_axes.x, a.x
+                    ),
+                    (true, false) => format!(
                     "is a sphere of radius {} m, but the scene's particles.shape has semi-axes \
                      {a} m (a dump without shapex shapey shapez columns holds spheres)",
                     p.semi_axes.x
                 ),
-                _ => format!(
-                    "has semi-axes {} m, but the scene's particles.shape has {a} m",
-                    p.semi_axes
-                ),
-            })
+                    _ => format!(
+                        "has semi-axes {} m, but the scene's particles.shape has {a} m",
+                        p.semi_axes
+                    ),
+                },
+            )
         } else if radial > slack {
             Some(format!(
                 "lies {radial:.3e} m outside the cylinder of radius {} m",

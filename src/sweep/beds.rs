@@ -39,8 +39,8 @@ pub fn bed_dir(sweep_out: &Path, config: &SceneConfig) -> PathBuf {
 /// What [`ensure_bed`] did.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum BedUse {
-    /// Filled now, in this many wall seconds.
-    Filled(f64),
+    /// Filled now.
+    Filled,
     /// Already there; its fill had taken this many wall seconds.
     Reused(f64),
 }
@@ -63,7 +63,6 @@ pub fn ensure_bed(dir: &Path, config: &SceneConfig, opts: &RunOptions) -> Result
         out_dir: Some(dir.to_path_buf()),
         ..opts.clone()
     };
-    let clock = std::time::Instant::now();
     fill_bed(config.clone(), &fill_opts)?;
-    Ok(BedUse::Filled(clock.elapsed().as_secs_f64()))
+    Ok(BedUse::Filled)
 }

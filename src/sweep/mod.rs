@@ -490,42 +490,46 @@ impl Point {
                 shell_quote(&self.dir.display().to_string())
             );
         }
-        let mut parts = vec![
-            shell_quote(exe),
-            "run".into(),
-            shell_quote(&base.display().to_string()),
-        ];
-        for o in &self.overrides {
-            parts.push("--set".into());
-            parts.push(shell_quote(o));
-        }
-        if let Some(bed) = bed {
-            parts.extend(["--bed".into(), shell_quote(&bed.display().to_string())]);
-        }
-        parts.extend([
-            "--out".into(),
-            shell_quote(&self.dir.display().to_string()),
-            "--backend".into(),
-            backend.into(),
-            "--quiet".into(),
-        ]);
-        parts.join(" ")
+        let bed = bed.map(|b| ["--bed".to_string(), shell_quote(&b.display().to_string())]);
+        self.invocation(
+            exe,
+            "run",
+            base,
+            bed.into_iter().flatten(),
+            &self.dir,
+            backend,
+        )
     }
 
     /// The shell command that fills this point's shared bed into `bed`.
     pub fn fill_command(&self, exe: &str, base: &Path, backend: &str, bed: &Path) -> String {
+        self.invocation(exe, "fill", base, [], bed, backend)
+    }
+
+    /// `EXE VERB BASE --set ... EXTRA --out OUT --backend BACKEND --quiet`: the point's
+    /// overrides, as the sweep itself applies them.
+    fn invocation(
+        &self,
+        exe: &str,
+        verb: &str,
+        base: &Path,
+        extra: impl IntoIterator<Item = String>,
+        out: &Path,
+        backend: &str,
+    ) -> String {
         let mut parts = vec![
             shell_quote(exe),
-            "fill".into(),
+            verb.to_string(),
             shell_quote(&base.display().to_string()),
         ];
         for o in &self.overrides {
             parts.push("--set".into());
             parts.push(shell_quote(o));
         }
+        parts.extend(extra);
         parts.extend([
             "--out".into(),
-            shell_quote(&bed.display().to_string()),
+            shell_quote(&out.display().to_string()),
             "--backend".into(),
             backend.into(),
             "--quiet".into(),
@@ -643,7 +647,7 @@ pub fn run_sweep(sweep: &Sweep, opts: &SweepOptions) -> Result<SweepReport> {
             let bed = beds::bed_dir(&sweep.out, &p.config);
             beds::ensure_bed(&bed, &p.config, &run_opts).and_then(|used| {
                 match used {
-                    beds::BedUse::Filled(_) => report.beds_filled += 1,
+                    beds::BedUse::Filled => report.beds_filled += 1,
                     beds::BedUse::Reused(seconds) => {
                         report.beds_reused += 1;
                         report.fill_seconds_saved += seconds;
