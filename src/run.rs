@@ -5,7 +5,7 @@
 
 mod bed;
 pub mod interrupt;
-mod resume;
+pub mod resume;
 use crate::analysis::bed::{scene_bed_properties, surface_height, BedProperties};
 use crate::analysis::discharge::{estimate_rate, DischargeCounter, FlowStatus, RateEstimate};
 use crate::analysis::{standard_observers, Observation, Observer, Stage};
@@ -797,14 +797,22 @@ fn drive(
     save_checkpoint(engine, scene, &host, observers, out)?;
     let message = match (rate.status, rate.rate, rate.standard_error) {
         (FlowStatus::Steady, Some(w), Some(err)) => format!(
-            "discharge rate W = {w:.5} +- {err:.5} kg/s over [{:.3}, {:.3}] s ({} particles)",
-            rate.window_start, rate.window_end, rate.events_in_window
+            "discharge rate W = {w:.5} +- {err:.5} kg/s over [{:.3}, {:.3}] s ({} particles){}",
+            rate.window_start,
+            rate.window_end,
+            rate.events_in_window,
+            if rate.plateau_reached == Some(false) {
+                "; the error's blocking curve has not reached its plateau (the flux is \
+                 correlated over more than an eighth of the window): a lower bound"
+            } else {
+                ""
+            }
         ),
         (status, w, _) => format!(
             "no steady discharge rate: {:?} ({} particles discharged{})",
             status,
             host.counter.count(),
-            w.map(|w| format!(", slope {w:.5} kg/s"))
+            w.map(|w| format!(", mean flux {w:.5} kg/s"))
                 .unwrap_or_default()
         ),
     };
@@ -945,6 +953,10 @@ fn summary_json(
             "first_half_rate": rate.first_half_rate,
             "second_half_rate": rate.second_half_rate,
             "block_length": rate.block_length,
+            "rate_estimator": "mean flux over the window (discharged mass / window length); error: block-averaged standard error of that mean (docs/PHYSICS.md §5)",
+            "blocking": rate.blocking,
+            "plateau_reached": rate.plateau_reached,
+            "drift": rate.drift,
             "jammed": host.jammed,
             "stop_reason": host.stop_reason,
             "window_end_reason": if host.window_end.is_some() { "free surface below max(D, 2 D0)" } else { "end of run" },

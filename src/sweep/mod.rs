@@ -55,8 +55,9 @@
 //! not a friction measurement, see `ellipdem janssen`), `side_normal_stress_discharge`
 //! (Pa, the time-averaged side-wall normal stress during discharge, mean over the rows
 //! the bed touches), `wall_weight_share_discharge` (vertical force on the side wall /
-//! bed weight), `out_dir`. Fields holding commas or quotes are
-//! quoted (RFC 4180).
+//! bed weight), `first_half_rate`, `second_half_rate`, `plateau_reached`,
+//! `drift_relative_change`, `drift_z` (docs/PHYSICS.md §5), `dt` (s),
+//! `particle_steps`, `out_dir`. Fields holding commas or quotes are quoted (RFC 4180).
 
 use crate::config::json::show;
 use crate::config::scene::{self, SceneConfig, ShapeConfig};
@@ -693,7 +694,7 @@ fn num(v: Option<&Value>) -> String {
 }
 
 /// Header of `sweep.csv` after `point` and the grid keys.
-pub const CSV_COLUMNS: [&str; 30] = [
+pub const CSV_COLUMNS: [&str; 35] = [
     "aspect_ratio",
     "orifice_diameter",
     "hopper_diameter",
@@ -723,6 +724,11 @@ pub const CSV_COLUMNS: [&str; 30] = [
     "wall_weight_share_discharge",
     "first_half_rate",
     "second_half_rate",
+    "plateau_reached",
+    "drift_relative_change",
+    "drift_z",
+    "dt",
+    "particle_steps",
     "out_dir",
 ];
 
@@ -797,6 +803,11 @@ pub fn collect(sweep: &Sweep) -> Result<PathBuf> {
             )),
             num(get("/discharge/first_half_rate")),
             num(get("/discharge/second_half_rate")),
+            num(get("/discharge/plateau_reached")),
+            num(get("/discharge/drift/relative_change")),
+            num(get("/discharge/drift/z")),
+            num(get("/dt")),
+            num(get("/particle_steps")),
             p.dir.display().to_string(),
         ]);
         rows.push(row);
