@@ -182,9 +182,14 @@ pub enum Command {
         /// Fewer settings.
         #[arg(long)]
         quick: bool,
-        /// Also run the scene's discharge for every setting (one full run each).
+        /// Also run the scene's discharge for every setting (one full run each; finished
+        /// runs in --out are reused, interrupted ones resumed).
         #[arg(long)]
         discharge: bool,
+        /// Only this knob (repeatable): dt_fraction, dt_radius, newton_tolerance,
+        /// max_newton_iterations, overlap or engine. Default: all.
+        #[arg(long = "knob", value_name = "KNOB")]
+        knobs: Vec<String>,
         /// The f32 GPU row: `auto` adds it when any adapter opens (lavapipe included),
         /// `on` requires one, `off` leaves it out.
         #[arg(long, value_enum, default_value = "auto")]
@@ -518,6 +523,7 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             quick,
             discharge,
+            knobs,
             gpu,
             set,
         } => {
@@ -536,7 +542,12 @@ pub fn run(cli: Cli) -> Result<()> {
             if let Some(c) = &context {
                 eprintln!("f32 row on {}", c.describe());
             }
-            let rows = crate::accuracy::run_accuracy(config, quick, discharge, context, &out)?;
+            let options = crate::accuracy::AccuracyOptions {
+                quick,
+                discharge,
+                knobs,
+            };
+            let rows = crate::accuracy::run_accuracy(config, &options, context, &out)?;
             println!(
                 "{:<24} {:<44} {:>11} {:>11} {:>11} {:>11} {:>9} {:>7}",
                 "knob", "setting", "force", "trajectory", "energy", "W rel.", "wall s", "it/sol"

@@ -83,6 +83,11 @@ fn documented_errors_name_field_value_and_range() {
         ("time.dt=soon", "time.dt", "\"auto\""),
         ("time.dt_fraction=0.9", "time.dt_fraction", "(0, 0.5]"),
         (
+            "time.dt_radius=\"tip\"",
+            "time.dt_radius",
+            "\"curvature\", \"semi_axis\", \"equivalent\"",
+        ),
+        (
             "discharge.mode=drain",
             "discharge.mode",
             "\"steady\", \"empty\"",

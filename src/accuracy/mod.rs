@@ -1,7 +1,9 @@
 //! Error against run time: sweep the knobs that trade accuracy for
 //! speed and measure each setting against the finest f64 run.
 //!
-//! Knobs: the time step as a fraction of the Rayleigh time, the deepest-point Newton
+//! Knobs: the time step as a fraction of the Rayleigh time, the particle length in that
+//! Rayleigh time (`time.dt_radius`: smallest curvature radius, smallest semi-axis or
+//! volume-equivalent radius), the deepest-point Newton
 //! tolerance and iteration cap, the overlap definition (a model choice rather than a
 //! numerical one, reported for scale), and the engine: the f32 GPU kernels (on whatever
 //! adapter this machine has, lavapipe included) against the f64 CPU reference at the
@@ -16,15 +18,21 @@
 //!   chaotic packings, with time);
 //! - `energy`: relative kinetic energy change of an elastic (e = 1, frictionless)
 //!   head-on collision of two particles at 1 m/s (exact answer: 0);
-//! - `discharge` (with `--discharge`): the scene's discharge rate W against the
-//!   reference run's, with both standard errors.
+//! - `discharge` (with `--discharge`): the scene's discharge rate W, with its standard
+//!   error, against the run at the production default (the `base` of [`settings`]),
+//!   the packing fraction of the settled bed, and the run's cost in particle-steps.
+//!   The hopper reference is the production setting, not the finest one: a run at
+//!   0.025 t_R costs eight production runs, and W's statistical error (a few percent)
+//!   is far above its time-step error there. Each run's folder is reused when it holds
+//!   a finished run of the same scene, and resumed from its checkpoint when it holds
+//!   an interrupted one, so a long `--discharge` sweep can be stopped and restarted.
 //!
 //! Each setting reports its wall time; the SVG plot marks the Pareto front.
 
 use crate::bench::{lattice_setup, BenchScene};
-use crate::config::scene::{self, SceneConfig};
+use crate::config::scene::SceneConfig;
 use crate::contact::geometry::SolverSettings;
-use crate::contact::material::rayleigh_time;
+use crate::contact::material::{rayleigh_time, RayleighRadius};
 use crate::contact::OverlapDefinition;
 use crate::cpu::CpuEngine;
 use crate::engine::{Engine, EngineSetup, ParticleInit};
@@ -38,6 +46,8 @@ use serde::Serialize;
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
+
+mod hopper;
 
 /// Which engine (and so which arithmetic) a setting runs on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -63,6 +73,7 @@ impl Precision {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Setting {
     pub dt_fraction: f64,
+    pub dt_radius: RayleighRadius,
     pub newton_tolerance: f64,
     pub max_newton_iterations: u32,
     pub overlap: OverlapDefinition,
@@ -72,6 +83,7 @@ pub struct Setting {
 impl Setting {
     pub const REFERENCE: Setting = Setting {
         dt_fraction: 0.025,
+        dt_radius: RayleighRadius::Curvature,
         newton_tolerance: 1e-12,
         max_newton_iterations: 30,
         overlap: OverlapDefinition::Projected,
@@ -81,18 +93,29 @@ impl Setting {
     pub fn label(&self) -> String {
         if self.engine == Precision::GpuF32 {
             return format!(
-                "dt={} t_R, f32 gpu, {}",
+                "dt={} t_R({}), f32 gpu, {}",
                 self.dt_fraction,
+                self.dt_radius.name(),
                 self.overlap.name()
             );
         }
         format!(
-            "dt={} t_R, tol={:e}, cap={}, {}",
+            "dt={} t_R({}), tol={:e}, cap={}, {}",
             self.dt_fraction,
+            self.dt_radius.name(),
             self.newton_tolerance,
             self.max_newton_iterations,
             self.overlap.name()
         )
+    }
+    /// The time step for `scene`'s particle and material.
+    fn dt(&self, scene: &Scene) -> f64 {
+        self.dt_fraction
+            * rayleigh_time(
+                self.dt_radius.of(&scene.shape),
+                scene.config.density,
+                &scene.particle_material,
+            )
     }
     fn solver(&self) -> SolverSettings {
         SolverSettings {
@@ -103,13 +126,29 @@ impl Setting {
     }
 }
 
-/// The sweep: one knob at a time from the production default (0.2 t_R, 1e-12, 30,
-/// projected, f64 CPU); with `gpu`, also the f32 GPU engine at that default.
+/// The production default: 0.2 t_R of the default radius, 1e-12, 30, projected, f64.
+pub const BASE: Setting = Setting {
+    dt_fraction: 0.2,
+    dt_radius: RayleighRadius::Curvature,
+    ..Setting::REFERENCE
+};
+
+/// Every knob [`settings`] can move, in its order.
+pub const KNOBS: [&str; 6] = [
+    "dt_fraction",
+    "dt_radius",
+    "newton_tolerance",
+    "max_newton_iterations",
+    "overlap",
+    "engine",
+];
+
+/// The sweep: one knob at a time from [`BASE`]; with `gpu`, also the f32 GPU engine at
+/// that default. The `dt_radius` knob takes each radius at 0.2 and 0.3 t_R (0.2 only
+/// with `quick`); settings beyond the scene's limits (the Hertz contact time binds
+/// first for the larger radii) are reported as refused.
 pub fn settings(quick: bool, gpu: bool) -> Vec<(String, Setting)> {
-    let base = Setting {
-        dt_fraction: 0.2,
-        ..Setting::REFERENCE
-    };
+    let base = BASE;
     let mut out = Vec::new();
     let dts: &[f64] = if quick {
         &[0.05, 0.2, 0.4]
@@ -124,6 +163,26 @@ pub fn settings(quick: bool, gpu: bool) -> Vec<(String, Setting)> {
                 ..base
             },
         ));
+    }
+    let fractions: &[f64] = if quick { &[0.2] } else { &[0.2, 0.3] };
+    for radius in [
+        RayleighRadius::Curvature,
+        RayleighRadius::SemiAxis,
+        RayleighRadius::Equivalent,
+    ] {
+        for &dt in fractions {
+            if radius == base.dt_radius && dt == base.dt_fraction {
+                continue;
+            }
+            out.push((
+                "dt_radius".to_string(),
+                Setting {
+                    dt_fraction: dt,
+                    dt_radius: radius,
+                    ..base
+                },
+            ));
+        }
     }
     let tols: &[f64] = if quick {
         &[1e-4, 1e-8]
@@ -235,6 +294,15 @@ pub struct AccuracyRow {
     pub discharge_rate: Option<f64>,
     pub discharge_rate_error: Option<f64>,
     pub discharge_relative_error: Option<f64>,
+    /// The hopper run's discharge status, or `refused` (with `--discharge`).
+    pub discharge_status: Option<String>,
+    /// The settled bed's packing fraction (with `--discharge`).
+    pub packing_fraction: Option<f64>,
+    /// The hopper run's particle-steps, fill and discharge (with `--discharge`): its
+    /// cost, free of this machine's timing noise.
+    pub particle_steps: Option<u64>,
+    /// The time step of the setting for this scene (s).
+    pub dt: f64,
     /// Wall time of the trajectory run (s), the cost the knob trades.
     pub wall_seconds: f64,
     pub newton_iterations_per_solve: f64,
@@ -259,7 +327,7 @@ fn packing(scene: &Scene, setting: &Setting) -> EngineSetup {
         w.params = scene.wall_params;
     }
     setup.particle_params = scene.particle_params;
-    setup.dt = setting.dt_fraction * scene.rayleigh_time;
+    setup.dt = setting.dt(scene);
     setup.solver = setting.solver();
     setup.overlap = setting.overlap;
     setup
@@ -356,7 +424,7 @@ fn elastic_collision_error(
             gravity: DVec3::ZERO,
             dt: setting.dt_fraction
                 * rayleigh_time(
-                    shape.min_radius_of_curvature(),
+                    setting.dt_radius.of(&shape),
                     scene.config.density,
                     &material,
                 ),
@@ -397,20 +465,38 @@ fn elastic_collision_error(
     Ok(worst)
 }
 
-/// Runs the sweep for `config`. With `discharge`, also runs the scene itself per
-/// setting (expensive: one full run each).
-/// `gpu`: the adapter for the f32 setting (none: the sweep is f64 only).
+/// What `ellipdem accuracy` runs.
+#[derive(Clone, Debug, Default)]
+pub struct AccuracyOptions {
+    /// Fewer settings.
+    pub quick: bool,
+    /// Also run the scene's hopper per setting (one full run each, resumable).
+    pub discharge: bool,
+    /// Only these knobs ([`KNOBS`]); empty: all.
+    pub knobs: Vec<String>,
+}
+
+/// Runs the sweep for `config`. `gpu`: the adapter for the f32 setting (none: the sweep
+/// is f64 only).
 pub fn run_accuracy(
     config: SceneConfig,
-    quick: bool,
-    discharge: bool,
+    options: &AccuracyOptions,
     gpu: Option<Arc<GpuContext>>,
     out: &Path,
 ) -> Result<Vec<AccuracyRow>> {
+    for k in &options.knobs {
+        if !KNOBS.contains(&k.as_str()) {
+            return Err(Error::config(
+                "--knob",
+                format!("\"{k}\""),
+                format!("one of \"{}\"", KNOBS.join("\", \"")),
+            ));
+        }
+    }
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let gpu = gpu.as_ref();
     let scene = Scene::from_config(config.clone())?;
-    let trajectory_time = 200.0 * 0.2 * scene.rayleigh_time;
+    let trajectory_time = 200.0 * BASE.dt(&scene);
     let reference_setup = packing(&scene, &Setting::REFERENCE);
     let reference_forces = forces(&reference_setup, &Setting::REFERENCE, None)?;
     let force_scale = rms(reference_forces.iter().map(|f| f.length())).max(1e-300);
@@ -419,14 +505,22 @@ pub fn run_accuracy(
         e.advance((trajectory_time / reference_setup.dt).round() as u64)?;
         e.state().position.clone()
     };
-    let reference_rate = if discharge {
-        Some(discharge_rate(&config, &Setting::REFERENCE, out)?)
+    let reference_hopper = if options.discharge {
+        Some(hopper::outcome(&config, &BASE, out)?)
     } else {
         None
     };
     let d_v = scene.shape.equivalent_diameter();
     let mut rows = Vec::new();
-    for (knob, setting) in settings(quick, gpu.is_some()) {
+    let mut selected: Vec<(String, Setting)> = settings(options.quick, gpu.is_some())
+        .into_iter()
+        .filter(|(k, _)| options.knobs.is_empty() || options.knobs.contains(k))
+        .collect();
+    // The production default is every comparison's base: its row is always there.
+    if !selected.iter().any(|(_, s)| *s == BASE) {
+        selected.insert(0, ("base".to_string(), BASE));
+    }
+    for (knob, setting) in selected {
         let setup = packing(&scene, &setting);
         let f = forces(&setup, &setting, gpu)?;
         let force_error = rms(f
@@ -447,12 +541,20 @@ pub fn run_accuracy(
             .map(|(a, b)| (*a - *b).length()))
             / d_v;
         let energy_error = elastic_collision_error(&scene, &setting, gpu)?;
-        let (rate, rate_err, rel) = match (&reference_rate, discharge) {
-            (Some((w_ref, _)), true) => {
-                let (w, err) = discharge_rate(&config, &setting, out)?;
-                (Some(w), Some(err), Some((w - w_ref) / w_ref))
+        let hopper = match &reference_hopper {
+            Some(reference) => {
+                let h = if setting == BASE {
+                    reference.clone()
+                } else {
+                    hopper::outcome(&config, &setting, out)?
+                };
+                let relative = match (h.rate, reference.rate, reference.status.as_str()) {
+                    (Some(w), Some(w_ref), "steady") => Some((w - w_ref) / w_ref),
+                    _ => None,
+                };
+                Some((h, relative))
             }
-            _ => (None, None, None),
+            None => None,
         };
         rows.push(AccuracyRow {
             label: setting.label(),
@@ -461,9 +563,13 @@ pub fn run_accuracy(
             force_error,
             trajectory_error,
             energy_error,
-            discharge_rate: rate,
-            discharge_rate_error: rate_err,
-            discharge_relative_error: rel,
+            discharge_rate: hopper.as_ref().and_then(|h| h.0.rate),
+            discharge_rate_error: hopper.as_ref().and_then(|h| h.0.rate_error),
+            discharge_relative_error: hopper.as_ref().and_then(|h| h.1),
+            discharge_status: hopper.as_ref().map(|h| h.0.status.clone()),
+            packing_fraction: hopper.as_ref().and_then(|h| h.0.packing_fraction),
+            particle_steps: hopper.as_ref().and_then(|h| h.0.particle_steps),
+            dt: setup.dt,
             wall_seconds: wall,
             newton_iterations_per_solve: stats.mean_iterations(),
         });
@@ -473,65 +579,16 @@ pub fn run_accuracy(
     Ok(rows)
 }
 
-fn discharge_rate(config: &SceneConfig, setting: &Setting, out: &Path) -> Result<(f64, f64)> {
-    let mut source = config.source.clone();
-    for (k, v) in [
-        ("time.dt_fraction", serde_json::json!(setting.dt_fraction)),
-        ("time.dt", serde_json::json!("auto")),
-        (
-            "contact.newton_tolerance",
-            serde_json::json!(setting.newton_tolerance),
-        ),
-        (
-            "contact.max_newton_iterations",
-            serde_json::json!(setting.max_newton_iterations),
-        ),
-        ("contact.overlap", serde_json::json!(setting.overlap.name())),
-        ("output.snapshot_every", serde_json::json!(0)),
-    ] {
-        scene::apply_override(&mut source, &format!("{k}={v}"))?;
-    }
-    let c = scene::from_value(source, &config.name)?;
-    let dir = out.join(format!(
-        "run_dt{}_tol{:e}_cap{}_{}_{}",
-        setting.dt_fraction,
-        setting.newton_tolerance,
-        setting.max_newton_iterations,
-        setting.overlap.name(),
-        setting.engine.name()
-    ));
-    let opts = crate::run::RunOptions {
-        backend: match setting.engine {
-            Precision::CpuF64 => crate::run::Backend::Cpu,
-            Precision::GpuF32 => crate::run::Backend::Gpu,
-        },
-        out_dir: Some(dir),
-        quiet: true,
-        stop_after: None,
-    };
-    let r = crate::run::run(c, &opts)?;
-    match (r.rate.rate, r.rate.standard_error) {
-        (Some(w), Some(e)) => Ok((w, e)),
-        _ => Err(Error::Input {
-            context: "accuracy --discharge".into(),
-            message: format!(
-                "no steady discharge rate for {}: {:?}",
-                setting.label(),
-                r.rate.status
-            ),
-        }),
-    }
-}
-
 fn write_csv(rows: &[AccuracyRow], path: &Path) -> Result<()> {
     let mut out = String::from(
         "knob,dt_fraction,newton_tolerance,max_newton_iterations,overlap,force_error,trajectory_error,\
-         energy_error,discharge_rate,discharge_rate_error,discharge_relative_error,wall_seconds,newton_iterations_per_solve,engine\n",
+         energy_error,discharge_rate,discharge_rate_error,discharge_relative_error,wall_seconds,newton_iterations_per_solve,engine,\
+         dt_radius,dt,packing_fraction,particle_steps,discharge_status\n",
     );
     let opt = |x: Option<f64>| x.map(|v| v.to_string()).unwrap_or_default();
     for r in rows {
         out.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             r.knob,
             r.setting.dt_fraction,
             r.setting.newton_tolerance,
@@ -545,7 +602,12 @@ fn write_csv(rows: &[AccuracyRow], path: &Path) -> Result<()> {
             opt(r.discharge_relative_error),
             r.wall_seconds,
             r.newton_iterations_per_solve,
-            r.setting.engine.name()
+            r.setting.engine.name(),
+            r.setting.dt_radius.name(),
+            r.dt,
+            opt(r.packing_fraction),
+            r.particle_steps.map(|n| n.to_string()).unwrap_or_default(),
+            r.discharge_status.clone().unwrap_or_default()
         ));
     }
     std::fs::write(path, out).map_err(|e| Error::io(path, e))

@@ -27,6 +27,7 @@
 //! | `contact.skin` | m | 0.2 d_v | CPU engine's neighbour-list skin: lists are rebuilt when a particle has moved half of it (docs/ENGINES.md); it changes speed, never results |
 //! | `time.dt` | s | `"auto"` | time step, or `"auto"` = `dt_fraction` x Rayleigh time |
 //! | `time.dt_fraction` | - | 0.2 | of the Rayleigh time (EDEM's auto step; docs/VALIDATION.md §4), in (0, 0.5] |
+//! | `time.dt_radius` | - | `curvature` | the particle length in the Rayleigh time: `curvature` (a_min^2/a_max), `semi_axis` (a_min) or `equivalent` (d_v/2); docs/PHYSICS.md §4 |
 //! | `time.gravity` | m/s^2 | 9.81 | magnitude, along -z |
 //! | `fill.seed` | - | 1 | seed of insertion positions and orientations (ChaCha8) |
 //! | `fill.settle_kinetic_energy` | J | 1e-4 m g d_v | kinetic energy per particle below which the bed counts as settled |
@@ -42,6 +43,7 @@
 //! | `gpu.contact_capacity` | - | from the shapes | candidate partners per particle on the GPU engine; by default `gpu::default_neighbour_capacity` (16 for spheres, ~45 at AR 2, ~280 at AR 5: the bounding spheres within reach in a dense packing, twice over); set it only when a run stops with a neighbour-list overflow that names a larger value |
 
 use super::json::{join, show};
+use crate::contact::material::RayleighRadius;
 use crate::contact::OverlapDefinition;
 use crate::error::{Error, Result};
 use serde_json::{Map, Value};
@@ -114,6 +116,7 @@ pub struct SceneConfig {
     pub max_newton_iterations: u32,
     pub dt: TimeStep,
     pub dt_fraction: f64,
+    pub dt_radius: RayleighRadius,
     pub gravity: f64,
     pub seed: u64,
     pub settle_kinetic_energy: Option<f64>,
@@ -174,7 +177,7 @@ const CONTACT_KEYS: &[&str] = &[
     "max_newton_iterations",
     "skin",
 ];
-const TIME_KEYS: &[&str] = &["dt", "dt_fraction", "gravity"];
+const TIME_KEYS: &[&str] = &["dt", "dt_fraction", "dt_radius", "gravity"];
 const FILL_KEYS: &[&str] = &["seed", "settle_kinetic_energy", "max_time"];
 const DISCHARGE_KEYS: &[&str] = &["mode", "duration", "measure_from", "jam_time"];
 const OUTPUT_KEYS: &[&str] = &["dir", "every", "snapshot_every", "checkpoint_every"];
@@ -711,8 +714,8 @@ pub fn from_value(root: Value, default_name: &str) -> Result<SceneConfig> {
     };
 
     let time = Section::optional(top_map, "time", TIME_KEYS)?;
-    let (dt, dt_fraction, gravity) = match time {
-        None => (TimeStep::Auto, 0.2, 9.81),
+    let (dt, dt_fraction, dt_radius, gravity) = match time {
+        None => (TimeStep::Auto, 0.2, RayleighRadius::default(), 9.81),
         Some(t) => {
             let dt = match t.get("dt") {
                 None => TimeStep::Auto,
@@ -737,6 +740,12 @@ pub fn from_value(root: Value, default_name: &str) -> Result<SceneConfig> {
                     Some(0.2),
                     Range::new("a fraction of the Rayleigh time", 0.0, true, 0.5, false),
                 )?,
+                RayleighRadius::parse(&t.string(
+                    "dt_radius",
+                    RayleighRadius::default().name(),
+                    &RayleighRadius::NAMES,
+                )?)
+                .unwrap_or_default(),
                 t.number(
                     "gravity",
                     Some(9.81),
@@ -858,6 +867,7 @@ pub fn from_value(root: Value, default_name: &str) -> Result<SceneConfig> {
         skin,
         dt,
         dt_fraction,
+        dt_radius,
         gravity,
         seed,
         settle_kinetic_energy,

@@ -150,10 +150,55 @@ pub fn damping_for_restitution(restitution: f64) -> Result<f64, String> {
 }
 
 /// Rayleigh time `t_R = pi R sqrt(rho/G) / (0.1631 nu + 0.8766)` (docs/VALIDATION.md §4) with `R`
-/// the smallest principal radius of curvature of the particle surface (docs/PHYSICS.md §4).
-pub fn rayleigh_time(min_radius_of_curvature: f64, density: f64, material: &Material) -> f64 {
-    std::f64::consts::PI * min_radius_of_curvature * (density / material.shear_modulus()).sqrt()
+/// the length [`RayleighRadius`] picks (docs/PHYSICS.md §4).
+pub fn rayleigh_time(radius: f64, density: f64, material: &Material) -> f64 {
+    std::f64::consts::PI * radius * (density / material.shear_modulus()).sqrt()
         / (0.1631 * material.poisson_ratio + 0.8766)
+}
+
+/// Which length of a non-spherical particle enters the Rayleigh time (`time.dt_radius`).
+/// For spheres all three are the radius. docs/VALIDATION.md §4 has the measurement
+/// that chose the default.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RayleighRadius {
+    /// The smallest principal radius of curvature, `a_min^2/a_max` (at the tip).
+    #[default]
+    Curvature,
+    /// The smallest semi-axis `a_min`.
+    SemiAxis,
+    /// The volume-equivalent radius `(a1 a2 a3)^(1/3)`.
+    Equivalent,
+}
+
+impl RayleighRadius {
+    pub const NAMES: [&'static str; 3] = ["curvature", "semi_axis", "equivalent"];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            RayleighRadius::Curvature => "curvature",
+            RayleighRadius::SemiAxis => "semi_axis",
+            RayleighRadius::Equivalent => "equivalent",
+        }
+    }
+
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "curvature" => Some(RayleighRadius::Curvature),
+            "semi_axis" => Some(RayleighRadius::SemiAxis),
+            "equivalent" => Some(RayleighRadius::Equivalent),
+            _ => None,
+        }
+    }
+
+    /// The length (m) of `shape` this criterion uses.
+    pub fn of(self, shape: &crate::shape::Ellipsoid) -> f64 {
+        match self {
+            RayleighRadius::Curvature => shape.min_radius_of_curvature(),
+            RayleighRadius::SemiAxis => shape.semi_axes.min_element(),
+            RayleighRadius::Equivalent => 0.5 * shape.equivalent_diameter(),
+        }
+    }
 }
 
 /// Hertz contact duration at impact speed `v`: `t_H = 2.9433 (m*^2/(R* E*^2 v))^(1/5)
@@ -181,6 +226,25 @@ pub fn hertz_max_overlap(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The three Rayleigh radii of a prolate spheroid with semi-axes (1, 1, 2): the tip's
+    /// curvature radius 1^2/2, the smallest semi-axis 1, the equivalent radius 2^(1/3);
+    /// for a sphere all three are its radius, so the criterion never changes a sphere
+    /// scene.
+    #[test]
+    fn rayleigh_radii_of_a_spheroid_and_a_sphere() {
+        let prolate = crate::shape::Ellipsoid::new(glam::DVec3::new(1.0, 1.0, 2.0));
+        assert_eq!(RayleighRadius::Curvature.of(&prolate), 0.5);
+        assert_eq!(RayleighRadius::SemiAxis.of(&prolate), 1.0);
+        assert!((RayleighRadius::Equivalent.of(&prolate) - 2f64.cbrt()).abs() < 1e-15);
+        let sphere = crate::shape::Ellipsoid::new(glam::DVec3::splat(0.003));
+        for r in [RayleighRadius::SemiAxis, RayleighRadius::Equivalent] {
+            assert!((r.of(&sphere) - RayleighRadius::Curvature.of(&sphere)).abs() < 1e-18);
+        }
+        for name in RayleighRadius::NAMES {
+            assert_eq!(RayleighRadius::parse(name).unwrap().name(), name);
+        }
+    }
 
     /// docs/VALIDATION.md §2, variant B table (direct ODE solution, computed outside this project).
     #[test]

@@ -103,7 +103,7 @@ impl Scene {
             .max(2.0 * shape.bounding_radius());
 
         let rayleigh = rayleigh_time(
-            shape.min_radius_of_curvature(),
+            config.dt_radius.of(&shape),
             config.density,
             &particle_material,
         );
