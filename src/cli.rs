@@ -690,15 +690,17 @@ pub fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Fit { csv: csvs, out } => {
-            let mut points = Vec::new();
+            let mut fills = Vec::new();
+            let mut unsteady = Vec::new();
             let mut excluded = Vec::new();
             for path in &csvs {
                 let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-                let (p, e) =
-                    crate::analysis::beverloo::points_from_csv(&text, &path.display().to_string())?;
-                points.extend(p);
+                let rows =
+                    crate::analysis::beverloo::rows_from_csv(&text, &path.display().to_string())?;
+                fills.extend(rows.points);
+                unsteady.extend(rows.unsteady);
                 // Line numbers are per file: name the file once several are read.
-                excluded.extend(e.into_iter().map(|e| {
+                excluded.extend(rows.excluded.into_iter().map(|e| {
                     if csvs.len() > 1 {
                         format!("{}: {e}", path.display())
                     } else {
@@ -707,6 +709,10 @@ pub fn run(cli: Cli) -> Result<()> {
                 }));
             }
             let csv = csvs[0].clone();
+            // One point per (AR, D0): the mean over its fills with the over-fill error
+            // (docs/PHYSICS.md §5); jammed fills become its jamming probability.
+            let groups = crate::analysis::replicates::group_fills(&fills, &unsteady);
+            let points: Vec<_> = groups.iter().filter_map(|g| g.merged).collect();
             let fit = crate::analysis::beverloo::fit_sweep(&points, excluded);
             let dir = out.unwrap_or_else(|| {
                 csv.parent()
@@ -715,9 +721,16 @@ pub fn run(cli: Cli) -> Result<()> {
             });
             std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
             let path = dir.join("fit.json");
+            let mut json = fit.to_json();
+            json["fills"] = serde_json::json!(groups);
+            json["fills_model"] = serde_json::json!(
+                "per (AR, D0): mean W over steady fills; error max(over-fill standard error, \
+                 within-run error); jamming probability = jammed / (steady + jammed) with a 95% \
+                 Wilson interval; W is conditional on not jamming"
+            );
             std::fs::write(
                 &path,
-                serde_json::to_string_pretty(&fit.to_json()).unwrap_or_default(),
+                serde_json::to_string_pretty(&json).unwrap_or_default(),
             )
             .map_err(|e| Error::io(&path, e))?;
             if !points.is_empty() {
@@ -759,6 +772,31 @@ pub fn run(cli: Cli) -> Result<()> {
                         "  against a free k per AR: delta chi2 = {d:.2} for {n} fewer parameters"
                     );
                 }
+            }
+            for g in groups.iter().filter(|g| g.fills > 1) {
+                let w = match (g.mean_rate, g.over_fill_standard_error, g.t_interval) {
+                    (Some(m), Some(e), Some((lo, hi))) => format!(
+                        "W = {m:.5} +- {e:.5} kg/s over fills (95% t: {lo:.5} to {hi:.5}), \
+                         scatter / within-run error = {:.2}",
+                        g.scatter_ratio.unwrap_or(f64::NAN)
+                    ),
+                    (Some(m), _, _) => format!("W = {m:.5} kg/s (one steady fill)"),
+                    _ => "no steady fill".to_string(),
+                };
+                println!(
+                    "AR {} D0 {}: {} fills ({} steady, {} jammed, {} other): {w}; jamming \
+                     probability {}",
+                    g.aspect_ratio,
+                    g.orifice_diameter,
+                    g.fills,
+                    g.steady,
+                    g.jammed,
+                    g.other,
+                    match (g.jamming_probability, g.jamming_interval) {
+                        (Some(p), Some((a, b))) => format!("{p:.2} (95%: {a:.2} to {b:.2})"),
+                        _ => "n/a".into(),
+                    }
+                );
             }
             for e in fit.not_fitted.iter().chain(&fit.excluded) {
                 eprintln!("fit: {e}");

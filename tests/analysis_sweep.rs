@@ -257,6 +257,13 @@ fn collected_sweep_fits_back_known_c_and_k() {
         assert!((k - (1.6 + 0.2 * ar.ln().powi(2))).abs() < 1e-5, "{f}");
     }
     assert_eq!(per[0]["points"], 4, "the jammed point is left out");
+    // ... of the fit, but not of the record: its point has a jamming probability of 1.
+    let fills = fit["fills"].as_array().unwrap();
+    assert_eq!(fills.len(), 15);
+    let jammed: Vec<&Value> = fills.iter().filter(|g| g["jammed"] == 1).collect();
+    assert_eq!(jammed.len(), 1, "{fills:?}");
+    assert_eq!(jammed[0]["jamming_probability"], 1.0);
+    assert!(jammed[0]["merged"].is_null() && jammed[0]["mean_rate"].is_null());
     let law = &fit["c_of_ar"];
     assert!(
         (law["coefficients"][2].as_f64().unwrap() + 0.04).abs() < 1e-5,

@@ -14,6 +14,7 @@
 //! the covariance scaled by `max(1, chi2/dof)` ([`Fit::error_scale`]).
 
 use super::fitting::{levenberg_marquardt, linear_fit, Fit};
+use super::replicates::UnsteadyFill;
 use crate::error::{Error, Result};
 use serde::Serialize;
 use serde_json::{json, Value};
@@ -567,10 +568,28 @@ pub fn fit_sweep(points: &[RatePoint], excluded: Vec<String>) -> SweepFit {
     }
 }
 
+/// The rows of a `sweep.csv` as `fit` reads them.
+#[derive(Clone, Debug, Default)]
+pub struct SweepRows {
+    /// Steady runs.
+    pub points: Vec<RatePoint>,
+    /// Runs with a status other than steady whose aspect ratio and orifice parse: the
+    /// jammed ones count towards their point's jamming probability.
+    pub unsteady: Vec<UnsteadyFill>,
+    /// One line per row not fitted, saying why.
+    pub excluded: Vec<String>,
+}
+
 /// Reads the points of a `sweep.csv` (see `crate::sweep`): rows with status `steady`
 /// are used; others are listed as excluded. Errors name the line, the column, the
 /// value and what is allowed.
 pub fn points_from_csv(text: &str, source: &str) -> Result<(Vec<RatePoint>, Vec<String>)> {
+    let rows = rows_from_csv(text, source)?;
+    Ok((rows.points, rows.excluded))
+}
+
+/// [`points_from_csv`], with the runs that gave no steady rate kept as [`UnsteadyFill`]s.
+pub fn rows_from_csv(text: &str, source: &str) -> Result<SweepRows> {
     let table = crate::sweep::parse_csv(text, source)?;
     let col = |name: &str| -> Result<usize> {
         table.header.iter().position(|h| h == name).ok_or_else(|| {
@@ -593,6 +612,7 @@ pub fn points_from_csv(text: &str, source: &str) -> Result<(Vec<RatePoint>, Vec<
     );
     let mut points = Vec::new();
     let mut excluded = Vec::new();
+    let mut unsteady = Vec::new();
     for (row_index, row) in table.rows.iter().enumerate() {
         let line = row_index + 2;
         let status = row[c_status].as_str();
@@ -600,6 +620,17 @@ pub fn points_from_csv(text: &str, source: &str) -> Result<(Vec<RatePoint>, Vec<
             excluded.push(format!(
                 "line {line}: status `{status}` (only steady runs are fitted)"
             ));
+            if let (Ok(ar), Ok(d0)) = (
+                row[c_ar].trim().parse::<f64>(),
+                row[c_d0].trim().parse::<f64>(),
+            ) {
+                unsteady.push(UnsteadyFill {
+                    line,
+                    aspect_ratio: ar,
+                    orifice_diameter: d0,
+                    status: status.to_string(),
+                });
+            }
             continue;
         }
         let number = |c: usize, allowed: &str, ok: &dyn Fn(f64) -> bool| -> Result<f64> {
@@ -637,7 +668,11 @@ pub fn points_from_csv(text: &str, source: &str) -> Result<(Vec<RatePoint>, Vec<
             )?,
         });
     }
-    Ok((points, excluded))
+    Ok(SweepRows {
+        points,
+        unsteady,
+        excluded,
+    })
 }
 
 impl SweepFit {

@@ -6,6 +6,7 @@ pub mod beverloo;
 pub mod discharge;
 pub mod fields;
 pub mod fitting;
+pub mod replicates;
 pub mod wall_stress;
 pub mod zones;
 
