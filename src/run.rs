@@ -786,6 +786,18 @@ fn drive(
     for o in observers.iter_mut() {
         analysis.insert(o.name().to_string(), o.finish(out)?);
     }
+    if let (Some(w), Some(e), Some(orifice)) =
+        (rate.rate, rate.standard_error, analysis.get_mut("orifice"))
+    {
+        if let Some(flow) = orifice["mass_flow"].as_f64() {
+            orifice["rate_check"] = crate::analysis::orifice::rate_check(
+                flow,
+                orifice["mass_flow_error"].as_f64(),
+                w,
+                e,
+            );
+        }
+    }
     summary["analysis"] = Value::Object(analysis);
     let path = out.join(SUMMARY_JSON);
     std::fs::write(

@@ -150,6 +150,17 @@ fn steady_hopper_conserves_mass_stays_contained_and_flows_steadily() {
         "halves {a} and {b} differ by more than 10% of W = {w}"
     );
     assert!(rate.standard_error.unwrap() < 0.1 * w);
+    // The orifice profiles carry the same mass flow as the discharge counter (mass
+    // conservation through the orifice plane): within 3 combined standard errors, and
+    // the velocity profile falls towards the rim (Janda et al. 2012: exponent > 0).
+    let orifice = &summary["analysis"]["orifice"];
+    let z = orifice["rate_check"]["z"].as_f64().unwrap();
+    assert!(z.abs() < 3.0, "{orifice}");
+    assert!(
+        orifice["velocity_fit"]["exponent"].as_f64().unwrap() > 0.0,
+        "{orifice}"
+    );
+    assert!(dir.join("orifice.csv").exists() && dir.join("orifice.svg").exists());
     assert!(
         result.bed.packing_fraction > 0.55 && result.bed.packing_fraction < 0.66,
         "{:?}",

@@ -6,6 +6,7 @@ pub mod beverloo;
 pub mod discharge;
 pub mod fields;
 pub mod fitting;
+pub mod orifice;
 pub mod replicates;
 pub mod wall_stress;
 pub mod zones;
@@ -76,7 +77,8 @@ pub(crate) fn restore_state<T: serde::de::DeserializeOwned>(
 }
 
 /// The observers every hopper run carries: the time-averaged (r, z) fields with the
-/// flow zones (`flow_fields`) and the wall stress with its Janssen fit (`wall_stress`).
+/// flow zones (`flow_fields`), the wall stress with its Janssen fit (`wall_stress`)
+/// and the profiles across the orifice (`orifice`).
 pub fn standard_observers(scene: &crate::scene::Scene) -> Vec<Box<dyn Observer>> {
     vec![
         Box::new(fields::FlowFields::new(fields::FieldParams::from_scene(
@@ -84,6 +86,9 @@ pub fn standard_observers(scene: &crate::scene::Scene) -> Vec<Box<dyn Observer>>
         ))),
         Box::new(wall_stress::WallStress::new(
             wall_stress::StressParams::from_scene(scene),
+        )),
+        Box::new(orifice::OrificeProfiles::new(
+            orifice::OrificeParams::from_scene(scene),
         )),
     ]
 }

@@ -1,7 +1,8 @@
 //! SVG plots with plotters' SVG backend: discharge rate against orifice
 //! diameter with the Beverloo fit per aspect ratio, C and k against aspect ratio
 //! with their fitted laws, velocity and solid-fraction maps with the stagnant zone
-//! outlined, and wall-stress profiles with the Janssen curve.
+//! outlined, wall-stress profiles with the Janssen curve, and the orifice's velocity
+//! and solid-fraction profiles with their self-similar fits (`orifice.rs`).
 //!
 //! Text is left to the SVG viewer (plotters' built-in font estimate sizes the
 //! labels; no font files are needed). Error bars are drawn as line segments.
@@ -14,6 +15,9 @@ use crate::error::{Error, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::Path;
+
+mod orifice;
+pub use orifice::orifice_profiles;
 
 fn plot_err(path: &Path, e: impl std::fmt::Debug) -> Error {
     Error::io(path, format!("plotting failed: {e:?}"))
