@@ -147,8 +147,9 @@ fn plane_geometry(body: Body, rot: mat3x3<f32>, height: QScalar, n: vec3<f32>) -
     return flat_wall_geometry(rot, body.semi_axes.xyz, deepest, wall_point, -n, overlap, 0u);
 }
 
-// The face part of contact::walls::plate_contacts: the centre is above the plate and the lowest
-// point lies below the plane at or beyond the orifice radius. `radial` is the centre's offset
+// The face part of contact::walls::plate_contacts: the centre is above the plate, the lowest
+// point lies below the plane at or beyond the orifice radius, and the plane reaches into the
+// particle there. `radial` is the centre's offset
 // from the plate centre perpendicular to n, anchored, so the orifice test keeps its precision.
 fn plate_face_geometry(
     body: Body,
@@ -172,6 +173,14 @@ fn plate_face_geometry(
         return contact_none(0u, true);
     }
     let wall_point = lowest + n * overlap;
+    // The plane point above the lowest point must lie inside the particle: a tilted long
+    // particle in the orifice may have its lower tip beneath the plate and touch nothing
+    // (contact::walls::PLATE_FACE_REACH_TOLERANCE, the same 1e-3).
+    let p = transpose(rot) * wall_point;
+    let reached = dot(p * p, inverse_square_axes(body.semi_axes.xyz)) - 1.0 <= 1e-3;
+    if qscalar_value(orifice) > 0.0 && !reached {
+        return contact_none(0u, true);
+    }
     return flat_wall_geometry(rot, body.semi_axes.xyz, lowest, wall_point, -n, overlap, 0u);
 }
 

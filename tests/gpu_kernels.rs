@@ -816,6 +816,57 @@ fn wall_contacts_match_the_cpu() {
     );
 }
 
+/// AR 3 prolates passing through the orifice near its edge with their lower tips 4 mm
+/// beneath the plate, beyond R0, while their slices through the plane are still inside the
+/// hole (tests/walls.rs has the single case): the plate has no thickness, so neither engine
+/// sees a face contact there, at six azimuths.
+#[test]
+fn tips_beneath_the_plate_match_the_cpu() {
+    use ellipdem::contact::walls::Plate;
+    use ellipdem::engine::{Wall, WallSpec};
+    let Some(ctx) = context() else { return };
+    let m = rough_material(1e8);
+    let plate = Plate {
+        center: DVec3::ZERO,
+        normal: DVec3::Z,
+        orifice_radius: 0.018,
+    };
+    let walls = vec![WallSpec {
+        wall: Wall::Plate(plate),
+        params: ellipdem::contact::material::wall_pair_params(&m, &m),
+    }];
+    let shape = Ellipsoid::spheroid(0.006, 3.0);
+    let tilt = DQuat::from_rotation_arc(DVec3::Z, DVec3::new(0.610, -0.261, 0.748).normalize());
+    let particles: Vec<ParticleInit> = (0..6)
+        .map(|k| {
+            let turn = DQuat::from_rotation_z(k as f64 * std::f64::consts::FRAC_PI_3);
+            ParticleInit {
+                shape,
+                density: 2500.0,
+                position: turn * DVec3::new(-0.0147, 0.00095, 0.00083),
+                orientation: turn * tilt,
+                velocity: DVec3::ZERO,
+                angular_velocity: DVec3::ZERO,
+            }
+        })
+        .collect();
+    let mut scene = gpu_support::setup(particles, &m, walls, DVec3::ZERO, 1e-6);
+    scene.domain_min = DVec3::new(-0.03, -0.03, -0.01);
+    scene.domain_max = DVec3::new(0.03, 0.03, 0.02);
+    for p in &scene.particles {
+        let low = p
+            .shape
+            .support_point(&Pose::new(p.position, p.orientation), -DVec3::Z);
+        assert!(low.z < -0.003 && low.truncate().length() > 0.018, "{low:?}");
+    }
+    let mut cpu = CpuEngine::new(&scene).unwrap();
+    let mut gpu = GpuEngine::new(&scene, ctx, GpuOptions::default()).unwrap();
+    cpu.prime_forces().unwrap();
+    gpu.prime_forces().unwrap();
+    let kinds = check_wall_loads(&mut cpu, &mut gpu, &scene);
+    assert_eq!(kinds.faces, 0, "{kinds:?}");
+}
+
 /// Walls replaced between steps (Engine::set_wall): opening the orifice of a closed plate (same
 /// kind: the wall record changes) and then turning the plate into a plane (another kind: new
 /// contact slots and pipelines) give the CPU's wall loads at the next step.

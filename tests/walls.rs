@@ -238,3 +238,52 @@ fn long_particle_across_the_rim_touches_twice() {
     assert!((a.point.y + b.point.y).abs() < 1e-9);
     assert!(contacts.iter().all(|c| c.feature != PlateFeature::Face));
 }
+
+/// An AR 3 prolate passing through the orifice near its edge, tilted 41 degrees, its
+/// lower tip 4 mm beneath the plate while its slice through the plane is still inside
+/// the hole (from an AR 3 hopper run that stopped as "unstable" with a 4 mm face
+/// overlap appearing in one step). The plate has no thickness: moved outward in steps of
+/// 1 um, the particle touches nothing until its slice reaches the rim, and then the rim
+/// contact starts small, though the tip is beyond R0 all along. A particle resting on
+/// the face with the same tilt keeps its face contact.
+#[test]
+fn tip_beneath_the_plate_through_the_hole_touches_nothing() {
+    let p = plate(0.018);
+    let shape = Ellipsoid::spheroid(0.006, 3.0);
+    let axis = DVec3::new(0.610, -0.261, 0.748).normalize();
+    let q = DQuat::from_rotation_arc(DVec3::Z, axis);
+    let start = DVec3::new(-0.0146, 0.00095, 0.00083);
+    let mut tip_beyond = 0;
+    let mut first = None;
+    for k in 0..2000 {
+        let pose = Pose::new(start - DVec3::X * (k as f64 * 1e-6), q);
+        let low = shape.support_point(&pose, -DVec3::Z);
+        assert!(low.z < -0.003);
+        let contacts = plate_contacts(&shape, &pose, &p);
+        assert!(
+            contacts.iter().all(|c| c.feature != PlateFeature::Face),
+            "step {k}: {contacts:?}"
+        );
+        if let Some(c) = contacts.first() {
+            first = Some((k, *c));
+            break;
+        }
+        if low.truncate().length() > 0.018 {
+            tip_beyond += 1;
+        }
+    }
+    assert!(
+        tip_beyond > 50,
+        "the tip was beneath the plate beyond R0 for {tip_beyond} steps"
+    );
+    let (k, c) = first.expect("the rim is reached");
+    assert_eq!(c.feature, PlateFeature::Rim, "step {k}: {c:?}");
+    assert!(c.geometry.overlap < 1e-5, "step {k}: {c:?}");
+    // The same tilt resting on the face, 0.1 mm deep: a face contact of that depth.
+    let low0 = shape.support_point(&Pose::new(DVec3::ZERO, q), -DVec3::Z);
+    let resting = Pose::new(DVec3::new(0.03 - low0.x, -low0.y, -low0.z - 1e-4), q);
+    let c = plate_contacts(&shape, &resting, &p);
+    assert_eq!(c.len(), 1);
+    assert_eq!(c[0].feature, PlateFeature::Face);
+    assert!((c[0].geometry.overlap - 1e-4).abs() < 1e-12);
+}

@@ -222,11 +222,23 @@ pub struct PlateContact {
 /// rim circle in at most four points, so at most two arcs of the rim lie inside it).
 pub const MAX_PLATE_CONTACTS: usize = 3;
 
+/// How far outside the particle (in its shape function, `F = sum (p_k/a_k)^2 - 1`) the
+/// face's wall point may lie and still count as reached: `F` of a point at depth `d`
+/// inside is about `-2 d / a`, so 1e-3 is a depth tolerance of about `5e-4 a`, far
+/// above f32 rounding (the WGSL twin uses the same value) and far below any real face
+/// contact's overlap.
+pub const PLATE_FACE_REACH_TOLERANCE: f64 = 1e-3;
+
 /// Contacts of an ellipsoid with the bottom plate.
 ///
 /// The plate region is the plane outside the orifice. A particle touches
-/// - the face, when its centre is above the plate and its lowest point lies below the
-///   plane at or beyond the orifice radius (the plane contact);
+/// - the face, when its centre is above the plate, its lowest point lies below the
+///   plane at or beyond the orifice radius (the plane contact), and the plane point
+///   straight above that lowest point lies inside the particle. Without the last
+///   condition a long particle passing through the orifice near its edge, tilted so
+///   that its lower tip is beneath the plate while its slice through the plane is still
+///   inside the hole, would get the whole depth of that tip as a face overlap in one
+///   step: the plate has no thickness, and that tip touches nothing;
 /// - the rim, at each arc of the rim circle that lies inside the particle: the rim
 ///   point of largest depth (Euclidean distance to the particle surface) pushes along
 ///   the particle's normal at its nearest surface point. An arc counts only where that
@@ -263,8 +275,12 @@ pub fn for_each_plate_contact(
     if height_of_center > 0.0 {
         let lowest = shape.support_point(pose, -plate.normal);
         let height = (lowest - plate.center).dot(plate.normal);
-        if height < 0.0 && radial_of(lowest - plate.center).length() >= plate.orifice_radius {
-            let wall_point = lowest - plate.normal * height;
+        let wall_point = lowest - plate.normal * height;
+        if height < 0.0
+            && radial_of(lowest - plate.center).length() >= plate.orifice_radius
+            && (plate.orifice_radius == 0.0
+                || shape.shape_function(pose, wall_point) <= PLATE_FACE_REACH_TOLERANCE)
+        {
             visit(PlateContact {
                 feature: PlateFeature::Face,
                 geometry: flat_wall_geometry(

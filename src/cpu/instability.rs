@@ -10,6 +10,10 @@ use crate::error::Error;
 /// argument) holds in.
 pub const MAX_OVERLAP_FRACTION: f64 = 0.5;
 
+/// Approach speeds below this (m/s) count as this much when judging whether an
+/// overlap can have come from an impact: a body at rest on another is not a jump.
+const MIN_APPROACH: f64 = 0.05;
+
 /// A contact whose overlap left the model's range, as an engine saw it: what
 /// [`overlap_error`] needs to name the cause (both engines report through it).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -41,7 +45,9 @@ pub struct OverlapExcess {
 /// saying why: the initial state overlapped, the time step does not resolve the contact
 /// (fewer than ten steps per Hertz contact time at the impact speed; with the dt to
 /// use), or the material is too soft for the impact (Hertz itself predicts an overlap
-/// beyond the range; with the stiffness needed).
+/// beyond the range; with the stiffness needed). When the bodies approach at less than a
+/// tenth of the impact speed that would store the overlap, the message adds that the
+/// overlap may have appeared at once (a geometry jump, to be reported).
 pub fn overlap_error(x: &OverlapExcess) -> Error {
     let overlap = x.overlap;
     let scale = x.scale;
@@ -88,6 +94,20 @@ pub fn overlap_error(x: &OverlapExcess) -> Error {
             x.effective_modulus,
             contact_time / dt
         )
+    };
+    // An impact storing this overlap needs `speed`; bodies approaching far slower than
+    // that may instead have met a jump in the contact geometry, which the reader should
+    // be told rather than only "too soft" or "dt too large".
+    let slow = (-x.approach).max(MIN_APPROACH);
+    let cause = if !x.initial && speed > 10.0 * slow {
+        format!(
+            "{cause}. The bodies approach at only {:.3} m/s now: if no {speed:.3} m/s impact is possible \
+             in this scene, the overlap appeared at once, a jump in the contact geometry; please report \
+             it with the run's last checkpoint",
+            (-x.approach).max(0.0)
+        )
+    } else {
+        cause
     };
     // The step being computed (1-based), or 0 for the initial state: the same numbering
     // as the non-finite check.
