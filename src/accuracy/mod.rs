@@ -19,11 +19,11 @@
 //! - `energy`: relative kinetic energy change of an elastic (e = 1, frictionless)
 //!   head-on collision of two particles at 1 m/s (exact answer: 0);
 //! - `discharge` (with `--discharge`): the scene's discharge rate W, with its standard
-//!   error, against the run at the production default (the `base` of [`settings`]),
-//!   the packing fraction of the settled bed, and the run's cost in particle-steps.
-//!   The hopper reference is the production setting, not the finest one: a run at
-//!   0.025 t_R costs eight production runs, and W's statistical error (a few percent)
-//!   is far above its time-step error there. Each run's folder is reused when it holds
+//!   error, against the run at the finest time step among the settings swept (not
+//!   [`Setting::REFERENCE`]: a hopper at 0.025 t_R costs eight production runs, and W's
+//!   statistical error, a few percent, is far above its time-step error there), the
+//!   packing fraction of the settled bed, and the run's cost in particle-steps. Each
+//!   run's folder is reused when it holds
 //!   a finished run of the same scene, and resumed from its checkpoint when it holds
 //!   an interrupted one, so a long `--discharge` sweep can be stopped and restarted.
 //!
@@ -309,10 +309,15 @@ pub struct AccuracyRow {
 }
 
 /// The fixed packing: the bench BCC bed of the scene's particle and materials, each
-/// particle tilted at random by up to 8 degrees so that overlaps vary.
+/// particle tilted at random by up to 8 degrees so that overlaps vary, or less for
+/// long or flat particles: a tilt moves the tip or rim by `a_max sin(theta)`, which is
+/// kept to a quarter of `a_min` so that no overlap leaves the contact model's range
+/// (50% of `a_min`).
 fn packing(scene: &Scene, setting: &Setting) -> EngineSetup {
     let mut setup = lattice_setup(scene.shape, 300, BenchScene::Bed, &scene.particle_material);
     let mut rng = ChaCha8Rng::seed_from_u64(99);
+    let a = scene.shape.semi_axes;
+    let max_tilt = (8f64.to_radians()).min((0.25 * a.min_element() / a.max_element()).asin());
     for p in &mut setup.particles {
         p.density = scene.config.density;
         let axis = DVec3::new(
@@ -321,7 +326,7 @@ fn packing(scene: &Scene, setting: &Setting) -> EngineSetup {
             rng.random::<f64>() - 0.5,
         )
         .normalize_or(DVec3::X);
-        p.orientation = DQuat::from_axis_angle(axis, rng.random::<f64>() * 8f64.to_radians());
+        p.orientation = DQuat::from_axis_angle(axis, rng.random::<f64>() * max_tilt);
     }
     for w in &mut setup.walls {
         w.params = scene.wall_params;
@@ -496,7 +501,9 @@ pub fn run_accuracy(
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let gpu = gpu.as_ref();
     let scene = Scene::from_config(config.clone())?;
-    let trajectory_time = 200.0 * BASE.dt(&scene);
+    // 40 Rayleigh times of the curvature radius, whichever radius the default uses, so
+    // that rows stay comparable across versions.
+    let trajectory_time = 1600.0 * Setting::REFERENCE.dt(&scene);
     let reference_setup = packing(&scene, &Setting::REFERENCE);
     let reference_forces = forces(&reference_setup, &Setting::REFERENCE, None)?;
     let force_scale = rms(reference_forces.iter().map(|f| f.length())).max(1e-300);
@@ -504,11 +511,6 @@ pub fn run_accuracy(
         let mut e = CpuEngine::new(&reference_setup)?;
         e.advance((trajectory_time / reference_setup.dt).round() as u64)?;
         e.state().position.clone()
-    };
-    let reference_hopper = if options.discharge {
-        Some(hopper::outcome(&config, &BASE, out)?)
-    } else {
-        None
     };
     let d_v = scene.shape.equivalent_diameter();
     let mut rows = Vec::new();
@@ -520,6 +522,17 @@ pub fn run_accuracy(
     if !selected.iter().any(|(_, s)| *s == BASE) {
         selected.insert(0, ("base".to_string(), BASE));
     }
+    let finest = selected
+        .iter()
+        .map(|(_, s)| *s)
+        .filter(|s| s.engine == Precision::CpuF64)
+        .min_by(|a, b| a.dt(&scene).total_cmp(&b.dt(&scene)))
+        .unwrap_or(BASE);
+    let reference_hopper = if options.discharge {
+        Some(hopper::outcome(&config, &finest, out)?)
+    } else {
+        None
+    };
     for (knob, setting) in selected {
         let setup = packing(&scene, &setting);
         let f = forces(&setup, &setting, gpu)?;
@@ -543,7 +556,7 @@ pub fn run_accuracy(
         let energy_error = elastic_collision_error(&scene, &setting, gpu)?;
         let hopper = match &reference_hopper {
             Some(reference) => {
-                let h = if setting == BASE {
+                let h = if setting == finest {
                     reference.clone()
                 } else {
                     hopper::outcome(&config, &setting, out)?
