@@ -13,11 +13,15 @@ use crate::run::{Backend, RunOptions, SUMMARY_JSON};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 
+/// Marks a run folder whose run went unstable, with the engine's report.
+const UNSTABLE_TXT: &str = "unstable.txt";
+
 /// What one hopper run measured.
 #[derive(Clone, Debug, Default)]
 pub struct Outcome {
-    /// The run's discharge status (`steady`, `unsteady`, `jammed`, ...), or `refused`
-    /// when the scene rejects the setting's time step (the reason goes to stderr).
+    /// The run's discharge status (`steady`, `unsteady`, `jammed`, ...), `refused` when
+    /// the scene rejects the setting's time step, or `unstable` when the run stopped
+    /// with an instability report (the reasons go to stderr).
     pub status: String,
     /// Discharge rate W and its standard error (kg/s).
     pub rate: Option<f64>,
@@ -102,6 +106,15 @@ pub fn outcome(config: &SceneConfig, setting: &Setting, out: &Path) -> Result<Ou
         });
     }
     let dir = run_dir(out, setting);
+    // A run that went unstable is a result too (its reason stays in its folder).
+    let failed = dir.join(UNSTABLE_TXT);
+    if let Ok(reason) = std::fs::read_to_string(&failed) {
+        eprintln!("accuracy: {} went unstable before: {reason}", setting.label());
+        return Ok(Outcome {
+            status: "unstable".into(),
+            ..Outcome::default()
+        });
+    }
     let summary = match stored_for(&dir, SUMMARY_JSON, &c.source)? {
         Some(summary) => summary,
         None => {
@@ -121,10 +134,22 @@ pub fn outcome(config: &SceneConfig, setting: &Setting, out: &Path) -> Result<Ou
                 setting.label(),
                 dir.display()
             );
-            if resumable {
-                crate::run::resume(&dir, &opts)?.summary
+            let result = if resumable {
+                crate::run::resume(&dir, &opts)
             } else {
-                crate::run::run(c, &opts)?.summary
+                crate::run::run(c, &opts)
+            };
+            match result {
+                Ok(r) => r.summary,
+                Err(e @ Error::Unstable { .. }) => {
+                    eprintln!("accuracy: {} went unstable: {e}", setting.label());
+                    std::fs::write(&failed, e.to_string()).map_err(|io| Error::io(&failed, io))?;
+                    return Ok(Outcome {
+                        status: "unstable".into(),
+                        ..Outcome::default()
+                    });
+                }
+                Err(e) => return Err(e),
             }
         }
     };
