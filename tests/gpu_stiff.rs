@@ -20,7 +20,7 @@ mod gpu_support;
 
 use common::material;
 use ellipdem::contact::material::{
-    damping_for_restitution, rayleigh_time, wall_pair_params, Material,
+    damping_for_restitution, rayleigh_time, wall_pair_params, Material, RayleighRadius,
 };
 use ellipdem::contact::walls::{Cylinder, Plate};
 use ellipdem::cpu::CpuEngine;
@@ -89,7 +89,7 @@ fn column(shape: Ellipsoid) -> (EngineSetup, Vec<f64>) {
             params: wall_params,
         },
     ];
-    let dt = 0.2 * rayleigh_time(shape.min_radius_of_curvature(), 2500.0, &m);
+    let dt = 0.2 * rayleigh_time(RayleighRadius::default().of(&shape), 2500.0, &m);
     let setup = EngineSetup {
         particles,
         walls,

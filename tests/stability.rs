@@ -17,7 +17,7 @@ use common::Rng;
 use ellipdem::bench::{bench_material, bench_setup, BenchScene, BenchShape};
 use ellipdem::contact::material::{
     effective_modulus, hertz_contact_time, particle_pair_params, rayleigh_time, wall_pair_params,
-    Material,
+    Material, RayleighRadius,
 };
 use ellipdem::contact::walls::{Cylinder, Plate};
 use ellipdem::cpu::CpuEngine;
@@ -103,7 +103,7 @@ fn drop_scene(
         walls: hopper_walls(radius, m),
         particle_params: particle_pair_params(m),
         gravity: DVec3::new(0.0, 0.0, -G),
-        dt: dt_fraction * rayleigh_time(shape.min_radius_of_curvature(), 2500.0, m),
+        dt: dt_fraction * rayleigh_time(RayleighRadius::default().of(&shape), 2500.0, m),
         overlap: Default::default(),
         solver: Default::default(),
         domain_min: DVec3::new(-radius, -radius, -reach),
@@ -196,8 +196,8 @@ fn ten_metre_per_second_impacts() {
             e_star,
             10.0,
         );
-        let dt =
-            (0.2 * rayleigh_time(shape.min_radius_of_curvature(), 2500.0, &m)).min(t_hertz / 20.0);
+        let dt = (0.2 * rayleigh_time(RayleighRadius::default().of(&shape), 2500.0, &m))
+            .min(t_hertz / 20.0);
         let reach = shape.bounding_radius();
         let (particles, walls) = if trial % 2 == 0 {
             (
@@ -427,7 +427,7 @@ fn too_soft_for_the_impact_says_so() {
         walls: hopper_walls(10.0 * reach, &m),
         particle_params: particle_pair_params(&m),
         gravity: DVec3::ZERO,
-        dt: 0.2 * rayleigh_time(shape.min_radius_of_curvature(), 2500.0, &m),
+        dt: 0.2 * rayleigh_time(shape.min_radius_of_curvature(), 2500.0, &m), // the curvature radius: this case is about the material, at a step that resolves it
         overlap: Default::default(),
         solver: Default::default(),
         domain_min: DVec3::splat(-12.0 * reach),

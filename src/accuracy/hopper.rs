@@ -109,7 +109,10 @@ pub fn outcome(config: &SceneConfig, setting: &Setting, out: &Path) -> Result<Ou
     // A run that went unstable is a result too (its reason stays in its folder).
     let failed = dir.join(UNSTABLE_TXT);
     if let Ok(reason) = std::fs::read_to_string(&failed) {
-        eprintln!("accuracy: {} went unstable before: {reason}", setting.label());
+        eprintln!(
+            "accuracy: {} went unstable before: {reason}",
+            setting.label()
+        );
         return Ok(Outcome {
             status: "unstable".into(),
             ..Outcome::default()

@@ -129,7 +129,7 @@ impl Setting {
 /// The production default: 0.2 t_R of the default radius, 1e-12, 30, projected, f64.
 pub const BASE: Setting = Setting {
     dt_fraction: 0.2,
-    dt_radius: RayleighRadius::Curvature,
+    dt_radius: RayleighRadius::DEFAULT,
     ..Setting::REFERENCE
 };
 

@@ -27,7 +27,7 @@
 //! | `contact.skin` | m | 0.2 d_v | CPU engine's neighbour-list skin: lists are rebuilt when a particle has moved half of it (docs/ENGINES.md); it changes speed, never results |
 //! | `time.dt` | s | `"auto"` | time step, or `"auto"` = `dt_fraction` x Rayleigh time |
 //! | `time.dt_fraction` | - | 0.2 | of the Rayleigh time (EDEM's auto step; docs/VALIDATION.md §4), in (0, 0.5] |
-//! | `time.dt_radius` | - | `curvature` | the particle length in the Rayleigh time: `curvature` (a_min^2/a_max), `semi_axis` (a_min) or `equivalent` (d_v/2); docs/PHYSICS.md §4 |
+//! | `time.dt_radius` | - | `equivalent` | the particle length in the Rayleigh time: `equivalent` (d_v/2), `semi_axis` (a_min) or `curvature` (a_min^2/a_max, the earlier default); chosen by docs/VALIDATION.md §4 |
 //! | `time.gravity` | m/s^2 | 9.81 | magnitude, along -z |
 //! | `fill.seed` | - | 1 | seed of insertion positions and orientations (ChaCha8) |
 //! | `fill.settle_kinetic_energy` | J | 1e-4 m g d_v | kinetic energy per particle below which the bed counts as settled |

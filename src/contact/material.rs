@@ -159,11 +159,10 @@ pub fn rayleigh_time(radius: f64, density: f64, material: &Material) -> f64 {
 /// Which length of a non-spherical particle enters the Rayleigh time (`time.dt_radius`).
 /// For spheres all three are the radius. docs/VALIDATION.md §4 has the measurement
 /// that chose the default.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RayleighRadius {
     /// The smallest principal radius of curvature, `a_min^2/a_max` (at the tip).
-    #[default]
     Curvature,
     /// The smallest semi-axis `a_min`.
     SemiAxis,
@@ -171,7 +170,16 @@ pub enum RayleighRadius {
     Equivalent,
 }
 
+impl Default for RayleighRadius {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
 impl RayleighRadius {
+    /// The production default (docs/VALIDATION.md §4 has the measurement).
+    pub const DEFAULT: RayleighRadius = RayleighRadius::Equivalent;
+
     pub const NAMES: [&'static str; 3] = ["curvature", "semi_axis", "equivalent"];
 
     pub fn name(self) -> &'static str {

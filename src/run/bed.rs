@@ -78,6 +78,7 @@ pub fn fill_bed(config: SceneConfig, opts: &RunOptions) -> Result<FilledBed> {
         "particles": particles.len(),
         "fill_time": engine.time(),
         "fill_steps": host.fill_steps,
+        "dt": scene.dt,
         "fill_wall_seconds": host.fill_wall_seconds,
         "backend": engine.describe(),
         "bed": bed,
