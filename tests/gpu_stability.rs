@@ -11,7 +11,6 @@ mod gpu_support;
 use ellipdem::bench::bench_material;
 use ellipdem::contact::material::{
     effective_modulus, hertz_contact_time, particle_pair_params, rayleigh_time, wall_pair_params,
-    RayleighRadius,
 };
 use ellipdem::contact::walls::{Cylinder, Plate};
 use ellipdem::cpu::CpuEngine;
@@ -188,7 +187,9 @@ fn too_soft_material_is_reported_like_the_cpu() {
         walls,
         particle_params: particle_pair_params(&m),
         gravity: DVec3::ZERO,
-        dt: 0.2 * rayleigh_time(shape.min_radius_of_curvature(), 2500.0, &m), // the curvature radius: this case is about the material, at a step that resolves it
+        // The curvature radius: this case is about the material, at a step that
+        // resolves the contact.
+        dt: 0.2 * rayleigh_time(shape.min_radius_of_curvature(), 2500.0, &m),
         overlap: Default::default(),
         solver: Default::default(),
         domain_min: DVec3::splat(-12.0 * reach),

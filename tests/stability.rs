@@ -427,7 +427,9 @@ fn too_soft_for_the_impact_says_so() {
         walls: hopper_walls(10.0 * reach, &m),
         particle_params: particle_pair_params(&m),
         gravity: DVec3::ZERO,
-        dt: 0.2 * rayleigh_time(shape.min_radius_of_curvature(), 2500.0, &m), // the curvature radius: this case is about the material, at a step that resolves it
+        // The curvature radius: this case is about the material, at a step that
+        // resolves the contact.
+        dt: 0.2 * rayleigh_time(shape.min_radius_of_curvature(), 2500.0, &m),
         overlap: Default::default(),
         solver: Default::default(),
         domain_min: DVec3::splat(-12.0 * reach),
