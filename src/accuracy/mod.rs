@@ -29,25 +29,24 @@
 //!
 //! Each setting reports its wall time; the SVG plot marks the Pareto front.
 
-use crate::bench::{lattice_setup, BenchScene};
 use crate::config::scene::SceneConfig;
 use crate::contact::geometry::SolverSettings;
 use crate::contact::material::{rayleigh_time, RayleighRadius};
 use crate::contact::OverlapDefinition;
 use crate::cpu::CpuEngine;
-use crate::engine::{Engine, EngineSetup, ParticleInit};
+use crate::engine::Engine;
 use crate::error::{Error, Result};
-use crate::gpu::{GpuContext, GpuEngine, GpuOptions};
+use crate::gpu::GpuContext;
 use crate::scene::Scene;
-use glam::{DQuat, DVec3};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
 mod hopper;
+mod metrics;
+
+use metrics::{elastic_collision_error, forces, packing, rms, AnyEngine};
 
 /// Which engine (and so which arithmetic) a setting runs on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -227,61 +226,6 @@ pub fn settings(quick: bool, gpu: bool) -> Vec<(String, Setting)> {
     out
 }
 
-/// The engine of a setting, behind one interface for the three metrics.
-enum AnyEngine {
-    Cpu(Box<CpuEngine>),
-    Gpu(Box<GpuEngine>),
-}
-
-impl AnyEngine {
-    fn new(setup: &EngineSetup, setting: &Setting, gpu: Option<&Arc<GpuContext>>) -> Result<Self> {
-        match (setting.engine, gpu) {
-            (Precision::CpuF64, _) => Ok(AnyEngine::Cpu(Box::new(CpuEngine::new(setup)?))),
-            (Precision::GpuF32, Some(context)) => Ok(AnyEngine::Gpu(Box::new(GpuEngine::new(
-                setup,
-                context.clone(),
-                GpuOptions::default(),
-            )?))),
-            (Precision::GpuF32, None) => Err(Error::Input {
-                context: "accuracy".into(),
-                message: "the f32 GPU setting needs a GPU adapter and none was opened".into(),
-            }),
-        }
-    }
-    fn engine(&mut self) -> &mut dyn Engine {
-        match self {
-            AnyEngine::Cpu(e) => e.as_mut(),
-            AnyEngine::Gpu(e) => e.as_mut(),
-        }
-    }
-    fn contact_forces(&mut self) -> Result<Vec<DVec3>> {
-        match self {
-            AnyEngine::Cpu(e) => Ok((0..e.particle_count())
-                .map(|i| e.contact_force_on(i))
-                .collect()),
-            AnyEngine::Gpu(e) => Ok(e.contact_forces()?.0),
-        }
-    }
-    /// Translational plus rotational kinetic energy of the active particles (J).
-    fn kinetic_energy(&mut self) -> Result<f64> {
-        match self {
-            AnyEngine::Cpu(e) => Ok(e.kinetic_energy()),
-            AnyEngine::Gpu(e) => {
-                let s = e.snapshot()?;
-                Ok((0..s.position.len())
-                    .filter(|&i| s.active[i])
-                    .map(|i| {
-                        // Principal moments act on the body-frame angular velocity.
-                        let omega_body = s.orientation[i].inverse() * s.angular_velocity[i];
-                        0.5 * e.mass(i) * s.velocity[i].length_squared()
-                            + 0.5 * omega_body.dot(e.inertia(i) * omega_body)
-                    })
-                    .sum())
-            }
-        }
-    }
-}
-
 /// Result of one setting.
 #[derive(Clone, Debug, Serialize)]
 pub struct AccuracyRow {
@@ -306,168 +250,6 @@ pub struct AccuracyRow {
     /// Wall time of the trajectory run (s), the cost the knob trades.
     pub wall_seconds: f64,
     pub newton_iterations_per_solve: f64,
-}
-
-/// The fixed packing: the bench BCC bed of the scene's particle and materials, each
-/// particle tilted at random by up to 8 degrees so that overlaps vary, or less for
-/// long or flat particles: a tilt moves the tip or rim by `a_max sin(theta)`, which is
-/// kept to a quarter of `a_min` so that no overlap leaves the contact model's range
-/// (50% of `a_min`).
-fn packing(scene: &Scene, setting: &Setting) -> EngineSetup {
-    let mut setup = lattice_setup(scene.shape, 300, BenchScene::Bed, &scene.particle_material);
-    let mut rng = ChaCha8Rng::seed_from_u64(99);
-    let a = scene.shape.semi_axes;
-    let max_tilt = (8f64.to_radians()).min((0.25 * a.min_element() / a.max_element()).asin());
-    for p in &mut setup.particles {
-        p.density = scene.config.density;
-        let axis = DVec3::new(
-            rng.random::<f64>() - 0.5,
-            rng.random::<f64>() - 0.5,
-            rng.random::<f64>() - 0.5,
-        )
-        .normalize_or(DVec3::X);
-        p.orientation = DQuat::from_axis_angle(axis, rng.random::<f64>() * max_tilt);
-    }
-    for w in &mut setup.walls {
-        w.params = scene.wall_params;
-    }
-    setup.particle_params = scene.particle_params;
-    setup.dt = setting.dt(scene);
-    setup.solver = setting.solver();
-    setup.overlap = setting.overlap;
-    setup
-}
-
-/// Contact forces on the packing as a running simulation sees them: the solver
-/// first solves the packing (storing warm starts), then every particle moves by
-/// 0.1% of its size and turns by 1e-3 rad, as in a step, and the forces there come
-/// from the warm-started Newton, where the tolerance and iteration cap act. Steps of
-/// 1e-30 s leave positions and tangential histories unchanged.
-fn forces(
-    setup: &EngineSetup,
-    setting: &Setting,
-    gpu: Option<&Arc<GpuContext>>,
-) -> Result<Vec<DVec3>> {
-    let mut probe = setup.clone();
-    probe.dt = 1e-30;
-    probe.gravity = DVec3::ZERO;
-    let mut any = AnyEngine::new(&probe, setting, gpu)?;
-    let e = any.engine();
-    e.advance(1)?;
-    let mut state = e.save_state()?;
-    let mut rng = ChaCha8Rng::seed_from_u64(17);
-    let size = setup.particles[0].shape.equivalent_diameter();
-    let mut unit = || {
-        DVec3::new(
-            rng.random::<f64>() - 0.5,
-            rng.random::<f64>() - 0.5,
-            rng.random::<f64>() - 0.5,
-        )
-        .normalize_or(DVec3::X)
-    };
-    for k in 0..state.position.len() {
-        state.position[k] += unit() * 1e-3 * size;
-        state.orientation[k] =
-            (DQuat::from_axis_angle(unit(), 1e-3) * state.orientation[k]).normalize();
-    }
-    e.load_state(state)?;
-    e.advance(1)?;
-    any.contact_forces()
-}
-
-fn rms(v: impl Iterator<Item = f64>) -> f64 {
-    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x * x, n + 1));
-    (s / n.max(1) as f64).sqrt()
-}
-
-/// Worst relative kinetic-energy change over four elastic collisions of randomly
-/// oriented pairs. The f64 CPU runs each collision until the pair has met and parted;
-/// the GPU runs that many steps and 20% more (after parting, with no gravity, the
-/// kinetic energy is constant, so the extra steps cannot change the answer).
-fn elastic_collision_error(
-    scene: &Scene,
-    setting: &Setting,
-    gpu: Option<&Arc<GpuContext>>,
-) -> Result<f64> {
-    let shape = scene.shape;
-    let mut material = scene.particle_material;
-    material.normal_damping = 0.0;
-    material.tangential_damping = 0.0;
-    material.sliding_friction = 0.0;
-    material.rolling_friction = 0.0;
-    let params = crate::contact::material::particle_pair_params(&material);
-    let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let mut worst: f64 = 0.0;
-    for _ in 0..4 {
-        let q = |rng: &mut ChaCha8Rng| {
-            DQuat::from_axis_angle(
-                DVec3::new(
-                    rng.random::<f64>() - 0.5,
-                    rng.random::<f64>() - 0.5,
-                    rng.random::<f64>() - 0.5,
-                )
-                .normalize_or(DVec3::X),
-                rng.random::<f64>() * std::f64::consts::PI,
-            )
-        };
-        let reach = shape.bounding_radius();
-        let particle = |x: f64, v: f64, q: DQuat| ParticleInit {
-            shape,
-            density: scene.config.density,
-            position: DVec3::new(x, 0.0, 0.0),
-            orientation: q,
-            velocity: DVec3::new(v, 0.0, 0.0),
-            angular_velocity: DVec3::ZERO,
-        };
-        let setup = EngineSetup {
-            particles: vec![
-                particle(-reach, 0.5, q(&mut rng)),
-                particle(reach, -0.5, q(&mut rng)),
-            ],
-            walls: vec![],
-            particle_params: params,
-            gravity: DVec3::ZERO,
-            dt: setting.dt_fraction
-                * rayleigh_time(
-                    setting.dt_radius.of(&shape),
-                    scene.config.density,
-                    &material,
-                ),
-            overlap: setting.overlap,
-            solver: setting.solver(),
-            domain_min: DVec3::splat(-20.0 * reach),
-            domain_max: DVec3::splat(20.0 * reach),
-            sink_height: None,
-        };
-        let mut e = CpuEngine::new(&setup)?;
-        let k0 = e.kinetic_energy();
-        // Until the particles have met and parted (or a generous cap).
-        let mut touched = false;
-        let mut steps = 0u64;
-        for _ in 0..2_000_000 {
-            steps += 1;
-            e.step()?;
-            let contacts = e.solver_stats().pair_contacts;
-            if contacts > 0 {
-                touched = true;
-            } else if touched {
-                break;
-            }
-            if !touched && (e.state().position[1] - e.state().position[0]).length() > 4.0 * reach {
-                break;
-            }
-        }
-        let k1 = match setting.engine {
-            Precision::CpuF64 => e.kinetic_energy(),
-            Precision::GpuF32 => {
-                let mut g = AnyEngine::new(&setup, setting, gpu)?;
-                g.engine().advance(steps + steps / 5 + 1)?;
-                g.kinetic_energy()?
-            }
-        };
-        worst = worst.max((k1 / k0 - 1.0).abs());
-    }
-    Ok(worst)
 }
 
 /// What `ellipdem accuracy` runs.
@@ -588,7 +370,7 @@ pub fn run_accuracy(
         });
     }
     write_csv(&rows, &out.join("accuracy.csv"))?;
-    plot_error_against_time(&rows, &out.join("accuracy.svg"))?;
+    crate::plot::accuracy_plot(&rows, &out.join("accuracy.svg"))?;
     Ok(rows)
 }
 
@@ -624,116 +406,4 @@ fn write_csv(rows: &[AccuracyRow], path: &Path) -> Result<()> {
         ));
     }
     std::fs::write(path, out).map_err(|e| Error::io(path, e))
-}
-
-/// Indices of the rows on the Pareto front of (wall time, error): no other row is
-/// both faster and more accurate.
-pub fn pareto_front(points: &[(f64, f64)]) -> Vec<usize> {
-    (0..points.len())
-        .filter(|&i| {
-            !points.iter().enumerate().any(|(j, p)| {
-                j != i
-                    && p.0 <= points[i].0
-                    && p.1 <= points[i].1
-                    && (p.0 < points[i].0 || p.1 < points[i].1)
-            })
-        })
-        .collect()
-}
-
-/// Log-log SVG of each metric's error against the trajectory run's wall time, one
-/// series per metric, the Pareto-optimal settings of the trajectory metric ringed.
-pub fn plot_error_against_time(rows: &[AccuracyRow], path: &Path) -> Result<()> {
-    use plotters::prelude::*;
-    let floor = 1e-16;
-    type Series<'a> = (&'a str, Vec<(f64, f64)>, RGBColor);
-    let series: Vec<Series> = vec![
-        (
-            "force",
-            rows.iter()
-                .map(|r| (r.wall_seconds, r.force_error.max(floor)))
-                .collect(),
-            BLUE,
-        ),
-        (
-            "trajectory",
-            rows.iter()
-                .map(|r| (r.wall_seconds, r.trajectory_error.max(floor)))
-                .collect(),
-            RED,
-        ),
-        (
-            "energy",
-            rows.iter()
-                .map(|r| (r.wall_seconds, r.energy_error.max(floor)))
-                .collect(),
-            GREEN,
-        ),
-    ];
-    let all: Vec<(f64, f64)> = series.iter().flat_map(|s| s.1.iter().copied()).collect();
-    let (x0, x1) = all
-        .iter()
-        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.0), b.max(p.0)));
-    let (y0, y1) = all
-        .iter()
-        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
-    let draw = || -> std::result::Result<(), Box<dyn std::error::Error>> {
-        let root = SVGBackend::new(path, (900, 600)).into_drawing_area();
-        root.fill(&WHITE)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(
-                "error against run time (one knob at a time from dt = 0.2 t_R)",
-                ("sans-serif", 18),
-            )
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(70)
-            .build_cartesian_2d(
-                (x0 * 0.8..x1 * 1.25).log_scale(),
-                (y0 * 0.5..y1 * 2.0).log_scale(),
-            )?;
-        chart
-            .configure_mesh()
-            .x_desc("wall time of the trajectory run (s)")
-            .y_desc("error against the finest f64 run")
-            .x_label_formatter(&|x| format!("{x:.2}"))
-            .y_label_formatter(&|y| format!("{y:.0e}"))
-            .draw()?;
-        for (name, points, color) in &series {
-            chart
-                .draw_series(points.iter().map(|p| Circle::new(*p, 4, color.filled())))?
-                .label(*name)
-                .legend(move |(x, y)| Circle::new((x + 10, y), 4, color.filled()));
-        }
-        let traj = &series[1].1;
-        let mut front: Vec<(f64, f64)> = pareto_front(traj).into_iter().map(|i| traj[i]).collect();
-        front.sort_by(|a, b| a.0.total_cmp(&b.0));
-        chart.draw_series(
-            front
-                .iter()
-                .map(|p| Circle::new(*p, 9, RED.stroke_width(2))),
-        )?;
-        chart
-            .draw_series(LineSeries::new(front.clone(), RED.stroke_width(1)))?
-            .label("Pareto front (trajectory)");
-        chart
-            .configure_series_labels()
-            .border_style(BLACK)
-            .background_style(WHITE)
-            .draw()?;
-        root.present()?;
-        Ok(())
-    };
-    draw().map_err(|e| Error::io(path, e))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn pareto_front_keeps_only_undominated_points() {
-        let pts = [(1.0, 5.0), (2.0, 3.0), (3.0, 4.0), (4.0, 1.0), (2.5, 3.0)];
-        assert_eq!(pareto_front(&pts), vec![0, 1, 3]);
-    }
 }

@@ -16,7 +16,9 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::Path;
 
+mod accuracy;
 mod orifice;
+pub use accuracy::{pareto_front, plot_error_against_time as accuracy_plot};
 pub use orifice::orifice_profiles;
 
 fn plot_err(path: &Path, e: impl std::fmt::Debug) -> Error {
