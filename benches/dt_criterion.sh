@@ -3,9 +3,9 @@
 # and 0.3, the hopper of configs/accuracy/dt_arX.json discharged at dt from each of
 # the three Rayleigh radii (smallest curvature radius, smallest semi-axis,
 # volume-equivalent radius), plus the force, trajectory and elastic-collision
-# energy errors of each setting; then two more fills (seeds 2 and 3) per AR and
-# radius at 0.2 t_R, for the packing fraction's fill-to-fill scatter. About 80
-# minutes on 2 cores, most of it AR 0.3 at the curvature criterion. Resumable:
+# energy errors of each setting; then more fills per AR and radius at 0.2 t_R
+# (seeds 2 and 3, and 4 and 5 at AR 0.3), for the packing fraction's fill-to-fill
+# scatter. About 90 minutes on 2 cores, most of it AR 0.3 at the curvature criterion. Resumable:
 # rerun it and finished runs and fills are read back, an interrupted run is resumed
 # from its checkpoint.
 #
@@ -35,7 +35,9 @@ fills=docs/data/dt_criterion_fills.csv
 echo "aspect_ratio,dt_radius,seed,dt,packing_fraction,fill_steps" > "$fills.tmp"
 for ar in 1.5 3 0.3; do
   for radius in curvature semi_axis equivalent; do
-    for seed in 2 3; do
+    # AR 0.3, where the packing differed, gets two more fills per radius.
+    seeds=(2 3); [ "$ar" = 0.3 ] && seeds=(2 3 4 5)
+    for seed in "${seeds[@]}"; do
       dir="$out/fills/ar${ar}_${radius}_seed$seed"
       if [ ! -f "$dir/fill.json" ]; then
         "$exe" fill "configs/accuracy/dt_ar$ar.json" --set "time.dt_radius=$radius" \
