@@ -60,7 +60,7 @@
 
 use super::bed::surface_height;
 use super::zones::{flow_zones, ZoneSettings, Zones};
-use super::{Observation, Observer, Stage};
+use super::{finite_or_null, in_measuring_window, Observation, Observer, Stage};
 use crate::engine::Snapshot;
 use crate::error::{Error, Result};
 use crate::scene::{Scene, PACKING_ESTIMATE};
@@ -458,9 +458,7 @@ impl FieldParams {
             // The flow decorrelates over about d_v / v (~0.02 s at hopper speeds), and
             // a sample costs ~6 us per particle (180 points each): one per 0.02 s.
             sample_every: 0.02,
-            empty_floor: (scene.config.discharge_mode
-                == crate::config::scene::DischargeMode::Empty)
-                .then(|| crate::run::empty_window_floor(scene)),
+            empty_floor: super::empty_mode_floor(scene),
             bin_size: 0.5 * d_v,
             zones: ZoneSettings::default(),
         }
@@ -625,14 +623,6 @@ pub fn contact_counts(o: &Observation) -> (Option<Vec<u32>>, Option<Vec<u32>>) {
     (pairs, walls)
 }
 
-fn finite_or_null(x: f64) -> Value {
-    if x.is_finite() {
-        json!(x)
-    } else {
-        Value::Null
-    }
-}
-
 fn csv_number(x: f64) -> String {
     if x.is_finite() {
         format!("{x:.6e}")
@@ -739,22 +729,16 @@ impl Observer for FlowFields {
             Stage::Discharge => {
                 let Some(grid) = self.state.grid else { return };
                 self.track_recycling(o.snapshot);
-                let t = o.discharge_time.unwrap_or(0.0);
-                if self.state.window_closed || t < self.params.measure_from - 1e-9 {
+                let Some(t) = in_measuring_window(
+                    o,
+                    self.params.measure_from,
+                    self.params.empty_floor,
+                    &self.params.shape,
+                    self.params.hopper_radius,
+                    &mut self.state.window_closed,
+                ) else {
                     return;
-                }
-                if let Some(floor) = self.params.empty_floor {
-                    let surface = surface_height(
-                        o.snapshot,
-                        &self.params.shape,
-                        self.params.hopper_radius,
-                        PACKING_ESTIMATE,
-                    );
-                    if surface < floor {
-                        self.state.window_closed = true;
-                        return;
-                    }
-                }
+                };
                 let index = if self.params.sample_every > 0.0 {
                     ((t - self.params.measure_from) / self.params.sample_every).round() as i64
                 } else {

@@ -64,6 +64,54 @@ pub trait Observer {
     fn observe(&mut self, observation: &Observation);
 }
 
+/// The free-surface height below which an `empty` run's measuring window closes
+/// (`crate::run::empty_window_floor`), or `None` for a steady run, whose window stays
+/// open to the end.
+pub(crate) fn empty_mode_floor(scene: &crate::scene::Scene) -> Option<f64> {
+    (scene.config.discharge_mode == crate::config::scene::DischargeMode::Empty)
+        .then(|| crate::run::empty_window_floor(scene))
+}
+
+/// The measuring-window gate of the time-averaging observers: `Some(t)`, the time
+/// since the orifice opened, when `o` falls in the window (from `measure_from`, until
+/// an empty run's free surface falls below `empty_floor`, which closes the window for
+/// good through `closed`), `None` otherwise.
+pub(crate) fn in_measuring_window(
+    o: &Observation,
+    measure_from: f64,
+    empty_floor: Option<f64>,
+    shape: &crate::shape::Ellipsoid,
+    hopper_radius: f64,
+    closed: &mut bool,
+) -> Option<f64> {
+    let t = o.discharge_time.unwrap_or(0.0);
+    if *closed || t < measure_from - 1e-9 {
+        return None;
+    }
+    if let Some(floor) = empty_floor {
+        let surface = bed::surface_height(
+            o.snapshot,
+            shape,
+            hopper_radius,
+            crate::scene::PACKING_ESTIMATE,
+        );
+        if surface < floor {
+            *closed = true;
+            return None;
+        }
+    }
+    Some(t)
+}
+
+/// A number for `summary.json`: `null` where it is not finite (JSON has no NaN).
+pub(crate) fn finite_or_null(x: f64) -> serde_json::Value {
+    if x.is_finite() {
+        serde_json::json!(x)
+    } else {
+        serde_json::Value::Null
+    }
+}
+
 /// An observer's checkpointed state back from what its `save` wrote (serde), with an
 /// error naming the observer when the checkpoint does not match.
 pub(crate) fn restore_state<T: serde::de::DeserializeOwned>(

@@ -17,12 +17,11 @@
 //! - P2 = (3 cos^2 theta - 1)/2 of the body symmetry axis (body z) against the
 //!   vertical: 1 for long axes along the flow, -1/2 across it, 0 for random.
 
-use super::bed::surface_height;
 use super::discharge::block_standard_error;
 use super::fitting::linear_fit;
-use super::{restore_state, Observation, Observer, Stage};
+use super::{finite_or_null, in_measuring_window, restore_state, Observation, Observer, Stage};
 use crate::error::{Error, Result};
-use crate::scene::{Scene, PACKING_ESTIMATE};
+use crate::scene::Scene;
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
@@ -54,9 +53,7 @@ impl OrificeParams {
             density: scene.config.density,
             slab: scene.shape.equivalent_diameter(),
             measure_from: scene.config.measure_from,
-            empty_floor: (scene.config.discharge_mode
-                == crate::config::scene::DischargeMode::Empty)
-                .then(|| crate::run::empty_window_floor(scene)),
+            empty_floor: super::empty_mode_floor(scene),
         }
     }
 
@@ -283,14 +280,6 @@ impl OrificeProfiles {
     }
 }
 
-fn finite_or_null(x: f64) -> Value {
-    if x.is_finite() {
-        json!(x)
-    } else {
-        Value::Null
-    }
-}
-
 fn write_csv(path: &Path, p: &Profiles) -> Result<()> {
     let mut text = String::from(
         "inner_radius,outer_radius,mid_radius,solid_fraction,solid_fraction_error,velocity,\
@@ -329,24 +318,19 @@ impl Observer for OrificeProfiles {
     }
 
     fn observe(&mut self, o: &Observation) {
-        if o.stage != Stage::Discharge || self.state.window_closed {
+        if o.stage != Stage::Discharge {
             return;
         }
-        let t = o.discharge_time.unwrap_or(0.0);
-        if t < self.params.measure_from - 1e-9 {
+        let open = in_measuring_window(
+            o,
+            self.params.measure_from,
+            self.params.empty_floor,
+            &self.params.shape,
+            self.params.hopper_radius,
+            &mut self.state.window_closed,
+        );
+        if open.is_none() {
             return;
-        }
-        if let Some(floor) = self.params.empty_floor {
-            let surface = surface_height(
-                o.snapshot,
-                &self.params.shape,
-                self.params.hopper_radius,
-                PACKING_ESTIMATE,
-            );
-            if surface < floor {
-                self.state.window_closed = true;
-                return;
-            }
         }
         let sample = self.sample(o);
         self.state.samples.push(sample);

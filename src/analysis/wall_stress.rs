@@ -55,7 +55,7 @@
 use super::bed::{scene_bed_properties, surface_height, BedProperties};
 use super::fields::Grid;
 use super::fitting::levenberg_marquardt;
-use super::{Observation, Observer, Stage};
+use super::{in_measuring_window, Observation, Observer, Stage};
 use crate::config::scene::SceneConfig;
 use crate::contact::walls::Plate;
 use crate::engine::{Snapshot, Wall, WallLoad};
@@ -589,9 +589,7 @@ impl StressParams {
             gravity: scene.config.gravity,
             measure_from: scene.config.measure_from,
             sample_every: 0.01,
-            empty_floor: (scene.config.discharge_mode
-                == crate::config::scene::DischargeMode::Empty)
-                .then(|| crate::run::empty_window_floor(scene)),
+            empty_floor: super::empty_mode_floor(scene),
             bin_size: d_v,
             wall_friction: scene.wall_material.sliding_friction,
             shape: scene.shape,
@@ -726,22 +724,16 @@ impl Observer for WallStress {
                 self.state.window = Some(StressAccumulator::new(grid, self.params.orifice_radius));
             }
             Stage::Discharge => {
-                let t = o.discharge_time.unwrap_or(0.0);
-                if self.state.window_closed || t < self.params.measure_from - 1e-9 {
+                let Some(t) = in_measuring_window(
+                    o,
+                    self.params.measure_from,
+                    self.params.empty_floor,
+                    &self.params.shape,
+                    self.params.hopper_radius,
+                    &mut self.state.window_closed,
+                ) else {
                     return;
-                }
-                if let Some(floor) = self.params.empty_floor {
-                    let surface = surface_height(
-                        o.snapshot,
-                        &self.params.shape,
-                        self.params.hopper_radius,
-                        PACKING_ESTIMATE,
-                    );
-                    if surface < floor {
-                        self.state.window_closed = true;
-                        return;
-                    }
-                }
+                };
                 let index = if self.params.sample_every > 0.0 {
                     ((t - self.params.measure_from) / self.params.sample_every).round() as i64
                 } else {
