@@ -120,7 +120,27 @@ pub const MIN_CALIBRATED_RESTITUTION: f64 = 0.05;
 
 /// `c_n` that gives restitution `e` in this law (inverse of [`restitution_for_damping`],
 /// by bisection: `e(c_n)` decreases monotonically). `Err` names the allowed range.
+///
+/// The bisection integrates the contact ODE about 45 times (a quarter of a second), and
+/// a run resolves the same materials several times (particles and walls, every scene
+/// build), so answers are kept for the process by the bits of `e`: the same input gives
+/// the same output either way.
 pub fn damping_for_restitution(restitution: f64) -> Result<f64, String> {
+    use std::sync::Mutex;
+    static SOLVED: Mutex<Vec<(u64, f64)>> = Mutex::new(Vec::new());
+    let key = restitution.to_bits();
+    let known = |solved: &Vec<(u64, f64)>| solved.iter().find(|(k, _)| *k == key).map(|s| s.1);
+    if let Some(c) = SOLVED.lock().ok().and_then(|s| known(&s)) {
+        return Ok(c);
+    }
+    let c = solve_damping_for_restitution(restitution)?;
+    if let Ok(mut solved) = SOLVED.lock() {
+        solved.push((key, c));
+    }
+    Ok(c)
+}
+
+fn solve_damping_for_restitution(restitution: f64) -> Result<f64, String> {
     if !(MIN_CALIBRATED_RESTITUTION..=1.0).contains(&restitution) {
         return Err(format!(
             "restitution {restitution} outside the calibrated range [{MIN_CALIBRATED_RESTITUTION}, 1]"
