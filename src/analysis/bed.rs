@@ -4,7 +4,6 @@
 use crate::engine::Snapshot;
 use crate::shape::{Ellipsoid, Pose};
 use glam::DVec3;
-use std::collections::HashMap;
 
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BedProperties {
@@ -95,22 +94,11 @@ pub fn bed_properties(
     }
     let (radius, bottom, top) = (hopper_radius - margin, margin, surface - margin);
     let reach = shape.bounding_radius();
-    let cell = 2.0 * reach;
-    let key = |p: DVec3| {
-        (
-            (p.x / cell).floor() as i64,
-            (p.y / cell).floor() as i64,
-            (p.z / cell).floor() as i64,
-        )
-    };
-    let mut grid: HashMap<(i64, i64, i64), Vec<usize>> = HashMap::new();
-    let mut in_bed = 0;
-    for i in 0..snapshot.position.len() {
-        if snapshot.active[i] && snapshot.position[i].z > 0.0 {
-            grid.entry(key(snapshot.position[i])).or_default().push(i);
-            in_bed += 1;
-        }
-    }
+    let members: Vec<usize> = (0..snapshot.position.len())
+        .filter(|&i| snapshot.active[i] && snapshot.position[i].z > 0.0)
+        .collect();
+    let in_bed = members.len();
+    let cells = BedCells::new(&snapshot.position, members, 2.0 * reach);
     let spacing = shape.semi_axes.min_element() / 3.0;
     let (mut inside, mut samples) = (0u64, 0u64);
     if radius > 0.0 && top > bottom {
@@ -128,28 +116,11 @@ pub fn bed_properties(
                     samples += 1;
                     let p =
                         DVec3::new(x, y, z) + (jitter(ix, iy, iz) - DVec3::splat(0.5)) * spacing;
-                    let (cx, cy, cz) = key(p);
-                    let mut hit = false;
-                    'cells: for dz in -1..=1 {
-                        for dy in -1..=1 {
-                            for dx in -1..=1 {
-                                if let Some(list) = grid.get(&(cx + dx, cy + dy, cz + dz)) {
-                                    for &i in list {
-                                        let pose = Pose::new(
-                                            snapshot.position[i],
-                                            snapshot.orientation[i],
-                                        );
-                                        if (p - pose.center).length_squared() < reach * reach
-                                            && shape.shape_function(&pose, p) < 0.0
-                                        {
-                                            hit = true;
-                                            break 'cells;
-                                        }
-                                    }
-                                }
-                            }
-                        }
-                    }
+                    let hit = cells.any_near(p, |i| {
+                        let pose = Pose::new(snapshot.position[i], snapshot.orientation[i]);
+                        (p - pose.center).length_squared() < reach * reach
+                            && shape.shape_function(&pose, p) < 0.0
+                    });
                     inside += u64::from(hit);
                 }
             }
@@ -169,6 +140,88 @@ pub fn bed_properties(
         region_top: top,
         samples,
         particles_in_bed: in_bed,
+    }
+}
+
+/// The bed's particles binned on a dense grid of cubic cells (a counting sort over
+/// the box of the occupied cells): a sample point looks only at the 27 cells around
+/// it, without hashing.
+struct BedCells {
+    origin: [i64; 3],
+    dims: [i64; 3],
+    cell: f64,
+    /// Cell `c`'s particles are `sorted[start[c]..start[c + 1]]`.
+    start: Vec<usize>,
+    sorted: Vec<usize>,
+}
+
+impl BedCells {
+    fn new(position: &[DVec3], members: Vec<usize>, cell: f64) -> Self {
+        let key = |p: DVec3| (p / cell).floor().as_i64vec3().to_array();
+        let (mut lo, mut hi) = ([i64::MAX; 3], [i64::MIN; 3]);
+        for &i in &members {
+            let k = key(position[i]);
+            for a in 0..3 {
+                lo[a] = lo[a].min(k[a]);
+                hi[a] = hi[a].max(k[a]);
+            }
+        }
+        if members.is_empty() {
+            (lo, hi) = ([0; 3], [-1; 3]);
+        }
+        let dims = [hi[0] - lo[0] + 1, hi[1] - lo[1] + 1, hi[2] - lo[2] + 1];
+        let mut cells = BedCells {
+            origin: lo,
+            dims,
+            cell,
+            start: vec![0; (dims[0] * dims[1] * dims[2]).max(0) as usize + 1],
+            sorted: Vec::new(),
+        };
+        let index: Vec<usize> = members
+            .iter()
+            .map(|&i| cells.index(key(position[i])).unwrap_or(0))
+            .collect();
+        for &c in &index {
+            cells.start[c + 1] += 1;
+        }
+        for c in 1..cells.start.len() {
+            cells.start[c] += cells.start[c - 1];
+        }
+        let mut fill = cells.start.clone();
+        cells.sorted = vec![0; members.len()];
+        for (&i, &c) in members.iter().zip(&index) {
+            cells.sorted[fill[c]] = i;
+            fill[c] += 1;
+        }
+        cells
+    }
+
+    /// Dense index of cell `k`, `None` outside the box.
+    fn index(&self, k: [i64; 3]) -> Option<usize> {
+        let r = [0, 1, 2].map(|a| k[a] - self.origin[a]);
+        let inside = (0..3).all(|a| (0..self.dims[a]).contains(&r[a]));
+        inside.then(|| (r[0] + self.dims[0] * (r[1] + self.dims[1] * r[2])) as usize)
+    }
+
+    /// Whether `test` holds for any particle in the 27 cells around `p`.
+    fn any_near(&self, p: DVec3, mut test: impl FnMut(usize) -> bool) -> bool {
+        let c = (p / self.cell).floor().as_i64vec3().to_array();
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let Some(k) = self.index([c[0] + dx, c[1] + dy, c[2] + dz]) else {
+                        continue;
+                    };
+                    if self.sorted[self.start[k]..self.start[k + 1]]
+                        .iter()
+                        .any(|&i| test(i))
+                    {
+                        return true;
+                    }
+                }
+            }
+        }
+        false
     }
 }
 
