@@ -21,14 +21,20 @@ fn wall_motion() -> BodyMotion {
         vec4<f32>(0.0, 0.0, 0.0, 1.0), vec3<f32>(0.0));
 }
 
-// mirrors contact::law::hertz_normal_force (Hertz 1882): (4/3) E* sqrt(R*) delta^(3/2).
-fn hertz_normal_force(effective_modulus: f32, reduced_radius: f32, normal_overlap: f32) -> f32 {
-    return 4.0 / 3.0 * effective_modulus * sqrt(reduced_radius) * normal_overlap * sqrt(normal_overlap);
+// mirrors contact::law::hertz_contact_radius (Hertz 1882): a = sqrt(R* delta), shared by the
+// elastic force and the damping.
+fn hertz_contact_radius(reduced_radius: f32, normal_overlap: f32) -> f32 {
+    return sqrt(reduced_radius * normal_overlap);
 }
 
-// mirrors contact::law::normal_damping_coefficient (Tsuji et al. 1992): c_n sqrt(8 m E* sqrt(R* delta)).
-fn normal_damping_coefficient(normal_damping: f32, reduced_mass: f32, effective_modulus: f32, reduced_radius: f32, normal_overlap: f32) -> f32 {
-    return normal_damping * sqrt(8.0 * reduced_mass * effective_modulus * sqrt(reduced_radius * normal_overlap));
+// mirrors contact::law::hertz_normal_force (Hertz 1882): (4/3) E* sqrt(R*) delta^(3/2) = (4/3) E* a delta.
+fn hertz_normal_force(effective_modulus: f32, contact_radius: f32, normal_overlap: f32) -> f32 {
+    return 4.0 / 3.0 * effective_modulus * contact_radius * normal_overlap;
+}
+
+// mirrors contact::law::normal_damping_coefficient (Tsuji et al. 1992): c_n sqrt(8 m E* a).
+fn normal_damping_coefficient(normal_damping: f32, reduced_mass: f32, effective_modulus: f32, contact_radius: f32) -> f32 {
+    return normal_damping * sqrt(8.0 * reduced_mass * effective_modulus * contact_radius);
 }
 
 // mirrors contact::law::tangential_slip_limit: mu_s (2 - nu)/(2 (1 - nu)) delta_n.
@@ -37,14 +43,13 @@ fn tangential_slip_limit(sliding_friction: f32, poisson_ratio: f32, normal_overl
 }
 
 // mirrors contact::law::rotate_tangential_history: carried into the current tangent plane with
-// its length kept, then v_t dt added.
+// its length kept (rescaled by sqrt(|h|^2 / |p|^2)), then v_t dt added.
 fn rotate_tangential_history(history: vec3<f32>, normal: vec3<f32>, tangential_velocity: vec3<f32>, dt: f32) -> vec3<f32> {
-    let len = length(history);
     let projected = history - normal * dot(history, normal);
-    let projected_length = length(projected);
+    let projected_squared = dot(projected, projected);
     var carried = vec3<f32>(0.0);
-    if projected_length > 0.0 {
-        carried = projected * (len / projected_length);
+    if projected_squared > 0.0 {
+        carried = projected * sqrt(dot(history, history) / projected_squared);
     }
     return carried + tangential_velocity * dt;
 }
@@ -73,22 +78,23 @@ fn mindlin_tangential_force(
         return TangentialForce(vec3<f32>(0.0), vec3<f32>(0.0), false);
     }
     let coulomb = mu * elastic_normal_force;
+    let inverse_slip_limit = 1.0 / slip_limit;
     let displacement = length(history);
     if displacement >= slip_limit {
         let direction = history / displacement;
         return TangentialForce(direction * coulomb, direction * slip_limit, true);
     }
-    let remaining = 1.0 - displacement / slip_limit;
+    let remaining = 1.0 - displacement * inverse_slip_limit;
+    let root = sqrt(remaining);
     var spring = vec3<f32>(0.0);
     if displacement > 0.0 {
-        spring = history * (coulomb * (1.0 - remaining * sqrt(remaining)) / displacement);
+        spring = history * (coulomb * (1.0 - remaining * root) / displacement);
     }
     let damping = params.tangential_damping
-        * sqrt(6.0 * mu * reduced_mass * elastic_normal_force * sqrt(remaining) / slip_limit);
+        * sqrt(6.0 * mu * reduced_mass * elastic_normal_force * root * inverse_slip_limit);
     let total = spring + tangential_velocity * damping;
-    let size = length(total);
-    if size > coulomb {
-        return TangentialForce(total * (coulomb / size), history, true);
+    if dot(total, total) > coulomb * coulomb {
+        return TangentialForce(total * (coulomb / length(total)), history, true);
     }
     return TangentialForce(total, history, false);
 }
@@ -158,8 +164,9 @@ fn contact_force(
     let tangential_velocity = relative_mid - n * dot(relative_mid, n);
     let reduced_mass = 1.0 / (body_i.inverse_mass + body_j.inverse_mass);
 
-    let elastic = hertz_normal_force(params.effective_modulus, reduced, overlap);
-    let damping = normal_damping_coefficient(params.normal_damping, reduced_mass, params.effective_modulus, reduced, overlap);
+    let contact_radius = hertz_contact_radius(reduced, overlap);
+    let elastic = hertz_normal_force(params.effective_modulus, contact_radius, overlap);
+    let damping = normal_damping_coefficient(params.normal_damping, reduced_mass, params.effective_modulus, contact_radius);
     // Along n, on i: elastic pushes i back, damping opposes approach; never attractive.
     let normal_component = min(-elastic + damping * normal_speed, 0.0);
     let normal_force = n * normal_component;

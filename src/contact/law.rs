@@ -97,25 +97,31 @@ pub struct ContactForce {
     pub sliding: bool,
 }
 
-/// Hertz elastic normal force magnitude, `(4/3) E* sqrt(R*) delta_n^(3/2)` (Hertz 1882).
+/// Hertz contact radius `a = sqrt(R* delta_n)` (Hertz 1882): the elastic force and the
+/// damping both scale with it, so one square root serves both.
 #[inline]
-pub fn hertz_normal_force(effective_modulus: f64, reduced_radius: f64, normal_overlap: f64) -> f64 {
-    4.0 / 3.0 * effective_modulus * reduced_radius.sqrt() * normal_overlap * normal_overlap.sqrt()
+pub fn hertz_contact_radius(reduced_radius: f64, normal_overlap: f64) -> f64 {
+    (reduced_radius * normal_overlap).sqrt()
+}
+
+/// Hertz elastic normal force magnitude, `(4/3) E* sqrt(R*) delta_n^(3/2)` (Hertz 1882),
+/// written `(4/3) E* a delta_n` with the contact radius `a` of [`hertz_contact_radius`].
+#[inline]
+pub fn hertz_normal_force(effective_modulus: f64, contact_radius: f64, normal_overlap: f64) -> f64 {
+    4.0 / 3.0 * effective_modulus * contact_radius * normal_overlap
 }
 
 /// Normal damping coefficient `c_n sqrt(8 m_ij E* sqrt(R* delta_n))` (N s/m): `c_n` times
-/// the critical damping `2 sqrt(m k_n)` of the tangent stiffness `k_n = 2 E* sqrt(R* delta)`
-/// (Tsuji et al. 1992 with alpha = sqrt(6) c_n).
+/// the critical damping `2 sqrt(m k_n)` of the tangent stiffness `k_n = 2 E* a`, `a` the
+/// contact radius (Tsuji et al. 1992 with alpha = sqrt(6) c_n).
 #[inline]
 pub fn normal_damping_coefficient(
     normal_damping: f64,
     reduced_mass: f64,
     effective_modulus: f64,
-    reduced_radius: f64,
-    normal_overlap: f64,
+    contact_radius: f64,
 ) -> f64 {
-    normal_damping
-        * (8.0 * reduced_mass * effective_modulus * (reduced_radius * normal_overlap).sqrt()).sqrt()
+    normal_damping * (8.0 * reduced_mass * effective_modulus * contact_radius).sqrt()
 }
 
 /// Mindlin–Deresiewicz slip limit `delta_t,max = mu_s (2-nu)/(2(1-nu)) delta_n`.
@@ -129,7 +135,8 @@ pub fn tangential_slip_limit(
 }
 
 /// Carries the tangential displacement history into the current tangent plane,
-/// keeping its length (the contact rotated since last step), then adds `v_t dt`.
+/// keeping its length (the contact rotated since last step), then adds `v_t dt`. The
+/// projection is rescaled by `sqrt(|h|^2 / |p|^2)`: one root instead of two lengths.
 #[inline]
 pub fn rotate_tangential_history(
     history: DVec3,
@@ -137,11 +144,10 @@ pub fn rotate_tangential_history(
     tangential_velocity: DVec3,
     dt: f64,
 ) -> DVec3 {
-    let length = history.length();
     let projected = history - normal * history.dot(normal);
-    let projected_length = projected.length();
-    let carried = if projected_length > 0.0 {
-        projected * (length / projected_length)
+    let projected_squared = projected.length_squared();
+    let carried = if projected_squared > 0.0 {
+        projected * (history.length_squared() / projected_squared).sqrt()
     } else {
         DVec3::ZERO
     };
@@ -173,23 +179,27 @@ pub fn mindlin_tangential_force(
         return (DVec3::ZERO, DVec3::ZERO, false);
     }
     let coulomb = mu * elastic_normal_force;
+    // `1/delta_t,max` depends on the overlap alone, so it is ready before the
+    // displacement is: one division off the chain of dependent roots and divisions.
+    let inverse_slip_limit = 1.0 / slip_limit;
     let displacement = history.length();
     if displacement >= slip_limit {
         let direction = history / displacement;
         return (direction * coulomb, direction * slip_limit, true);
     }
-    let remaining = 1.0 - displacement / slip_limit;
+    let remaining = 1.0 - displacement * inverse_slip_limit;
+    let root = remaining.sqrt();
     let spring = if displacement > 0.0 {
-        history * (coulomb * (1.0 - remaining * remaining.sqrt()) / displacement)
+        history * (coulomb * (1.0 - remaining * root) / displacement)
     } else {
         DVec3::ZERO
     };
     let damping = params.tangential_damping
-        * (6.0 * mu * reduced_mass * elastic_normal_force * remaining.sqrt() / slip_limit).sqrt();
+        * (6.0 * mu * reduced_mass * elastic_normal_force * root * inverse_slip_limit).sqrt();
     let total = spring + tangential_velocity * damping;
-    let size = total.length();
-    if size > coulomb {
-        (total * (coulomb / size), history, true)
+    // Compared squared: the length is needed only when the total is scaled back.
+    if total.length_squared() > coulomb * coulomb {
+        (total * (coulomb / total.length()), history, true)
     } else {
         (total, history, false)
     }
@@ -239,7 +249,11 @@ pub fn rolling_torque(
 /// (the time step, or 0 when forces are first primed at t = 0); `dt` the time step,
 /// which sizes the rolling torque's viscous branch either way. Returns the forces
 /// and the new history.
-#[inline]
+///
+/// Always inlined: at each call the two `BodyMotion`s are then assembled in
+/// registers from the engine's compact records instead of being copied through the
+/// stack (200 bytes each, twice per contact).
+#[inline(always)]
 pub fn contact_force(
     geometry: &ContactGeometry,
     params: &PairParams,
@@ -270,13 +284,13 @@ pub fn contact_force(
     let tangential_velocity = relative_mid - n * relative_mid.dot(n);
     let reduced_mass = 1.0 / (body_i.inverse_mass + body_j.inverse_mass);
 
-    let elastic = hertz_normal_force(params.effective_modulus, geometry.reduced_radius, overlap);
+    let contact_radius = hertz_contact_radius(geometry.reduced_radius, overlap);
+    let elastic = hertz_normal_force(params.effective_modulus, contact_radius, overlap);
     let damping = normal_damping_coefficient(
         params.normal_damping,
         reduced_mass,
         params.effective_modulus,
-        geometry.reduced_radius,
-        overlap,
+        contact_radius,
     );
     // Along n, on i: elastic pushes i back (-elastic), damping opposes approach
     // (normal_speed < 0 while approaching). Never attractive: clip at zero.
@@ -335,7 +349,7 @@ mod tests {
     fn mindlin_curve_limit_and_initial_stiffness() {
         let p = params(0.4);
         let (r, delta) = (0.01, 1e-5);
-        let fn_el = hertz_normal_force(p.effective_modulus, r, delta);
+        let fn_el = hertz_normal_force(p.effective_modulus, hertz_contact_radius(r, delta), delta);
         let limit = tangential_slip_limit(p.sliding_friction, p.poisson_ratio, delta);
         for k in 1..=20 {
             let d = limit * k as f64 / 20.0 * 0.999_999;
