@@ -44,6 +44,21 @@ pub fn half_angle_sin_cos(x: f64) -> (f64, f64) {
     (sin, cos)
 }
 
+/// `(sin x / x, cos x)`: the same series as [`half_angle_sin_cos`] with the sine's one
+/// power of `x` taken out, so that a rotation by `x` about an unnormalised axis needs
+/// no division by the axis length; the library otherwise.
+#[inline]
+pub fn half_angle_sinc_cos(x: f64) -> (f64, f64) {
+    if x.abs() > SERIES_HALF_ANGLE {
+        let (sin, cos) = x.sin_cos();
+        return (sin / x, cos);
+    }
+    let x2 = x * x;
+    let sinc = 1.0 + x2 * (S3 + x2 * (S5 + x2 * (S7 + x2 * (S9 + x2 * S11))));
+    let cos = 1.0 + x2 * (C2 + x2 * (C4 + x2 * (C6 + x2 * (C8 + x2 * (C10 + x2 * C12)))));
+    (sinc, cos)
+}
+
 /// Exact flow of `H_k = pi_k^2 / (2 I_k)` for time `h`: the body turns about its axis
 /// `k` by `theta = h pi_k / I_k`, and the body-frame momentum turns back by `-theta`.
 /// The momentum's `sin theta` and `cos theta` come from the quaternion's half angle by
@@ -117,9 +132,12 @@ fn isotropic_rotation(
     if size == 0.0 {
         return (orientation, momentum);
     }
-    let half_angle = 0.5 * dt * size / inertia;
-    let (s, c) = half_angle_sin_cos(half_angle);
-    let axis = momentum * (s / size);
+    // theta/2 = rate |pi| with rate = dt/(2I), which does not wait for the root, and
+    // the turn's vector part sin(theta/2) pi/|pi| = sinc(theta/2) rate pi: no division
+    // on the chain from the momentum to the new orientation.
+    let rate = 0.5 * dt / inertia;
+    let (sinc, c) = half_angle_sinc_cos(rate * size);
+    let axis = momentum * (sinc * rate);
     let turn = DQuat::from_xyzw(axis.x, axis.y, axis.z, c);
     ((orientation * turn).normalize(), momentum)
 }
@@ -178,6 +196,27 @@ mod tests {
             assert!((s - s0).abs() <= 2.0 * ulp(s0) && (c - c0).abs() <= 2.0 * ulp(c0));
         }
         assert_eq!(half_angle_sin_cos(0.0), (0.0, 1.0));
+    }
+
+    /// The sinc series against the library's `sin x / x`: within 2 ulp over the
+    /// series' range, the library's own quotient beyond it, and 1 at 0.
+    #[test]
+    fn half_angle_sinc_matches_the_library() {
+        let ulp = |v: f64| f64::EPSILON * v.abs().max(f64::MIN_POSITIVE);
+        for k in (-20_000..=20_000).filter(|&k| k != 0) {
+            let x = SERIES_HALF_ANGLE * k as f64 / 20_000.0;
+            let (sinc, c) = half_angle_sinc_cos(x);
+            let expected = x.sin() / x;
+            assert!(
+                (sinc - expected).abs() <= 2.0 * ulp(expected),
+                "sinc {x}: {sinc}"
+            );
+            assert_eq!(c, half_angle_sin_cos(x).1);
+        }
+        for x in [0.0625 + 1e-12, 0.5, -2.0, 40.0] {
+            assert_eq!(half_angle_sinc_cos(x).0, x.sin() / x);
+        }
+        assert_eq!(half_angle_sinc_cos(0.0), (1.0, 1.0));
     }
 
     /// The product with the zero terms dropped is the general product: the dropped
