@@ -116,7 +116,7 @@ pub fn split_free_rotation(
     let (q, m) = rotate_about_body_axis::<2>(q, m, inertia, dt);
     let (q, m) = rotate_about_body_axis::<1>(q, m, inertia, 0.5 * dt);
     let (q, m) = rotate_about_body_axis::<0>(q, m, inertia, 0.5 * dt);
-    (q.normalize(), m)
+    (renormalise(q), m)
 }
 
 /// Exact free flow of an isotropic body: `omega = pi / I` is constant, so the body
@@ -139,7 +139,25 @@ fn isotropic_rotation(
     let (sinc, c) = half_angle_sinc_cos(rate * size);
     let axis = momentum * (sinc * rate);
     let turn = DQuat::from_xyzw(axis.x, axis.y, axis.z, c);
-    ((orientation * turn).normalize(), momentum)
+    (renormalise(orientation * turn), momentum)
+}
+
+/// Largest `| |q|^2 - 1 |` that [`renormalise`] corrects by its Newton step; beyond it
+/// (never after a step from a unit quaternion) the exact `q / |q|`.
+const NEAR_UNIT: f64 = 1e-6;
+
+/// `q / |q|` for a quaternion that a rotation left unit up to rounding: one Newton
+/// step for `1/sqrt(x)` at `x = 1`, `q (3 - |q|^2) / 2`, whose error
+/// `(3/8)(|q|^2 - 1)^2` is below 1e-30 when `|q|^2 - 1` is a few ulp. No square
+/// root and no division, which a step's rotation would otherwise end on.
+#[inline]
+pub fn renormalise(q: DQuat) -> DQuat {
+    let norm_squared = q.length_squared();
+    if (norm_squared - 1.0).abs() < NEAR_UNIT {
+        q * (1.5 - 0.5 * norm_squared)
+    } else {
+        q.normalize()
+    }
 }
 
 /// World angular velocity from body angular momentum: `R (I^-1 pi)`.
@@ -217,6 +235,28 @@ mod tests {
             assert_eq!(half_angle_sinc_cos(x).0, x.sin() / x);
         }
         assert_eq!(half_angle_sinc_cos(0.0), (1.0, 1.0));
+    }
+
+    /// The Newton renormalisation against the exact one: quaternions a rotation
+    /// leaves off unit by rounding come back within 2 ulp of unit length and of
+    /// `q / |q|`; far from unit the exact division is taken.
+    #[test]
+    fn renormalise_matches_the_exact_normalisation() {
+        let mut q = DQuat::from_euler(glam::EulerRot::XYZ, 0.3, -1.2, 2.2);
+        let turn = DQuat::from_axis_angle(glam::DVec3::new(0.2, 0.9, -0.4).normalize(), 1e-3);
+        for k in 0..10_000 {
+            let off = q * turn * (1.0 + (k % 7) as f64 * 3e-16);
+            let (fast, exact) = (renormalise(off), off.normalize());
+            assert!((fast.length() - 1.0).abs() <= 2.0 * f64::EPSILON, "k={k}");
+            let gap = (fast - exact).to_array().map(f64::abs);
+            assert!(
+                gap.iter().all(|&g| g <= 2.0 * f64::EPSILON),
+                "k={k}: {gap:?}"
+            );
+            q = fast;
+        }
+        let far = DQuat::from_xyzw(0.0, 0.0, 2.0, 0.0);
+        assert_eq!(renormalise(far), far.normalize());
     }
 
     /// The product with the zero terms dropped is the general product: the dropped
