@@ -419,17 +419,88 @@ impl CpuEngine {
             &p.bounding_radius,
             motion,
         );
-        if self.keep_warm {
-            let zero = BodyMatrices {
-                rotation: DMat3::ZERO,
-                shape_matrix: DMat3::ZERO,
+        self.store_matrices();
+    }
+
+    /// Each slot's rotation and shape matrix at its current pose, for the deepest-point
+    /// solves (nothing when every particle is a sphere).
+    fn store_matrices(&mut self) {
+        if !self.keep_warm {
+            return;
+        }
+        let p = &self.particles;
+        let zero = BodyMatrices {
+            rotation: DMat3::ZERO,
+            shape_matrix: DMat3::ZERO,
+        };
+        self.matrices.resize(p.len(), zero);
+        self.matrices
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(PARTICLE_GRAIN)
+            .for_each(|(k, m)| *m = BodyMatrices::new(&p.shape[k], &p.pose(k)));
+    }
+
+    /// The first half kick, drift and free rotation of every active slot, and in the
+    /// same pass the motions the contact stage reads at the new positions (what
+    /// [`Self::update_motions`] with `predicted` computes, the same arithmetic on the same
+    /// state): one sweep over the bodies instead of two. Returns the largest squared
+    /// displacement since the last list build and whether some centre went below the
+    /// sink. A list build that follows reorders the slots, so it stores the motions
+    /// again.
+    fn drift_and_store_motions(&mut self) -> (f64, bool) {
+        let (kick, sink, rolling) = (self.kick, self.sink_height, self.rolling);
+        let n = self.particles.len();
+        self.motions.resize(n, Motion::default());
+        self.bounds.resize(n, [0.0; 4]);
+        if rolling {
+            self.inverse_inertia.resize(n, DMat3::ZERO);
+        }
+        let Particles {
+            body,
+            mass,
+            inertia,
+            active,
+            built_at,
+            bounding_radius,
+            ..
+        } = &mut self.particles;
+        let slot = |k: usize, b: &mut Body, m: &mut Motion, bound: &mut [f64; 4]| {
+            if active[k] {
+                kick.first_half_and_drift(b, mass[k], inertia[k]);
+            }
+            let full = kick.predicted_motion(b, mass[k], inertia[k], rolling);
+            *m = Motion::of(&full);
+            let x = full.center;
+            *bound = [x.x, x.y, x.z, bounding_radius[k]];
+            let travel = if active[k] {
+                let below = sink.is_some_and(|s| b.position.z < s);
+                ((b.position - built_at[k]).length_squared(), below)
+            } else {
+                (0.0, false)
             };
-            self.matrices.resize(p.len(), zero);
-            self.matrices
-                .par_iter_mut()
-                .enumerate()
-                .with_min_len(PARTICLE_GRAIN)
-                .for_each(|(k, m)| *m = BodyMatrices::new(&p.shape[k], &p.pose(k)));
+            (travel, full.inverse_inertia)
+        };
+        let slots = body
+            .par_iter_mut()
+            .zip(self.motions.par_iter_mut())
+            .zip(self.bounds.par_iter_mut())
+            .enumerate()
+            .with_min_len(PARTICLE_GRAIN);
+        let farthest = |x: (f64, bool), y: (f64, bool)| (x.0.max(y.0), x.1 || y.1);
+        if rolling {
+            slots
+                .zip(self.inverse_inertia.par_iter_mut())
+                .map(|((k, ((b, m), bound)), world)| {
+                    let (travel, inverse_inertia) = slot(k, b, m, bound);
+                    *world = inverse_inertia;
+                    travel
+                })
+                .reduce(|| (0.0, false), farthest)
+        } else {
+            slots
+                .map(|(k, ((b, m), bound))| slot(k, b, m, bound).0)
+                .reduce(|| (0.0, false), farthest)
         }
     }
 
@@ -617,38 +688,19 @@ impl CpuEngine {
     /// One time step.
     pub fn step(&mut self) -> Result<()> {
         self.prime_forces()?;
-        let clock = std::time::Instant::now();
         let kick = self.kick;
-        let sink = self.sink_height;
-        let Particles {
-            body,
-            mass,
-            inertia,
-            active,
-            built_at,
-            ..
-        } = &mut self.particles;
-        let (moved, sunk) = body
-            .par_iter_mut()
-            .enumerate()
-            .with_min_len(PARTICLE_GRAIN)
-            .map(|(k, b)| {
-                if !active[k] {
-                    return (0.0, false);
-                }
-                kick.first_half_and_drift(b, mass[k], inertia[k]);
-                let below = sink.is_some_and(|s| b.position.z < s);
-                ((b.position - built_at[k]).length_squared(), below)
-            })
-            .reduce(|| (0.0, false), |x, y| (x.0.max(y.0), x.1 || y.1));
+        let clock = std::time::Instant::now();
+        let (moved, sunk) = self.drift_and_store_motions();
         if sunk {
+            // Parked slots are inactive: no contact reads the motions just stored.
             self.park_discharged();
         }
         self.stage_times.integrate += clock.elapsed().as_secs_f64();
 
         let clock = std::time::Instant::now();
         let half_skin = 0.5 * self.skin;
-        if self.needs_build || moved > half_skin * half_skin {
+        let rebuilt = self.needs_build || moved > half_skin * half_skin;
+        if rebuilt {
             self.rebuild();
         }
         if self.check_lists {
@@ -657,7 +709,11 @@ impl CpuEngine {
         self.stage_times.broad_phase += clock.elapsed().as_secs_f64();
 
         let clock = std::time::Instant::now();
-        self.update_motions(true);
+        if rebuilt {
+            self.update_motions(true);
+        } else {
+            self.store_matrices();
+        }
         self.stage_times.integrate += clock.elapsed().as_secs_f64();
 
         self.evaluate_contacts(kick.dt)?;
