@@ -38,6 +38,10 @@ pub struct Particles {
     pub mass: Vec<f64>,
     /// Principal moments (body frame).
     pub inertia: Vec<DVec3>,
+    /// `1/m` and the principal `1/I`: the integration multiplies by them (a step
+    /// would otherwise take about 17 divisions per particle).
+    pub inverse_mass: Vec<f64>,
+    pub inverse_inertia: Vec<DVec3>,
     pub body: Vec<Body>,
     pub active: Vec<bool>,
     /// Placed since the last list build: starts with no contact history.
@@ -70,6 +74,8 @@ impl Particles {
         apply(&mut self.min_semi_axis, order);
         apply(&mut self.mass, order);
         apply(&mut self.inertia, order);
+        apply(&mut self.inverse_mass, order);
+        apply(&mut self.inverse_inertia, order);
         apply(&mut self.body, order);
         apply(&mut self.active, order);
         apply(&mut self.fresh, order);
@@ -82,7 +88,7 @@ impl Particles {
     /// World angular velocity of slot `k`.
     pub fn angular_velocity(&self, k: usize) -> DVec3 {
         let b = &self.body[k];
-        angular_velocity(b.orientation, b.momentum, self.inertia[k])
+        angular_velocity(b.orientation, b.momentum, self.inverse_inertia[k])
     }
 }
 
@@ -134,21 +140,21 @@ impl Kick {
     /// Velocity Verlet's first half kick with last step's forces, the drift, and the
     /// free rotation (docs/PHYSICS.md §4, `integrate`). The arithmetic is the reference's, term
     /// for term.
-    pub fn first_half_and_drift(&self, b: &mut Body, mass: f64, inertia: DVec3) {
+    pub fn first_half_and_drift(&self, b: &mut Body, inverse_mass: f64, inverse_inertia: DVec3) {
         let half = 0.5 * self.dt;
-        b.velocity += half * (b.force / mass + self.gravity);
+        b.velocity += half * (b.force * inverse_mass + self.gravity);
         b.position += self.dt * b.velocity;
         b.momentum += half * (b.orientation.inverse() * b.torque);
-        let (q, pi) = free_rotation(b.orientation, b.momentum, inertia, self.dt);
+        let (q, pi) = free_rotation(b.orientation, b.momentum, inverse_inertia, self.dt);
         b.orientation = q;
         b.momentum = pi;
     }
 
     /// The second half kick with the new forces; false when the state is no longer
     /// finite.
-    pub fn second_half(&self, b: &mut Body, mass: f64) -> bool {
+    pub fn second_half(&self, b: &mut Body, inverse_mass: f64) -> bool {
         let half = 0.5 * self.dt;
-        b.velocity += half * (b.force / mass + self.gravity);
+        b.velocity += half * (b.force * inverse_mass + self.gravity);
         b.momentum += half * (b.orientation.inverse() * b.torque);
         b.position.is_finite() && b.velocity.is_finite() && b.momentum.is_finite()
     }
@@ -160,14 +166,14 @@ impl Kick {
     pub fn predicted_motion(
         &self,
         b: &Body,
-        mass: f64,
-        inertia: DVec3,
+        inverse_mass: f64,
+        inverse_inertia: DVec3,
         with_inertia: bool,
     ) -> BodyMotion {
         let half = 0.5 * self.dt;
-        let v = b.velocity + half * (b.force / mass + self.gravity);
+        let v = b.velocity + half * (b.force * inverse_mass + self.gravity);
         let pi = b.momentum + half * (b.orientation.inverse() * b.torque);
-        body_motion(b, v, pi, mass, inertia, with_inertia)
+        body_motion(b, v, pi, inverse_mass, inverse_inertia, with_inertia)
     }
 }
 
@@ -176,19 +182,20 @@ pub fn body_motion(
     b: &Body,
     velocity: DVec3,
     momentum: DVec3,
-    mass: f64,
-    inertia: DVec3,
+    inverse_mass: f64,
+    principal_inverse_inertia: DVec3,
     with_inertia: bool,
 ) -> BodyMotion {
-    let omega = |pi: DVec3| angular_velocity(b.orientation, pi, inertia);
+    let omega = |pi: DVec3| angular_velocity(b.orientation, pi, principal_inverse_inertia);
+    let d = principal_inverse_inertia;
     let inverse_inertia = if !with_inertia {
         DMat3::ZERO
-    } else if inertia.x == inertia.y && inertia.y == inertia.z {
+    } else if d.x == d.y && d.y == d.z {
         // Isotropic: R I^-1 R^T is I^-1 itself, exactly.
-        DMat3::from_diagonal(DVec3::splat(1.0 / inertia.x))
+        DMat3::from_diagonal(d)
     } else {
         let r = DMat3::from_quat(b.orientation);
-        r * DMat3::from_diagonal(DVec3::ONE / inertia) * r.transpose()
+        r * DMat3::from_diagonal(d) * r.transpose()
     };
     BodyMotion {
         center: b.position,
@@ -196,7 +203,7 @@ pub fn body_motion(
         angular_velocity: omega(momentum),
         mid_velocity: b.velocity,
         mid_angular_velocity: omega(b.momentum),
-        inverse_mass: 1.0 / mass,
+        inverse_mass,
         inverse_inertia,
     }
 }

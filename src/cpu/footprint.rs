@@ -6,7 +6,8 @@ use crate::error::{Error, Result};
 use crate::shape::Ellipsoid;
 
 /// Bytes per particle besides its candidate pairs: the engine's particle arrays (body
-/// 152, mass properties and bookkeeping about 110, bounds and motions 136, own load
+/// 152, mass properties with their reciprocals and bookkeeping about 140, bounds and
+/// motions 136, own load
 /// 48, body matrices 144 for ellipsoids) and the run's host copies (snapshot about 110,
 /// height band, setup), rounded up.
 const PARTICLE_BYTES: f64 = 800.0;

@@ -68,11 +68,11 @@ pub fn half_angle_sinc_cos(x: f64) -> (f64, f64) {
 fn rotate_about_body_axis<const AXIS: usize>(
     orientation: DQuat,
     momentum: DVec3,
-    inertia: DVec3,
+    inverse_inertia: DVec3,
     h: f64,
 ) -> (DQuat, DVec3) {
     let (k, a, b) = (AXIS, (AXIS + 1) % 3, (AXIS + 2) % 3);
-    let theta = h * momentum[k] / inertia[k];
+    let theta = h * momentum[k] * inverse_inertia[k];
     let (s2, c2) = half_angle_sin_cos(0.5 * theta);
     let (s, c) = (2.0 * s2 * c2, 1.0 - 2.0 * s2 * s2);
     let mut m = momentum;
@@ -92,30 +92,33 @@ fn rotate_about_body_axis<const AXIS: usize>(
 
 /// Free rigid-body rotation over `dt` by the symmetric splitting above; for an
 /// isotropic body (a sphere: all three moments equal) the exact flow instead.
+/// `inverse_inertia`: the principal `1/I`.
 pub fn free_rotation(
     orientation: DQuat,
     momentum: DVec3,
-    inertia: DVec3,
+    inverse_inertia: DVec3,
     dt: f64,
 ) -> (DQuat, DVec3) {
-    if inertia.x == inertia.y && inertia.y == inertia.z {
-        return isotropic_rotation(orientation, momentum, inertia.x, dt);
+    let d = inverse_inertia;
+    if d.x == d.y && d.y == d.z {
+        return isotropic_rotation(orientation, momentum, d.x, dt);
     }
-    split_free_rotation(orientation, momentum, inertia, dt)
+    split_free_rotation(orientation, momentum, d, dt)
 }
 
 /// The symmetric splitting `R1(h/2) R2(h/2) R3(h) R2(h/2) R1(h/2)` for any body.
 pub fn split_free_rotation(
     orientation: DQuat,
     momentum: DVec3,
-    inertia: DVec3,
+    inverse_inertia: DVec3,
     dt: f64,
 ) -> (DQuat, DVec3) {
-    let (q, m) = rotate_about_body_axis::<0>(orientation, momentum, inertia, 0.5 * dt);
-    let (q, m) = rotate_about_body_axis::<1>(q, m, inertia, 0.5 * dt);
-    let (q, m) = rotate_about_body_axis::<2>(q, m, inertia, dt);
-    let (q, m) = rotate_about_body_axis::<1>(q, m, inertia, 0.5 * dt);
-    let (q, m) = rotate_about_body_axis::<0>(q, m, inertia, 0.5 * dt);
+    let d = inverse_inertia;
+    let (q, m) = rotate_about_body_axis::<0>(orientation, momentum, d, 0.5 * dt);
+    let (q, m) = rotate_about_body_axis::<1>(q, m, d, 0.5 * dt);
+    let (q, m) = rotate_about_body_axis::<2>(q, m, d, dt);
+    let (q, m) = rotate_about_body_axis::<1>(q, m, d, 0.5 * dt);
+    let (q, m) = rotate_about_body_axis::<0>(q, m, d, 0.5 * dt);
     (renormalise(q), m)
 }
 
@@ -125,7 +128,7 @@ pub fn split_free_rotation(
 fn isotropic_rotation(
     orientation: DQuat,
     momentum: DVec3,
-    inertia: f64,
+    inverse_inertia: f64,
     dt: f64,
 ) -> (DQuat, DVec3) {
     let size = momentum.length();
@@ -135,7 +138,7 @@ fn isotropic_rotation(
     // theta/2 = rate |pi| with rate = dt/(2I), which does not wait for the root, and
     // the turn's vector part sin(theta/2) pi/|pi| = sinc(theta/2) rate pi: no division
     // on the chain from the momentum to the new orientation.
-    let rate = 0.5 * dt / inertia;
+    let rate = 0.5 * dt * inverse_inertia;
     let (sinc, c) = half_angle_sinc_cos(rate * size);
     let axis = momentum * (sinc * rate);
     let turn = DQuat::from_xyzw(axis.x, axis.y, axis.z, c);
@@ -160,9 +163,10 @@ pub fn renormalise(q: DQuat) -> DQuat {
     }
 }
 
-/// World angular velocity from body angular momentum: `R (I^-1 pi)`.
-pub fn angular_velocity(orientation: DQuat, momentum: DVec3, inertia: DVec3) -> DVec3 {
-    orientation * (momentum / inertia)
+/// World angular velocity from body angular momentum: `R (I^-1 pi)`, `inverse_inertia`
+/// the principal `1/I`.
+pub fn angular_velocity(orientation: DQuat, momentum: DVec3, inverse_inertia: DVec3) -> DVec3 {
+    orientation * (momentum * inverse_inertia)
 }
 
 #[cfg(test)]
@@ -173,7 +177,7 @@ mod tests {
     /// O(dt^3) per step, and the shortcut keeps the world momentum exactly.
     #[test]
     fn isotropic_rotation_matches_the_splitting() {
-        let inertia = DVec3::splat(2.0);
+        let inverse_inertia = DVec3::splat(0.5);
         let q0 = DQuat::from_rotation_y(0.7);
         let m0 = DVec3::new(0.3, -1.1, 0.8);
         let (mut q, mut m) = (q0, m0);
@@ -181,8 +185,8 @@ mod tests {
         let l0 = q0 * m0;
         let dt = 1e-3;
         for _ in 0..1000 {
-            (q, m) = free_rotation(q, m, inertia, dt);
-            (qs, ms) = split_free_rotation(qs, ms, inertia, dt);
+            (q, m) = free_rotation(q, m, inverse_inertia, dt);
+            (qs, ms) = split_free_rotation(qs, ms, inverse_inertia, dt);
         }
         assert!((q * m - l0).length() < 1e-13);
         // After 1000 steps the two differ by at most ~1000 x (|omega| dt)^3.
@@ -264,26 +268,26 @@ mod tests {
     /// (`==`, under which `-0 == +0`).
     #[test]
     fn sparse_turn_is_the_general_product() {
-        let inertia = DVec3::new(1.0, 2.0, 3.5);
+        let inverse_inertia = DVec3::ONE / DVec3::new(1.0, 2.0, 3.5);
         let mut q = DQuat::from_euler(glam::EulerRot::XYZ, 0.3, -1.2, 2.2);
         let m = DVec3::new(0.7, -0.4, 1.3);
         for h in [1e-4, 3e-3, 0.2, 1.5] {
             let general = |axis: usize, q: DQuat| {
-                let (s2, c2) = half_angle_sin_cos(0.5 * h * m[axis] / inertia[axis]);
+                let (s2, c2) = half_angle_sin_cos(0.5 * h * m[axis] * inverse_inertia[axis]);
                 let mut v = DVec3::ZERO;
                 v[axis] = s2;
                 q * DQuat::from_xyzw(v.x, v.y, v.z, c2)
             };
             assert_eq!(
-                rotate_about_body_axis::<0>(q, m, inertia, h).0,
+                rotate_about_body_axis::<0>(q, m, inverse_inertia, h).0,
                 general(0, q)
             );
             assert_eq!(
-                rotate_about_body_axis::<1>(q, m, inertia, h).0,
+                rotate_about_body_axis::<1>(q, m, inverse_inertia, h).0,
                 general(1, q)
             );
             assert_eq!(
-                rotate_about_body_axis::<2>(q, m, inertia, h).0,
+                rotate_about_body_axis::<2>(q, m, inverse_inertia, h).0,
                 general(2, q)
             );
             q = general(2, general(0, q));
@@ -295,9 +299,10 @@ mod tests {
         let inertia = DVec3::new(1.0, 2.0, 3.0);
         let mut q = DQuat::from_rotation_x(0.3);
         let mut m = DVec3::new(0.4, 1.0, -0.7) * inertia;
+        let inverse_inertia = DVec3::ONE / inertia;
         let l0 = q * m;
         for _ in 0..10_000 {
-            (q, m) = free_rotation(q, m, inertia, 1e-2);
+            (q, m) = free_rotation(q, m, inverse_inertia, 1e-2);
         }
         assert!(((q * m) - l0).length() < 1e-12);
         assert!((q.length() - 1.0).abs() < 1e-14);

@@ -199,6 +199,8 @@ impl CpuEngine {
             built_at: body.iter().map(|b| b.position).collect(),
             shape,
             bounding_radius,
+            inverse_mass: mass.iter().map(|m| 1.0 / m).collect(),
+            inverse_inertia: inertia.iter().map(|i| DVec3::ONE / *i).collect(),
             mass,
             inertia,
             body,
@@ -307,6 +309,8 @@ impl CpuEngine {
             + p.bounding_radius.capacity() * 16
             + p.mass.capacity() * 8
             + p.inertia.capacity() * 24
+            + p.inverse_mass.capacity() * 8
+            + p.inverse_inertia.capacity() * 24
             + p.body.capacity() * size_of::<Body>()
             + p.active.capacity() * 2
             + p.built_at.capacity() * 24
@@ -404,9 +408,10 @@ impl CpuEngine {
         let motion = |k: usize| {
             let b = &p.body[k];
             if predicted {
-                kick.predicted_motion(b, p.mass[k], p.inertia[k], rolling)
+                kick.predicted_motion(b, p.inverse_mass[k], p.inverse_inertia[k], rolling)
             } else {
-                bodies::body_motion(b, b.velocity, b.momentum, p.mass[k], p.inertia[k], rolling)
+                let (m, i) = (p.inverse_mass[k], p.inverse_inertia[k]);
+                bodies::body_motion(b, b.velocity, b.momentum, m, i, rolling)
             }
         };
         store_motions(
@@ -458,8 +463,8 @@ impl CpuEngine {
         }
         let Particles {
             body,
-            mass,
-            inertia,
+            inverse_mass,
+            inverse_inertia,
             active,
             built_at,
             bounding_radius,
@@ -467,9 +472,9 @@ impl CpuEngine {
         } = &mut self.particles;
         let slot = |k: usize, b: &mut Body, m: &mut Motion, bound: &mut [f64; 4]| {
             if active[k] {
-                kick.first_half_and_drift(b, mass[k], inertia[k]);
+                kick.first_half_and_drift(b, inverse_mass[k], inverse_inertia[k]);
             }
-            let full = kick.predicted_motion(b, mass[k], inertia[k], rolling);
+            let full = kick.predicted_motion(b, inverse_mass[k], inverse_inertia[k], rolling);
             *m = Motion::of(&full);
             let x = full.center;
             *bound = [x.x, x.y, x.z, bounding_radius[k]];
@@ -648,7 +653,7 @@ impl CpuEngine {
         let lists = &self.lists;
         let Particles {
             body,
-            mass,
+            inverse_mass,
             active,
             id,
             ..
@@ -667,7 +672,7 @@ impl CpuEngine {
                 let (f, t) = contacts::gather(lists, k);
                 b.force = f;
                 b.torque = t;
-                (kick && !step_kick.second_half(b, mass[k])).then_some(id[k])
+                (kick && !step_kick.second_half(b, inverse_mass[k])).then_some(id[k])
             })
             .min();
         self.stage_times.gather += clock.elapsed().as_secs_f64();
