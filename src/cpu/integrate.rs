@@ -44,16 +44,17 @@ pub fn half_angle_sin_cos(x: f64) -> (f64, f64) {
     (sin, cos)
 }
 
-/// `(sin x / x, cos x)`: the same series as [`half_angle_sin_cos`] with the sine's one
-/// power of `x` taken out, so that a rotation by `x` about an unnormalised axis needs
-/// no division by the axis length; the library otherwise.
+/// `(sin x / x, cos x)` from `x^2`: the same series as [`half_angle_sin_cos`] with the
+/// sine's one power of `x` taken out. Both are even in `x`, so a rotation by the vector
+/// `v` (angle `|v|`) needs neither `|v|` nor a division by it: no square root. Beyond
+/// the series' range (`x^2 > 1/256`) the library, from `x = sqrt(x^2)`.
 #[inline]
-pub fn half_angle_sinc_cos(x: f64) -> (f64, f64) {
-    if x.abs() > SERIES_HALF_ANGLE {
+pub fn sinc_cos_of_square(x2: f64) -> (f64, f64) {
+    if x2 > SERIES_HALF_ANGLE * SERIES_HALF_ANGLE {
+        let x = x2.sqrt();
         let (sin, cos) = x.sin_cos();
         return (sin / x, cos);
     }
-    let x2 = x * x;
     let sinc = 1.0 + x2 * (S3 + x2 * (S5 + x2 * (S7 + x2 * (S9 + x2 * S11))));
     let cos = 1.0 + x2 * (C2 + x2 * (C4 + x2 * (C6 + x2 * (C8 + x2 * (C10 + x2 * C12)))));
     (sinc, cos)
@@ -131,16 +132,15 @@ fn isotropic_rotation(
     inverse_inertia: f64,
     dt: f64,
 ) -> (DQuat, DVec3) {
-    let size = momentum.length();
-    if size == 0.0 {
+    // The turn is exp(v) for v = pi dt/(2I), half the rotation vector: its vector part
+    // sin|v| v/|v| = sinc|v| v, its scalar part cos|v|, both functions of |v|^2.
+    let half_turn = momentum * (0.5 * dt * inverse_inertia);
+    let angle_squared = half_turn.length_squared();
+    if angle_squared == 0.0 {
         return (orientation, momentum);
     }
-    // theta/2 = rate |pi| with rate = dt/(2I), which does not wait for the root, and
-    // the turn's vector part sin(theta/2) pi/|pi| = sinc(theta/2) rate pi: no division
-    // on the chain from the momentum to the new orientation.
-    let rate = 0.5 * dt * inverse_inertia;
-    let (sinc, c) = half_angle_sinc_cos(rate * size);
-    let axis = momentum * (sinc * rate);
+    let (sinc, c) = sinc_cos_of_square(angle_squared);
+    let axis = half_turn * sinc;
     let turn = DQuat::from_xyzw(axis.x, axis.y, axis.z, c);
     (renormalise(orientation * turn), momentum)
 }
@@ -220,25 +220,28 @@ mod tests {
         assert_eq!(half_angle_sin_cos(0.0), (0.0, 1.0));
     }
 
-    /// The sinc series against the library's `sin x / x`: within 2 ulp over the
-    /// series' range, the library's own quotient beyond it, and 1 at 0.
+    /// The sinc series against the library's `sin x / x`, from `x^2`: within 2 ulp
+    /// over the series' range (the cosine is the sine-cosine series' own), the
+    /// library's quotient beyond it, and 1 at 0.
     #[test]
-    fn half_angle_sinc_matches_the_library() {
+    fn sinc_of_the_square_matches_the_library() {
         let ulp = |v: f64| f64::EPSILON * v.abs().max(f64::MIN_POSITIVE);
-        for k in (-20_000..=20_000).filter(|&k| k != 0) {
+        for k in 1..=20_000 {
             let x = SERIES_HALF_ANGLE * k as f64 / 20_000.0;
-            let (sinc, c) = half_angle_sinc_cos(x);
+            let (sinc, c) = sinc_cos_of_square(x * x);
             let expected = x.sin() / x;
             assert!(
                 (sinc - expected).abs() <= 2.0 * ulp(expected),
                 "sinc {x}: {sinc}"
             );
-            assert_eq!(c, half_angle_sin_cos(x).1);
+            assert!((c - x.cos()).abs() <= 2.0 * ulp(c), "cos {x}: {c}");
         }
-        for x in [0.0625 + 1e-12, 0.5, -2.0, 40.0] {
-            assert_eq!(half_angle_sinc_cos(x).0, x.sin() / x);
+        for x in [0.0625 + 1e-9, 0.5, 2.0, 40.0] {
+            let (sinc, c) = sinc_cos_of_square(x * x);
+            let root = (x * x).sqrt();
+            assert_eq!((sinc, c), (root.sin() / root, root.cos()));
         }
-        assert_eq!(half_angle_sinc_cos(0.0), (1.0, 1.0));
+        assert_eq!(sinc_cos_of_square(0.0), (1.0, 1.0));
     }
 
     /// The Newton renormalisation against the exact one: quaternions a rotation
