@@ -5,6 +5,13 @@
 #
 #   benches/peer/run_peer.sh [BED_DUMP] [OUT_DIR=/tmp/peer]
 #
+# ROUNDS (environment, default 3) repeats the four runs, each round in the order
+# ellipdem 1 thread, LIGGGHTS 1 rank, ellipdem 2 threads, LIGGGHTS 2 ranks, so that
+# each ratio compares runs minutes apart: a shared machine's speed drifts by tens of
+# percent over the quarter hour a round takes (LIGGGHTS' own 2-rank figure moved
+# 1.6x between two rounds here). The table gives the median over rounds of each
+# figure and of each round's own ratio.
+#
 # Without BED_DUMP it uses benches/peer/bed.dump, running fill.in first if that file
 # is missing. Needs `apt-get install -y liggghts` (and python3 for the plate STL).
 # Particle-steps use the mean of the particle count at the start and at the end
@@ -46,26 +53,37 @@ print(f"ellipdem threads={threads} steps={steps} particles={p:.0f} loop_seconds=
 PY
 }
 
-{
+rounds=${ROUNDS:-3}
+for round in $(seq "$rounds"); do
     run_ellipdem 1
-    run_ellipdem 2
     "$here/run_liggghts.sh" "$bed" 1 "$out/liggghts"
+    run_ellipdem 2
     "$here/run_liggghts.sh" "$bed" 2 "$out/liggghts"
-} | tee "$out/peer.txt"
+done | tee "$out/peer.txt"
 
 python3 - "$out/peer.txt" <<'PY'
-import sys
-rate = {}
+import statistics, sys
+rates = {}
 for line in open(sys.argv[1]):
     f = dict(kv.split("=") for kv in line.split()[1:])
     key = (line.split()[0], int(f.get("threads", f.get("ranks"))))
-    rate[key] = float(f["particle_steps_per_second"])
-e1, e2 = rate[("ellipdem", 1)], rate[("ellipdem", 2)]
-l1, l2 = rate[("liggghts", 1)], rate[("liggghts", 2)]
+    rates.setdefault(key, []).append(float(f["particle_steps_per_second"]))
+med = {k: statistics.median(v) for k, v in rates.items()}
+# Each round's own ratios (runs i of each list belong to round i).
+ratio = {c: statistics.median(e / l for e, l in zip(rates[("ellipdem", c)], rates[("liggghts", c)]))
+         for c in (1, 2)}
+scaling = {code: statistics.median(b / a for a, b in zip(rates[(code, 1)], rates[(code, 2)]))
+           for code in ("ellipdem", "liggghts")}
+n = len(rates[("ellipdem", 1)])
+print()
+print(f"{n} rounds; medians over rounds, ratios taken within each round")
 print()
 print("| code | 1 core | 2 cores | 2 over 1 |")
 print("|---|---|---|---|")
-print(f"| ellipdem (threads) | {e1:.3e} | {e2:.3e} | {e2 / e1:.2f} |")
-print(f"| LIGGGHTS 3.8 (MPI ranks) | {l1:.3e} | {l2:.3e} | {l2 / l1:.2f} |")
-print(f"| ellipdem / LIGGGHTS | {e1 / l1:.2f} | {e2 / l2:.2f} | |")
+print(f"| ellipdem (threads) | {med[('ellipdem', 1)]:.3e} | {med[('ellipdem', 2)]:.3e} | {scaling['ellipdem']:.2f} |")
+print(f"| LIGGGHTS 3.8 (MPI ranks) | {med[('liggghts', 1)]:.3e} | {med[('liggghts', 2)]:.3e} | {scaling['liggghts']:.2f} |")
+print(f"| ellipdem / LIGGGHTS | {ratio[1]:.2f} | {ratio[2]:.2f} | |")
+print()
+print("each round's ratios, 1 core:", " ".join(f"{e / l:.2f}" for e, l in zip(rates[("ellipdem", 1)], rates[("liggghts", 1)])),
+      "| 2 cores:", " ".join(f"{e / l:.2f}" for e, l in zip(rates[("ellipdem", 2)], rates[("liggghts", 2)])))
 PY
