@@ -12,6 +12,9 @@
 # 1.6x between two rounds here). The table gives the median over rounds of each
 # figure and of each round's own ratio.
 #
+# ELLIPDEM (environment) times that binary instead of building this checkout's, to
+# put an older build beside LIGGGHTS in the same way.
+#
 # Without BED_DUMP it uses benches/peer/bed.dump, running fill.in first if that file
 # is missing. Needs `apt-get install -y liggghts` (and python3 for the plate STL).
 # Particle-steps use the mean of the particle count at the start and at the end
@@ -30,8 +33,8 @@ if [ ! -r "$bed" ]; then
     (cd "$out" && mpirun -np 2 liggghts -in "$here/fill.in" -var bed "$bed" -log "$out/fill.log" >/dev/null)
 fi
 
-(cd "$root" && cargo build --release -q)
-ellipdem=$root/target/release/ellipdem
+[ -n "${ELLIPDEM:-}" ] || (cd "$root" && cargo build --release -q)
+ellipdem=${ELLIPDEM:-$root/target/release/ellipdem}
 
 run_ellipdem() {
     local threads=$1 dir=$out/ellipdem_t$1
