@@ -404,26 +404,28 @@ impl CpuEngine {
     /// end of the step (a step); without, the current ones (priming the first forces).
     fn update_motions(&mut self, predicted: bool) {
         let (kick, rolling) = (self.kick, self.rolling);
-        let p = &self.particles;
-        let motion = |k: usize| {
-            let b = &p.body[k];
-            if predicted {
-                kick.predicted_motion(b, p.inverse_mass[k], p.inverse_inertia[k], rolling)
+        let Particles {
+            body,
+            inverse_mass,
+            inverse_inertia,
+            bounding_radius,
+            ..
+        } = &mut self.particles;
+        let motion = |k: usize, b: &mut Body| {
+            let (m, i) = (inverse_mass[k], inverse_inertia[k]);
+            let full = if predicted {
+                kick.predicted_motion(b, m, i, rolling)
             } else {
-                let (m, i) = (p.inverse_mass[k], p.inverse_inertia[k]);
                 bodies::body_motion(b, b.velocity, b.momentum, m, i, rolling)
-            }
+            };
+            (full, (0.0, false))
         };
-        store_motions(
-            (
-                &mut self.motions,
-                &mut self.inverse_inertia,
-                &mut self.bounds,
-            ),
-            rolling,
-            &p.bounding_radius,
-            motion,
+        let arrays = (
+            &mut self.motions,
+            &mut self.inverse_inertia,
+            &mut self.bounds,
         );
+        store_motions(body, arrays, rolling, bounding_radius, motion);
         self.store_matrices();
     }
 
@@ -455,12 +457,6 @@ impl CpuEngine {
     /// again.
     fn drift_and_store_motions(&mut self) -> (f64, bool) {
         let (kick, sink, rolling) = (self.kick, self.sink_height, self.rolling);
-        let n = self.particles.len();
-        self.motions.resize(n, Motion::default());
-        self.bounds.resize(n, [0.0; 4]);
-        if rolling {
-            self.inverse_inertia.resize(n, DMat3::ZERO);
-        }
         let Particles {
             body,
             inverse_mass,
@@ -470,43 +466,22 @@ impl CpuEngine {
             bounding_radius,
             ..
         } = &mut self.particles;
-        let slot = |k: usize, b: &mut Body, m: &mut Motion, bound: &mut [f64; 4]| {
-            if active[k] {
-                kick.first_half_and_drift(b, inverse_mass[k], inverse_inertia[k]);
+        let motion = |k: usize, b: &mut Body| {
+            if !active[k] {
+                let full = kick.predicted_motion(b, inverse_mass[k], inverse_inertia[k], rolling);
+                return (full, (0.0, false));
             }
+            kick.first_half_and_drift(b, inverse_mass[k], inverse_inertia[k]);
             let full = kick.predicted_motion(b, inverse_mass[k], inverse_inertia[k], rolling);
-            *m = Motion::of(&full);
-            let x = full.center;
-            *bound = [x.x, x.y, x.z, bounding_radius[k]];
-            let travel = if active[k] {
-                let below = sink.is_some_and(|s| b.position.z < s);
-                ((b.position - built_at[k]).length_squared(), below)
-            } else {
-                (0.0, false)
-            };
-            (travel, full.inverse_inertia)
+            let below = sink.is_some_and(|s| b.position.z < s);
+            (full, ((b.position - built_at[k]).length_squared(), below))
         };
-        let slots = body
-            .par_iter_mut()
-            .zip(self.motions.par_iter_mut())
-            .zip(self.bounds.par_iter_mut())
-            .enumerate()
-            .with_min_len(PARTICLE_GRAIN);
-        let farthest = |x: (f64, bool), y: (f64, bool)| (x.0.max(y.0), x.1 || y.1);
-        if rolling {
-            slots
-                .zip(self.inverse_inertia.par_iter_mut())
-                .map(|((k, ((b, m), bound)), world)| {
-                    let (travel, inverse_inertia) = slot(k, b, m, bound);
-                    *world = inverse_inertia;
-                    travel
-                })
-                .reduce(|| (0.0, false), farthest)
-        } else {
-            slots
-                .map(|(k, ((b, m), bound))| slot(k, b, m, bound).0)
-                .reduce(|| (0.0, false), farthest)
-        }
+        let arrays = (
+            &mut self.motions,
+            &mut self.inverse_inertia,
+            &mut self.bounds,
+        );
+        store_motions(body, arrays, rolling, bounding_radius, motion)
     }
 
     /// Rebuilds the neighbour lists at the current positions, reordering memory by cell
@@ -790,45 +765,51 @@ impl CpuEngine {
     }
 }
 
-/// The motion of every slot, split into the compact arrays the contact stage reads
-/// (the world inverse inertia only with rolling friction), and each slot's centre and
-/// bounding radius, in one parallel pass.
+/// For every slot in one parallel pass: `motion` (which may advance the body first)
+/// gives the motion the contact law reads and a travel record, the largest squared
+/// displacement since the last list build and whether the centre is below the sink.
+/// The motion is split into the compact arrays the contact stage reads (the world
+/// inverse inertia only with rolling friction), with each slot's centre and bounding
+/// radius. Returns the farthest travel over all slots.
 fn store_motions(
+    body: &mut [Body],
     arrays: (&mut Vec<Motion>, &mut Vec<DMat3>, &mut Vec<[f64; 4]>),
     rolling: bool,
     bounding_radius: &[f64],
-    motion: impl Fn(usize) -> BodyMotion + Sync,
-) {
+    motion: impl Fn(usize, &mut Body) -> (BodyMotion, (f64, bool)) + Sync,
+) -> (f64, bool) {
     let (motions, inverse_inertia, bounds) = arrays;
-    let n = bounding_radius.len();
+    let n = body.len();
     motions.resize(n, Motion::default());
     bounds.resize(n, [0.0; 4]);
-    let bound = |k: usize, full: &BodyMotion| {
+    let store = |k: usize, b: &mut Body, m: &mut Motion, bound: &mut [f64; 4]| {
+        let (full, travel) = motion(k, b);
+        *m = Motion::of(&full);
         let x = full.center;
-        [x.x, x.y, x.z, bounding_radius[k]]
+        *bound = [x.x, x.y, x.z, bounding_radius[k]];
+        (full.inverse_inertia, travel)
     };
+    let slots = body
+        .par_iter_mut()
+        .zip(motions.par_iter_mut())
+        .zip(bounds.par_iter_mut())
+        .enumerate()
+        .with_min_len(PARTICLE_GRAIN);
+    let farthest = |x: (f64, bool), y: (f64, bool)| (x.0.max(y.0), x.1 || y.1);
     if rolling {
         inverse_inertia.resize(n, DMat3::ZERO);
-        (motions, inverse_inertia, bounds)
-            .into_par_iter()
-            .enumerate()
-            .with_min_len(PARTICLE_GRAIN)
-            .for_each(|(k, (m, i, b))| {
-                let full = motion(k);
-                *m = Motion::of(&full);
-                *i = full.inverse_inertia;
-                *b = bound(k, &full);
-            });
+        slots
+            .zip(inverse_inertia.par_iter_mut())
+            .map(|((k, ((b, m), bound)), world)| {
+                let (inverse, travel) = store(k, b, m, bound);
+                *world = inverse;
+                travel
+            })
+            .reduce(|| (0.0, false), farthest)
     } else {
-        (motions, bounds)
-            .into_par_iter()
-            .enumerate()
-            .with_min_len(PARTICLE_GRAIN)
-            .for_each(|(k, (m, b))| {
-                let full = motion(k);
-                *m = Motion::of(&full);
-                *b = bound(k, &full);
-            });
+        slots
+            .map(|(k, ((b, m), bound))| store(k, b, m, bound).1)
+            .reduce(|| (0.0, false), farthest)
     }
 }
 
