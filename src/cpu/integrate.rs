@@ -29,6 +29,18 @@ const C8: f64 = 1.0 / 40_320.0;
 const C10: f64 = -1.0 / 3_628_800.0;
 const C12: f64 = 1.0 / 479_001_600.0;
 
+/// `(sin x - x) / x^3` as its Taylor series in `x2 = x^2` (Horner form).
+#[inline]
+fn sine_tail(x2: f64) -> f64 {
+    S3 + x2 * (S5 + x2 * (S7 + x2 * (S9 + x2 * S11)))
+}
+
+/// `cos x` as its Taylor series in `x2 = x^2` (Horner form).
+#[inline]
+fn cosine_series(x2: f64) -> f64 {
+    1.0 + x2 * (C2 + x2 * (C4 + x2 * (C6 + x2 * (C8 + x2 * (C10 + x2 * C12)))))
+}
+
 /// `(sin x, cos x)`: the Taylor series (Horner form) for `|x| <= 1/16`, the library
 /// otherwise. Within two units in the last place of the library's values (tested
 /// below) at a fraction of its cost: rotations are most of the integration stage of
@@ -39,9 +51,7 @@ pub fn half_angle_sin_cos(x: f64) -> (f64, f64) {
         return x.sin_cos();
     }
     let x2 = x * x;
-    let sin = x + x * x2 * (S3 + x2 * (S5 + x2 * (S7 + x2 * (S9 + x2 * S11))));
-    let cos = 1.0 + x2 * (C2 + x2 * (C4 + x2 * (C6 + x2 * (C8 + x2 * (C10 + x2 * C12)))));
-    (sin, cos)
+    (x + x * x2 * sine_tail(x2), cosine_series(x2))
 }
 
 /// `(sin x / x, cos x)` from `x^2`: the same series as [`half_angle_sin_cos`] with the
@@ -55,9 +65,7 @@ pub fn sinc_cos_of_square(x2: f64) -> (f64, f64) {
         let (sin, cos) = x.sin_cos();
         return (sin / x, cos);
     }
-    let sinc = 1.0 + x2 * (S3 + x2 * (S5 + x2 * (S7 + x2 * (S9 + x2 * S11))));
-    let cos = 1.0 + x2 * (C2 + x2 * (C4 + x2 * (C6 + x2 * (C8 + x2 * (C10 + x2 * C12)))));
-    (sinc, cos)
+    (1.0 + x2 * sine_tail(x2), cosine_series(x2))
 }
 
 /// Exact flow of `H_k = pi_k^2 / (2 I_k)` for time `h`: the body turns about its axis
