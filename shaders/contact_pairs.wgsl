@@ -4,6 +4,10 @@
 // partner id and generation; the pair's force is computed once and stored in the owner's slot,
 // so j later receives exactly -force_on_i (gather.wgsl).
 //
+// The lists hold every partner within the skin (pair_search.wgsl); an entry whose bounding
+// spheres do not overlap now, or whose partner has left play since the build, is treated exactly
+// as an entry that a fresh search would not have found: no force, no history.
+//
 // One thread per particle walks its list: a thread per list slot would pay the (large, on
 // software adapters dominant) entry cost of this kernel for every empty slot.
 
@@ -14,18 +18,35 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
     // History from the previous step, matched by partner id and both generations; the search
     // reads headers only and stops at the end of the previous list (partner NONE).
     var old = PairState(j, 0u, 0u, 0u, vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
-    for (var t = 0u; t < NEIGHBOUR_CAPACITY; t++) {
-        let at = i * NEIGHBOUR_CAPACITY + t;
-        let partner = pair_prev[at].partner;
-        if partner == NONE {
-            break;
-        }
-        if partner == j && (pair_prev[at].flags & STATE_VALID) != 0u {
-            let s = pair_prev[at];
-            if s.generation_i == pi.generation && s.generation_j == pj.generation {
-                old = s;
+    let separation = qvec_difference(pi.anchor.xyz, pi.offset.xyz, pj.anchor.xyz, pj.offset.xyz);
+    // The candidate test of a fresh search (the skin's pair_search test without the skin).
+    let d = qvec_value(separation);
+    let reach = body_i.semi_axes.w + body_j.semi_axes.w;
+    if pj.in_play == 0u || !(dot(d, d) < reach * reach) {
+        pair_force[slot] = PairForce(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+        pair_cur[slot].partner = j;
+        pair_cur[slot].flags = 0u;
+        return;
+    }
+    // Between builds the list is unchanged and the history is in the same slot; after a build,
+    // the previous list (sorted by partner, ended by NONE) is searched up to j.
+    var at = slot;
+    if pair_prev[at].partner != j {
+        at = NONE;
+        for (var t = 0u; t < NEIGHBOUR_CAPACITY; t++) {
+            let partner = pair_prev[i * NEIGHBOUR_CAPACITY + t].partner;
+            if partner >= j {
+                if partner == j {
+                    at = i * NEIGHBOUR_CAPACITY + t;
+                }
+                break;
             }
-            break;
+        }
+    }
+    if at != NONE && (pair_prev[at].flags & STATE_VALID) != 0u {
+        let s = pair_prev[at];
+        if s.generation_i == pi.generation && s.generation_j == pj.generation {
+            old = s;
         }
     }
     var warm_i = vec4<f32>(0.0);
@@ -35,7 +56,6 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
         warm_j = old.warm_j;
     }
 
-    let separation = qvec_difference(pi.anchor.xyz, pi.offset.xyz, pj.anchor.xyz, pj.offset.xyz);
     let pair = pair_geometry(body_i, rot_i, body_j, quat_to_mat3(pj.orientation), separation, warm_i, warm_j,
         (old.flags & STATE_WARM) != 0u);
     let geom = pair.geom;
@@ -75,8 +95,16 @@ fn pair_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     if i >= params.n_particles || halted() {
         return;
     }
-    let count = neighbour_count[i];
     let base = i * NEIGHBOUR_CAPACITY;
+    if particles[i].in_play == 0u {
+        // Left play since the build (the sink, Engine::remove): an empty list, as a fresh search
+        // gives it, so that no partner finds it in gather.wgsl and its histories end.
+        neighbour_count[i] = 0u;
+        pair_cur[base].partner = NONE;
+        pair_cur[base].flags = 0u;
+        return;
+    }
+    let count = neighbour_count[i];
     // The end of the list for next step's history search. Entries of pairs owned by the partner
     // carry no state: only the header is written (flags 0 marks the rest stale).
     if count < NEIGHBOUR_CAPACITY {

@@ -1,8 +1,29 @@
 // Forces and torques per particle by gathering, then the second half kick (docs/PHYSICS.md §4;
-// cpu::CpuEngine::step). No float atomics: each particle sums its own list in list order (the
-// canonical neighbour order), taking +force_on_i from the slots it owns and exactly -force_on_i
-// (and torque_on_j) from its partners' slots, then its wall slots in wall order. Every sum has a
-// fixed order, so runs repeat bit for bit, and the two sides of a contact get negated f32 values.
+// cpu::CpuEngine::step). No float atomics: each particle sums its own list in list order (partner
+// ids ascending), taking +force_on_i from the slots it owns and exactly -force_on_i (and
+// torque_on_j) from its partners' slots, for the entries in contact only, then its wall slots in
+// wall order. Every sum has a fixed order, so runs repeat bit for bit, and the two sides of a
+// contact get negated f32 values.
+
+// The slot of partner p in j's list (sorted by id, pair_search.wgsl) by bisection, NONE when
+// absent (j left play since the build and emptied its list, contact_pairs.wgsl).
+fn list_slot_of(j: u32, p: u32) -> u32 {
+    var lo = 0u;
+    var hi = neighbour_count[j];
+    let base = j * NEIGHBOUR_CAPACITY;
+    while lo < hi {
+        let mid = (lo + hi) / 2u;
+        if neighbours[base + mid] < p {
+            lo = mid + 1u;
+        } else {
+            hi = mid;
+        }
+    }
+    if lo < neighbour_count[j] && neighbours[base + lo] == p {
+        return base + lo;
+    }
+    return NONE;
+}
 
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn gather_kick(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -31,16 +52,17 @@ fn gather_kick(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
         let j = neighbours[p * NEIGHBOUR_CAPACITY + s];
         if j > p {
             let f = pair_force[p * NEIGHBOUR_CAPACITY + s];
-            force += f.force_on_i.xyz;
-            torque += f.torque_on_i.xyz;
+            if f.lever_i.w != 0.0 {
+                force += f.force_on_i.xyz;
+                torque += f.torque_on_i.xyz;
+            }
         } else {
-            let count_j = neighbour_count[j];
-            for (var t = 0u; t < count_j; t++) {
-                if neighbours[j * NEIGHBOUR_CAPACITY + t] == p {
-                    let f = pair_force[j * NEIGHBOUR_CAPACITY + t];
+            let t = list_slot_of(j, p);
+            if t != NONE {
+                let f = pair_force[t];
+                if f.lever_i.w != 0.0 {
                     force -= f.force_on_i.xyz;
                     torque += f.torque_on_j.xyz;
-                    break;
                 }
             }
         }

@@ -1,7 +1,8 @@
 // Motion (docs/PHYSICS.md §4), first half of the step. Mirrors cpu::CpuEngine::step and src/cpu/integrate.rs:
 // half kick of velocity and body angular momentum with last step's forces, drift of the anchored
-// position, free rotation by the Dullweber–Leimkuhler–McLachlan splitting, sink parking, and the
-// velocities of the contact law (mid-step and predicted to the end of the step).
+// position, free rotation by the Dullweber–Leimkuhler–McLachlan splitting, sink parking, the
+// neighbour skin check, and the velocities of the contact law (mid-step and predicted to the end
+// of the step).
 
 struct RotationState {
     orientation: vec4<f32>,
@@ -76,6 +77,12 @@ fn kick_drift(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
                 let step_hi = chunk.base_step_hi + select(0u, 1u, step_lo < chunk.base_step_lo);
                 discharge.events[index] = DischargeEvent(i, step_lo, step_hi, 0u);
             }
+        }
+        // Skin check (list_rebuild.wgsl): past the trigger since the last build, this step
+        // rebuilds the lists. Only the particles that moved that far touch the flag.
+        let moved = qvec_value(qvec_difference(build_anchor[i].xyz, vec3<f32>(0.0), p.anchor.xyz, p.offset.xyz));
+        if !REBUILD_EVERY_STEP && p.in_play != 0u && dot(moved, moved) > SKIN_TRIGGER * SKIN_TRIGGER {
+            atomicStore(&status.rebuild, 1u);
         }
         particles[i] = p;
     }

@@ -1,10 +1,28 @@
-// Pair search (docs/PHYSICS.md §2 broad phase). Mirrors cpu::broadphase::CellList::for_each_neighbour_of:
-// every active j != i whose bounding sphere overlaps that of i, in the canonical order (neighbour
-// cells (dz, dy, dx) from -1 to 1, ids ascending within a cell), into i's list of fixed capacity
-// NEIGHBOUR_CAPACITY. Lists hold partners on both sides: the lower id owns the pair's state and
-// force (contact_pairs.wgsl), the higher id finds them in gather.wgsl. A list that would exceed
-// its capacity is reported in the status buffer (the run then stops with an error naming the
-// capacity); no candidate is ever dropped silently.
+// Pair search (docs/PHYSICS.md §2 broad phase), run only when list_rebuild.wgsl decides a build.
+// Mirrors cpu::broadphase::CellList::for_each_neighbour_of with the skin: every active j != i
+// whose bounding sphere comes within SKIN of that of i, into i's list of fixed capacity
+// NEIGHBOUR_CAPACITY, sorted by partner id. Id order makes the lists, and every sum over them,
+// independent of cells and storage order, so a list kept for many steps and one rebuilt every
+// step give the same bits (docs/ENGINES.md, "GPU neighbour skin"). Lists hold partners on both
+// sides: the lower id owns the pair's state and force (contact_pairs.wgsl), the higher id finds
+// them in gather.wgsl. A list that would exceed its capacity is reported in the status buffer
+// (the run then stops with an error naming the capacity); no candidate is ever dropped silently.
+
+// Insertion sort of i's list by partner id (a few dozen entries, once per build).
+fn sort_list(base: u32, count: u32) {
+    for (var k = 1u; k < count; k++) {
+        let id = neighbours[base + k];
+        var m = k;
+        loop {
+            if m == 0u || neighbours[base + m - 1u] <= id {
+                break;
+            }
+            neighbours[base + m] = neighbours[base + m - 1u];
+            m -= 1u;
+        }
+        neighbours[base + m] = id;
+    }
+}
 
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn pair_search(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -15,6 +33,7 @@ fn pair_search(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
     let cell = cell_rank[i].x;
     if cell == NO_CELL {
         neighbour_count[i] = 0u;
+        build_anchor[i] = vec4<i32>(0);
         return;
     }
     let dims = params.grid_dims.xyz;
@@ -39,7 +58,7 @@ fn pair_search(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
                     let pj = particles[j];
                     // Symmetric in i and j bit for bit (negation is exact), so j's list holds i.
                     let d = qvec_value(qvec_difference(pi.anchor.xyz, pi.offset.xyz, pj.anchor.xyz, pj.offset.xyz));
-                    let reach = reach_i + bodies[j].semi_axes.w;
+                    let reach = reach_i + bodies[j].semi_axes.w + SKIN;
                     if dot(d, d) < reach * reach {
                         if count < NEIGHBOUR_CAPACITY {
                             neighbours[i * NEIGHBOUR_CAPACITY + count] = j;
@@ -51,6 +70,8 @@ fn pair_search(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
         }
     }
     neighbour_count[i] = min(count, NEIGHBOUR_CAPACITY);
+    sort_list(i * NEIGHBOUR_CAPACITY, min(count, NEIGHBOUR_CAPACITY));
+    build_anchor[i] = vec4<i32>(pi.anchor.xyz, 1);
     if count > NEIGHBOUR_CAPACITY {
         atomicMax(&status.overflow_needed, count);
         let first = atomicMin(&status.overflow_step, step_info.step);

@@ -187,7 +187,7 @@ pub struct BenchRow {
     /// Engine memory per particle (bytes): host RAM for the CPU engine, device
     /// buffers for the GPU engine.
     pub memory_bytes_per_particle: f64,
-    /// Neighbour-list builds per 100 timed steps (the GPU engine rebuilds every step).
+    /// Neighbour-list builds per 100 timed steps.
     pub list_builds_per_100_steps: f64,
     /// Candidate pairs per particle (2 x pairs / N) in the lists at the end, where the
     /// backend keeps lists across steps.
@@ -301,6 +301,7 @@ pub fn gpu_bench_row(
     let particles = setup.particles.len();
     let mut engine = GpuEngine::new(&setup, context.clone(), *options)?;
     let m = measure_gpu(&mut engine, warmup, steps)?;
+    let builds = m.builds;
     Ok(BenchRow {
         backend: engine.describe(),
         shape,
@@ -313,7 +314,7 @@ pub fn gpu_bench_row(
         wall_contacts_per_particle: m.wall_contacts as f64 / m.active as f64,
         newton_iterations_per_solve: m.iterations_per_solve,
         memory_bytes_per_particle: engine.device_bytes() as f64 / particles as f64,
-        list_builds_per_100_steps: 100.0,
+        list_builds_per_100_steps: 100.0 * builds as f64 / steps as f64,
         candidates_per_particle: None,
         stages: m.stages,
     })
@@ -328,6 +329,8 @@ struct GpuMeasurement {
     wall_contacts: u64,
     iterations_per_solve: f64,
     stages: serde_json::Value,
+    /// Neighbour-list builds in the timed steps.
+    builds: u64,
 }
 
 /// Warm-up, stage profile and timed steps of a GPU engine (see [`gpu_bench_row`]).
@@ -336,6 +339,7 @@ fn measure_gpu(engine: &mut GpuEngine, warmup: u64, steps: u64) -> Result<GpuMea
     let profile = engine.profile_stages(GPU_PROFILED_STEPS)?;
     engine.take_discharged()?;
     let stats0 = engine.solver_stats();
+    let builds0 = engine.list_builds();
     let mut observers = 0.0;
     let clock = Instant::now();
     let mut done = 0;
@@ -350,6 +354,7 @@ fn measure_gpu(engine: &mut GpuEngine, warmup: u64, steps: u64) -> Result<GpuMea
     }
     let wall_seconds = clock.elapsed().as_secs_f64();
     let stats = engine.solver_stats();
+    let builds = engine.list_builds() - builds0;
     let active = engine
         .snapshot()?
         .active
@@ -384,6 +389,7 @@ fn measure_gpu(engine: &mut GpuEngine, warmup: u64, steps: u64) -> Result<GpuMea
             0.0
         },
         stages: serde_json::Value::Object(stages),
+        builds,
     })
 }
 

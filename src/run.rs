@@ -169,10 +169,12 @@ pub struct RunSummary {
 }
 
 /// The GPU engine's settings for a scene: the neighbour capacity from `gpu.contact_capacity`
-/// when given, else derived from the shapes (gpu::default_neighbour_capacity).
+/// when given, else derived from the shapes and skin (gpu::default_neighbour_capacity), and
+/// the skin from `contact.skin` when given.
 pub fn gpu_options(scene: &Scene) -> GpuOptions {
     GpuOptions {
         neighbour_capacity: scene.config.contact_capacity,
+        skin: scene.config.skin,
         ..GpuOptions::default()
     }
 }

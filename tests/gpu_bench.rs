@@ -70,7 +70,8 @@ fn bench_row_counts_the_device_buffers() {
     .unwrap();
     let setup = bench_setup(BenchShape::ProlateAr2, n, BenchScene::Bed, 7);
     let shapes: Vec<_> = setup.particles.iter().map(|p| p.shape).collect();
-    let capacity = ellipdem::gpu::default_neighbour_capacity(&shapes) as usize;
+    let skin = ellipdem::cpu::default_skin(&setup);
+    let capacity = ellipdem::gpu::default_neighbour_capacity(&shapes, skin) as usize;
     let floor = size_of::<Particle>()
         + size_of::<Body>()
         + size_of::<Motion>()

@@ -462,8 +462,8 @@ fn lattice_scene(rng: &mut Rng) -> EngineSetup {
 }
 
 /// Hashing and sort equal the CPU order exactly: the cell of every particle, the cell ranges,
-/// the ids ascending within each cell; and the candidate lists equal the CPU's canonical order
-/// (neighbour cells (dz, dy, dx), ids ascending), with removed particles in no cell and no list.
+/// the ids ascending within each cell; and, with no skin, the candidate lists hold exactly the
+/// CPU's candidates, sorted by id, with removed particles in no cell and no list.
 #[test]
 fn hashing_sort_and_pair_lists_equal_the_cpu_exactly() {
     let Some(ctx) = context() else { return };
@@ -474,6 +474,8 @@ fn hashing_sort_and_pair_lists_equal_the_cpu_exactly() {
         ctx,
         GpuOptions {
             neighbour_capacity: Some(64),
+            // No skin: the lists are exactly the candidates of a fresh search.
+            skin: Some(0.0),
             ..Default::default()
         },
     )
@@ -516,6 +518,8 @@ fn hashing_sort_and_pair_lists_equal_the_cpu_exactly() {
         if active[i] {
             cpu.for_each_neighbour_of(&grid, i, &positions, &radii, |j| expected.push(j as u32));
         }
+        // The GPU keeps each list sorted by partner id (pair_search.wgsl).
+        expected.sort_unstable();
         candidates += expected.len();
         assert_eq!(neighbours[i], expected, "candidates of particle {i}");
     }

@@ -4,7 +4,9 @@
 //! `probe.wgsl`, and the override names against `Specialization::constants`.
 
 use ellipdem::gpu::layout::*;
-use ellipdem::gpu::pipelines::{Access, BindingSpec, ENGINE_BINDINGS, PROBE_BINDINGS};
+use ellipdem::gpu::pipelines::{
+    Access, BindingSpec, ENGINE_BINDINGS, PROBE_BINDINGS, REBUILD_BINDINGS,
+};
 use ellipdem::gpu::shaders::{self, ShapeVariant};
 use std::collections::BTreeSet;
 use wgpu::naga::{self, front::wgsl, TypeInner};
@@ -196,9 +198,13 @@ fn gpu_structs_match_wgsl() {
             max_iterations,
             not_converged,
             cold_starts,
-            _pad0,
+            rebuild,
             pair_contacts,
-            wall_contacts
+            wall_contacts,
+            builds,
+            _pad0,
+            _pad1,
+            _pad2
         }
     );
     assert_mirrors!(
@@ -349,6 +355,13 @@ fn binding_tables_match_wgsl() {
     ]
     .join("\n");
     check_bindings(&engine, ENGINE_BINDINGS);
+    let decide = shaders::kernel_source(shaders::Kernel::RebuildDecide, ShapeVariant::Spheres);
+    let both: Vec<BindingSpec> = ENGINE_BINDINGS
+        .iter()
+        .chain(REBUILD_BINDINGS)
+        .copied()
+        .collect();
+    check_bindings(&decide, &both);
     let probe = shaders::kernel_source(shaders::Kernel::ContactProbe, ShapeVariant::Spheres);
     check_bindings(&probe, PROBE_BINDINGS);
 }

@@ -20,6 +20,8 @@
 @group(0) @binding(14) var<storage, read_write> wall_force: array<WallForce>;
 @group(0) @binding(15) var<storage, read_write> status: Status;
 @group(0) @binding(16) var<storage, read_write> discharge: DischargeLog;
+// Anchor (quanta) of each particle at the last neighbour-list build; w 1 when it was in play.
+@group(0) @binding(17) var<storage, read_write> build_anchor: array<vec4<i32>>;
 
 // Contact histories, ping-ponged: step s reads what step s - 1 wrote.
 @group(1) @binding(0) var<storage, read> pair_prev: array<PairState>;

@@ -6,6 +6,9 @@ override WORKGROUP_SIZE: u32;          // threads per workgroup of the per-parti
 override SCAN_WORKGROUP_SIZE: u32;     // threads per workgroup of the prefix scan
 override QUANTUM: f32;                 // position quantum (m), a power of two (anchor.wgsl)
 override NEIGHBOUR_CAPACITY: u32;      // candidate partners per particle (pair_search.wgsl)
+override SKIN: f32;                    // neighbour skin (m): lists hold bounding spheres within it
+override SKIN_TRIGGER: f32;            // displacement since the build (m) that forces a rebuild
+override REBUILD_EVERY_STEP: bool;     // build every step (the reference of the skin's tests)
 override WALL_SLOTS: u32;              // wall contact slots per particle
 override HAS_ROLLING: bool;            // any rolling friction in the scene
 override HAS_PLANE: bool;              // which wall kinds the scene has

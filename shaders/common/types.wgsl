@@ -91,7 +91,8 @@ struct Motion {
     mid_angular_velocity: vec4<f32>,  // xyz mid-step, world (rad/s); w unused
 }
 
-// Contact history of an owned pair (i < j), at i * NEIGHBOUR_CAPACITY + slot.
+// Contact history of an owned pair (i < j), at i * NEIGHBOUR_CAPACITY + slot. Lists are sorted
+// by partner id, so a list and its histories do not depend on cells or storage order.
 struct PairState {
     partner: u32,
     generation_i: u32,
@@ -171,9 +172,14 @@ struct Status {
     max_iterations: atomic<u32>,
     not_converged: atomic<u32>,
     cold_starts: atomic<u32>,
-    _pad0: u32,
+    rebuild: atomic<u32>,            // 1: some particle moved past the skin trigger this step, or
+                                     //   the host asks for a build (list_rebuild.wgsl)
     pair_contacts: array<atomic<u32>, 2>,  // contacts per step, by step parity
     wall_contacts: array<atomic<u32>, 2>,
+    builds: atomic<u32>,             // neighbour-list builds in the submit
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 // A particle that passed the sink plane.

@@ -24,7 +24,7 @@
 //! | `contact.overlap` | - | `projected` | or `deepest_distance` (the paper's) |
 //! | `contact.newton_tolerance` | - | 1e-12 | relative step tolerance of the deepest-point Newton |
 //! | `contact.max_newton_iterations` | - | 30 | Newton cap before the exact cold solve |
-//! | `contact.skin` | m | 0.2 d_v | CPU engine's neighbour-list skin: lists are rebuilt when a particle has moved half of it (docs/ENGINES.md); it changes speed, never results |
+//! | `contact.skin` | m | 0.2 d_v | neighbour-list skin of both engines: lists are rebuilt when a particle has moved half of it (docs/ENGINES.md); it changes speed and memory, never results |
 //! | `time.dt` | s | `"auto"` | time step, or `"auto"` = `dt_fraction` x Rayleigh time |
 //! | `time.dt_fraction` | - | 0.2 | of the Rayleigh time (EDEM's auto step; docs/VALIDATION.md §4), in (0, 0.5] |
 //! | `time.dt_radius` | - | `equivalent` | the particle length in the Rayleigh time: `equivalent` (d_v/2), `semi_axis` (a_min) or `curvature` (a_min^2/a_max, the earlier default); chosen by docs/VALIDATION.md §4 |
@@ -111,7 +111,7 @@ pub struct SceneConfig {
     pub wall_material: MaterialConfig,
     pub overlap: OverlapDefinition,
     pub newton_tolerance: f64,
-    /// CPU engine's neighbour skin (m); `None`: `cpu::DEFAULT_SKIN_FRACTION` of d_v.
+    /// Both engines' neighbour skin (m); `None`: `cpu::DEFAULT_SKIN_FRACTION` of d_v.
     pub skin: Option<f64>,
     pub max_newton_iterations: u32,
     pub dt: TimeStep,

@@ -44,9 +44,11 @@ impl Sizes {
             ("status", size_of::<Status>() as u64),
             (
                 "discharge",
-                (size_of::<DischargeLog>() + size_of::<DischargeEvent>()) as u64
-                    * self.events_capacity.max(1),
+                size_of::<DischargeLog>() as u64
+                    + size_of::<DischargeEvent>() as u64 * self.events_capacity.max(1),
             ),
+            ("build_anchor", n * 16),
+            ("rebuild_dispatch", super::list_rebuild::DISPATCH_BYTES),
             (
                 "pair_prev / pair_cur",
                 slots * size_of::<PairState>() as u64,
@@ -129,6 +131,18 @@ pub fn storage(device: &wgpu::Device, label: &str, bytes: u64) -> wgpu::Buffer {
         usage: wgpu::BufferUsages::STORAGE
             | wgpu::BufferUsages::COPY_DST
             | wgpu::BufferUsages::COPY_SRC,
+        mapped_at_creation: false,
+    })
+}
+
+/// A storage buffer that dispatches also read their workgroup counts from.
+pub fn indirect(device: &wgpu::Device, label: &str, bytes: u64) -> wgpu::Buffer {
+    device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: bytes.max(16).next_multiple_of(16),
+        usage: wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::INDIRECT
+            | wgpu::BufferUsages::COPY_DST,
         mapped_at_creation: false,
     })
 }

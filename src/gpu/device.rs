@@ -39,8 +39,19 @@ pub struct AdapterSummary {
     pub preferred: bool,
 }
 
+/// The instance, from wgpu's environment variables. wgpu validates every indirect dispatch by
+/// default with a compute pass of its own; the engine's only indirect arguments are the build
+/// sizes that `rebuild_decide` copies from a host template or sets to zero
+/// (shaders/list_rebuild.wgsl), so that pass would double the dispatches of every step for
+/// nothing. `WGPU_VALIDATION_INDIRECT_CALL=1` turns it back on.
 fn instance() -> wgpu::Instance {
-    wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env())
+    let mut descriptor = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    if std::env::var_os("WGPU_VALIDATION_INDIRECT_CALL").is_none() {
+        descriptor
+            .flags
+            .remove(wgpu::InstanceFlags::VALIDATION_INDIRECT_CALL);
+    }
+    wgpu::Instance::new(descriptor)
 }
 
 fn backends() -> wgpu::Backends {

@@ -205,19 +205,25 @@ pub struct Status {
     pub max_iterations: u32,
     pub not_converged: u32,
     pub cold_starts: u32,
-    pub _pad0: u32,
+    pub rebuild: u32,
     pub pair_contacts: [u32; 2],
     pub wall_contacts: [u32; 2],
+    pub builds: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+    pub _pad2: u32,
 }
 
 impl Status {
-    /// The state before a submit: no failure, no overflow, counters at zero.
-    pub fn cleared() -> Self {
+    /// The state before a submit: no failure, no overflow, counters at zero; `rebuild` asks
+    /// the first step for a neighbour-list build (after the host moved or placed particles).
+    pub fn cleared(rebuild: bool) -> Self {
         Self {
             fail_step: NONE,
             fail_particle: NONE,
             overflow_step: NONE,
             overflow_particle: NONE,
+            rebuild: rebuild as u32,
             ..Self::default()
         }
     }

@@ -19,6 +19,7 @@ pub mod anchor;
 pub mod buffers;
 pub mod device;
 pub mod layout;
+pub mod list_rebuild;
 pub mod passes;
 pub mod pipelines;
 pub mod probe;
@@ -41,7 +42,8 @@ pub use device::{
 };
 use glam::{DQuat, DVec3};
 use layout::*;
-use passes::StepShape;
+pub use list_rebuild::ListRebuild;
+use passes::{Rebuild, StepShape};
 use pipelines::{binding, EnginePipelines};
 use shaders::{ShapeVariant, Specialization};
 use std::mem::{offset_of, size_of};
@@ -50,9 +52,17 @@ use std::sync::Arc;
 /// GPU-specific settings; the physics comes from [`EngineSetup`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GpuOptions {
-    /// Candidate partners (bounding-sphere overlaps) per particle. `None`: from the shapes, see
-    /// [`default_neighbour_capacity`]. A step that needs more stops the run with an error.
+    /// Candidate partners (bounding spheres within the skin) per particle. `None`: from the
+    /// shapes and the skin, see [`default_neighbour_capacity`]. A build that needs more stops
+    /// the run with an error.
     pub neighbour_capacity: Option<u32>,
+    /// Neighbour skin (m): the lists hold the bounding spheres within it and are rebuilt when
+    /// a particle has moved about half of it (docs/ENGINES.md, "GPU neighbour skin"). `None`:
+    /// the CPU engine's default, [`crate::cpu::default_skin`]. It changes speed and memory,
+    /// never results.
+    pub skin: Option<f64>,
+    /// When the lists are rebuilt: by the skin (the default) or at every step.
+    pub list_rebuild: ListRebuild,
     /// Threads per workgroup of the per-particle kernels. 64: a multiple of every vendor's
     /// SIMD width (32 NVIDIA, 64 AMD, 8 lavapipe) that keeps occupancy high for small N.
     pub workgroup_size: u32,
@@ -95,8 +105,8 @@ pub enum SpherePath {
 impl GpuOptions {
     /// What every pipeline of a scene with `shapes` shares: the shape variant, the position
     /// quantum, the overlap definition and the solver settings (caps from `solver` unless set
-    /// here). Scene capacities and wall kinds start empty: one neighbour slot, no walls, no
-    /// rolling friction.
+    /// here). Scene capacities and wall kinds start empty: one neighbour slot, no skin (a build
+    /// at every step), no walls, no rolling friction.
     pub fn specialization(
         &self,
         shapes: &[Ellipsoid],
@@ -115,6 +125,9 @@ impl GpuOptions {
             workgroup_size: self.workgroup_size,
             quantum: quantum.size(),
             neighbour_capacity: 1,
+            skin: 0.0,
+            skin_trigger: 0.0,
+            rebuild_every_step: true,
             wall_slots: 0,
             has_rolling: false,
             has_plane: false,
@@ -152,6 +165,8 @@ impl Default for GpuOptions {
     fn default() -> Self {
         Self {
             neighbour_capacity: None,
+            skin: None,
+            list_rebuild: ListRebuild::Skin,
             workgroup_size: 64,
             newton_tolerance: 1e-5,
             secular_tolerance: 1e-5,
@@ -163,11 +178,12 @@ impl Default for GpuOptions {
     }
 }
 
-/// Candidate capacity for a set of shapes: the bounding spheres within reach of a particle in a
-/// dense packing (solid fraction 0.7) number about `0.7 (r_b + r_b,max)^3 / (a1 a2 a3)_min`;
-/// twice that covers the fluctuations of a random packing, and at least 16 (12 touching equal
-/// spheres plus margin). 16 for spheres, about 45 at aspect ratio 2, 280 at 5.
-pub fn default_neighbour_capacity(shapes: &[Ellipsoid]) -> u32 {
+/// Candidate capacity for a set of shapes and a neighbour skin: the bounding spheres within
+/// reach of a particle in a dense packing (solid fraction 0.7) number about
+/// `0.7 (r_b + r_b,max + skin)^3 / (a1 a2 a3)_min`; twice that covers the fluctuations of a
+/// random packing, and at least 16 (12 touching equal spheres plus margin). With the default
+/// skin (0.2 d_v): 20 for spheres, about 64 at aspect ratio 2.
+pub fn default_neighbour_capacity(shapes: &[Ellipsoid], skin: f64) -> u32 {
     let r_max = shapes
         .iter()
         .map(|s| s.bounding_radius())
@@ -178,7 +194,7 @@ pub fn default_neighbour_capacity(shapes: &[Ellipsoid]) -> u32 {
         .fold(f64::INFINITY, f64::min);
     let worst = shapes
         .iter()
-        .map(|s| 0.7 * (s.bounding_radius() + r_max).powi(3) / v_min)
+        .map(|s| 0.7 * (s.bounding_radius() + r_max + skin).powi(3) / v_min)
         .fold(0.0, f64::max);
     ((2.0 * worst).ceil() as u32).clamp(16, 1024)
 }
@@ -322,6 +338,12 @@ pub struct GpuEngine {
     events_capacity: u64,
     step_stride: u64,
     specialization: Specialization,
+    skin: f64,
+    /// Whether the next submit must start with a list build (the host placed particles or
+    /// restored a state, or no list exists yet).
+    force_rebuild: bool,
+    /// Neighbour-list builds so far.
+    builds: u64,
     pipelines: EnginePipelines,
     // Buffers of group 0 (state), by binding.
     params: wgpu::Buffer,
@@ -340,6 +362,9 @@ pub struct GpuEngine {
     pair_force: wgpu::Buffer,
     status: wgpu::Buffer,
     discharge: wgpu::Buffer,
+    build_anchor: wgpu::Buffer,
+    rebuild_dispatch: wgpu::Buffer,
+    rebuild_group: wgpu::BindGroup,
     pair_state: [wgpu::Buffer; 2],
     status_staging: wgpu::Buffer,
     step_info: wgpu::Buffer,
@@ -399,17 +424,28 @@ impl GpuEngine {
         }
         quantum.check_range("domain_min", setup.domain_min)?;
         quantum.check_range("domain_max", setup.domain_max)?;
-        // The same grid as the CPU reference (cpu::CpuEngine::new).
+        let skin = options
+            .skin
+            .unwrap_or_else(|| crate::cpu::default_skin(setup));
+        if !(skin >= 0.0 && skin.is_finite()) {
+            return Err(Error::config(
+                "contact.skin",
+                skin,
+                "a finite skin of at least 0 m",
+            ));
+        }
+        // The same grid as the CPU reference (cpu::CpuEngine::new): cells as wide as the
+        // largest reach with the skin.
         let grid = GridSpec::covering(
             setup.domain_min,
             setup.domain_max,
-            (2.0 * largest).max(f64::MIN_POSITIVE),
+            (2.0 * largest + skin).max(f64::MIN_POSITIVE),
             (4 * n as u64).max(64),
         );
         let cells = grid.cell_count() as u64;
         let capacity = options
             .neighbour_capacity
-            .unwrap_or_else(|| default_neighbour_capacity(&shapes));
+            .unwrap_or_else(|| default_neighbour_capacity(&shapes, skin));
         if capacity == 0 {
             return Err(Error::config("neighbour_capacity", 0, "at least 1"));
         }
@@ -437,6 +473,10 @@ impl GpuEngine {
         let specialization = with_walls(
             Specialization {
                 neighbour_capacity: capacity,
+                skin,
+                skin_trigger: list_rebuild::skin_trigger(skin, quantum.size()),
+                rebuild_every_step: options.list_rebuild == ListRebuild::EveryStep
+                    || list_rebuild::skin_trigger(skin, quantum.size()) <= 0.0,
                 wall_slots,
                 has_rolling: setup.particle_params.rolling_friction > 0.0
                     || setup.walls.iter().any(|w| w.params.rolling_friction > 0.0),
@@ -477,6 +517,9 @@ impl GpuEngine {
         let pair_force = storage("pair_force");
         let status = storage("status");
         let discharge = storage("discharge");
+        let build_anchor = storage("build_anchor");
+        let rebuild_dispatch =
+            buffers::indirect(device, "rebuild_dispatch", list_rebuild::DISPATCH_BYTES);
         let pair_state = [
             storage("pair_prev / pair_cur"),
             storage("pair_prev / pair_cur"),
@@ -512,6 +555,16 @@ impl GpuEngine {
         };
         let queue = &context.queue;
         queue.write_buffer(&params, 0, bytemuck::bytes_of(&sim));
+        queue.write_buffer(
+            &rebuild_dispatch,
+            0,
+            bytemuck::cast_slice(&list_rebuild::dispatch_template(
+                n as u64,
+                cells,
+                options.workgroup_size,
+                limits.max_compute_workgroups_per_dimension,
+            )),
+        );
         let body_records: Vec<Body> = shapes
             .iter()
             .zip(&mass)
@@ -587,6 +640,9 @@ impl GpuEngine {
             events_capacity,
             step_stride,
             specialization,
+            skin,
+            force_rebuild: true,
+            builds: 0,
             pipelines,
             params,
             wall_uniform,
@@ -604,6 +660,9 @@ impl GpuEngine {
             pair_force,
             status,
             discharge,
+            build_anchor,
+            rebuild_dispatch,
+            rebuild_group: placeholder.clone(),
             pair_state,
             status_staging,
             step_info,
@@ -687,6 +746,7 @@ impl GpuEngine {
             (binding::WALL_FORCE, whole(&self.walls.force)),
             (binding::STATUS, whole(&self.status)),
             (binding::DISCHARGE, whole(&self.discharge)),
+            (binding::BUILD_ANCHOR, whole(&self.build_anchor)),
         ];
         let entries: Vec<wgpu::BindGroupEntry> = state_entries
             .into_iter()
@@ -696,6 +756,14 @@ impl GpuEngine {
             label: Some("state"),
             layout: &self.pipelines.state_layout,
             entries: &entries,
+        });
+        self.rebuild_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("rebuild"),
+            layout: &self.pipelines.rebuild_layout,
+            entries: &[wgpu::BindGroupEntry {
+                binding: binding::REBUILD_DISPATCH,
+                resource: whole(&self.rebuild_dispatch),
+            }],
         });
         let history = |prev: usize| {
             device.create_bind_group(&wgpu::BindGroupDescriptor {
@@ -749,7 +817,12 @@ impl GpuEngine {
         profiler: Option<&Profiler>,
     ) -> Result<()> {
         let queue = &self.context.queue;
-        queue.write_buffer(&self.status, 0, bytemuck::bytes_of(&Status::cleared()));
+        queue.write_buffer(
+            &self.status,
+            0,
+            bytemuck::bytes_of(&Status::cleared(self.force_rebuild)),
+        );
+        self.force_rebuild = false;
         let base = self.step;
         let chunk = ChunkInfo {
             base_step_lo: base as u32,
@@ -759,6 +832,10 @@ impl GpuEngine {
         };
         queue.write_buffer(&self.chunk, 0, bytemuck::bytes_of(&chunk));
         let shape = self.shape();
+        let rebuild = Rebuild {
+            group: &self.rebuild_group,
+            dispatch: &self.rebuild_dispatch,
+        };
         let mut encoder =
             self.context
                 .device
@@ -788,7 +865,7 @@ impl GpuEngine {
                     pass.set_bind_group(0, &self.state_group, &[]);
                     pass.set_bind_group(1, &self.history_groups[self.parity], &[]);
                     pass.set_bind_group(2, &self.step_group, &[entry(k)]);
-                    shape.record_stage(&mut pass, &self.pipelines, stage);
+                    shape.record_stage(&mut pass, &self.pipelines, stage, &rebuild);
                 }
                 self.parity = 1 - self.parity;
             }
@@ -814,6 +891,7 @@ impl GpuEngine {
                     &self.history_groups[self.parity],
                     &self.step_group,
                     entry(k),
+                    &rebuild,
                 );
                 self.parity = 1 - self.parity;
             }
@@ -864,6 +942,7 @@ impl GpuEngine {
         s.max_iterations = s.max_iterations.max(status.max_iterations);
         s.not_converged += status.not_converged as u64;
         s.cold_starts += status.cold_starts as u64;
+        self.builds += status.builds as u64;
         let last = if initial { 0 } else { (count - 1) as usize & 1 };
         s.pair_contacts = status.pair_contacts[last] as u64;
         s.wall_contacts = status.wall_contacts[last] as u64;
@@ -1081,6 +1160,8 @@ impl GpuEngine {
             &self.pair_force,
             &self.status,
             &self.discharge,
+            &self.build_anchor,
+            &self.rebuild_dispatch,
             &self.pair_state[0],
             &self.pair_state[1],
             &self.status_staging,
@@ -1164,6 +1245,16 @@ impl GpuEngine {
 
     pub fn neighbour_capacity(&self) -> u32 {
         self.capacity
+    }
+
+    /// The neighbour skin (m).
+    pub fn skin(&self) -> f64 {
+        self.skin
+    }
+
+    /// Neighbour-list builds so far (the priming evaluation's included).
+    pub fn list_builds(&self) -> u64 {
+        self.builds
     }
 
     pub fn specialization(&self) -> &Specialization {
@@ -1298,6 +1389,8 @@ impl Engine for GpuEngine {
         // A new generation: every history of this particle, its own and its partners', stops
         // matching (contact_pairs.wgsl, walls.wgsl), as cpu::CpuEngine::place clears them.
         self.generation[i] = self.generation[i].wrapping_add(1);
+        // It moved arbitrarily far, and may come back into play: the lists are stale.
+        self.force_rebuild = true;
         let record = particle_record(
             &self.quantum,
             position,
@@ -1535,6 +1628,9 @@ impl Engine for GpuEngine {
         let warm4 = |w: &WarmPoint| vec4(w.body_offset, w.multiplier as f32);
         let mut pair_states = vec![PairState::default(); n * k];
         for (i, list) in state.pair_history.iter().enumerate() {
+            // The history search expects each list sorted by partner (contact_pairs.wgsl).
+            let mut list = list.clone();
+            list.sort_by_key(|h| h.partner);
             if list.len() > k {
                 return Err(Error::Gpu(format!(
                     "the checkpoint's particle {i} has {} pair histories, more than the GPU's \
@@ -1622,6 +1718,7 @@ impl Engine for GpuEngine {
         self.stats = state.stats;
         self.step = state.step;
         self.forces_ready = true;
+        self.force_rebuild = true;
         self.context.wait(self.last_read)?;
         self.last_read = Some(self.step);
         Ok(())

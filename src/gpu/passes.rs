@@ -1,13 +1,16 @@
 //! Recording of time steps: every kernel of a step as dispatches in one compute pass, many steps
 //! per pass and one submit (GPU-NOTES.md: per-dispatch costs, no read-back inside a run).
 //!
-//! Per step: kick_drift → hash_count → scan (3) → hash_scatter → cell_sort → pair_search →
-//! pair_contacts → wall_contacts (only with walls) → gather_kick, grouped into [`Stage`]s. Every
-//! kernel runs one thread per particle (per cell for cell_sort, per block for the scan). For
-//! profiling, each stage of a step can get its own pass with timestamps at its boundaries.
+//! Per step: kick_drift → rebuild_decide → [hash_count → scan (3) → hash_scatter → cell_sort →
+//! pair_search] → pair_contacts → wall_contacts (only with walls) → gather_kick, grouped into
+//! [`Stage`]s. The bracketed build kernels are dispatched indirectly with the sizes that
+//! rebuild_decide wrote: zero workgroups between builds (list_rebuild.wgsl). Every kernel runs one
+//! thread per particle (per cell for cell_sort, per block for the scan). For profiling, each stage
+//! of a step can get its own pass with timestamps at its boundaries.
 
-use super::pipelines::EnginePipelines;
-use super::shaders::{Kernel, SCAN_BLOCK};
+use super::list_rebuild::DispatchSet;
+use super::pipelines::{EnginePipelines, GROUP_REBUILD};
+use super::shaders::Kernel;
 
 /// Workgroups for `threads` invocations: (x, y) with x within the per-dimension limit; the
 /// kernels rebuild the linear index from `num_workgroups` (shaders/common/dispatch.wgsl).
@@ -43,6 +46,18 @@ impl StepShape {
         pass.dispatch_workgroups(x, y, 1);
     }
 
+    /// A build kernel, with the sizes rebuild_decide left in `rebuild.dispatch`.
+    fn dispatch_build(
+        pass: &mut wgpu::ComputePass<'_>,
+        pipelines: &EnginePipelines,
+        rebuild: &Rebuild<'_>,
+        kernel: Kernel,
+        set: DispatchSet,
+    ) {
+        pass.set_pipeline(pipelines.get(kernel));
+        pass.dispatch_workgroups_indirect(rebuild.dispatch, set.live_offset());
+    }
+
     /// Records one step into `pass`. The bind group of group 0 must be set; `step_offset` is the
     /// dynamic offset of this step's StepInfo.
     pub fn record(
@@ -52,37 +67,49 @@ impl StepShape {
         history: &wgpu::BindGroup,
         step_group: &wgpu::BindGroup,
         step_offset: u32,
+        rebuild: &Rebuild<'_>,
     ) {
         pass.set_bind_group(1, history, &[]);
         pass.set_bind_group(2, step_group, &[step_offset]);
         for stage in Stage::ALL {
-            self.record_stage(pass, pipelines, stage);
+            self.record_stage(pass, pipelines, stage, rebuild);
         }
     }
 
-    /// Records the kernels of one stage of a step (bind groups set).
+    /// Records the kernels of one stage of a step (bind groups 0-2 set).
     pub fn record_stage(
         &self,
         pass: &mut wgpu::ComputePass<'_>,
         pipelines: &EnginePipelines,
         stage: Stage,
+        rebuild: &Rebuild<'_>,
     ) {
         let n = self.particles;
         match stage {
-            Stage::Integrate => self.dispatch(pass, pipelines, Kernel::KickDrift, n),
-            Stage::Hash => {
-                self.dispatch(pass, pipelines, Kernel::HashCount, n);
-                let blocks = (self.cells + 1).div_ceil(SCAN_BLOCK as u64) as u32;
-                pass.set_pipeline(pipelines.get(Kernel::ScanReduce));
-                pass.dispatch_workgroups(blocks, 1, 1);
-                pass.set_pipeline(pipelines.get(Kernel::ScanBlockSums));
+            Stage::Integrate => {
+                self.dispatch(pass, pipelines, Kernel::KickDrift, n);
+                pass.set_bind_group(GROUP_REBUILD, rebuild.group, &[]);
+                pass.set_pipeline(pipelines.get(Kernel::RebuildDecide));
                 pass.dispatch_workgroups(1, 1, 1);
-                pass.set_pipeline(pipelines.get(Kernel::ScanApply));
-                pass.dispatch_workgroups(blocks, 1, 1);
-                self.dispatch(pass, pipelines, Kernel::HashScatter, n);
-                self.dispatch(pass, pipelines, Kernel::CellSort, self.cells);
             }
-            Stage::PairSearch => self.dispatch(pass, pipelines, Kernel::PairSearch, n),
+            Stage::Hash => {
+                let build = |pass: &mut wgpu::ComputePass<'_>, kernel, set| {
+                    Self::dispatch_build(pass, pipelines, rebuild, kernel, set)
+                };
+                build(pass, Kernel::HashCount, DispatchSet::Particles);
+                build(pass, Kernel::ScanReduce, DispatchSet::ScanBlocks);
+                build(pass, Kernel::ScanBlockSums, DispatchSet::One);
+                build(pass, Kernel::ScanApply, DispatchSet::ScanBlocks);
+                build(pass, Kernel::HashScatter, DispatchSet::Particles);
+                build(pass, Kernel::CellSort, DispatchSet::Cells);
+            }
+            Stage::PairSearch => Self::dispatch_build(
+                pass,
+                pipelines,
+                rebuild,
+                Kernel::PairSearch,
+                DispatchSet::Particles,
+            ),
             Stage::PairContacts => self.dispatch(pass, pipelines, Kernel::PairContacts, n),
             Stage::WallContacts => {
                 if self.has_walls {
@@ -94,14 +121,22 @@ impl StepShape {
     }
 }
 
+/// What the build kernels' indirect dispatch needs: the decision's bind group (group 3) and
+/// the buffer of dispatch sizes it writes.
+pub struct Rebuild<'a> {
+    pub group: &'a wgpu::BindGroup,
+    pub dispatch: &'a wgpu::Buffer,
+}
+
 /// The stages of a step, in order: what `ellipdem bench` times separately.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Stage {
-    /// First half kick, drift, free rotation, sink, the law's velocities (kick_drift).
+    /// First half kick, drift, free rotation, sink, skin check, the law's velocities
+    /// (kick_drift), and the rebuild decision.
     Integrate,
-    /// Cell of each particle, prefix scan, scatter, per-cell sort.
+    /// At builds: cell of each particle, prefix scan, scatter, per-cell sort.
     Hash,
-    /// Candidate partners from the neighbour cells.
+    /// At builds: candidate partners from the neighbour cells.
     PairSearch,
     /// Pair geometry and contact law.
     PairContacts,

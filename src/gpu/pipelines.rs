@@ -35,6 +35,10 @@ pub const GROUP_STATE: u32 = 0;
 pub const GROUP_HISTORY: u32 = 1;
 /// Bind group of the per-step uniform (dynamic offset).
 pub const GROUP_STEP: u32 = 2;
+/// Bind group of the build kernels' indirect dispatch sizes, bound only for `rebuild_decide`
+/// (shaders/list_rebuild.wgsl): no other dispatch may bind as storage what it reads as
+/// indirect arguments.
+pub const GROUP_REBUILD: u32 = 3;
 
 /// Binding indices (the WGSL `@binding` of each name).
 pub mod binding {
@@ -55,6 +59,8 @@ pub mod binding {
     pub const WALL_FORCE: u32 = 14;
     pub const STATUS: u32 = 15;
     pub const DISCHARGE: u32 = 16;
+    pub const BUILD_ANCHOR: u32 = 17;
+    pub const REBUILD_DISPATCH: u32 = 0;
     pub const PAIR_PREV: u32 = 0;
     pub const PAIR_CUR: u32 = 1;
     pub const WALL_PREV: u32 = 2;
@@ -202,6 +208,13 @@ pub const ENGINE_BINDINGS: &[BindingSpec] = &[
         size_of::<DischargeLog>() + size_of::<DischargeEvent>(),
     ),
     spec(
+        GROUP_STATE,
+        binding::BUILD_ANCHOR,
+        "build_anchor",
+        Access::ReadWrite,
+        16,
+    ),
+    spec(
         GROUP_HISTORY,
         binding::PAIR_PREV,
         "pair_prev",
@@ -238,6 +251,15 @@ pub const ENGINE_BINDINGS: &[BindingSpec] = &[
     ),
 ];
 
+/// The binding of `rebuild_decide` beside the engine's (`shaders/list_rebuild.wgsl`).
+pub const REBUILD_BINDINGS: &[BindingSpec] = &[spec(
+    GROUP_REBUILD,
+    binding::REBUILD_DISPATCH,
+    "rebuild_dispatch",
+    Access::ReadWrite,
+    super::list_rebuild::DISPATCH_BYTES as usize,
+)];
+
 /// The bindings of the contact probe (`shaders/probe.wgsl`).
 pub const PROBE_BINDINGS: &[BindingSpec] = &[
     spec(
@@ -260,6 +282,7 @@ pub const PROBE_BINDINGS: &[BindingSpec] = &[
 pub fn storage_bindings() -> u32 {
     ENGINE_BINDINGS
         .iter()
+        .chain(REBUILD_BINDINGS)
         .filter(|b| matches!(b.access, Access::ReadOnly | Access::ReadWrite))
         .count() as u32
 }
@@ -338,6 +361,7 @@ pub struct EnginePipelines {
     pub state_layout: wgpu::BindGroupLayout,
     pub history_layout: wgpu::BindGroupLayout,
     pub step_layout: wgpu::BindGroupLayout,
+    pub rebuild_layout: wgpu::BindGroupLayout,
     pub pipeline_layout: wgpu::PipelineLayout,
     pub pipelines: HashMap<Kernel, wgpu::ComputePipeline>,
     pub specialization: Specialization,
@@ -357,17 +381,34 @@ impl EnginePipelines {
             ],
             immediate_size: 0,
         });
+        let rebuild_layout = bind_group_layout(device, REBUILD_BINDINGS, GROUP_REBUILD, "rebuild");
+        let decide_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("rebuild_decide"),
+            bind_group_layouts: &[
+                Some(&state_layout),
+                Some(&history_layout),
+                Some(&step_layout),
+                Some(&rebuild_layout),
+            ],
+            immediate_size: 0,
+        });
         let mut pipelines = HashMap::new();
         for kernel in Kernel::ENGINE {
+            let layout = if kernel == Kernel::RebuildDecide {
+                &decide_layout
+            } else {
+                &pipeline_layout
+            };
             pipelines.insert(
                 kernel,
-                compute_pipeline(device, &pipeline_layout, kernel, &specialization)?,
+                compute_pipeline(device, layout, kernel, &specialization)?,
             );
         }
         Ok(Self {
             state_layout,
             history_layout,
             step_layout,
+            rebuild_layout,
             pipeline_layout,
             pipelines,
             specialization,

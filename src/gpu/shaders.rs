@@ -21,6 +21,7 @@ pub const INTEGRATE_WGSL: &str = include_str!("../../shaders/integrate.wgsl");
 pub const HASH_WGSL: &str = include_str!("../../shaders/hash.wgsl");
 pub const SCAN_WGSL: &str = include_str!("../../shaders/scan.wgsl");
 pub const PAIR_SEARCH_WGSL: &str = include_str!("../../shaders/pair_search.wgsl");
+pub const LIST_REBUILD_WGSL: &str = include_str!("../../shaders/list_rebuild.wgsl");
 pub const CONTACT_DETECT_WGSL: &str = include_str!("../../shaders/contact_detect.wgsl");
 pub const DEEPEST_POINT_WGSL: &str = include_str!("../../shaders/deepest_point.wgsl");
 pub const RIM_WGSL: &str = include_str!("../../shaders/rim.wgsl");
@@ -50,6 +51,7 @@ pub enum ShapeVariant {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Kernel {
     KickDrift,
+    RebuildDecide,
     HashCount,
     ScanReduce,
     ScanBlockSums,
@@ -64,8 +66,9 @@ pub enum Kernel {
 }
 
 impl Kernel {
-    pub const ENGINE: [Kernel; 11] = [
+    pub const ENGINE: [Kernel; 12] = [
         Kernel::KickDrift,
+        Kernel::RebuildDecide,
         Kernel::HashCount,
         Kernel::ScanReduce,
         Kernel::ScanBlockSums,
@@ -81,6 +84,7 @@ impl Kernel {
     pub fn entry_point(self) -> &'static str {
         match self {
             Kernel::KickDrift => "kick_drift",
+            Kernel::RebuildDecide => "rebuild_decide",
             Kernel::HashCount => "hash_count",
             Kernel::ScanReduce => "scan_reduce",
             Kernel::ScanBlockSums => "scan_block_sums",
@@ -133,6 +137,7 @@ pub fn kernel_source(kernel: Kernel, variant: ShapeVariant) -> String {
     }
     match kernel {
         Kernel::KickDrift => parts.push(INTEGRATE_WGSL),
+        Kernel::RebuildDecide => parts.push(LIST_REBUILD_WGSL),
         Kernel::HashCount | Kernel::HashScatter | Kernel::CellSort => parts.push(HASH_WGSL),
         Kernel::ScanReduce | Kernel::ScanBlockSums | Kernel::ScanApply => parts.push(SCAN_WGSL),
         Kernel::PairSearch => parts.push(PAIR_SEARCH_WGSL),
@@ -164,6 +169,11 @@ pub struct Specialization {
     /// Position quantum (m), a power of two.
     pub quantum: f64,
     pub neighbour_capacity: u32,
+    /// Neighbour skin (m) and the displacement since the last build that triggers the next
+    /// (gpu::list_rebuild::skin_trigger); `rebuild_every_step` builds at every step instead.
+    pub skin: f64,
+    pub skin_trigger: f64,
+    pub rebuild_every_step: bool,
     pub wall_slots: u32,
     pub has_rolling: bool,
     pub has_plane: bool,
@@ -187,6 +197,9 @@ impl Specialization {
             ("SCAN_WORKGROUP_SIZE", SCAN_WORKGROUP_SIZE as f64),
             ("QUANTUM", self.quantum),
             ("NEIGHBOUR_CAPACITY", self.neighbour_capacity as f64),
+            ("SKIN", self.skin),
+            ("SKIN_TRIGGER", self.skin_trigger),
+            ("REBUILD_EVERY_STEP", flag(self.rebuild_every_step)),
             ("WALL_SLOTS", self.wall_slots as f64),
             ("HAS_ROLLING", flag(self.has_rolling)),
             ("HAS_PLANE", flag(self.has_plane)),

@@ -1,0 +1,113 @@
+//! The GPU neighbour skin changes speed and memory, never results (docs/ENGINES.md, "GPU
+//! neighbour skin"): lists kept between builds, decided on the device, give bitwise the
+//! trajectories of lists rebuilt at every step, for any skin, through a discharging hopper
+//! whose particles are recycled to the top.
+
+mod common;
+mod gpu_support;
+
+use ellipdem::engine::{Engine, EngineSetup};
+use ellipdem::gpu::{GpuEngine, GpuOptions, ListRebuild};
+use glam::{DQuat, DVec3};
+use gpu_support::*;
+
+/// Runs `setup` for `chunks` chunks of `steps`, recycling every discharged particle to a fixed
+/// spot above the bed after each chunk (as the hopper job does), and returns every chunk's
+/// snapshot, pair loads, wall loads and discharge events, and the engine's list builds.
+fn discharge_with_recycling(
+    setup: &EngineSetup,
+    options: GpuOptions,
+    chunks: usize,
+    steps: u64,
+) -> (Vec<String>, u64) {
+    let Some(ctx) = context() else {
+        return (Vec::new(), 0);
+    };
+    let mut engine = GpuEngine::new(setup, ctx, options).unwrap();
+    let spot = |k: usize| {
+        DVec3::new(
+            -0.012 + 0.006 * (k % 5) as f64,
+            -0.012 + 0.006 * ((k / 5) % 5) as f64,
+            0.05 + 0.006 * (k / 25) as f64,
+        )
+    };
+    let mut record = Vec::new();
+    let mut placed = 0;
+    for _ in 0..chunks {
+        engine.advance(steps).unwrap();
+        let events = engine.take_discharged().unwrap();
+        for e in &events {
+            // Each recycled particle gets a spot of its own, higher as more are recycled.
+            engine
+                .place(e.particle, spot(placed), DQuat::IDENTITY)
+                .unwrap();
+            placed += 1;
+        }
+        record.push(format!(
+            "{:?}\n{:?}\n{:?}\n{:?}",
+            engine.snapshot().unwrap(),
+            engine.pair_loads().unwrap(),
+            engine.wall_loads().unwrap(),
+            events
+        ));
+    }
+    (record, engine.list_builds())
+}
+
+fn skin_matches_every_step_builds(setup: &EngineSetup, what: &str) {
+    if context().is_none() {
+        return;
+    }
+    let (chunks, steps) = (6, 100);
+    let d = setup.particles[0].shape.equivalent_diameter();
+    let with = |skin: f64, list_rebuild| GpuOptions {
+        skin: Some(skin * d),
+        list_rebuild,
+        steps_per_submit: 64,
+        ..Default::default()
+    };
+    let (reference, reference_builds) =
+        discharge_with_recycling(setup, with(0.2, ListRebuild::EveryStep), chunks, steps);
+    // The priming evaluation builds too.
+    assert_eq!(reference_builds, chunks as u64 * steps + 1, "{what}");
+    let recycled = reference.iter().any(|r| !r.ends_with("[]"));
+    assert!(recycled, "{what}: particles must discharge and be recycled");
+    for skin in [0.05, 0.2, 0.6] {
+        let (skinned, builds) =
+            discharge_with_recycling(setup, with(skin, ListRebuild::Skin), chunks, steps);
+        eprintln!(
+            "{what}: skin {skin} d_v, {builds} list builds in {} steps",
+            chunks as u64 * steps
+        );
+        assert!(
+            builds < chunks as u64 * steps / 3,
+            "{what}, skin {skin} d_v: the skin must save builds ({builds})"
+        );
+        for (k, (a, b)) in reference.iter().zip(&skinned).enumerate() {
+            assert!(
+                a == b,
+                "{what}, skin {skin} d_v: chunk {k} differs from lists rebuilt every step"
+            );
+        }
+    }
+}
+
+/// Spheroids (AR 0.5-2: the deepest-point Newton with warm starts carried in the histories),
+/// falling through a wide orifice of a small hopper, 600 steps.
+#[test]
+fn skinned_lists_give_the_trajectories_of_every_step_builds_for_spheroids() {
+    let mut setup = small_hopper(7, 51, 0.02, 0.015, 1e6, 0.5);
+    setup.sink_height = Some(-0.001);
+    skin_matches_every_step_builds(&setup, "spheroids");
+}
+
+/// The same hopper with spheres (the sphere pipelines).
+#[test]
+fn skinned_lists_give_the_trajectories_of_every_step_builds_for_spheres() {
+    let mut setup = small_hopper(7, 51, 0.02, 0.015, 1e6, 0.5);
+    setup.sink_height = Some(-0.001);
+    for p in &mut setup.particles {
+        p.shape = ellipdem::shape::Ellipsoid::sphere(0.5 * p.shape.equivalent_diameter());
+    }
+    skin_matches_every_step_builds(&setup, "spheres");
+}
