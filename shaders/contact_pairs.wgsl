@@ -1,8 +1,9 @@
 // Particle pairs: narrow phase and contact law for every owned list entry (i < j). Mirrors the
 // pair loop of cpu::CpuEngine::evaluate_contacts: the history of the pair (tangential
 // displacement, both deepest points as warm starts) is carried from the previous step's state by
-// partner id and generation; the pair's force is computed once and stored in the owner's slot,
-// so j later receives exactly -force_on_i (gather.wgsl).
+// partner id and generation; the pair's force is computed once and stored in the owner's record,
+// so j later receives exactly -force_on_i (gather.wgsl). Records exist for owned entries only,
+// in a range per particle (record_range) that the build allocated (pair_search.wgsl, list_alloc).
 //
 // The lists hold every partner within the skin (pair_search.wgsl); an entry whose bounding
 // spheres do not overlap now, or whose partner has left play since the build, is treated exactly
@@ -11,8 +12,28 @@
 // One thread per particle walks its list: a thread per list slot would pay the (large, on
 // software adapters dominant) entry cost of this kernel for every empty slot.
 
-// The contact of list slot `slot` of particle i with its partner j > i.
-fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u32, pi: Particle, body_i: Body, rot_i: mat3x3<f32>) {
+// The previous step's record of the pair (i, j): the same record when i's range is unchanged
+// (no build, or a build that left it), else a search of i's previous range, which is sorted by
+// partner; NONE when the pair had none.
+fn previous_record(record: u32, j: u32, unchanged: bool, previous: vec2<u32>) -> u32 {
+    if unchanged && pair_prev[record].partner == j {
+        return record;
+    }
+    for (var t = 0u; t < previous.y; t++) {
+        let partner = pair_prev[previous.x + t].partner;
+        if partner >= j {
+            if partner == j {
+                return previous.x + t;
+            }
+            break;
+        }
+    }
+    return NONE;
+}
+
+// The contact of particle i with its partner j > i, whose record is `slot`.
+fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u32, pi: Particle, body_i: Body, rot_i: mat3x3<f32>,
+    unchanged: bool, previous: vec2<u32>) {
     let pj = particles[j];
     let body_j = bodies[j];
     // History from the previous step, matched by partner id and both generations; the search
@@ -28,21 +49,7 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
         pair_cur[slot].flags = 0u;
         return;
     }
-    // Between builds the list is unchanged and the history is in the same slot; after a build,
-    // the previous list (sorted by partner, ended by NONE) is searched up to j.
-    var at = slot;
-    if pair_prev[at].partner != j {
-        at = NONE;
-        for (var t = 0u; t < NEIGHBOUR_CAPACITY; t++) {
-            let partner = pair_prev[i * NEIGHBOUR_CAPACITY + t].partner;
-            if partner >= j {
-                if partner == j {
-                    at = i * NEIGHBOUR_CAPACITY + t;
-                }
-                break;
-            }
-        }
-    }
+    let at = previous_record(slot, j, unchanged, previous);
     if at != NONE && (pair_prev[at].flags & STATE_VALID) != 0u {
         let s = pair_prev[at];
         if s.generation_i == pi.generation && s.generation_j == pj.generation {
@@ -96,36 +103,30 @@ fn pair_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
         return;
     }
     let base = i * NEIGHBOUR_CAPACITY;
+    let range = record_range[i];
     if particles[i].in_play == 0u {
-        // Left play since the build (the sink, Engine::remove): an empty list, as a fresh search
-        // gives it, so that no partner finds it in gather.wgsl and its histories end.
+        // Left play since the build (the sink, Engine::remove): an empty list and no records, as
+        // a fresh search gives it, so that no partner finds it in gather.wgsl and its histories
+        // end.
         neighbour_count[i] = 0u;
-        pair_cur[base].partner = NONE;
-        pair_cur[base].flags = 0u;
+        record_range[i] = vec2<u32>(range.x, 0u);
         return;
     }
-    let count = neighbour_count[i];
-    // The end of the list for next step's history search. Entries of pairs owned by the partner
-    // carry no state: only the header is written (flags 0 marks the rest stale).
-    if count < NEIGHBOUR_CAPACITY {
-        pair_cur[base + count].partner = NONE;
-        pair_cur[base + count].flags = 0u;
-    }
-    if count == 0u {
+    // A range past the records would come only from an overflowing build, which stops the run.
+    if range.y == 0u || range.x + range.y > arrayLength(&pair_cur) {
         return;
     }
+    // The owned partners are the tail of the sorted list; their records follow in that order.
+    let first_owned = neighbour_count[i] - range.y;
+    let previous = previous_range[i];
+    let unchanged = all(previous == range);
     let pi = particles[i];
     let body_i = bodies[i];
     let rot_i = quat_to_mat3(pi.orientation);
     var tally: SolveTally;
-    for (var s = 0u; s < count; s++) {
-        let j = neighbours[base + s];
-        if j < i {
-            pair_cur[base + s].partner = j;
-            pair_cur[base + s].flags = 0u;
-        } else {
-            owned_pair_contact(&tally, i, base + s, j, pi, body_i, rot_i);
-        }
+    for (var t = 0u; t < range.y; t++) {
+        let j = neighbours[base + first_owned + t];
+        owned_pair_contact(&tally, i, range.x + t, j, pi, body_i, rot_i, unchanged, previous);
     }
     flush_tally(tally, false);
 }

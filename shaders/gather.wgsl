@@ -5,11 +5,13 @@
 // wall order. Every sum has a fixed order, so runs repeat bit for bit, and the two sides of a
 // contact get negated f32 values.
 
-// The slot of partner p in j's list (sorted by id, pair_search.wgsl) by bisection, NONE when
-// absent (j left play since the build and emptied its list, contact_pairs.wgsl).
-fn list_slot_of(j: u32, p: u32) -> u32 {
+// The record of the pair (j, p), j < p, owned by j: p's place in j's list (sorted by id,
+// pair_search.wgsl) by bisection, counted from j's first owned entry; NONE when absent (j left
+// play since the build and emptied its list, contact_pairs.wgsl).
+fn record_of(j: u32, p: u32) -> u32 {
+    let count = neighbour_count[j];
     var lo = 0u;
-    var hi = neighbour_count[j];
+    var hi = count;
     let base = j * NEIGHBOUR_CAPACITY;
     while lo < hi {
         let mid = (lo + hi) / 2u;
@@ -19,8 +21,9 @@ fn list_slot_of(j: u32, p: u32) -> u32 {
             hi = mid;
         }
     }
-    if lo < neighbour_count[j] && neighbours[base + lo] == p {
-        return base + lo;
+    if lo < count && neighbours[base + lo] == p {
+        let range = record_range[j];
+        return range.x + lo - (count - range.y);
     }
     return NONE;
 }
@@ -48,16 +51,19 @@ fn gather_kick(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
     var force = vec3<f32>(0.0);
     var torque = vec3<f32>(0.0);
     let count = neighbour_count[p];
+    // p's records follow its owned partners, the tail of its list (contact_pairs.wgsl).
+    let own = record_range[p];
+    let first_owned = count - own.y;
     for (var s = 0u; s < count; s++) {
         let j = neighbours[p * NEIGHBOUR_CAPACITY + s];
         if j > p {
-            let f = pair_force[p * NEIGHBOUR_CAPACITY + s];
+            let f = pair_force[own.x + s - first_owned];
             if f.lever_i.w != 0.0 {
                 force += f.force_on_i.xyz;
                 torque += f.torque_on_i.xyz;
             }
         } else {
-            let t = list_slot_of(j, p);
+            let t = record_of(j, p);
             if t != NONE {
                 let f = pair_force[t];
                 if f.lever_i.w != 0.0 {

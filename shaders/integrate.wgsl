@@ -42,6 +42,8 @@ fn kick_drift(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     if i >= params.n_particles || halted() {
         return;
     }
+    // The record ranges carry over; a build this step replaces them (pair_search.wgsl).
+    previous_range[i] = record_range[i];
     var p = particles[i];
     let body = bodies[i];
     let dt = params.gravity_dt.w;

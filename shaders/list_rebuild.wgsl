@@ -2,9 +2,9 @@
 // check in cpu::CpuEngine::step). The lists are rebuilt when some particle moved more than
 // SKIN_TRIGGER since the last build (kick_drift raises status.rebuild) or the host asks for it
 // (a placement, a restored state, the first evaluation). One thread writes the indirect dispatch
-// sizes of the build kernels (hash_count, the scan, hash_scatter, cell_sort, pair_search): the
-// host's full sizes when a build is due, zero workgroups otherwise. The decision stays on the
-// device: no read-back per step.
+// sizes of the build kernels (hash_count, the scan, hash_scatter, cell_sort, pair_search,
+// list_alloc): the host's full sizes when a build is due, zero workgroups otherwise. The
+// decision stays on the device: no read-back per step.
 //
 // rebuild_dispatch holds DISPATCH_SETS (x, y, z) workgroup counts twice: first the full sizes
 // (written once by the host, gpu::list_rebuild::DispatchSet), then the live ones that the build
@@ -13,7 +13,7 @@
 
 @group(3) @binding(0) var<storage, read_write> rebuild_dispatch: array<u32>;
 
-const DISPATCH_SETS: u32 = 4u;
+const DISPATCH_SETS: u32 = 5u;
 
 @compute @workgroup_size(1)
 fn rebuild_decide() {
@@ -23,6 +23,7 @@ fn rebuild_decide() {
     }
     if build {
         atomicAdd(&status.builds, 1u);
+        atomicStore(&status.records_used, 0u);
     }
     for (var k = 0u; k < 3u * DISPATCH_SETS; k++) {
         rebuild_dispatch[3u * DISPATCH_SETS + k] = select(0u, rebuild_dispatch[k], build);

@@ -33,6 +33,7 @@ fn pair_search(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
     let cell = cell_rank[i].x;
     if cell == NO_CELL {
         neighbour_count[i] = 0u;
+        record_range[i] = vec2<u32>(0u);
         build_anchor[i] = vec4<i32>(0);
         return;
     }
@@ -69,8 +70,15 @@ fn pair_search(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
             }
         }
     }
-    neighbour_count[i] = min(count, NEIGHBOUR_CAPACITY);
-    sort_list(i * NEIGHBOUR_CAPACITY, min(count, NEIGHBOUR_CAPACITY));
+    let kept = min(count, NEIGHBOUR_CAPACITY);
+    neighbour_count[i] = kept;
+    sort_list(i * NEIGHBOUR_CAPACITY, kept);
+    // The owned partners (j > i), the tail of the sorted list; list_alloc places their records.
+    var owned = 0u;
+    for (var s = 0u; s < kept; s++) {
+        owned += select(0u, 1u, neighbours[i * NEIGHBOUR_CAPACITY + s] > i);
+    }
+    record_range[i] = vec2<u32>(0u, owned);
     build_anchor[i] = vec4<i32>(pi.anchor.xyz, 1);
     if count > NEIGHBOUR_CAPACITY {
         atomicMax(&status.overflow_needed, count);
@@ -78,5 +86,32 @@ fn pair_search(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
         if first >= step_info.step {
             atomicMin(&status.overflow_particle, i);
         }
+    }
+}
+
+var<workgroup> records_base: u32;
+
+// Record ranges after a build: the owned counts of SCAN_WORKGROUP_SIZE consecutive particles are
+// prefix-summed in the workgroup (scan.wgsl) and placed with one atomic allocation per workgroup,
+// so that the records take the pairs' number, not the lists' capacity. Workgroups allocate in
+// whatever order they run, so ranges may differ between runs; nothing depends on where a range
+// lies (histories are found by partner, sums run in list order).
+@compute @workgroup_size(SCAN_WORKGROUP_SIZE)
+fn list_alloc(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = (wid.x + wid.y * nwg.x) * SCAN_WORKGROUP_SIZE + lid.x;
+    var owned = 0u;
+    if i < params.n_particles {
+        owned = record_range[i].y;
+    }
+    scan_shared[lid.x] = owned;
+    workgroupBarrier();
+    workgroup_inclusive_scan(lid.x);
+    if lid.x == SCAN_WORKGROUP_SIZE - 1u {
+        records_base = atomicAdd(&status.records_used, scan_shared[lid.x]);
+    }
+    workgroupBarrier();
+    if i < params.n_particles {
+        record_range[i].x = records_base + scan_shared[lid.x] - owned;
     }
 }

@@ -50,8 +50,8 @@ fn profiling_leaves_the_physics_untouched() {
 }
 
 /// A bench row reports the device memory of every buffer: at least the per-particle records
-/// (particle, body, motion), the neighbour slots with their forces and two history buffers, and
-/// the counts the row shows.
+/// (particle, body, motion), the neighbour slots, the pair records (one per owned pair: half the
+/// slots) with their forces and two history buffers, and the counts the row shows.
 #[test]
 fn bench_row_counts_the_device_buffers() {
     let Some(ctx) = gpu_support::context() else {
@@ -75,7 +75,8 @@ fn bench_row_counts_the_device_buffers() {
     let floor = size_of::<Particle>()
         + size_of::<Body>()
         + size_of::<Motion>()
-        + capacity * (4 + size_of::<PairForce>() + 2 * size_of::<PairState>());
+        + capacity * 4
+        + capacity.div_ceil(2) * (size_of::<PairForce>() + 2 * size_of::<PairState>());
     eprintln!(
         "{} B per particle (records and neighbour slots alone: {floor} B)",
         row.memory_bytes_per_particle

@@ -202,7 +202,7 @@ fn gpu_structs_match_wgsl() {
             pair_contacts,
             wall_contacts,
             builds,
-            _pad0,
+            records_used,
             _pad1,
             _pad2
         }

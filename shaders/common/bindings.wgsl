@@ -22,6 +22,11 @@
 @group(0) @binding(16) var<storage, read_write> discharge: DischargeLog;
 // Anchor (quanta) of each particle at the last neighbour-list build; w 1 when it was in play.
 @group(0) @binding(17) var<storage, read_write> build_anchor: array<vec4<i32>>;
+// Each particle's range of pair records (x first record, y count: its owned partners, the tail of
+// its sorted list): this step's, for pair_cur and pair_force, and the previous step's, for
+// pair_prev (kick_drift copies one into the other). Ranges change only at builds.
+@group(0) @binding(18) var<storage, read_write> record_range: array<vec2<u32>>;
+@group(0) @binding(19) var<storage, read_write> previous_range: array<vec2<u32>>;
 
 // Contact histories, ping-ponged: step s reads what step s - 1 wrote.
 @group(1) @binding(0) var<storage, read> pair_prev: array<PairState>;

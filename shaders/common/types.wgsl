@@ -91,8 +91,8 @@ struct Motion {
     mid_angular_velocity: vec4<f32>,  // xyz mid-step, world (rad/s); w unused
 }
 
-// Contact history of an owned pair (i < j), at i * NEIGHBOUR_CAPACITY + slot. Lists are sorted
-// by partner id, so a list and its histories do not depend on cells or storage order.
+// Contact history of an owned pair (i < j), in i's range of pair records (record_range[i]: first
+// record, count), in the order of i's list: partner ids ascending.
 struct PairState {
     partner: u32,
     generation_i: u32,
@@ -103,7 +103,7 @@ struct PairState {
     warm_j: vec4<f32>,       // same for j
 }
 
-// Force of an owned pair; j receives -force_on_i exactly and torque_on_j.
+// Force of an owned pair, at the pair's record; j receives -force_on_i exactly and torque_on_j.
 struct PairForce {
     force_on_i: vec4<f32>,   // xyz (N); w normal overlap (m), 0 when apart
     torque_on_i: vec4<f32>,  // xyz (N m); w unused
@@ -177,7 +177,7 @@ struct Status {
     pair_contacts: array<atomic<u32>, 2>,  // contacts per step, by step parity
     wall_contacts: array<atomic<u32>, 2>,
     builds: atomic<u32>,             // neighbour-list builds in the submit
-    _pad0: u32,
+    records_used: atomic<u32>,       // pair records allocated at the last build (pair_search.wgsl)
     _pad1: u32,
     _pad2: u32,
 }

@@ -18,6 +18,12 @@ pub struct Sizes {
 }
 
 impl Sizes {
+    /// Pair records (state and force), one per owned candidate pair: the pairs number half the
+    /// list entries, so `particles x ceil(capacity / 2)` holds every build that fits the lists.
+    pub fn records(&self) -> u64 {
+        self.particles.max(1) * self.neighbour_capacity.div_ceil(2).max(1)
+    }
+
     pub fn scan_blocks(&self) -> u64 {
         (self.cells + 1).div_ceil(SCAN_BLOCK as u64)
     }
@@ -39,7 +45,7 @@ impl Sizes {
             ("sorted_ids", n * 4),
             ("neighbours", slots * 4),
             ("neighbour_count", n * 4),
-            ("pair_force", slots * size_of::<PairForce>() as u64),
+            ("pair_force", self.records() * size_of::<PairForce>() as u64),
             ("wall_force", wall_slots * size_of::<WallForce>() as u64),
             ("status", size_of::<Status>() as u64),
             (
@@ -51,8 +57,10 @@ impl Sizes {
             ("rebuild_dispatch", super::list_rebuild::DISPATCH_BYTES),
             (
                 "pair_prev / pair_cur",
-                slots * size_of::<PairState>() as u64,
+                self.records() * size_of::<PairState>() as u64,
             ),
+            ("record_range", n * 8),
+            ("previous_range", n * 8),
             (
                 "wall_prev / wall_cur",
                 wall_slots * size_of::<WallState>() as u64,

@@ -209,7 +209,7 @@ pub struct Status {
     pub pair_contacts: [u32; 2],
     pub wall_contacts: [u32; 2],
     pub builds: u32,
-    pub _pad0: u32,
+    pub records_used: u32,
     pub _pad1: u32,
     pub _pad2: u32,
 }

@@ -4,7 +4,7 @@
 //! (docs/ENGINES.md, "GPU neighbour skin").
 
 use super::passes::workgroups;
-use super::shaders::SCAN_BLOCK;
+use super::shaders::{SCAN_BLOCK, SCAN_WORKGROUP_SIZE};
 
 /// When the GPU engine rebuilds its neighbour lists.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
@@ -30,10 +30,12 @@ pub enum DispatchSet {
     One = 2,
     /// One thread per cell: cell_sort.
     Cells = 3,
+    /// One scan workgroup per SCAN_WORKGROUP_SIZE particles: list_alloc.
+    ParticleBlocks = 4,
 }
 
 /// Dispatch sets (WGSL `DISPATCH_SETS`).
-pub const DISPATCH_SETS: u64 = 4;
+pub const DISPATCH_SETS: u64 = 5;
 /// Bytes of `rebuild_dispatch`: the full sizes, then the live ones, three u32 each.
 pub const DISPATCH_BYTES: u64 = 2 * DISPATCH_SETS * 12;
 
@@ -54,9 +56,10 @@ pub fn dispatch_template(
 ) -> [u32; 2 * DISPATCH_SETS as usize * 3] {
     let (px, py) = workgroups(particles, workgroup_size, max_per_dimension);
     let (cx, cy) = workgroups(cells, workgroup_size, max_per_dimension);
+    let (bx, by) = workgroups(particles, SCAN_WORKGROUP_SIZE, max_per_dimension);
     let blocks = (cells + 1).div_ceil(SCAN_BLOCK as u64) as u32;
     let mut args = [0u32; 2 * DISPATCH_SETS as usize * 3];
-    args[..12].copy_from_slice(&[px, py, 1, blocks, 1, 1, 1, 1, 1, cx, cy, 1]);
+    args[..15].copy_from_slice(&[px, py, 1, blocks, 1, 1, 1, 1, 1, cx, cy, 1, bx, by, 1]);
     args
 }
 
@@ -83,10 +86,11 @@ mod tests {
         assert_eq!(&args[3..6], &[5, 1, 1]);
         assert_eq!(&args[6..9], &[1, 1, 1]);
         assert_eq!(&args[9..12], &[79, 1, 1]);
-        assert!(args[12..].iter().all(|&a| a == 0));
-        assert_eq!(DispatchSet::Particles.live_offset(), 48);
-        assert_eq!(DispatchSet::Cells.live_offset(), 84);
-        assert_eq!(DISPATCH_BYTES, 96);
+        assert_eq!(&args[12..15], &[4, 1, 1]);
+        assert!(args[15..].iter().all(|&a| a == 0));
+        assert_eq!(DispatchSet::Particles.live_offset(), 60);
+        assert_eq!(DispatchSet::ParticleBlocks.live_offset(), 108);
+        assert_eq!(DISPATCH_BYTES, 120);
     }
 
     #[test]

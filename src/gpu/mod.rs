@@ -10,10 +10,19 @@
 //! - [`anchor`]: positions as integer quanta plus an f32 remainder (the precision scheme).
 //! - [`probe`]: contact geometry of independent cases through the WGSL kernel.
 //!
-//! Determinism without float atomics: per-cell order by id (a per-cell sort after the atomic
-//! scatter), each pair's force computed once by the lower id and gathered by both in list order,
-//! walls in wall order; integer atomics only for counters. Runs repeat bit for bit on one adapter
-//! and the two sides of a contact receive exactly negated f32 forces.
+//! - [`list_rebuild`]: the neighbour skin, decided on the device.
+//!
+//! Determinism without float atomics: lists sorted by partner id, each pair's force computed
+//! once by the lower id and gathered by both in list order, walls in wall order; integer atomics
+//! only for counters and the record allocation, whose order nothing depends on. Runs repeat bit
+//! for bit on one adapter and the two sides of a contact receive exactly negated f32 forces.
+//!
+//! Storage (docs/ENGINES.md, "GPU pair records"): per particle its records (`Particle` 128 B,
+//! `Body` 48, `Motion` 64), hash and build bookkeeping (about 60 B), a list of partner ids
+//! (4 B per slot, `neighbour_capacity` slots), and `ceil(capacity / 2)` pair records of 208 B
+//! (`PairState` 64 twice, `PairForce` 80), one per owned pair, since pairs number half the
+//! list entries; and 192 B per wall contact slot (`WallForce` 64, `WallState` 64 twice),
+//! `SLOTS_PER_WALL` per wall.
 
 pub mod anchor;
 pub mod buffers;
@@ -324,6 +333,8 @@ pub struct GpuEngine {
     quantum: Quantum,
     n: usize,
     capacity: u32,
+    /// Pair records (state and force) on the device (buffers::Sizes::records).
+    records: u64,
     dt: f64,
     mass: Vec<f64>,
     inertia: Vec<DVec3>,
@@ -363,6 +374,8 @@ pub struct GpuEngine {
     status: wgpu::Buffer,
     discharge: wgpu::Buffer,
     build_anchor: wgpu::Buffer,
+    record_range: wgpu::Buffer,
+    previous_range: wgpu::Buffer,
     rebuild_dispatch: wgpu::Buffer,
     rebuild_group: wgpu::BindGroup,
     pair_state: [wgpu::Buffer; 2],
@@ -518,6 +531,8 @@ impl GpuEngine {
         let status = storage("status");
         let discharge = storage("discharge");
         let build_anchor = storage("build_anchor");
+        let record_range = storage("record_range");
+        let previous_range = storage("previous_range");
         let rebuild_dispatch =
             buffers::indirect(device, "rebuild_dispatch", list_rebuild::DISPATCH_BYTES);
         let pair_state = [
@@ -627,6 +642,7 @@ impl GpuEngine {
             quantum,
             n,
             capacity,
+            records: sizes.records(),
             dt: setup.dt,
             mass,
             inertia,
@@ -661,6 +677,8 @@ impl GpuEngine {
             status,
             discharge,
             build_anchor,
+            record_range,
+            previous_range,
             rebuild_dispatch,
             rebuild_group: placeholder.clone(),
             pair_state,
@@ -747,6 +765,8 @@ impl GpuEngine {
             (binding::STATUS, whole(&self.status)),
             (binding::DISCHARGE, whole(&self.discharge)),
             (binding::BUILD_ANCHOR, whole(&self.build_anchor)),
+            (binding::RECORD_RANGE, whole(&self.record_range)),
+            (binding::PREVIOUS_RANGE, whole(&self.previous_range)),
         ];
         let entries: Vec<wgpu::BindGroupEntry> = state_entries
             .into_iter()
@@ -1043,8 +1063,11 @@ impl GpuEngine {
         };
         let count = self.read_range::<u32>(&self.neighbour_count, i, 1)?[0] as usize;
         let partners: Vec<u32> = self.read_range(&self.neighbours, i * k, count)?;
-        let forces: Vec<PairForce> = self.read_range(&self.pair_force, i * k, count)?;
-        for (&j, f) in partners.iter().zip(&forces) {
+        let [first, owned] = self.read_range::<[u32; 2]>(&self.record_range, i, 1)?[0];
+        let (first, owned) = (first as usize, (owned as usize).min(count));
+        let forces: Vec<PairForce> = self.read_range(&self.pair_force, first, owned)?;
+        // The owned partners are the tail of the sorted list, in the order of the records.
+        for (&j, f) in partners[count - owned..].iter().zip(&forces) {
             let scale = self.min_semi_axis[i].min(self.min_semi_axis[j as usize]);
             if j > particle && f.lever_i[3] == 1.0 && f.force_on_i[3] > limit(scale) {
                 let n = dvec3(f.normal);
@@ -1161,6 +1184,8 @@ impl GpuEngine {
             &self.status,
             &self.discharge,
             &self.build_anchor,
+            &self.record_range,
+            &self.previous_range,
             &self.rebuild_dispatch,
             &self.pair_state[0],
             &self.pair_state[1],
@@ -1300,6 +1325,17 @@ impl GpuEngine {
             cell_start,
             sorted,
         })
+    }
+
+    /// Each particle's range of pair records at the last evaluation (its owned partners, the
+    /// tail of its list, in list order).
+    fn record_ranges(&self) -> Result<Vec<std::ops::Range<usize>>> {
+        let ranges: Vec<[u32; 2]> =
+            read_pod(&self.context, &self.record_range, self.n, self.last_read)?;
+        Ok(ranges
+            .iter()
+            .map(|&[first, count]| first as usize..(first + count) as usize)
+            .collect())
     }
 
     /// Each particle's candidate partners of the last evaluation, in list order.
@@ -1485,15 +1521,19 @@ impl Engine for GpuEngine {
     fn pair_loads(&mut self) -> Result<Vec<PairLoad>> {
         let records = self.read_particles()?;
         let lists = self.neighbour_lists()?;
-        let k = self.capacity as usize;
-        let forces: Vec<PairForce> =
-            read_pod(&self.context, &self.pair_force, self.n * k, self.last_read)?;
+        let ranges = self.record_ranges()?;
+        let forces: Vec<PairForce> = read_pod(
+            &self.context,
+            &self.pair_force,
+            self.records as usize,
+            self.last_read,
+        )?;
         let mut loads = Vec::new();
         for (i, list) in lists.iter().enumerate() {
             let centre = self.position_of(&records[i]);
-            for (s, &j) in list.iter().enumerate() {
-                let f = &forces[i * k + s];
-                if j as usize > i && f.lever_i[3] == 1.0 {
+            let owned = &list[list.len() - ranges[i].len()..];
+            for (&j, f) in owned.iter().zip(&forces[ranges[i].clone()]) {
+                if f.lever_i[3] == 1.0 {
                     loads.push(PairLoad {
                         i: i as u32,
                         j,
@@ -1515,12 +1555,12 @@ impl Engine for GpuEngine {
     fn save_state(&mut self) -> Result<EngineState> {
         let records = self.read_particles()?;
         let n = self.n;
-        let k = self.capacity as usize;
         let slots = self.walls.total_slots as usize;
+        let ranges = self.record_ranges()?;
         let pair_states: Vec<PairState> = read_pod(
             &self.context,
             &self.pair_state[self.parity],
-            n * k,
+            self.records as usize,
             self.last_read,
         )?;
         let wall_states: Vec<WallState> = read_pod(
@@ -1535,9 +1575,8 @@ impl Engine for GpuEngine {
         };
         let pair_history = (0..n)
             .map(|i| {
-                pair_states[i * k..(i + 1) * k]
+                pair_states[ranges[i].clone()]
                     .iter()
-                    .take_while(|s| s.partner != NONE)
                     .filter(|s| {
                         let j = s.partner as usize;
                         s.flags & STATE_VALID != 0
@@ -1626,7 +1665,10 @@ impl Engine for GpuEngine {
             records.push(p);
         }
         let warm4 = |w: &WarmPoint| vec4(w.body_offset, w.multiplier as f32);
-        let mut pair_states = vec![PairState::default(); n * k];
+        // Records packed in id order, each particle's sorted by partner (the history search of
+        // contact_pairs.wgsl expects that), at the ranges the first step's build starts from.
+        let mut pair_states = Vec::new();
+        let mut ranges = vec![[0u32; 2]; n];
         for (i, list) in state.pair_history.iter().enumerate() {
             // The history search expects each list sorted by partner (contact_pairs.wgsl).
             let mut list = list.clone();
@@ -1638,7 +1680,8 @@ impl Engine for GpuEngine {
                     list.len()
                 )));
             }
-            for (t, h) in list.iter().enumerate() {
+            ranges[i] = [pair_states.len() as u32, list.len() as u32];
+            for h in &list {
                 if !(h.partner as usize > i && (h.partner as usize) < n) {
                     return Err(Error::Input {
                         context: "checkpoint".into(),
@@ -1650,7 +1693,7 @@ impl Engine for GpuEngine {
                     });
                 }
                 let warm = h.warm.unwrap_or_default();
-                pair_states[i * k + t] = PairState {
+                pair_states.push(PairState {
                     partner: h.partner,
                     generation_i: 0,
                     generation_j: 0,
@@ -1658,12 +1701,15 @@ impl Engine for GpuEngine {
                     tangential: vec4(h.tangential, 0.0),
                     warm_i: warm4(&warm.i),
                     warm_j: warm4(&warm.j),
-                };
+                });
             }
-            // The end of the list for the history search (contact_pairs.wgsl).
-            if list.len() < k {
-                pair_states[i * k + list.len()].partner = NONE;
-            }
+        }
+        if pair_states.len() as u64 > self.records {
+            return Err(Error::Gpu(format!(
+                "the checkpoint holds {} pair histories, more than the GPU's {} pair records                  (neighbour capacity {k} / 2 per particle); raise gpu.contact_capacity                  (GpuOptions::neighbour_capacity)",
+                pair_states.len(),
+                self.records
+            )));
         }
         let mut wall_states = vec![WallState::default(); n * slots];
         for (i, list) in state.wall_history.iter().enumerate() {
@@ -1702,6 +1748,7 @@ impl Engine for GpuEngine {
             0,
             bytemuck::cast_slice(&pair_states),
         );
+        queue.write_buffer(&self.record_range, 0, bytemuck::cast_slice(&ranges));
         queue.write_buffer(
             &self.walls.state[self.parity],
             0,

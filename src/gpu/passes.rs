@@ -2,7 +2,7 @@
 //! per pass and one submit (GPU-NOTES.md: per-dispatch costs, no read-back inside a run).
 //!
 //! Per step: kick_drift → rebuild_decide → [hash_count → scan (3) → hash_scatter → cell_sort →
-//! pair_search] → pair_contacts → wall_contacts (only with walls) → gather_kick, grouped into
+//! pair_search → list_alloc] → pair_contacts → wall_contacts (only with walls) → gather_kick, grouped into
 //! [`Stage`]s. The bracketed build kernels are dispatched indirectly with the sizes that
 //! rebuild_decide wrote: zero workgroups between builds (list_rebuild.wgsl). Every kernel runs one
 //! thread per particle (per cell for cell_sort, per block for the scan). For profiling, each stage
@@ -103,13 +103,22 @@ impl StepShape {
                 build(pass, Kernel::HashScatter, DispatchSet::Particles);
                 build(pass, Kernel::CellSort, DispatchSet::Cells);
             }
-            Stage::PairSearch => Self::dispatch_build(
-                pass,
-                pipelines,
-                rebuild,
-                Kernel::PairSearch,
-                DispatchSet::Particles,
-            ),
+            Stage::PairSearch => {
+                Self::dispatch_build(
+                    pass,
+                    pipelines,
+                    rebuild,
+                    Kernel::PairSearch,
+                    DispatchSet::Particles,
+                );
+                Self::dispatch_build(
+                    pass,
+                    pipelines,
+                    rebuild,
+                    Kernel::ListAlloc,
+                    DispatchSet::ParticleBlocks,
+                );
+            }
             Stage::PairContacts => self.dispatch(pass, pipelines, Kernel::PairContacts, n),
             Stage::WallContacts => {
                 if self.has_walls {
@@ -136,7 +145,7 @@ pub enum Stage {
     Integrate,
     /// At builds: cell of each particle, prefix scan, scatter, per-cell sort.
     Hash,
-    /// At builds: candidate partners from the neighbour cells.
+    /// At builds: candidate partners from the neighbour cells, and their records' ranges.
     PairSearch,
     /// Pair geometry and contact law.
     PairContacts,

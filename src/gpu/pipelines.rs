@@ -60,6 +60,8 @@ pub mod binding {
     pub const STATUS: u32 = 15;
     pub const DISCHARGE: u32 = 16;
     pub const BUILD_ANCHOR: u32 = 17;
+    pub const RECORD_RANGE: u32 = 18;
+    pub const PREVIOUS_RANGE: u32 = 19;
     pub const REBUILD_DISPATCH: u32 = 0;
     pub const PAIR_PREV: u32 = 0;
     pub const PAIR_CUR: u32 = 1;
@@ -213,6 +215,20 @@ pub const ENGINE_BINDINGS: &[BindingSpec] = &[
         "build_anchor",
         Access::ReadWrite,
         16,
+    ),
+    spec(
+        GROUP_STATE,
+        binding::RECORD_RANGE,
+        "record_range",
+        Access::ReadWrite,
+        8,
+    ),
+    spec(
+        GROUP_STATE,
+        binding::PREVIOUS_RANGE,
+        "previous_range",
+        Access::ReadWrite,
+        8,
     ),
     spec(
         GROUP_HISTORY,

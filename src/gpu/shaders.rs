@@ -59,6 +59,7 @@ pub enum Kernel {
     HashScatter,
     CellSort,
     PairSearch,
+    ListAlloc,
     PairContacts,
     WallContacts,
     GatherKick,
@@ -66,7 +67,7 @@ pub enum Kernel {
 }
 
 impl Kernel {
-    pub const ENGINE: [Kernel; 12] = [
+    pub const ENGINE: [Kernel; 13] = [
         Kernel::KickDrift,
         Kernel::RebuildDecide,
         Kernel::HashCount,
@@ -76,6 +77,7 @@ impl Kernel {
         Kernel::HashScatter,
         Kernel::CellSort,
         Kernel::PairSearch,
+        Kernel::ListAlloc,
         Kernel::PairContacts,
         Kernel::WallContacts,
         Kernel::GatherKick,
@@ -92,6 +94,7 @@ impl Kernel {
             Kernel::HashScatter => "hash_scatter",
             Kernel::CellSort => "cell_sort",
             Kernel::PairSearch => "pair_search",
+            Kernel::ListAlloc => "list_alloc",
             Kernel::PairContacts => "pair_contacts",
             Kernel::WallContacts => "wall_contacts",
             Kernel::GatherKick => "gather_kick",
@@ -140,7 +143,11 @@ pub fn kernel_source(kernel: Kernel, variant: ShapeVariant) -> String {
         Kernel::RebuildDecide => parts.push(LIST_REBUILD_WGSL),
         Kernel::HashCount | Kernel::HashScatter | Kernel::CellSort => parts.push(HASH_WGSL),
         Kernel::ScanReduce | Kernel::ScanBlockSums | Kernel::ScanApply => parts.push(SCAN_WGSL),
-        Kernel::PairSearch => parts.push(PAIR_SEARCH_WGSL),
+        // list_alloc, beside pair_search, prefix-sums with the scan's workgroup function.
+        Kernel::PairSearch | Kernel::ListAlloc => {
+            parts.push(SCAN_WGSL);
+            parts.push(PAIR_SEARCH_WGSL);
+        }
         Kernel::PairContacts => {
             parts.extend_from_slice(shape_sources(variant));
             parts.push(CONTACT_FORCE_WGSL);
