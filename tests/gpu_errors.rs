@@ -39,8 +39,8 @@ fn limits_check_names_the_limit_and_the_largest_count_that_fits() {
         .and_then(|t| t.split_whitespace().next())
         .and_then(|n| n.parse().ok())
         .unwrap_or_else(|| panic!("{text}"));
-    // The largest pair-force buffer that fits: 16 slots x 80 B per particle.
-    assert_eq!(largest, (1u64 << 20) / (16 * 80));
+    // The largest pair-force buffer that fits: 8 pair records (16 slots / 2) x 80 B per particle.
+    assert_eq!(largest, (1u64 << 20) / (8 * 80));
     // The same number reaches callers as data (the bench ladder skips such rungs).
     assert!(
         matches!(err, Error::GpuTooLarge { largest_particles, .. } if largest_particles == largest),
@@ -64,8 +64,9 @@ fn a_scene_too_large_for_the_adapter_fails_before_the_run() {
     let Some(ctx) = context() else { return };
     let (setup, _) = dense_packing(1, [3, 3, 3], 0.2, 1e8);
     let binding = ctx.limits.max_storage_buffer_binding_size;
-    // A capacity that makes the pair-force buffer (80 B per slot) exceed the binding limit.
-    let capacity = (binding / 80 / 27 + 1) as u32;
+    // A capacity that makes the pair-force buffer (80 B per record, one record per two list
+    // slots) exceed the binding limit.
+    let capacity = (2 * (binding / 80 / 27 + 1)) as u32;
     let err = GpuEngine::new(
         &setup,
         ctx.clone(),
@@ -83,6 +84,33 @@ fn a_scene_too_large_for_the_adapter_fails_before_the_run() {
             && text.contains("largest particle count that fits"),
         "{text}"
     );
+}
+
+/// The memory estimate made before allocating (gpu::footprint::device_bytes) is what the
+/// engine then allocates, to the byte, for spheres and ellipsoids, with and without walls.
+#[test]
+fn device_memory_estimate_is_what_the_engine_allocates() {
+    let Some(ctx) = context() else { return };
+    let alignment = ctx.limits.min_uniform_buffer_offset_alignment as u64;
+    for (setup, walls) in [
+        (dense_packing(3, [3, 3, 3], 0.2, 1e8).0, false),
+        (small_hopper(4, 60, 0.02, 0.006, 1e7, 0.0), true),
+    ] {
+        let options = GpuOptions::default();
+        let engine = GpuEngine::new(&setup, ctx.clone(), options).unwrap();
+        let sizes = Sizes {
+            particles: setup.particles.len() as u64,
+            cells: engine.grid().cell_count() as u64,
+            neighbour_capacity: engine.neighbour_capacity() as u64,
+            wall_slots: 3 * setup.walls.len() as u64,
+            events_capacity: 2 * setup.particles.len() as u64,
+        };
+        let stride = (std::mem::size_of::<ellipdem::gpu::layout::StepInfo>() as u64)
+            .next_multiple_of(alignment);
+        let estimate =
+            ellipdem::gpu::footprint::device_bytes(&sizes, options.steps_per_submit as u64, stride);
+        assert_eq!(estimate, engine.device_bytes(), "walls: {walls}");
+    }
 }
 
 #[test]

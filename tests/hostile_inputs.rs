@@ -91,6 +91,34 @@ fn a_scene_too_large_for_memory_is_refused_before_allocating() {
     );
 }
 
+/// The same scene on the GPU backend is refused before any allocation too: by the adapter's
+/// binding limits (lavapipe: 128 MiB per binding), or by the estimate of its device and host
+/// memory (gpu::footprint), whichever it meets first; never inside an allocation.
+#[test]
+fn a_scene_too_large_for_the_gpu_is_refused_before_allocating() {
+    if ellipdem::gpu::GpuContext::shared().is_err() {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "CI=true but no GPU adapter"
+        );
+        return;
+    }
+    let sets = [
+        "particles.count=50000000".to_string(),
+        "hopper.diameter=3".to_string(),
+    ];
+    let scene = Scene::from_config(scene::parse(DEFAULT_SCENE, "default", &sets).unwrap()).unwrap();
+    let e = match choose_engine(Backend::Gpu, &scene) {
+        Ok(_) => panic!("5e7 particles were accepted"),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        e.contains("largest particle count that fits")
+            || (e.contains("`particles.count` = 50000000") && e.contains("GB")),
+        "{e}"
+    );
+}
+
 /// With a fill height the particle count is a capacity, and `check` says so.
 #[test]
 fn check_calls_a_capacity_a_capacity() {

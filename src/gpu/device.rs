@@ -44,8 +44,15 @@ pub struct AdapterSummary {
 /// sizes that `rebuild_decide` copies from a host template or sets to zero
 /// (shaders/list_rebuild.wgsl), so that pass would double the dispatches of every step for
 /// nothing. `WGPU_VALIDATION_INDIRECT_CALL=1` turns it back on.
+///
+/// wgpu reports no device memory size, so a scene too large for the device is caught when its
+/// buffers are created: with a resource-creation threshold of 95% of the driver's memory
+/// budget (D3D12, and Vulkan with VK_EXT_memory_budget), creation past it is an out-of-memory
+/// error, which `GpuEngine::new` reports with its estimate (gpu::footprint) instead of the
+/// driver over-subscribing memory or losing the device.
 fn instance() -> wgpu::Instance {
     let mut descriptor = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    descriptor.memory_budget_thresholds.for_resource_creation = Some(95);
     if std::env::var_os("WGPU_VALIDATION_INDIRECT_CALL").is_none() {
         descriptor
             .flags

@@ -27,6 +27,7 @@
 pub mod anchor;
 pub mod buffers;
 pub mod device;
+pub mod footprint;
 pub mod layout;
 pub mod list_rebuild;
 pub mod passes;
@@ -504,6 +505,19 @@ impl GpuEngine {
         let size_of_buffer =
             |name: &str| sb.iter().find(|(b, _)| *b == name).map_or(16, |(_, s)| *s);
         let storage = |name: &'static str| buffers::storage(device, name, size_of_buffer(name));
+        let step_stride = (size_of::<StepInfo>() as u64)
+            .next_multiple_of(limits.min_uniform_buffer_offset_alignment as u64);
+        let steps_per_submit = options.steps_per_submit.max(1) as u64;
+        // Before any allocation: the scene's memory against what the machine has
+        // (docs/ENGINES.md, "GPU pair records", for what each buffer holds).
+        let estimate = footprint::device_bytes(&sizes, steps_per_submit, step_stride);
+        footprint::check_memory(
+            n as u64,
+            estimate,
+            context.info.device_type == wgpu::DeviceType::Cpu,
+            crate::cpu::footprint::available_bytes(),
+        )?;
+        let out_of_memory = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let params = buffers::uniform(device, "params", size_of::<SimParams>() as u64);
         let wall_uniform = buffers::uniform(
             device,
@@ -511,9 +525,6 @@ impl GpuEngine {
             (size_of::<Wall>() * MAX_WALLS as usize) as u64,
         );
         let chunk = buffers::uniform(device, "chunk", size_of::<ChunkInfo>() as u64);
-        let step_stride = (size_of::<StepInfo>() as u64)
-            .next_multiple_of(limits.min_uniform_buffer_offset_alignment as u64);
-        let steps_per_submit = options.steps_per_submit.max(1) as u64;
         let step_info = buffers::uniform(device, "step info", step_stride * (steps_per_submit + 1));
         let status_bytes = (size_of::<Status>() + size_of::<DischargeLog>()) as u64;
         let walls = Self::wall_resources(device, &quantum, &setup.walls, &sizes);
@@ -540,6 +551,14 @@ impl GpuEngine {
             storage("pair_prev / pair_cur"),
         ];
         let status_staging = buffers::staging(device, "status staging", status_bytes);
+        if let Some(e) = pollster::block_on(out_of_memory.pop()) {
+            return Err(footprint::allocation_error(
+                n as u64,
+                estimate,
+                &context.describe(),
+                &e.to_string(),
+            ));
+        }
 
         let (sink_quanta, sink_rem) = quantum.split(setup.sink_height.unwrap_or(0.0));
         let (origin, origin_rem) = quantum.split_vec(grid.origin);
