@@ -36,15 +36,14 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
     unchanged: bool, previous: vec2<u32>) {
     let pj = particles[j];
     let body_j = bodies[j];
-    // History from the previous step, matched by partner id and both generations; the search
-    // reads headers only and stops at the end of the previous list (partner NONE).
-    var old = PairState(j, 0u, 0u, 0u, vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    // History from the previous step, matched by partner id and both generations.
+    var old = PairState(j, 0u, 0u, 0u, vec4<f32>(0.0));
     let separation = qvec_difference(pi.anchor.xyz, pi.offset.xyz, pj.anchor.xyz, pj.offset.xyz);
     // The candidate test of a fresh search (the skin's pair_search test without the skin).
     let d = qvec_value(separation);
     let reach = body_i.semi_axes.w + body_j.semi_axes.w;
     if pj.in_play == 0u || !(dot(d, d) < reach * reach) {
-        pair_force[slot] = PairForce(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+        pair_force[slot] = PairForce(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
         pair_cur[slot].partner = j;
         pair_cur[slot].flags = 0u;
         return;
@@ -58,9 +57,10 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
     }
     var warm_i = vec4<f32>(0.0);
     var warm_j = vec4<f32>(0.0);
-    if (old.flags & STATE_WARM) != 0u {
-        warm_i = old.warm_i;
-        warm_j = old.warm_j;
+    if PAIR_WARM_STARTS && (old.flags & STATE_WARM) != 0u {
+        let warm = warm_prev[at];
+        warm_i = warm.warm_i;
+        warm_j = warm.warm_j;
     }
 
     let pair = pair_geometry(body_i, rot_i, body_j, quat_to_mat3(pj.orientation), separation, warm_i, warm_j,
@@ -81,15 +81,18 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
         let f = contact_force(geom, params.particle_params, body_motion(i), point, body_motion(j),
             point - qvec_value(separation), old.tangential.xyz, history_dt, dt);
         tangential = f.history;
-        out = PairForce(vec4<f32>(f.force_on_i, overlap), vec4<f32>(f.torque_on_i, 0.0),
-            vec4<f32>(f.torque_on_j, 0.0), vec4<f32>(point, 1.0),
-            vec4<f32>(geom.normal_overlap.xyz, geom.point_radius.w));
+        out = PairForce(vec4<f32>(f.force_on_i, overlap), vec4<f32>(f.torque_on_i, 1.0),
+            vec4<f32>(f.torque_on_j, 0.0));
+        pair_contact[slot] = PairContact(vec4<f32>(point, 0.0), vec4<f32>(geom.normal_overlap.xyz, geom.point_radius.w));
         (*tally).contacts += 1u;
     }
     pair_force[slot] = out;
     if in_contact(geom) || pair.has_warm {
         pair_cur[slot] = PairState(j, pi.generation, pj.generation, STATE_VALID | select(0u, STATE_WARM, pair.has_warm),
-            vec4<f32>(tangential, 0.0), pair.warm_i, pair.warm_j);
+            vec4<f32>(tangential, 0.0));
+        if PAIR_WARM_STARTS && pair.has_warm {
+            warm_cur[slot] = PairWarm(pair.warm_i, pair.warm_j);
+        }
     } else {
         pair_cur[slot].partner = j;
         pair_cur[slot].flags = 0u;

@@ -58,7 +58,7 @@ fn gather_kick(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
         let j = neighbours[p * NEIGHBOUR_CAPACITY + s];
         if j > p {
             let f = pair_force[own.x + s - first_owned];
-            if f.lever_i.w != 0.0 {
+            if f.torque_on_i.w != 0.0 {
                 force += f.force_on_i.xyz;
                 torque += f.torque_on_i.xyz;
             }
@@ -66,7 +66,7 @@ fn gather_kick(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
             let t = record_of(j, p);
             if t != NONE {
                 let f = pair_force[t];
-                if f.lever_i.w != 0.0 {
+                if f.torque_on_i.w != 0.0 {
                     force -= f.force_on_i.xyz;
                     torque += f.torque_on_j.xyz;
                 }

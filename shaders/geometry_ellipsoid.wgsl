@@ -18,6 +18,9 @@ fn separated_along_center_line(axes_i: vec3<f32>, rot_i: mat3x3<f32>, axes_j: ve
     return extent_i + extent_j < distance * (1.0 - 8.0 * F32_EPSILON);
 }
 
+// Ellipsoid pairs carry their deepest points as warm starts (warm_prev / warm_cur).
+const PAIR_WARM_STARTS: bool = true;
+
 // mirrors contact::pair_contact (the sphere shortcut, the centre-line prefilter) and
 // contact::ellipsoid_pair. Each deepest point is solved relative to its own body's centre, as on
 // the CPU. `has_warm`: warm_i and warm_j hold last step's points; a pair the prefilter rejects

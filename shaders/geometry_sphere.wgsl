@@ -3,6 +3,9 @@
 // pipelines of such a scene are assembled from this file instead, so they contain no deepest-point
 // code at all (tests/shaders_validate.rs checks the naga modules).
 
+// Sphere pairs carry no warm starts: the pipelines never touch warm_prev / warm_cur.
+const PAIR_WARM_STARTS: bool = false;
+
 // mirrors contact::pair_contact for two spheres (contact::sphere_pair).
 fn pair_geometry(
     body_i: Body,

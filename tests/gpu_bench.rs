@@ -7,7 +7,7 @@ mod gpu_support;
 
 use ellipdem::bench::{bench_setup, gpu_bench_row, BenchScene, BenchShape};
 use ellipdem::engine::Engine;
-use ellipdem::gpu::layout::{Body, Motion, PairForce, PairState, Particle};
+use ellipdem::gpu::layout::{Body, Motion, PairContact, PairForce, PairState, PairWarm, Particle};
 use ellipdem::gpu::{GpuEngine, GpuOptions, SpherePath};
 use std::mem::size_of;
 
@@ -76,7 +76,11 @@ fn bench_row_counts_the_device_buffers() {
         + size_of::<Body>()
         + size_of::<Motion>()
         + capacity * 4
-        + capacity.div_ceil(2) * (size_of::<PairForce>() + 2 * size_of::<PairState>());
+        + capacity.div_ceil(2)
+            * (size_of::<PairForce>()
+                + size_of::<PairContact>()
+                + 2 * size_of::<PairState>()
+                + 2 * size_of::<PairWarm>());
     eprintln!(
         "{} B per particle (records and neighbour slots alone: {floor} B)",
         row.memory_bytes_per_particle

@@ -25,6 +25,7 @@ fn limits_check_names_the_limit_and_the_largest_count_that_fits() {
         neighbour_capacity: 16,
         wall_slots: 5,
         events_capacity: 200_002,
+        warm_starts: true,
     };
     let err = sizes.check(&limits).unwrap_err();
     let text = err.to_string();
@@ -39,8 +40,8 @@ fn limits_check_names_the_limit_and_the_largest_count_that_fits() {
         .and_then(|t| t.split_whitespace().next())
         .and_then(|n| n.parse().ok())
         .unwrap_or_else(|| panic!("{text}"));
-    // The largest pair-force buffer that fits: 8 pair records (16 slots / 2) x 80 B per particle.
-    assert_eq!(largest, (1u64 << 20) / (8 * 80));
+    // The largest buffer per particle: the pair forces, 8 records (16 slots / 2) x 48 B.
+    assert_eq!(largest, (1u64 << 20) / (8 * 48));
     // The same number reaches callers as data (the bench ladder skips such rungs).
     assert!(
         matches!(err, Error::GpuTooLarge { largest_particles, .. } if largest_particles == largest),
@@ -64,9 +65,9 @@ fn a_scene_too_large_for_the_adapter_fails_before_the_run() {
     let Some(ctx) = context() else { return };
     let (setup, _) = dense_packing(1, [3, 3, 3], 0.2, 1e8);
     let binding = ctx.limits.max_storage_buffer_binding_size;
-    // A capacity that makes the pair-force buffer (80 B per record, one record per two list
+    // A capacity that makes the pair-force buffer (48 B per record, one record per two list
     // slots) exceed the binding limit.
-    let capacity = (2 * (binding / 80 / 27 + 1)) as u32;
+    let capacity = (2 * (binding / 48 / 27 + 1)) as u32;
     let err = GpuEngine::new(
         &setup,
         ctx.clone(),
@@ -104,6 +105,7 @@ fn device_memory_estimate_is_what_the_engine_allocates() {
             neighbour_capacity: engine.neighbour_capacity() as u64,
             wall_slots: 3 * setup.walls.len() as u64,
             events_capacity: 2 * setup.particles.len() as u64,
+            warm_starts: setup.particles.iter().any(|p| !p.shape.is_sphere()),
         };
         let stride = (std::mem::size_of::<ellipdem::gpu::layout::StepInfo>() as u64)
             .next_multiple_of(alignment);

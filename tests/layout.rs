@@ -119,21 +119,19 @@ fn gpu_structs_match_wgsl() {
             generation_i,
             generation_j,
             flags,
-            tangential,
-            warm_i,
-            warm_j
+            tangential
         }
     );
+    assert_mirrors!(m, PairWarm { warm_i, warm_j });
     assert_mirrors!(
         m,
         PairForce {
             force_on_i,
             torque_on_i,
-            torque_on_j,
-            lever_i,
-            normal
+            torque_on_j
         }
     );
+    assert_mirrors!(m, PairContact { lever_i, normal });
     assert_mirrors!(
         m,
         WallState {

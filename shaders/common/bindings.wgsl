@@ -27,12 +27,15 @@
 // pair_prev (kick_drift copies one into the other). Ranges change only at builds.
 @group(0) @binding(18) var<storage, read_write> record_range: array<vec2<u32>>;
 @group(0) @binding(19) var<storage, read_write> previous_range: array<vec2<u32>>;
+@group(0) @binding(20) var<storage, read_write> pair_contact: array<PairContact>;
 
 // Contact histories, ping-ponged: step s reads what step s - 1 wrote.
 @group(1) @binding(0) var<storage, read> pair_prev: array<PairState>;
 @group(1) @binding(1) var<storage, read_write> pair_cur: array<PairState>;
 @group(1) @binding(2) var<storage, read> wall_prev: array<WallState>;
 @group(1) @binding(3) var<storage, read_write> wall_cur: array<WallState>;
+@group(1) @binding(4) var<storage, read> warm_prev: array<PairWarm>;
+@group(1) @binding(5) var<storage, read_write> warm_cur: array<PairWarm>;
 
 @group(2) @binding(0) var<uniform> step_info: StepInfo;
 

@@ -99,17 +99,28 @@ struct PairState {
     generation_j: u32,
     flags: u32,              // STATE_VALID | STATE_WARM
     tangential: vec4<f32>,   // xyz accumulated tangential displacement (m), world; w unused
+}
+
+// Warm starts of an owned pair's two deepest points, at the pair's record (scenes with
+// ellipsoids only: sphere scenes bind a placeholder and never touch it).
+struct PairWarm {
     warm_i: vec4<f32>,       // xyz deepest point of i in its body frame (m); w multiplier
     warm_j: vec4<f32>,       // same for j
 }
 
 // Force of an owned pair, at the pair's record; j receives -force_on_i exactly and torque_on_j.
+// What gather_kick reads.
 struct PairForce {
     force_on_i: vec4<f32>,   // xyz (N); w normal overlap (m), 0 when apart
-    torque_on_i: vec4<f32>,  // xyz (N m); w unused
+    torque_on_i: vec4<f32>,  // xyz (N m); w 1 in contact, 0 apart
     torque_on_j: vec4<f32>,  // xyz (N m); w unused
-    lever_i: vec4<f32>,      // xyz contact point relative to the centre of i (m); w 1 in contact
-    normal: vec4<f32>,       // xyz unit normal from i into j; w reduced radius R* (m), for error reports
+}
+
+// Where an owned pair touches, at the pair's record, for observers and error reports; written
+// only in contact (PairForce says whether it is).
+struct PairContact {
+    lever_i: vec4<f32>,      // xyz contact point relative to the centre of i (m); w unused
+    normal: vec4<f32>,       // xyz unit normal from i into j; w reduced radius R* (m)
 }
 
 // Contact history of one particle-wall contact slot.

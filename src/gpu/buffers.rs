@@ -15,6 +15,8 @@ pub struct Sizes {
     pub neighbour_capacity: u64,
     pub wall_slots: u64,
     pub events_capacity: u64,
+    /// Whether pairs carry deepest-point warm starts (a scene with ellipsoids).
+    pub warm_starts: bool,
 }
 
 impl Sizes {
@@ -46,6 +48,10 @@ impl Sizes {
             ("neighbours", slots * 4),
             ("neighbour_count", n * 4),
             ("pair_force", self.records() * size_of::<PairForce>() as u64),
+            (
+                "pair_contact",
+                self.records() * size_of::<PairContact>() as u64,
+            ),
             ("wall_force", wall_slots * size_of::<WallForce>() as u64),
             ("status", size_of::<Status>() as u64),
             (
@@ -58,6 +64,14 @@ impl Sizes {
             (
                 "pair_prev / pair_cur",
                 self.records() * size_of::<PairState>() as u64,
+            ),
+            (
+                "warm_prev / warm_cur",
+                if self.warm_starts {
+                    self.records() * size_of::<PairWarm>() as u64
+                } else {
+                    size_of::<PairWarm>() as u64
+                },
             ),
             ("record_range", n * 8),
             ("previous_range", n * 8),

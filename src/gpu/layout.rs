@@ -127,6 +127,11 @@ pub struct PairState {
     pub generation_j: u32,
     pub flags: u32,
     pub tangential: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct PairWarm {
     pub warm_i: [f32; 4],
     pub warm_j: [f32; 4],
 }
@@ -137,6 +142,11 @@ pub struct PairForce {
     pub force_on_i: [f32; 4],
     pub torque_on_i: [f32; 4],
     pub torque_on_j: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct PairContact {
     pub lever_i: [f32; 4],
     pub normal: [f32; 4],
 }
@@ -297,7 +307,9 @@ pub const MIRRORED_STRUCTS: &[&str] = &[
     "Particle",
     "Motion",
     "PairState",
+    "PairWarm",
     "PairForce",
+    "PairContact",
     "WallState",
     "WallForce",
     "Wall",

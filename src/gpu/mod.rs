@@ -19,9 +19,10 @@
 //!
 //! Storage (docs/ENGINES.md, "GPU pair records"): per particle its records (`Particle` 128 B,
 //! `Body` 48, `Motion` 64), hash and build bookkeeping (about 60 B), a list of partner ids
-//! (4 B per slot, `neighbour_capacity` slots), and `ceil(capacity / 2)` pair records of 208 B
-//! (`PairState` 64 twice, `PairForce` 80), one per owned pair, since pairs number half the
-//! list entries; and 192 B per wall contact slot (`WallForce` 64, `WallState` 64 twice),
+//! (4 B per slot, `neighbour_capacity` slots), and `ceil(capacity / 2)` pair records, one per
+//! owned pair, since pairs number half the list entries: `PairState` 32 B twice, `PairForce`
+//! 48, `PairContact` 32, and with ellipsoids `PairWarm` 32 twice (144 B spheres, 208 B
+//! ellipsoids); and 192 B per wall contact slot (`WallForce` 64, `WallState` 64 twice),
 //! `SLOTS_PER_WALL` per wall.
 
 pub mod anchor;
@@ -380,6 +381,9 @@ pub struct GpuEngine {
     rebuild_dispatch: wgpu::Buffer,
     rebuild_group: wgpu::BindGroup,
     pair_state: [wgpu::Buffer; 2],
+    /// Warm starts beside `pair_state` (a placeholder in sphere scenes).
+    warm_state: [wgpu::Buffer; 2],
+    pair_contact: wgpu::Buffer,
     status_staging: wgpu::Buffer,
     step_info: wgpu::Buffer,
     state_group: wgpu::BindGroup,
@@ -465,12 +469,14 @@ impl GpuEngine {
         }
         let wall_slots = SLOTS_PER_WALL * setup.walls.len() as u32;
         let events_capacity = 2 * n as u64;
+        let base = options.specialization(&shapes, quantum, setup.overlap, &setup.solver);
         let sizes = Sizes {
             particles: n as u64,
             cells,
             neighbour_capacity: capacity as u64,
             wall_slots: wall_slots as u64,
             events_capacity,
+            warm_starts: base.variant == ShapeVariant::Ellipsoids,
         };
         let limits = &context.limits;
         if limits.max_storage_buffers_per_shader_stage < pipelines::storage_bindings() {
@@ -494,7 +500,7 @@ impl GpuEngine {
                 wall_slots,
                 has_rolling: setup.particle_params.rolling_friction > 0.0
                     || setup.walls.iter().any(|w| w.params.rolling_friction > 0.0),
-                ..options.specialization(&shapes, quantum, setup.overlap, &setup.solver)
+                ..base
             },
             &setup.walls,
         );
@@ -550,6 +556,11 @@ impl GpuEngine {
             storage("pair_prev / pair_cur"),
             storage("pair_prev / pair_cur"),
         ];
+        let warm_state = [
+            storage("warm_prev / warm_cur"),
+            storage("warm_prev / warm_cur"),
+        ];
+        let pair_contact = storage("pair_contact");
         let status_staging = buffers::staging(device, "status staging", status_bytes);
         if let Some(e) = pollster::block_on(out_of_memory.pop()) {
             return Err(footprint::allocation_error(
@@ -701,6 +712,8 @@ impl GpuEngine {
             rebuild_dispatch,
             rebuild_group: placeholder.clone(),
             pair_state,
+            warm_state,
+            pair_contact,
             status_staging,
             step_info,
             state_group: placeholder.clone(),
@@ -786,6 +799,7 @@ impl GpuEngine {
             (binding::BUILD_ANCHOR, whole(&self.build_anchor)),
             (binding::RECORD_RANGE, whole(&self.record_range)),
             (binding::PREVIOUS_RANGE, whole(&self.previous_range)),
+            (binding::PAIR_CONTACT, whole(&self.pair_contact)),
         ];
         let entries: Vec<wgpu::BindGroupEntry> = state_entries
             .into_iter()
@@ -824,6 +838,14 @@ impl GpuEngine {
                     wgpu::BindGroupEntry {
                         binding: binding::WALL_CUR,
                         resource: whole(&self.walls.state[1 - prev]),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: binding::WARM_PREV,
+                        resource: whole(&self.warm_state[prev]),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: binding::WARM_CUR,
+                        resource: whole(&self.warm_state[1 - prev]),
                     },
                 ],
             })
@@ -1085,16 +1107,18 @@ impl GpuEngine {
         let [first, owned] = self.read_range::<[u32; 2]>(&self.record_range, i, 1)?[0];
         let (first, owned) = (first as usize, (owned as usize).min(count));
         let forces: Vec<PairForce> = self.read_range(&self.pair_force, first, owned)?;
+        let contacts: Vec<PairContact> = self.read_range(&self.pair_contact, first, owned)?;
         // The owned partners are the tail of the sorted list, in the order of the records.
-        for (&j, f) in partners[count - owned..].iter().zip(&forces) {
+        let owned_partners = partners[count - owned..].iter();
+        for ((&j, f), c) in owned_partners.zip(&forces).zip(&contacts) {
             let scale = self.min_semi_axis[i].min(self.min_semi_axis[j as usize]);
-            if j > particle && f.lever_i[3] == 1.0 && f.force_on_i[3] > limit(scale) {
-                let n = dvec3(f.normal);
+            if j > particle && f.torque_on_i[3] == 1.0 && f.force_on_i[3] > limit(scale) {
+                let n = dvec3(c.normal);
                 return Ok(crate::cpu::overlap_error(&crate::cpu::OverlapExcess {
                     reduced_mass: 1.0 / (1.0 / self.mass[i] + 1.0 / self.mass[j as usize]),
                     approach: (motion_of(j as usize)? - motion_of(i)?).dot(n),
                     effective_modulus: self.particle_params.effective_modulus,
-                    ..excess(Some(j), f.force_on_i, f.normal, scale)
+                    ..excess(Some(j), f.force_on_i, c.normal, scale)
                 }));
             }
         }
@@ -1208,6 +1232,9 @@ impl GpuEngine {
             &self.rebuild_dispatch,
             &self.pair_state[0],
             &self.pair_state[1],
+            &self.warm_state[0],
+            &self.warm_state[1],
+            &self.pair_contact,
             &self.status_staging,
             &self.step_info,
             &self.walls.force,
@@ -1547,18 +1574,27 @@ impl Engine for GpuEngine {
             self.records as usize,
             self.last_read,
         )?;
+        let contacts: Vec<PairContact> = read_pod(
+            &self.context,
+            &self.pair_contact,
+            self.records as usize,
+            self.last_read,
+        )?;
         let mut loads = Vec::new();
         for (i, list) in lists.iter().enumerate() {
             let centre = self.position_of(&records[i]);
             let owned = &list[list.len() - ranges[i].len()..];
-            for (&j, f) in owned.iter().zip(&forces[ranges[i].clone()]) {
-                if f.lever_i[3] == 1.0 {
+            let records = forces[ranges[i].clone()]
+                .iter()
+                .zip(&contacts[ranges[i].clone()]);
+            for (&j, (f, c)) in owned.iter().zip(records) {
+                if f.torque_on_i[3] == 1.0 {
                     loads.push(PairLoad {
                         i: i as u32,
                         j,
-                        point: centre + dvec3(f.lever_i),
+                        point: centre + dvec3(c.lever_i),
                         force_on_i: dvec3(f.force_on_i),
-                        normal: dvec3(f.normal),
+                        normal: dvec3(c.normal),
                         overlap: f.force_on_i[3] as f64,
                     });
                 }
@@ -1582,6 +1618,17 @@ impl Engine for GpuEngine {
             self.records as usize,
             self.last_read,
         )?;
+        let warm_starts: Vec<PairWarm> = if self.specialization.variant == ShapeVariant::Ellipsoids
+        {
+            read_pod(
+                &self.context,
+                &self.warm_state[self.parity],
+                self.records as usize,
+                self.last_read,
+            )?
+        } else {
+            vec![PairWarm::default(); self.records as usize]
+        };
         let wall_states: Vec<WallState> = read_pod(
             &self.context,
             &self.walls.state[self.parity],
@@ -1596,7 +1643,8 @@ impl Engine for GpuEngine {
             .map(|i| {
                 pair_states[ranges[i].clone()]
                     .iter()
-                    .filter(|s| {
+                    .zip(&warm_starts[ranges[i].clone()])
+                    .filter(|(s, _)| {
                         let j = s.partner as usize;
                         s.flags & STATE_VALID != 0
                             && j > i
@@ -1604,12 +1652,12 @@ impl Engine for GpuEngine {
                             && s.generation_i == records[i].generation
                             && s.generation_j == records[j].generation
                     })
-                    .map(|s| PairHistory {
+                    .map(|(s, w)| PairHistory {
                         partner: s.partner,
                         tangential: dvec3(s.tangential),
                         warm: (s.flags & STATE_WARM != 0).then(|| PairWarmStart {
-                            i: warm_point(s.warm_i),
-                            j: warm_point(s.warm_j),
+                            i: warm_point(w.warm_i),
+                            j: warm_point(w.warm_j),
                         }),
                     })
                     .collect()
@@ -1687,6 +1735,7 @@ impl Engine for GpuEngine {
         // Records packed in id order, each particle's sorted by partner (the history search of
         // contact_pairs.wgsl expects that), at the ranges the first step's build starts from.
         let mut pair_states = Vec::new();
+        let mut warm_starts = Vec::new();
         let mut ranges = vec![[0u32; 2]; n];
         for (i, list) in state.pair_history.iter().enumerate() {
             // The history search expects each list sorted by partner (contact_pairs.wgsl).
@@ -1718,6 +1767,8 @@ impl Engine for GpuEngine {
                     generation_j: 0,
                     flags: STATE_VALID | if h.warm.is_some() { STATE_WARM } else { 0 },
                     tangential: vec4(h.tangential, 0.0),
+                });
+                warm_starts.push(PairWarm {
                     warm_i: warm4(&warm.i),
                     warm_j: warm4(&warm.j),
                 });
@@ -1768,6 +1819,13 @@ impl Engine for GpuEngine {
             bytemuck::cast_slice(&pair_states),
         );
         queue.write_buffer(&self.record_range, 0, bytemuck::cast_slice(&ranges));
+        if self.specialization.variant == ShapeVariant::Ellipsoids {
+            queue.write_buffer(
+                &self.warm_state[self.parity],
+                0,
+                bytemuck::cast_slice(&warm_starts),
+            );
+        }
         queue.write_buffer(
             &self.walls.state[self.parity],
             0,

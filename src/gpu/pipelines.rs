@@ -62,11 +62,14 @@ pub mod binding {
     pub const BUILD_ANCHOR: u32 = 17;
     pub const RECORD_RANGE: u32 = 18;
     pub const PREVIOUS_RANGE: u32 = 19;
+    pub const PAIR_CONTACT: u32 = 20;
     pub const REBUILD_DISPATCH: u32 = 0;
     pub const PAIR_PREV: u32 = 0;
     pub const PAIR_CUR: u32 = 1;
     pub const WALL_PREV: u32 = 2;
     pub const WALL_CUR: u32 = 3;
+    pub const WARM_PREV: u32 = 4;
+    pub const WARM_CUR: u32 = 5;
     pub const STEP_INFO: u32 = 0;
     pub const PROBE_CASES: u32 = 0;
     pub const PROBE_RESULTS: u32 = 1;
@@ -231,6 +234,13 @@ pub const ENGINE_BINDINGS: &[BindingSpec] = &[
         8,
     ),
     spec(
+        GROUP_STATE,
+        binding::PAIR_CONTACT,
+        "pair_contact",
+        Access::ReadWrite,
+        size_of::<PairContact>(),
+    ),
+    spec(
         GROUP_HISTORY,
         binding::PAIR_PREV,
         "pair_prev",
@@ -257,6 +267,20 @@ pub const ENGINE_BINDINGS: &[BindingSpec] = &[
         "wall_cur",
         Access::ReadWrite,
         size_of::<WallState>(),
+    ),
+    spec(
+        GROUP_HISTORY,
+        binding::WARM_PREV,
+        "warm_prev",
+        Access::ReadOnly,
+        size_of::<PairWarm>(),
+    ),
+    spec(
+        GROUP_HISTORY,
+        binding::WARM_CUR,
+        "warm_cur",
+        Access::ReadWrite,
+        size_of::<PairWarm>(),
     ),
     spec(
         GROUP_STEP,
