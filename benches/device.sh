@@ -14,8 +14,8 @@
 # paths as links, then runs, each under its own time limit so that the whole script
 # stays inside 10 minutes on a workstation GPU:
 #   1. `ellipdem adapters`;
-#   2. the CPU-vs-GPU cross-check tests (kernels, trajectories, stiff case, checkpoints,
-#      errors, hopper discharge rate against the CPU engine);
+#   2. the CPU-vs-GPU cross-check tests (kernels, trajectories, the skin's bitwise test,
+#      stiff case, checkpoints, errors, hopper discharge rate against the CPU engine);
 #   3. the bench ladder on the GPU up to the largest N that fits (1e6 by default,
 #      MAX_N overrides), the quick CPU ladder on the same machine for ratios, and the
 #      sphere-specialisation ratio;
@@ -41,7 +41,7 @@ prepare() {
 import json, shutil, sys
 pack = sys.argv[1]
 wanted = {"gpu_kernels", "gpu_trajectories", "gpu_stiff", "gpu_checkpoint", "gpu_errors",
-          "gpu_hopper", "gpu_stability", "gpu_bench", "gpu_cli"}
+          "gpu_hopper", "gpu_stability", "gpu_bench", "gpu_cli", "gpu_skin"}
 found = set()
 for line in open(f"{pack}/build.json"):
     msg = json.loads(line)
@@ -130,8 +130,8 @@ run() {
     # The whole run stays inside 10 minutes (9.5 here, leaving time for the summary).
     deadline=$((SECONDS + ${BUDGET_S:-570}))
     step adapters 30 "$bin" adapters
-    for t in gpu_kernels gpu_trajectories gpu_stiff gpu_checkpoint gpu_errors gpu_stability \
-        gpu_bench gpu_cli gpu_hopper; do
+    for t in gpu_kernels gpu_trajectories gpu_skin gpu_stiff gpu_checkpoint gpu_errors \
+        gpu_stability gpu_bench gpu_cli gpu_hopper; do
                 step "$t" 150 "$bindir/$t" --nocapture
     done
         step bench_gpu 300 "$bin" bench --backend gpu --max-particles "$max_n" --json "$out/bench_gpu.json"

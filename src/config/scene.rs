@@ -40,7 +40,7 @@
 //! | `output.every` | s | 0.01 | discharge.csv row interval (also the host's recycling interval) |
 //! | `output.snapshot_every` | s | 0.1 | VTU snapshot interval (0 = none) |
 //! | `output.checkpoint_every` | s | 0.1 | checkpoint interval (0 = only at the end) |
-//! | `gpu.contact_capacity` | - | from the shapes | candidate partners per particle on the GPU engine; by default `gpu::default_neighbour_capacity` (16 for spheres, ~45 at AR 2, ~280 at AR 5: the bounding spheres within reach in a dense packing, twice over); set it only when a run stops with a neighbour-list overflow that names a larger value |
+//! | `gpu.contact_capacity` | - | from the shapes | candidate partners per particle on the GPU engine; by default `gpu::default_neighbour_capacity` (with the default skin 20 for spheres, ~64 at AR 2, ~340 at AR 5: the bounding spheres within reach and skin in a dense packing, twice over); set it only when a run stops with a neighbour-list overflow that names a larger value |
 
 use super::json::{join, show};
 use crate::contact::material::RayleighRadius;
