@@ -69,6 +69,19 @@ fn check_refuses_unrunnable_scenes() {
     }
 }
 
+/// The error of building an engine on `backend` for 5e7 particles in a 3 m hopper.
+fn too_large_scene_error(backend: Backend) -> String {
+    let sets = [
+        "particles.count=50000000".to_string(),
+        "hopper.diameter=3".to_string(),
+    ];
+    let scene = Scene::from_config(scene::parse(DEFAULT_SCENE, "default", &sets).unwrap()).unwrap();
+    match choose_engine(backend, &scene) {
+        Ok(_) => panic!("5e7 particles were accepted on {backend:?}"),
+        Err(e) => e.to_string(),
+    }
+}
+
 /// 5e7 particles in a 3 m hopper: about 150 GB for the CPU engine, refused before any
 /// allocation with the estimate and the limit (on machines that report their memory).
 #[test]
@@ -76,15 +89,7 @@ fn a_scene_too_large_for_memory_is_refused_before_allocating() {
     if ellipdem::cpu::footprint::available_bytes().is_none_or(|b| b > 1e11) {
         return;
     }
-    let sets = [
-        "particles.count=50000000".to_string(),
-        "hopper.diameter=3".to_string(),
-    ];
-    let scene = Scene::from_config(scene::parse(DEFAULT_SCENE, "default", &sets).unwrap()).unwrap();
-    let e = match choose_engine(Backend::Cpu, &scene) {
-        Ok(_) => panic!("5e7 particles were accepted"),
-        Err(e) => e.to_string(),
-    };
+    let e = too_large_scene_error(Backend::Cpu);
     assert!(
         e.contains("`particles.count` = 50000000") && e.contains("GB of memory is available"),
         "{e}"
@@ -103,15 +108,7 @@ fn a_scene_too_large_for_the_gpu_is_refused_before_allocating() {
         );
         return;
     }
-    let sets = [
-        "particles.count=50000000".to_string(),
-        "hopper.diameter=3".to_string(),
-    ];
-    let scene = Scene::from_config(scene::parse(DEFAULT_SCENE, "default", &sets).unwrap()).unwrap();
-    let e = match choose_engine(Backend::Gpu, &scene) {
-        Ok(_) => panic!("5e7 particles were accepted"),
-        Err(e) => e.to_string(),
-    };
+    let e = too_large_scene_error(Backend::Gpu);
     assert!(
         e.contains("largest particle count that fits")
             || (e.contains("`particles.count` = 50000000") && e.contains("GB")),
