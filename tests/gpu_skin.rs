@@ -13,7 +13,10 @@ use gpu_support::*;
 
 /// Runs `setup` for `chunks` chunks of `steps`, recycling every discharged particle to a fixed
 /// spot above the bed after each chunk (as the hopper job does), and returns every chunk's
-/// snapshot, pair loads, wall loads and discharge events, and the engine's list builds.
+/// snapshot, pair loads, wall loads and discharge events, and the engine's list builds. On the
+/// way the host changes the scene between steps as a run does: after chunk 1 it removes two
+/// particles (parked, as the fill parks them), after chunk 2 it widens the side wall and after
+/// chunk 4 the orifice (walls replaced between steps; widening makes no overlap jump).
 fn discharge_with_recycling(
     setup: &EngineSetup,
     options: GpuOptions,
@@ -33,7 +36,32 @@ fn discharge_with_recycling(
     };
     let mut record = Vec::new();
     let mut placed = 0;
-    for _ in 0..chunks {
+    let plate = |orifice_radius| {
+        ellipdem::engine::Wall::Plate(ellipdem::contact::walls::Plate {
+            center: DVec3::ZERO,
+            normal: DVec3::Z,
+            orifice_radius,
+        })
+    };
+    for chunk in 0..chunks {
+        match chunk {
+            2 => {
+                engine.remove(5).unwrap();
+                engine.remove(17).unwrap();
+            }
+            3 => engine
+                .set_wall(
+                    0,
+                    ellipdem::engine::Wall::Cylinder(ellipdem::contact::walls::Cylinder {
+                        axis_point: DVec3::ZERO,
+                        axis: DVec3::Z,
+                        radius: 0.021,
+                    }),
+                )
+                .unwrap(),
+            5 => engine.set_wall(1, plate(0.016)).unwrap(),
+            _ => {}
+        }
         engine.advance(steps).unwrap();
         let events = engine.take_discharged().unwrap();
         for e in &events {
