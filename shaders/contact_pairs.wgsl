@@ -109,8 +109,11 @@ fn pair_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     let range = record_range[i];
     if particles[i].in_play == 0u {
         // Left play since the build (the sink, Engine::remove): an empty list and no records, as
-        // a fresh search gives it, so that no partner finds it in gather.wgsl and its histories
-        // end.
+        // a fresh search gives it, so that its histories end; its records say "apart", so that
+        // partners linked to them (gather.wgsl) add nothing until the next build.
+        for (var t = 0u; t < range.y; t++) {
+            pair_force[range.x + t] = PairForce(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+        }
         neighbour_count[i] = 0u;
         record_range[i] = vec2<u32>(range.x, 0u);
         return;

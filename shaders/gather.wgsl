@@ -5,29 +5,6 @@
 // wall order. Every sum has a fixed order, so runs repeat bit for bit, and the two sides of a
 // contact get negated f32 values.
 
-// The record of the pair (j, p), j < p, owned by j: p's place in j's list (sorted by id,
-// pair_search.wgsl) by bisection, counted from j's first owned entry; NONE when absent (j left
-// play since the build and emptied its list, contact_pairs.wgsl).
-fn record_of(j: u32, p: u32) -> u32 {
-    let count = neighbour_count[j];
-    var lo = 0u;
-    var hi = count;
-    let base = j * NEIGHBOUR_CAPACITY;
-    while lo < hi {
-        let mid = (lo + hi) / 2u;
-        if neighbours[base + mid] < p {
-            lo = mid + 1u;
-        } else {
-            hi = mid;
-        }
-    }
-    if lo < count && neighbours[base + lo] == p {
-        let range = record_range[j];
-        return range.x + lo - (count - range.y);
-    }
-    return NONE;
-}
-
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn gather_kick(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let p = linear_index(gid, nwg);
@@ -51,26 +28,23 @@ fn gather_kick(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
     var force = vec3<f32>(0.0);
     var torque = vec3<f32>(0.0);
     let count = neighbour_count[p];
-    // p's records follow its owned partners, the tail of its list (contact_pairs.wgsl).
-    let own = record_range[p];
-    let first_owned = count - own.y;
+    // Each entry's record, linked at the build (pair_search.wgsl, list_link).
     for (var s = 0u; s < count; s++) {
-        let j = neighbours[p * NEIGHBOUR_CAPACITY + s];
-        if j > p {
-            let f = pair_force[own.x + s - first_owned];
-            if f.torque_on_i.w != 0.0 {
-                force += f.force_on_i.xyz;
-                torque += f.torque_on_i.xyz;
-            }
+        let at = p * NEIGHBOUR_CAPACITY + s;
+        let record = pair_record[at];
+        if record == NONE {
+            continue;
+        }
+        let f = pair_force[record];
+        if f.torque_on_i.w == 0.0 {
+            continue;
+        }
+        if neighbours[at] > p {
+            force += f.force_on_i.xyz;
+            torque += f.torque_on_i.xyz;
         } else {
-            let t = record_of(j, p);
-            if t != NONE {
-                let f = pair_force[t];
-                if f.torque_on_i.w != 0.0 {
-                    force -= f.force_on_i.xyz;
-                    torque += f.torque_on_j.xyz;
-                }
-            }
+            force -= f.force_on_i.xyz;
+            torque += f.torque_on_j.xyz;
         }
     }
     for (var w = 0u; w < WALL_SLOTS; w++) {

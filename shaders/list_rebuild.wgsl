@@ -3,7 +3,7 @@
 // SKIN_TRIGGER since the last build (kick_drift raises status.rebuild) or the host asks for it
 // (a placement, a restored state, the first evaluation). One thread writes the indirect dispatch
 // sizes of the build kernels (hash_count, the scan, hash_scatter, cell_sort, pair_search,
-// list_alloc): the host's full sizes when a build is due, zero workgroups otherwise. The
+// list_alloc, list_link): the host's full sizes when a build is due, zero workgroups otherwise. The
 // decision stays on the device: no read-back per step.
 //
 // rebuild_dispatch holds DISPATCH_SETS (x, y, z) workgroup counts twice: first the full sizes

@@ -115,3 +115,48 @@ fn list_alloc(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_i
         record_range[i].x = records_base + scan_shared[lid.x] - owned;
     }
 }
+
+// The record of the pair (j, p), j < p, owned by j: p's place in j's sorted list by bisection,
+// counted from j's first owned entry; NONE when absent.
+fn record_of(j: u32, p: u32) -> u32 {
+    let count = neighbour_count[j];
+    var lo = 0u;
+    var hi = count;
+    let base = j * NEIGHBOUR_CAPACITY;
+    while lo < hi {
+        let mid = (lo + hi) / 2u;
+        if neighbours[base + mid] < p {
+            lo = mid + 1u;
+        } else {
+            hi = mid;
+        }
+    }
+    if lo < count && neighbours[base + lo] == p {
+        let range = record_range[j];
+        return range.x + lo - (count - range.y);
+    }
+    return NONE;
+}
+
+// Each list entry's pair record, after the ranges are placed (list_alloc): an owned entry's from
+// i's own range, a partner's from its place in the owner's list. gather_kick then reads each
+// pair's force with no search.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn list_link(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg);
+    if i >= params.n_particles || halted() {
+        return;
+    }
+    let count = neighbour_count[i];
+    let range = record_range[i];
+    let first_owned = count - range.y;
+    let base = i * NEIGHBOUR_CAPACITY;
+    for (var s = 0u; s < count; s++) {
+        let j = neighbours[base + s];
+        if j > i {
+            pair_record[base + s] = range.x + s - first_owned;
+        } else {
+            pair_record[base + s] = record_of(j, i);
+        }
+    }
+}

@@ -28,6 +28,8 @@
 @group(0) @binding(18) var<storage, read_write> record_range: array<vec2<u32>>;
 @group(0) @binding(19) var<storage, read_write> previous_range: array<vec2<u32>>;
 @group(0) @binding(20) var<storage, read_write> pair_contact: array<PairContact>;
+// The pair record of each list entry (NONE: none), beside `neighbours` (pair_search.wgsl).
+@group(0) @binding(21) var<storage, read_write> pair_record: array<u32>;
 
 // Contact histories, ping-ponged: step s reads what step s - 1 wrote.
 @group(1) @binding(0) var<storage, read> pair_prev: array<PairState>;

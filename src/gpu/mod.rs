@@ -18,11 +18,11 @@
 //! for bit on one adapter and the two sides of a contact receive exactly negated f32 forces.
 //!
 //! Storage (docs/ENGINES.md, "GPU pair records"): per particle its records (`Particle` 128 B,
-//! `Body` 48, `Motion` 64), hash and build bookkeeping (about 60 B), a list of partner ids
-//! (4 B per slot, `neighbour_capacity` slots), and `ceil(capacity / 2)` pair records, one per
-//! owned pair, since pairs number half the list entries: `PairState` 32 B twice, `PairForce`
-//! 48, `PairContact` 32, and with ellipsoids `PairWarm` 32 twice (144 B spheres, 208 B
-//! ellipsoids); and 192 B per wall contact slot (`WallForce` 64, `WallState` 64 twice),
+//! `Body` 48, `Motion` 64), hash and build bookkeeping (about 60 B), a list of partner ids and
+//! their pair records (8 B per slot, `neighbour_capacity` slots), and `ceil(capacity / 2)` pair
+//! records, one per owned pair, since pairs number half the list entries: `PairState` 32 B
+//! twice, `PairForce` 48, `PairContact` 32, and with ellipsoids `PairWarm` 32 twice (144 B
+//! spheres, 208 B ellipsoids); and 192 B per wall contact slot (`WallForce` 64, `WallState` 64 twice),
 //! `SLOTS_PER_WALL` per wall.
 
 pub mod anchor;
@@ -371,6 +371,7 @@ pub struct GpuEngine {
     block_sums: wgpu::Buffer,
     sorted_ids: wgpu::Buffer,
     neighbours: wgpu::Buffer,
+    pair_record: wgpu::Buffer,
     neighbour_count: wgpu::Buffer,
     pair_force: wgpu::Buffer,
     status: wgpu::Buffer,
@@ -543,6 +544,7 @@ impl GpuEngine {
         let block_sums = storage("block_sums");
         let sorted_ids = storage("sorted_ids");
         let neighbours = storage("neighbours");
+        let pair_record = storage("pair_record");
         let neighbour_count = storage("neighbour_count");
         let pair_force = storage("pair_force");
         let status = storage("status");
@@ -702,6 +704,7 @@ impl GpuEngine {
             block_sums,
             sorted_ids,
             neighbours,
+            pair_record,
             neighbour_count,
             pair_force,
             status,
@@ -800,6 +803,7 @@ impl GpuEngine {
             (binding::RECORD_RANGE, whole(&self.record_range)),
             (binding::PREVIOUS_RANGE, whole(&self.previous_range)),
             (binding::PAIR_CONTACT, whole(&self.pair_contact)),
+            (binding::PAIR_RECORD, whole(&self.pair_record)),
         ];
         let entries: Vec<wgpu::BindGroupEntry> = state_entries
             .into_iter()
@@ -1222,6 +1226,7 @@ impl GpuEngine {
             &self.block_sums,
             &self.sorted_ids,
             &self.neighbours,
+            &self.pair_record,
             &self.neighbour_count,
             &self.pair_force,
             &self.status,

@@ -2,7 +2,7 @@
 //! per pass and one submit (GPU-NOTES.md: per-dispatch costs, no read-back inside a run).
 //!
 //! Per step: kick_drift → rebuild_decide → [hash_count → scan (3) → hash_scatter → cell_sort →
-//! pair_search → list_alloc] → pair_contacts → wall_contacts (only with walls) → gather_kick, grouped into
+//! pair_search → list_alloc → list_link] → pair_contacts → wall_contacts (only with walls) → gather_kick, grouped into
 //! [`Stage`]s. The bracketed build kernels are dispatched indirectly with the sizes that
 //! rebuild_decide wrote: zero workgroups between builds (list_rebuild.wgsl). Every kernel runs one
 //! thread per particle (per cell for cell_sort, per block for the scan). For profiling, each stage
@@ -118,6 +118,13 @@ impl StepShape {
                     Kernel::ListAlloc,
                     DispatchSet::ParticleBlocks,
                 );
+                Self::dispatch_build(
+                    pass,
+                    pipelines,
+                    rebuild,
+                    Kernel::ListLink,
+                    DispatchSet::Particles,
+                );
             }
             Stage::PairContacts => self.dispatch(pass, pipelines, Kernel::PairContacts, n),
             Stage::WallContacts => {
@@ -145,7 +152,8 @@ pub enum Stage {
     Integrate,
     /// At builds: cell of each particle, prefix scan, scatter, per-cell sort.
     Hash,
-    /// At builds: candidate partners from the neighbour cells, and their records' ranges.
+    /// At builds: candidate partners from the neighbour cells, their records' ranges, and
+    /// each entry's record.
     PairSearch,
     /// Pair geometry and contact law.
     PairContacts,

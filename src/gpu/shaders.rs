@@ -60,6 +60,7 @@ pub enum Kernel {
     CellSort,
     PairSearch,
     ListAlloc,
+    ListLink,
     PairContacts,
     WallContacts,
     GatherKick,
@@ -67,7 +68,7 @@ pub enum Kernel {
 }
 
 impl Kernel {
-    pub const ENGINE: [Kernel; 13] = [
+    pub const ENGINE: [Kernel; 14] = [
         Kernel::KickDrift,
         Kernel::RebuildDecide,
         Kernel::HashCount,
@@ -78,6 +79,7 @@ impl Kernel {
         Kernel::CellSort,
         Kernel::PairSearch,
         Kernel::ListAlloc,
+        Kernel::ListLink,
         Kernel::PairContacts,
         Kernel::WallContacts,
         Kernel::GatherKick,
@@ -95,6 +97,7 @@ impl Kernel {
             Kernel::CellSort => "cell_sort",
             Kernel::PairSearch => "pair_search",
             Kernel::ListAlloc => "list_alloc",
+            Kernel::ListLink => "list_link",
             Kernel::PairContacts => "pair_contacts",
             Kernel::WallContacts => "wall_contacts",
             Kernel::GatherKick => "gather_kick",
@@ -144,7 +147,7 @@ pub fn kernel_source(kernel: Kernel, variant: ShapeVariant) -> String {
         Kernel::HashCount | Kernel::HashScatter | Kernel::CellSort => parts.push(HASH_WGSL),
         Kernel::ScanReduce | Kernel::ScanBlockSums | Kernel::ScanApply => parts.push(SCAN_WGSL),
         // list_alloc, beside pair_search, prefix-sums with the scan's workgroup function.
-        Kernel::PairSearch | Kernel::ListAlloc => {
+        Kernel::PairSearch | Kernel::ListAlloc | Kernel::ListLink => {
             parts.push(SCAN_WGSL);
             parts.push(PAIR_SEARCH_WGSL);
         }
