@@ -42,6 +42,7 @@ fn pair_search(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
     let pi = particles[i];
     let reach_i = bodies[i].semi_axes.w;
     var count = 0u;
+    var owned = 0u;  // kept partners with a higher id
     for (var dz = -1; dz <= 1; dz++) {
         for (var dy = -1; dy <= 1; dy++) {
             for (var dx = -1; dx <= 1; dx++) {
@@ -63,6 +64,7 @@ fn pair_search(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
                     if dot(d, d) < reach * reach {
                         if count < NEIGHBOUR_CAPACITY {
                             neighbours[i * NEIGHBOUR_CAPACITY + count] = j;
+                            owned += select(0u, 1u, j > i);
                         }
                         count += 1u;
                     }
@@ -73,11 +75,7 @@ fn pair_search(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
     let kept = min(count, NEIGHBOUR_CAPACITY);
     neighbour_count[i] = kept;
     sort_list(i * NEIGHBOUR_CAPACITY, kept);
-    // The owned partners (j > i), the tail of the sorted list; list_alloc places their records.
-    var owned = 0u;
-    for (var s = 0u; s < kept; s++) {
-        owned += select(0u, 1u, neighbours[i * NEIGHBOUR_CAPACITY + s] > i);
-    }
+    // The owned partners (j > i) are the tail of the sorted list; list_alloc places their records.
     record_range[i] = vec2<u32>(0u, owned);
     build_anchor[i] = vec4<i32>(pi.anchor.xyz, 1);
     if count > NEIGHBOUR_CAPACITY {

@@ -99,18 +99,17 @@ fn device_memory_estimate_is_what_the_engine_allocates() {
     ] {
         let options = GpuOptions::default();
         let engine = GpuEngine::new(&setup, ctx.clone(), options).unwrap();
-        let sizes = Sizes {
-            particles: setup.particles.len() as u64,
-            cells: engine.grid().cell_count() as u64,
-            neighbour_capacity: engine.neighbour_capacity() as u64,
-            wall_slots: 3 * setup.walls.len() as u64,
-            events_capacity: 2 * setup.particles.len() as u64,
-            warm_starts: setup.particles.iter().any(|p| !p.shape.is_sphere()),
-        };
+        let sizes = engine.sizes();
+        assert_eq!(sizes.particles, setup.particles.len() as u64);
+        assert_eq!(sizes.wall_slots, 3 * setup.walls.len() as u64);
+        assert_eq!(
+            sizes.warm_starts,
+            setup.particles.iter().any(|p| !p.shape.is_sphere())
+        );
         let stride = (std::mem::size_of::<ellipdem::gpu::layout::StepInfo>() as u64)
             .next_multiple_of(alignment);
         let estimate =
-            ellipdem::gpu::footprint::device_bytes(&sizes, options.steps_per_submit as u64, stride);
+            ellipdem::gpu::footprint::device_bytes(sizes, options.steps_per_submit as u64, stride);
         assert_eq!(estimate, engine.device_bytes(), "walls: {walls}");
     }
 }

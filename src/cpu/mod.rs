@@ -92,6 +92,20 @@ impl Default for CpuOptions {
     }
 }
 
+/// The skin a run uses: `skin` when given, else the setup's default; either must be a
+/// finite length of at least 0 (both engines, `contact.skin`).
+pub fn resolve_skin(setup: &EngineSetup, skin: Option<f64>) -> Result<f64> {
+    let skin = skin.unwrap_or_else(|| default_skin(setup));
+    if !(skin >= 0.0 && skin.is_finite()) {
+        return Err(Error::Config {
+            field: "contact.skin".into(),
+            value: format!("{skin}"),
+            allowed: "a finite length >= 0 (m)".into(),
+        });
+    }
+    Ok(skin)
+}
+
 /// The default skin of a setup (see [`CpuOptions::skin`]).
 pub fn default_skin(setup: &EngineSetup) -> f64 {
     let smallest = setup
@@ -158,14 +172,7 @@ impl CpuEngine {
 
     pub fn with_options(setup: &EngineSetup, options: CpuOptions) -> Result<Self> {
         let n = setup.particles.len();
-        let skin = options.skin.unwrap_or_else(|| default_skin(setup));
-        if !(skin >= 0.0 && skin.is_finite()) {
-            return Err(Error::Config {
-                field: "contact.skin".into(),
-                value: format!("{skin}"),
-                allowed: "a finite length >= 0 (m)".into(),
-            });
-        }
+        let skin = resolve_skin(setup, options.skin)?;
         let shape: Vec<Ellipsoid> = setup.particles.iter().map(|p| p.shape).collect();
         let (mass, inertia) = setup.mass_properties();
         let bounding_radius: Vec<f64> = shape.iter().map(|s| s.bounding_radius()).collect();

@@ -335,8 +335,8 @@ pub struct GpuEngine {
     quantum: Quantum,
     n: usize,
     capacity: u32,
-    /// Pair records (state and force) on the device (buffers::Sizes::records).
-    records: u64,
+    /// What the buffer sizes were made from (the pair records among them).
+    sizes: Sizes,
     dt: f64,
     mass: Vec<f64>,
     inertia: Vec<DVec3>,
@@ -351,7 +351,6 @@ pub struct GpuEngine {
     events_capacity: u64,
     step_stride: u64,
     specialization: Specialization,
-    skin: f64,
     /// Whether the next submit must start with a list build (the host placed particles or
     /// restored a state, or no list exists yet).
     force_rebuild: bool,
@@ -443,16 +442,7 @@ impl GpuEngine {
         }
         quantum.check_range("domain_min", setup.domain_min)?;
         quantum.check_range("domain_max", setup.domain_max)?;
-        let skin = options
-            .skin
-            .unwrap_or_else(|| crate::cpu::default_skin(setup));
-        if !(skin >= 0.0 && skin.is_finite()) {
-            return Err(Error::config(
-                "contact.skin",
-                skin,
-                "a finite skin of at least 0 m",
-            ));
-        }
+        let skin = crate::cpu::resolve_skin(setup, options.skin)?;
         // The same grid as the CPU reference (cpu::CpuEngine::new): cells as wide as the
         // largest reach with the skin.
         let grid = GridSpec::covering(
@@ -491,13 +481,14 @@ impl GpuEngine {
         sizes.check(limits)?;
 
         let (mass, inertia) = setup.mass_properties();
+        let skin_trigger = list_rebuild::skin_trigger(skin, quantum.size());
         let specialization = with_walls(
             Specialization {
                 neighbour_capacity: capacity,
                 skin,
-                skin_trigger: list_rebuild::skin_trigger(skin, quantum.size()),
+                skin_trigger,
                 rebuild_every_step: options.list_rebuild == ListRebuild::EveryStep
-                    || list_rebuild::skin_trigger(skin, quantum.size()) <= 0.0,
+                    || skin_trigger <= 0.0,
                 wall_slots,
                 has_rolling: setup.particle_params.rolling_friction > 0.0
                     || setup.walls.iter().any(|w| w.params.rolling_friction > 0.0),
@@ -674,7 +665,7 @@ impl GpuEngine {
             quantum,
             n,
             capacity,
-            records: sizes.records(),
+            sizes,
             dt: setup.dt,
             mass,
             inertia,
@@ -688,7 +679,6 @@ impl GpuEngine {
             events_capacity,
             step_stride,
             specialization,
-            skin,
             force_rebuild: true,
             builds: 0,
             pipelines,
@@ -1319,13 +1309,13 @@ impl GpuEngine {
         self.quantum
     }
 
-    pub fn neighbour_capacity(&self) -> u32 {
-        self.capacity
+    /// What the engine's buffer sizes were made from.
+    pub fn sizes(&self) -> &Sizes {
+        &self.sizes
     }
 
-    /// The neighbour skin (m).
-    pub fn skin(&self) -> f64 {
-        self.skin
+    pub fn neighbour_capacity(&self) -> u32 {
+        self.capacity
     }
 
     /// Neighbour-list builds so far (the priming evaluation's included).
@@ -1576,13 +1566,13 @@ impl Engine for GpuEngine {
         let forces: Vec<PairForce> = read_pod(
             &self.context,
             &self.pair_force,
-            self.records as usize,
+            self.sizes.records() as usize,
             self.last_read,
         )?;
         let contacts: Vec<PairContact> = read_pod(
             &self.context,
             &self.pair_contact,
-            self.records as usize,
+            self.sizes.records() as usize,
             self.last_read,
         )?;
         let mut loads = Vec::new();
@@ -1620,7 +1610,7 @@ impl Engine for GpuEngine {
         let pair_states: Vec<PairState> = read_pod(
             &self.context,
             &self.pair_state[self.parity],
-            self.records as usize,
+            self.sizes.records() as usize,
             self.last_read,
         )?;
         let warm_starts: Vec<PairWarm> = if self.specialization.variant == ShapeVariant::Ellipsoids
@@ -1628,11 +1618,11 @@ impl Engine for GpuEngine {
             read_pod(
                 &self.context,
                 &self.warm_state[self.parity],
-                self.records as usize,
+                self.sizes.records() as usize,
                 self.last_read,
             )?
         } else {
-            vec![PairWarm::default(); self.records as usize]
+            vec![PairWarm::default(); self.sizes.records() as usize]
         };
         let wall_states: Vec<WallState> = read_pod(
             &self.context,
@@ -1743,7 +1733,6 @@ impl Engine for GpuEngine {
         let mut warm_starts = Vec::new();
         let mut ranges = vec![[0u32; 2]; n];
         for (i, list) in state.pair_history.iter().enumerate() {
-            // The history search expects each list sorted by partner (contact_pairs.wgsl).
             let mut list = list.clone();
             list.sort_by_key(|h| h.partner);
             if list.len() > k {
@@ -1779,11 +1768,13 @@ impl Engine for GpuEngine {
                 });
             }
         }
-        if pair_states.len() as u64 > self.records {
+        if pair_states.len() as u64 > self.sizes.records() {
             return Err(Error::Gpu(format!(
-                "the checkpoint holds {} pair histories, more than the GPU's {} pair records                  (neighbour capacity {k} / 2 per particle); raise gpu.contact_capacity                  (GpuOptions::neighbour_capacity)",
+                "the checkpoint holds {} pair histories, more than the GPU's {} pair records \
+                 (neighbour capacity {k} / 2 per particle); raise gpu.contact_capacity \
+                 (GpuOptions::neighbour_capacity)",
                 pair_states.len(),
-                self.records
+                self.sizes.records()
             )));
         }
         let mut wall_states = vec![WallState::default(); n * slots];
