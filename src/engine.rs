@@ -170,8 +170,13 @@ pub struct EngineState {
     pub position: Vec<DVec3>,
     pub velocity: Vec<DVec3>,
     pub orientation: Vec<DQuat>,
-    /// Body-frame angular momentum `pi = I omega_body`.
+    /// Angular momentum: body frame (`pi = I omega_body`), except that with
+    /// [`MomentumFrame::IsotropicWorld`] an isotropic particle's (a sphere's) is in the
+    /// world frame (`L = I omega`), as the CPU engine keeps it (docs/PHYSICS.md §4).
     pub momentum: Vec<DVec3>,
+    /// The frame of `momentum`; checkpoints from before it are all body frame.
+    #[serde(default)]
+    pub momentum_frame: MomentumFrame,
     /// Contact force and torque (world) of the last evaluation, for the next half kick.
     pub force: Vec<DVec3>,
     pub torque: Vec<DVec3>,
@@ -182,7 +187,36 @@ pub struct EngineState {
     pub stats: SolverStats,
 }
 
+/// Which frame an [`EngineState`]'s angular momenta are in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum MomentumFrame {
+    /// Every particle's in its body frame (the GPU engine's storage).
+    #[default]
+    Body,
+    /// An isotropic particle's in the world frame, the others' in their body frame
+    /// (the CPU engine's storage).
+    IsotropicWorld,
+}
+
 impl EngineState {
+    /// The same state with its angular momenta in `frame`: an isotropic particle's
+    /// turns between `pi` and `L = q pi` (the others' are body frame either way).
+    /// `inertia`: each particle's principal moments, by id.
+    pub fn in_momentum_frame(mut self, frame: MomentumFrame, inertia: &[DVec3]) -> Self {
+        if self.momentum_frame == frame {
+            return self;
+        }
+        let turns = self.momentum.iter_mut().zip(&self.orientation).zip(inertia);
+        for ((m, q), _) in turns.filter(|(_, i)| i.x == i.y && i.y == i.z) {
+            *m = match frame {
+                MomentumFrame::Body => q.inverse() * *m,
+                MomentumFrame::IsotropicWorld => *q * *m,
+            };
+        }
+        self.momentum_frame = frame;
+        self
+    }
+
     /// Refuses a state whose per-particle arrays or wall list do not match an engine of
     /// `particles` particles and `walls` walls (a checkpoint of another scene).
     pub fn check_sizes(&self, particles: usize, walls: usize) -> Result<()> {
@@ -266,4 +300,49 @@ pub fn advance_for_observers(engine: &mut dyn Engine, steps: u64) -> Result<()> 
         return engine.advance(1);
     }
     engine.advance(steps)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An isotropic particle's momentum turns between the frames by its orientation
+    /// (`L = q pi`) and back within rounding; an anisotropic one's is left alone, and a
+    /// state already in the frame asked for comes back unchanged.
+    #[test]
+    fn momentum_frames_convert_isotropic_particles_only() {
+        let q = DQuat::from_rotation_z(0.8) * DQuat::from_rotation_x(-0.3);
+        let pi = DVec3::new(0.2, -0.7, 0.4);
+        let state = EngineState {
+            step: 3,
+            position: vec![DVec3::ZERO; 2],
+            velocity: vec![DVec3::ZERO; 2],
+            orientation: vec![q, q],
+            momentum: vec![pi, pi],
+            momentum_frame: MomentumFrame::Body,
+            force: vec![DVec3::ZERO; 2],
+            torque: vec![DVec3::ZERO; 2],
+            active: vec![true; 2],
+            pair_history: vec![Vec::new(); 2],
+            wall_history: vec![Vec::new(); 2],
+            walls: Vec::new(),
+            stats: SolverStats::default(),
+        };
+        let inertia = [DVec3::splat(2.0), DVec3::new(1.0, 2.0, 2.0)];
+        let world = state
+            .clone()
+            .in_momentum_frame(MomentumFrame::IsotropicWorld, &inertia);
+        assert_eq!(world.momentum_frame, MomentumFrame::IsotropicWorld);
+        assert!((world.momentum[0] - q * pi).length() < 1e-16);
+        assert_eq!(world.momentum[1], pi);
+        assert_eq!(
+            world
+                .clone()
+                .in_momentum_frame(MomentumFrame::IsotropicWorld, &inertia),
+            world
+        );
+        let back = world.in_momentum_frame(MomentumFrame::Body, &inertia);
+        assert!((back.momentum[0] - pi).length() < 1e-15);
+        assert_eq!(back.momentum[1], pi);
+    }
 }

@@ -10,7 +10,10 @@ use crate::contact::law::BodyMotion;
 use crate::shape::{Ellipsoid, Pose};
 use glam::{DMat3, DQuat, DVec3};
 
-use super::integrate::{angular_velocity, free_rotation};
+use super::integrate::{
+    angular_velocity, is_isotropic, isotropic_world_rotation, split_free_rotation,
+    torque_in_momentum_frame,
+};
 
 /// The dynamic state of one particle.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -18,7 +21,8 @@ pub struct Body {
     pub position: DVec3,
     pub velocity: DVec3,
     pub orientation: DQuat,
-    /// Body-frame angular momentum `pi = I omega_body`.
+    /// Angular momentum: body frame (`pi = I omega_body`) for an anisotropic body,
+    /// world frame (`L = I omega`) for an isotropic one (docs/PHYSICS.md §4).
     pub momentum: DVec3,
     /// Contact force and torque (world) of the last evaluation.
     pub force: DVec3,
@@ -144,18 +148,24 @@ impl Kick {
         let half = 0.5 * self.dt;
         b.velocity += half * (b.force * inverse_mass + self.gravity);
         b.position += self.dt * b.velocity;
-        b.momentum += half * (b.orientation.inverse() * b.torque);
-        let (q, pi) = free_rotation(b.orientation, b.momentum, inverse_inertia, self.dt);
-        b.orientation = q;
-        b.momentum = pi;
+        if is_isotropic(inverse_inertia) {
+            b.momentum += half * b.torque;
+            b.orientation =
+                isotropic_world_rotation(b.orientation, b.momentum, inverse_inertia.x, self.dt);
+        } else {
+            b.momentum += half * (b.orientation.inverse() * b.torque);
+            let (q, pi) = split_free_rotation(b.orientation, b.momentum, inverse_inertia, self.dt);
+            b.orientation = q;
+            b.momentum = pi;
+        }
     }
 
     /// The second half kick with the new forces; false when the state is no longer
     /// finite.
-    pub fn second_half(&self, b: &mut Body, inverse_mass: f64) -> bool {
+    pub fn second_half(&self, b: &mut Body, inverse_mass: f64, inverse_inertia: DVec3) -> bool {
         let half = 0.5 * self.dt;
         b.velocity += half * (b.force * inverse_mass + self.gravity);
-        b.momentum += half * (b.orientation.inverse() * b.torque);
+        b.momentum += half * torque_in_momentum_frame(b.orientation, b.torque, inverse_inertia);
         b.position.is_finite() && b.velocity.is_finite() && b.momentum.is_finite()
     }
 
@@ -172,12 +182,14 @@ impl Kick {
     ) -> BodyMotion {
         let half = 0.5 * self.dt;
         let v = b.velocity + half * (b.force * inverse_mass + self.gravity);
-        let pi = b.momentum + half * (b.orientation.inverse() * b.torque);
+        let pi =
+            b.momentum + half * torque_in_momentum_frame(b.orientation, b.torque, inverse_inertia);
         body_motion(b, v, pi, inverse_mass, inverse_inertia, with_inertia)
     }
 }
 
-/// The contact law's view of a body moving with `velocity` and body momentum `momentum`.
+/// The contact law's view of a body moving with `velocity` and angular momentum
+/// `momentum` (in the body's momentum frame, see [`Body`]).
 pub fn body_motion(
     b: &Body,
     velocity: DVec3,

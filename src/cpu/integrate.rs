@@ -6,6 +6,14 @@
 //! momentum exactly and the composition is time-reversible and second order, so
 //! energy errors stay bounded (no drift) and the quaternion stays unit up to
 //! rounding; it is renormalised anyway. Mirrored by `shaders/integrate.wgsl`.
+//!
+//! An isotropic body (a sphere: three equal moments) keeps its angular momentum in
+//! the world frame instead (docs/PHYSICS.md §4): its orientation enters no equation of
+//! its motion, so the half kicks add the world torque as it is and the angular
+//! velocity is `L / I`, with none of the four rotations by the orientation that the
+//! body frame costs a step; the free flow is the same exact turn, applied on the
+//! world side. The GPU engine keeps the body frame for every body (the same flow,
+//! other rounding) and converts at its state's boundaries.
 
 use glam::{DQuat, DVec3};
 
@@ -153,6 +161,34 @@ fn isotropic_rotation(
     (renormalise(orientation * turn), momentum)
 }
 
+/// Whether a body with these principal inverse moments is isotropic, so that its
+/// angular momentum is kept in the world frame (see the module's comment).
+#[inline]
+pub fn is_isotropic(inverse_inertia: DVec3) -> bool {
+    let d = inverse_inertia;
+    d.x == d.y && d.y == d.z
+}
+
+/// Exact free flow of an isotropic body from its world angular momentum `L`: `omega =
+/// L / I` is constant in the world, so the orientation turns by `exp(omega dt / 2)`
+/// on the world side, `q' = turn q` (the body-frame form's `q turn_body` is the same
+/// rotation, its axis `q^-1 L` seen from the body), and `L` is unchanged.
+pub fn isotropic_world_rotation(
+    orientation: DQuat,
+    world_momentum: DVec3,
+    inverse_inertia: f64,
+    dt: f64,
+) -> DQuat {
+    let half_turn = world_momentum * (0.5 * dt * inverse_inertia);
+    let angle_squared = half_turn.length_squared();
+    if angle_squared == 0.0 {
+        return orientation;
+    }
+    let (sinc, c) = sinc_cos_of_square(angle_squared);
+    let axis = half_turn * sinc;
+    renormalise(DQuat::from_xyzw(axis.x, axis.y, axis.z, c) * orientation)
+}
+
 /// Largest `| |q|^2 - 1 |` that [`renormalise`] corrects by its Newton step; beyond it
 /// (never after a step from a unit quaternion) the exact `q / |q|`.
 const NEAR_UNIT: f64 = 1e-6;
@@ -171,10 +207,42 @@ pub fn renormalise(q: DQuat) -> DQuat {
     }
 }
 
-/// World angular velocity from body angular momentum: `R (I^-1 pi)`, `inverse_inertia`
-/// the principal `1/I`.
+/// World angular velocity from the angular momentum as a body stores it: `R (I^-1 pi)`
+/// from the body-frame `pi`, or `L / I` from an isotropic body's world-frame `L`.
+/// `inverse_inertia`: the principal `1/I`.
+#[inline]
 pub fn angular_velocity(orientation: DQuat, momentum: DVec3, inverse_inertia: DVec3) -> DVec3 {
-    orientation * (momentum * inverse_inertia)
+    if is_isotropic(inverse_inertia) {
+        momentum * inverse_inertia
+    } else {
+        orientation * (momentum * inverse_inertia)
+    }
+}
+
+/// A world torque in the frame a body keeps its angular momentum in: the body frame
+/// (`R^T tau`), or the world itself for an isotropic body.
+#[inline]
+pub fn torque_in_momentum_frame(
+    orientation: DQuat,
+    torque: DVec3,
+    inverse_inertia: DVec3,
+) -> DVec3 {
+    if is_isotropic(inverse_inertia) {
+        torque
+    } else {
+        orientation.inverse() * torque
+    }
+}
+
+/// The stored angular momentum of a body turning at the world angular velocity
+/// `omega`: `I R^T omega` in the body frame, or `I omega` for an isotropic body.
+/// `inertia`: the principal moments.
+pub fn momentum_of(orientation: DQuat, omega: DVec3, inertia: DVec3) -> DVec3 {
+    if inertia.x == inertia.y && inertia.y == inertia.z {
+        omega * inertia
+    } else {
+        (orientation.inverse() * omega) * inertia
+    }
 }
 
 #[cfg(test)]
@@ -205,6 +273,31 @@ mod tests {
         let angle = m0.length() / 2.0 * dt * 1000.0;
         let expected = q0 * DQuat::from_axis_angle(m0.normalize(), angle);
         assert!(q.dot(expected).abs() > 1.0 - 1e-14);
+    }
+
+    /// The world-frame turn of an isotropic body is the body-frame one: after 1000
+    /// steps the orientations agree to rounding, and `q pi` stays the world `L`.
+    #[test]
+    fn isotropic_world_rotation_is_the_body_frame_flow() {
+        let inverse_inertia = 0.5;
+        let q0 = DQuat::from_rotation_y(0.7) * DQuat::from_rotation_x(-0.4);
+        let l = DVec3::new(0.3, -1.1, 0.8);
+        let m0 = q0.inverse() * l;
+        let (mut q, mut m) = (q0, m0);
+        let mut qw = q0;
+        for _ in 0..1000 {
+            (q, m) = free_rotation(q, m, DVec3::splat(inverse_inertia), 1e-3);
+            qw = isotropic_world_rotation(qw, l, inverse_inertia, 1e-3);
+        }
+        assert!(q.dot(qw).abs() > 1.0 - 1e-14, "{q} vs {qw}");
+        assert!((q * m - l).length() < 1e-13);
+        assert!((qw.length() - 1.0).abs() < 1e-14);
+        assert_eq!(
+            angular_velocity(qw, l, DVec3::splat(inverse_inertia)),
+            l * inverse_inertia
+        );
+        let inertia = DVec3::splat(2.0);
+        assert_eq!(momentum_of(qw, l * 0.5, inertia), l);
     }
 
     /// The series against the library over its whole range and across the switch:

@@ -2,7 +2,8 @@
 //! the engine of every machine without a GPU (docs/ENGINES.md, "CPU engine").
 //!
 //! One step (velocity Verlet with the rotational splitting of [`integrate`]):
-//! 1. half kick of velocity and body angular momentum with last step's forces, drift
+//! 1. half kick of velocity and angular momentum (body frame; world frame for a sphere)
+//!    with last step's forces, drift
 //!    of positions, free rotation of orientations;
 //! 2. particles whose centre fell below the sink plane are parked and reported;
 //! 3. the neighbour lists are rebuilt if some particle moved more than half the skin
@@ -40,6 +41,7 @@ use bodies::{Body, Kick, Motion, Particles};
 use broadphase::GridSpec;
 use contacts::{ChunkReport, ContactContext};
 use glam::{DMat3, DQuat, DVec3};
+use integrate::momentum_of;
 use neighbours::{NeighbourLists, Previous};
 use rayon::prelude::*;
 
@@ -193,7 +195,7 @@ impl CpuEngine {
                     position: p.position,
                     velocity: p.velocity,
                     orientation: q,
-                    momentum: (q.inverse() * p.angular_velocity) * *i,
+                    momentum: momentum_of(q, p.angular_velocity, *i),
                     force: DVec3::ZERO,
                     torque: DVec3::ZERO,
                 }
@@ -384,7 +386,7 @@ impl CpuEngine {
         let inertia = self.particles.inertia[k];
         let b = &mut self.particles.body[k];
         b.velocity = velocity;
-        b.momentum = (b.orientation.inverse() * angular_velocity) * inertia;
+        b.momentum = momentum_of(b.orientation, angular_velocity, inertia);
     }
 
     fn slot(&self, id: usize) -> usize {
@@ -636,6 +638,7 @@ impl CpuEngine {
         let Particles {
             body,
             inverse_mass,
+            inverse_inertia,
             active,
             id,
             ..
@@ -654,7 +657,8 @@ impl CpuEngine {
                 let (f, t) = contacts::gather(lists, k);
                 b.force = f;
                 b.torque = t;
-                (kick && !step_kick.second_half(b, inverse_mass[k])).then_some(id[k])
+                let i = inverse_inertia[k];
+                (kick && !step_kick.second_half(b, inverse_mass[k], i)).then_some(id[k])
             })
             .min();
         self.stage_times.gather += clock.elapsed().as_secs_f64();

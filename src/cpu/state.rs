@@ -4,7 +4,7 @@
 use super::bodies::Body;
 use super::neighbours::{NeighbourLists, PairState, WallEntry, WallRecord};
 use super::CpuEngine;
-use crate::engine::{EngineState, PairHistory};
+use crate::engine::{EngineState, MomentumFrame, PairHistory};
 use crate::error::{Error, Result};
 
 impl CpuEngine {
@@ -52,6 +52,7 @@ impl CpuEngine {
             velocity: slots.iter().map(|&k| p.body[k].velocity).collect(),
             orientation: slots.iter().map(|&k| p.body[k].orientation).collect(),
             momentum: slots.iter().map(|&k| p.body[k].momentum).collect(),
+            momentum_frame: MomentumFrame::IsotropicWorld,
             force: slots.iter().map(|&k| p.body[k].force).collect(),
             torque: slots.iter().map(|&k| p.body[k].torque).collect(),
             active: slots.iter().map(|&k| p.active[k]).collect(),
@@ -70,6 +71,7 @@ impl CpuEngine {
         // Back to id order, then the saved histories as lists in id space.
         let by_id: Vec<u32> = self.particles.slot.clone();
         self.particles.permute(&by_id);
+        let state = state.in_momentum_frame(MomentumFrame::IsotropicWorld, &self.particles.inertia);
         let p = &mut self.particles;
         for i in 0..n {
             p.body[i] = Body {

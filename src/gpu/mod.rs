@@ -41,7 +41,7 @@ use crate::contact::OverlapDefinition;
 use crate::contact::PairWarmStart;
 use crate::cpu::broadphase::GridSpec;
 use crate::engine::{
-    Discharge, Engine, EngineSetup, EngineState, PairHistory, PairLoad, SolverStats,
+    Discharge, Engine, EngineSetup, EngineState, MomentumFrame, PairHistory, PairLoad, SolverStats,
     Wall as SceneWall, WallHistory, WallLoad, WallSpec,
 };
 use crate::error::{Error, Result};
@@ -1681,6 +1681,7 @@ impl Engine for GpuEngine {
             velocity: records.iter().map(|p| dvec3(p.velocity)).collect(),
             orientation: records.iter().map(|p| dquat(p.orientation)).collect(),
             momentum: records.iter().map(|p| dvec3(p.momentum)).collect(),
+            momentum_frame: MomentumFrame::Body,
             force: records.iter().map(|p| dvec3(p.force)).collect(),
             torque: records.iter().map(|p| dvec3(p.torque)).collect(),
             active: records.iter().map(|p| p.in_play != 0).collect(),
@@ -1702,6 +1703,7 @@ impl Engine for GpuEngine {
     fn load_state(&mut self, state: EngineState) -> Result<()> {
         let n = self.n;
         state.check_sizes(n, self.scene_walls.len())?;
+        let state = state.in_momentum_frame(MomentumFrame::Body, &self.inertia);
         for (w, spec) in state.walls.iter().enumerate() {
             if *spec != self.scene_walls[w] {
                 self.set_wall_spec(w, *spec)?;
