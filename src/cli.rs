@@ -752,6 +752,12 @@ pub fn run(cli: Cli) -> Result<()> {
                         .map(|r| format!("{r:.2}"))
                         .unwrap_or_else(|| "n/a".into())
                 );
+                if let Some(r) = &f.c_at_reference_k {
+                    println!(
+                        "  at fixed k = {}: C = {:.4} +- {:.4} (95%), corr(C, k) of the free fit {:.3}",
+                        r.k, r.c, r.c_ci95, f.correlation
+                    );
+                }
             }
             if let Some(s) = &fit.shared_k {
                 println!(

@@ -82,6 +82,50 @@ pub struct BeverlooFit {
     pub mean_bulk_density: f64,
     pub mean_equivalent_diameter: f64,
     pub gravity: f64,
+    /// `C` with `k` held at [`REFERENCE_K`] (`None` if an orifice is below `k d_v`).
+    pub c_at_reference_k: Option<FixedKFit>,
+}
+
+/// The `k` at which [`fit_c_at_fixed_k`] reports `C` for every fit: Beverloo, Leniger
+/// & van de Velde (1961) found k = 1.4 +- 0.1 with C = 0.58 +- 0.05 for spheres; 1.5
+/// is the value Nedderman (1992) recommends and most comparisons quote.
+pub const REFERENCE_K: f64 = 1.5;
+
+/// `C` of the Beverloo law with `k` held fixed: one parameter, so over a narrow range of
+/// orifices its interval is far tighter than the free fit's `C`, which trades off
+/// against `k` (their correlation is typically above 0.95).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FixedKFit {
+    pub k: f64,
+    pub c: f64,
+    pub c_standard_error: f64,
+    pub c_ci95: f64,
+    pub reduced_chi2: Option<f64>,
+}
+
+/// `W = C f_i` with `f_i = rho_b sqrt(g) (D0 - k d_v)^(5/2)` is linear in `C`: a
+/// weighted least-squares fit of one parameter, its error scaled by `max(1, chi2/dof)`
+/// and its interval from Student's t with `n - 1` degrees of freedom, as for the free
+/// fit ([`Fit::standard_errors`]). `None` when some orifice is at or below `k d_v` or a
+/// rate error is not positive.
+pub fn fit_c_at_fixed_k(points: &[RatePoint], k: f64) -> Option<FixedKFit> {
+    let rows = points
+        .iter()
+        .map(|p| {
+            let gap = p.orifice_diameter - k * p.equivalent_diameter;
+            (gap > 0.0).then(|| vec![p.bulk_density * p.gravity.sqrt() * gap.powf(2.5)])
+        })
+        .collect::<Option<Vec<_>>>()?;
+    let rates: Vec<f64> = points.iter().map(|p| p.rate).collect();
+    let errors: Vec<f64> = points.iter().map(|p| p.rate_error).collect();
+    let fit = linear_fit(&rows, &rates, &errors)?;
+    Some(FixedKFit {
+        k,
+        c: fit.params[0],
+        c_standard_error: fit.standard_errors()[0],
+        c_ci95: fit.ci95()[0],
+        reduced_chi2: fit.reduced_chi2().is_finite().then(|| fit.reduced_chi2()),
+    })
 }
 
 fn distinct(values: impl Iterator<Item = f64>) -> usize {
@@ -188,6 +232,7 @@ pub fn fit_beverloo(
         mean_bulk_density: points.iter().map(|p| p.bulk_density).sum::<f64>() / n,
         mean_equivalent_diameter: points.iter().map(|p| p.equivalent_diameter).sum::<f64>() / n,
         gravity: points.iter().map(|p| p.gravity).sum::<f64>() / n,
+        c_at_reference_k: fit_c_at_fixed_k(points, REFERENCE_K),
     })
 }
 
@@ -718,6 +763,32 @@ mod tests {
                 p
             })
             .collect()
+    }
+
+    /// With k held at the value that made the data, C comes back exactly, and from
+    /// noisy data within an interval narrower than the free fit's (one parameter);
+    /// held at a k below the data's, C comes out lower (larger gaps `D0 - k d` carry
+    /// the same rates) and chi2/dof shows the misfit.
+    #[test]
+    fn c_at_fixed_k_recovers_c_and_is_tighter() {
+        let exact = fit_c_at_fixed_k(&synthetic(0.58, 1.5, 1.0, &[0.0; 5]), 1.5).unwrap();
+        assert!((exact.c - 0.58).abs() < 1e-12, "{exact:?}");
+        assert!(exact.reduced_chi2.unwrap() < 1e-20);
+        let noisy = synthetic(0.58, 1.5, 1.0, &[0.8, -1.1, 0.4, 0.9, -0.7]);
+        let free = fit_beverloo(1.0, &noisy).unwrap();
+        let fixed = free.c_at_reference_k.clone().unwrap();
+        assert_eq!(fixed.k, REFERENCE_K);
+        assert!((fixed.c - 0.58).abs() < fixed.c_ci95, "{fixed:?}");
+        assert!(fixed.c_ci95 < 0.5 * free.c_ci95, "{fixed:?} vs {free:?}");
+        let other = fit_c_at_fixed_k(&synthetic(0.62, 2.1, 1.0, &[0.0; 5]), 1.5).unwrap();
+        assert!(
+            other.c < 0.62 && other.reduced_chi2.unwrap() > 10.0,
+            "{other:?}"
+        );
+        // An orifice at k d_v has no Beverloo rate.
+        let mut small = synthetic(0.58, 1.5, 1.0, &[0.0; 5]);
+        small[0].orifice_diameter = 1.5 * small[0].equivalent_diameter;
+        assert!(fit_c_at_fixed_k(&small, 1.5).is_none());
     }
 
     /// Exact synthetic data: C and k recovered to 1e-8; noisy data (1% errors, offsets
