@@ -201,13 +201,18 @@ pub enum MomentumFrame {
 impl EngineState {
     /// The same state with its angular momenta in `frame`: an isotropic particle's
     /// turns between `pi` and `L = q pi` (the others' are body frame either way).
-    /// `inertia`: each particle's principal moments, by id.
+    /// `inertia`: each particle's principal moments, by id (isotropic when their
+    /// reciprocals are equal, the CPU engine's criterion).
     pub fn in_momentum_frame(mut self, frame: MomentumFrame, inertia: &[DVec3]) -> Self {
         if self.momentum_frame == frame {
             return self;
         }
+        let isotropic = |i: &DVec3| {
+            let d = DVec3::ONE / *i;
+            d.x == d.y && d.y == d.z
+        };
         let turns = self.momentum.iter_mut().zip(&self.orientation).zip(inertia);
-        for ((m, q), _) in turns.filter(|(_, i)| i.x == i.y && i.y == i.z) {
+        for ((m, q), _) in turns.filter(|(_, i)| isotropic(i)) {
             *m = match frame {
                 MomentumFrame::Body => q.inverse() * *m,
                 MomentumFrame::IsotropicWorld => *q * *m,

@@ -236,9 +236,10 @@ pub fn torque_in_momentum_frame(
 
 /// The stored angular momentum of a body turning at the world angular velocity
 /// `omega`: `I R^T omega` in the body frame, or `I omega` for an isotropic body.
-/// `inertia`: the principal moments.
+/// `inertia`: the principal moments (isotropy is judged on their reciprocals, as the
+/// engine stores them, so that every step agrees on the frame).
 pub fn momentum_of(orientation: DQuat, omega: DVec3, inertia: DVec3) -> DVec3 {
-    if inertia.x == inertia.y && inertia.y == inertia.z {
+    if is_isotropic(DVec3::ONE / inertia) {
         omega * inertia
     } else {
         (orientation.inverse() * omega) * inertia
