@@ -11,7 +11,8 @@
 //! that any reduced-E speed-up be shown not to change W, which these small scenes do
 //! not attempt (they test the analysis chain and the law's form, not the stiffness).
 
-use ellipdem::analysis::beverloo::{fit_sweep, points_from_csv};
+use ellipdem::analysis::beverloo::{fit_sweep, points_from_csv, rows_from_csv};
+use ellipdem::analysis::replicates::group_fills;
 use ellipdem::run::Backend;
 use ellipdem::sweep::{self, SweepOptions};
 use serde_json::{json, Value};
@@ -93,6 +94,54 @@ fn sphere_sweep_fits_the_five_halves_law() {
     assert_eq!(f.points, 4);
     assert!(f.c > 0.5 && f.c < 0.7, "C = {}", f.c);
     assert!(f.k > 1.0 && f.k < 2.9, "k = {}", f.k);
+}
+
+/// Spheres at Beverloo scale (docs/VALIDATION.md §7): `configs/sweeps/spheres_beverloo.json`,
+/// the source paper's hopper with 10 mm spheres (D = 30 d, bed 1.2 D, 29 000 spheres),
+/// orifices 5, 7.5 and 10 d, three fills each, as `ellipdem sweep` runs it (into
+/// `sweeps/spheres_beverloo`, so points already there are reused and a first run takes
+/// about 80 minutes on two cores). With k held at 1.5, C must lie within Beverloo,
+/// Leniger & van de Velde's (1961) 0.58 +- 0.05 for spheres, with a 95% interval
+/// narrower than that band (three merged points leave the one-parameter fit 2 degrees
+/// of freedom, t = 4.3; the free fit's C, which trades off against k, is only
+/// reported).
+#[test]
+#[ignore]
+fn sphere_constants_at_beverloo_scale() {
+    let s = sweep::load(std::path::Path::new("configs/sweeps/spheres_beverloo.json")).unwrap();
+    let report = sweep::run_sweep(
+        &s,
+        &SweepOptions {
+            backend: Backend::Cpu,
+            quiet: true,
+            collect_only: false,
+        },
+    )
+    .unwrap();
+    assert!(report.failed.is_empty(), "{:?}", report.failed);
+    let csv = std::fs::read_to_string(&report.csv).unwrap();
+    let rows = rows_from_csv(&csv, "sweep.csv").unwrap();
+    assert!(
+        rows.excluded.is_empty(),
+        "runs not steady: {:?}",
+        rows.excluded
+    );
+    // As `ellipdem fit` does: one point per orifice, the mean over its fills with the
+    // larger of the over-fill and within-run errors.
+    let groups = group_fills(&rows.points, &rows.unsteady);
+    assert!(groups.iter().all(|g| g.steady == 3), "{groups:?}");
+    let points: Vec<_> = groups.iter().filter_map(|g| g.merged).collect();
+    assert_eq!(points.len(), 3);
+    let fit = fit_sweep(&points, rows.excluded);
+    let f = fit.per_aspect_ratio.first().expect("a fit for AR 1");
+    let fixed = f.c_at_reference_k.as_ref().expect("C at k = 1.5");
+    eprintln!(
+        "spheres at D = 30 d: C = {:.4} +- {:.4}, k = {:.3} +- {:.3} (95%), corr {:.3}; \
+         at k = 1.5: C = {:.4} +- {:.4}, chi2/dof {:?}",
+        f.c, f.c_ci95, f.k, f.k_ci95, f.correlation, fixed.c, fixed.c_ci95, fixed.reduced_chi2
+    );
+    assert!((fixed.c - 0.58).abs() <= 0.05, "C at k = 1.5: {}", fixed.c);
+    assert!(fixed.c_ci95 < 0.05, "C at k = 1.5: +- {}", fixed.c_ci95);
 }
 
 /// Spheres d = 4 mm in a 40 mm hopper with a 20 mm orifice (5 d), steady discharge.
