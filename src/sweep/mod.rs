@@ -409,7 +409,9 @@ impl Sweep {
     }
 }
 
-/// First key path where two JSON values differ, for stale-folder errors.
+/// First key path where two JSON values differ, for stale-folder errors. A key set to
+/// `null` and an absent key are the same scene (`--set KEY=null` unsets a key, and a
+/// run's stored scene leaves it out).
 fn first_difference(a: &Value, b: &Value, path: &str) -> Option<String> {
     match (a, b) {
         (Value::Object(x), Value::Object(y)) => {
@@ -424,6 +426,7 @@ fn first_difference(a: &Value, b: &Value, path: &str) -> Option<String> {
                 };
                 match (x.get(k), y.get(k)) {
                     (Some(u), Some(v)) => first_difference(u, v, &p),
+                    (Some(Value::Null), None) | (None, Some(Value::Null)) => None,
                     _ => Some(p),
                 }
             })
@@ -917,6 +920,28 @@ mod tests {
         assert_eq!(t.rows[0], fields);
         let e = parse_csv("a,b\n1,2,3\n", "t.csv").unwrap_err().to_string();
         assert!(e.contains("line 2") && e.contains("3 fields"), "{e}");
+    }
+
+    /// A key unset with `null` matches a stored scene without it; any other
+    /// difference, a missing key with a value included, is named by its path.
+    #[test]
+    fn null_and_absent_keys_are_the_same_scene() {
+        let stored = serde_json::json!({"particles": {"count": 10, "shape": {"kind": "sphere"}}});
+        let swept = serde_json::json!({"particles": {"count": 10, "fill_height": null,
+            "shape": {"kind": "sphere"}}});
+        assert_eq!(first_difference(&stored, &swept, ""), None);
+        assert_eq!(first_difference(&swept, &stored, ""), None);
+        let other = serde_json::json!({"particles": {"count": 10, "fill_height": 0.3,
+            "shape": {"kind": "sphere"}}});
+        assert_eq!(
+            first_difference(&stored, &other, "").as_deref(),
+            Some("particles.fill_height")
+        );
+        let recount = serde_json::json!({"particles": {"count": 11, "shape": {"kind": "sphere"}}});
+        assert_eq!(
+            first_difference(&stored, &recount, "").as_deref(),
+            Some("particles.count")
+        );
     }
 
     #[test]
