@@ -105,8 +105,12 @@ fn sphere_sweep_fits_the_five_halves_law() {
 /// narrower than that band (three merged points leave the one-parameter fit 2 degrees
 /// of freedom, t = 4.3; the free fit's C, which trades off against k, is only
 /// reported).
+///
+/// It fails at present, and is kept as the open finding it records: the sweep gives
+/// C = 0.521 +- 0.014 at k = 1.5 (docs/RESULTS.md, "Spheres at Beverloo scale"), below
+/// the band's edge at 0.53; the interval reaches 0.535.
 #[test]
-#[ignore]
+#[ignore = "about 80 minutes of runs; fails at present: C(k = 1.5) = 0.521 +- 0.014 is below Beverloo's 0.58 +- 0.05 (docs/RESULTS.md)"]
 fn sphere_constants_at_beverloo_scale() {
     let s = sweep::load(std::path::Path::new("configs/sweeps/spheres_beverloo.json")).unwrap();
     let report = sweep::run_sweep(
