@@ -32,9 +32,13 @@ fn run_sweep(name: &str, base: &str, grid: Value) -> String {
     std::fs::write(&base_path, base).unwrap();
     let text =
         json!({"sweep": {"base": base_path, "out": d.join("out"), "grid": grid}}).to_string();
-    let s = sweep::parse(&text, name).unwrap();
+    run_parsed(name, &sweep::parse(&text, name).unwrap())
+}
+
+/// Runs (or resumes) a parsed sweep on the CPU engine, returning sweep.csv's text.
+fn run_parsed(name: &str, s: &sweep::Sweep) -> String {
     let report = sweep::run_sweep(
-        &s,
+        s,
         &SweepOptions {
             backend: Backend::Cpu,
             quiet: true,
@@ -113,17 +117,7 @@ fn sphere_sweep_fits_the_five_halves_law() {
 #[ignore = "about 80 minutes of runs; fails at present: C(k = 1.5) = 0.521 +- 0.014 is below Beverloo's 0.58 +- 0.05 (docs/RESULTS.md)"]
 fn sphere_constants_at_beverloo_scale() {
     let s = sweep::load(std::path::Path::new("configs/sweeps/spheres_beverloo.json")).unwrap();
-    let report = sweep::run_sweep(
-        &s,
-        &SweepOptions {
-            backend: Backend::Cpu,
-            quiet: true,
-            collect_only: false,
-        },
-    )
-    .unwrap();
-    assert!(report.failed.is_empty(), "{:?}", report.failed);
-    let csv = std::fs::read_to_string(&report.csv).unwrap();
+    let csv = run_parsed("spheres-beverloo", &s);
     let rows = rows_from_csv(&csv, "sweep.csv").unwrap();
     assert!(
         rows.excluded.is_empty(),
