@@ -187,6 +187,16 @@ pub struct EngineState {
     pub stats: SolverStats,
 }
 
+/// Whether a body with these principal inverse moments is isotropic (a sphere), so that
+/// the CPU engine keeps its angular momentum in the world frame (docs/PHYSICS.md §4).
+/// Judged on the reciprocals, as the engine stores them, so that the set-up, every step
+/// and a state's conversion agree on the frame.
+#[inline]
+pub fn is_isotropic(inverse_inertia: DVec3) -> bool {
+    let d = inverse_inertia;
+    d.x == d.y && d.y == d.z
+}
+
 /// Which frame an [`EngineState`]'s angular momenta are in.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum MomentumFrame {
@@ -207,12 +217,8 @@ impl EngineState {
         if self.momentum_frame == frame {
             return self;
         }
-        let isotropic = |i: &DVec3| {
-            let d = DVec3::ONE / *i;
-            d.x == d.y && d.y == d.z
-        };
         let turns = self.momentum.iter_mut().zip(&self.orientation).zip(inertia);
-        for ((m, q), _) in turns.filter(|(_, i)| isotropic(i)) {
+        for ((m, q), _) in turns.filter(|(_, i)| is_isotropic(DVec3::ONE / **i)) {
             *m = match frame {
                 MomentumFrame::Body => q.inverse() * *m,
                 MomentumFrame::IsotropicWorld => *q * *m,

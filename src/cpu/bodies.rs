@@ -11,9 +11,9 @@ use crate::shape::{Ellipsoid, Pose};
 use glam::{DMat3, DQuat, DVec3};
 
 use super::integrate::{
-    angular_velocity, is_isotropic, isotropic_world_rotation, split_free_rotation,
-    torque_in_momentum_frame,
+    angular_velocity, isotropic_world_rotation, split_free_rotation, torque_in_momentum_frame,
 };
+use crate::engine::is_isotropic;
 
 /// The dynamic state of one particle.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -15,6 +15,7 @@
 //! world side. The GPU engine keeps the body frame for every body (the same flow,
 //! other rounding) and converts at its state's boundaries.
 
+use crate::engine::is_isotropic;
 use glam::{DQuat, DVec3};
 
 /// Half angles below this take [`half_angle_sin_cos`]'s series: `|x| <= 1/16` keeps
@@ -108,7 +109,10 @@ fn rotate_about_body_axis<const AXIS: usize>(
 }
 
 /// Free rigid-body rotation over `dt` by the symmetric splitting above; for an
-/// isotropic body (a sphere: all three moments equal) the exact flow instead.
+/// isotropic body (a sphere: all three moments equal) the exact flow instead, both in
+/// the body frame. This is the twin of `shaders/integrate.wgsl`, which keeps every
+/// body's momentum in the body frame; the CPU engine itself calls
+/// [`split_free_rotation`] or, for an isotropic body, [`isotropic_world_rotation`].
 /// `inverse_inertia`: the principal `1/I`.
 pub fn free_rotation(
     orientation: DQuat,
@@ -159,14 +163,6 @@ fn isotropic_rotation(
     let axis = half_turn * sinc;
     let turn = DQuat::from_xyzw(axis.x, axis.y, axis.z, c);
     (renormalise(orientation * turn), momentum)
-}
-
-/// Whether a body with these principal inverse moments is isotropic, so that its
-/// angular momentum is kept in the world frame (see the module's comment).
-#[inline]
-pub fn is_isotropic(inverse_inertia: DVec3) -> bool {
-    let d = inverse_inertia;
-    d.x == d.y && d.y == d.z
 }
 
 /// Exact free flow of an isotropic body from its world angular momentum `L`: `omega =
