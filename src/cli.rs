@@ -709,11 +709,9 @@ pub fn run(cli: Cli) -> Result<()> {
                 }));
             }
             let csv = csvs[0].clone();
-            // One point per (AR, D0): the mean over its fills with the over-fill error
-            // (docs/PHYSICS.md §5); jammed fills become its jamming probability.
-            let groups = crate::analysis::replicates::group_fills(&fills, &unsteady);
+            let (groups, fit) =
+                crate::analysis::beverloo::fit_over_fills(&fills, &unsteady, excluded);
             let points: Vec<_> = groups.iter().filter_map(|g| g.merged).collect();
-            let fit = crate::analysis::beverloo::fit_sweep(&points, excluded);
             let dir = out.unwrap_or_else(|| {
                 csv.parent()
                     .map(|p| p.to_path_buf())

@@ -11,8 +11,7 @@
 //! that any reduced-E speed-up be shown not to change W, which these small scenes do
 //! not attempt (they test the analysis chain and the law's form, not the stiffness).
 
-use ellipdem::analysis::beverloo::{fit_sweep, points_from_csv, rows_from_csv};
-use ellipdem::analysis::replicates::group_fills;
+use ellipdem::analysis::beverloo::{fit_over_fills, fit_sweep, points_from_csv, rows_from_csv};
 use ellipdem::run::Backend;
 use ellipdem::sweep::{self, SweepOptions};
 use serde_json::{json, Value};
@@ -126,11 +125,9 @@ fn sphere_constants_at_beverloo_scale() {
     );
     // As `ellipdem fit` does: one point per orifice, the mean over its fills with the
     // larger of the over-fill and within-run errors.
-    let groups = group_fills(&rows.points, &rows.unsteady);
+    let (groups, fit) = fit_over_fills(&rows.points, &rows.unsteady, rows.excluded);
     assert!(groups.iter().all(|g| g.steady == 3), "{groups:?}");
-    let points: Vec<_> = groups.iter().filter_map(|g| g.merged).collect();
-    assert_eq!(points.len(), 3);
-    let fit = fit_sweep(&points, rows.excluded);
+    assert_eq!(groups.iter().filter(|g| g.merged.is_some()).count(), 3);
     let f = fit.per_aspect_ratio.first().expect("a fit for AR 1");
     let fixed = f.c_at_reference_k.as_ref().expect("C at k = 1.5");
     eprintln!(

@@ -539,6 +539,20 @@ fn distinct_values(values: impl Iterator<Item = f64>) -> Vec<f64> {
 }
 
 /// Groups the points by aspect ratio, fits Beverloo per group, then C(AR) and k(AR).
+/// What `ellipdem fit` fits: one point per (AR, D0), the mean over its fills with the
+/// over-fill error (docs/PHYSICS.md §5; jammed fills become its jamming probability),
+/// then [`fit_sweep`] over those points. Returns the fill groups with the fit.
+pub fn fit_over_fills(
+    fills: &[RatePoint],
+    unsteady: &[UnsteadyFill],
+    excluded: Vec<String>,
+) -> (Vec<super::replicates::FillGroup>, SweepFit) {
+    let groups = super::replicates::group_fills(fills, unsteady);
+    let points: Vec<RatePoint> = groups.iter().filter_map(|g| g.merged).collect();
+    let fit = fit_sweep(&points, excluded);
+    (groups, fit)
+}
+
 pub fn fit_sweep(points: &[RatePoint], excluded: Vec<String>) -> SweepFit {
     let ars = distinct_values(points.iter().map(|p| p.aspect_ratio));
     let mut per = Vec::new();
