@@ -12,6 +12,47 @@ use ellipdem::gpu::buffers::Sizes;
 use ellipdem::gpu::{GpuContext, GpuEngine, GpuOptions};
 use gpu_support::*;
 
+/// No GPU needed: an adapter that offers bindings past 4 GiB (Metal reports its
+/// `maxBufferLength`) is held to `u32::MAX` bytes per binding, since the shaders' bounds
+/// checks are 32-bit; the error says so and the largest count fits under the cap.
+#[test]
+fn bindings_are_capped_at_four_gib_whatever_the_adapter_reports() {
+    let limits = wgpu::Limits {
+        max_storage_buffer_binding_size: 16 << 30,
+        max_buffer_size: 32 << 30,
+        ..wgpu::Limits::default()
+    };
+    let sizes = |particles: u64| Sizes {
+        particles,
+        cells: 4 * particles,
+        neighbour_capacity: 16,
+        wall_slots: 5,
+        events_capacity: 2 * particles,
+        warm_starts: false,
+    };
+    // 8 records of 48 B per particle in the largest buffer: 12e6 particles need 4.6 GB.
+    let err = sizes(12_000_000).check(&limits).unwrap_err();
+    let text = err.to_string();
+    eprintln!("{text}");
+    assert!(
+        text.contains("capped at u32::MAX") && text.contains("4294967295"),
+        "{text}"
+    );
+    let Error::GpuTooLarge {
+        largest_particles, ..
+    } = err
+    else {
+        panic!("{err:?}")
+    };
+    assert_eq!(largest_particles, u64::from(u32::MAX) / (8 * 48));
+    assert!(sizes(largest_particles).check(&limits).is_ok());
+    // Under the cap nothing changes: the adapter's own figure is the limit.
+    assert_eq!(
+        ellipdem::gpu::buffers::binding_limit(&wgpu::Limits::default()).1,
+        "max_storage_buffer_binding_size"
+    );
+}
+
 /// No GPU needed: the size check against given limits.
 #[test]
 fn limits_check_names_the_limit_and_the_largest_count_that_fits() {

@@ -83,16 +83,17 @@ impl Sizes {
         ]
     }
 
-    /// The first buffer that exceeds the device's limits, as (name, bytes, limit name, limit).
+    /// The first buffer that exceeds the device's limits, as (name, bytes, limit name, limit):
+    /// the binding limit as [`binding_limit`] caps it.
     pub fn first_excess(
         &self,
         limits: &wgpu::Limits,
     ) -> Option<(&'static str, u64, &'static str, u64)> {
-        let binding = limits.max_storage_buffer_binding_size;
+        let (binding, binding_name) = binding_limit(limits);
         let buffer = limits.max_buffer_size;
         for (name, bytes) in self.storage_buffers() {
             if bytes > binding {
-                return Some((name, bytes, "max_storage_buffer_binding_size", binding));
+                return Some((name, bytes, binding_name, binding));
             }
             if bytes > buffer {
                 return Some((name, bytes, "max_buffer_size", buffer));
@@ -144,6 +145,24 @@ impl Sizes {
             ),
             largest_particles: lo,
         })
+    }
+}
+
+/// The largest storage binding the engine may use, and its name for error messages: the
+/// adapter's `max_storage_buffer_binding_size`, but never above `u32::MAX` bytes. Naga's
+/// bounds checks compute sizes and indices in u32, so a binding past 4 GiB (Metal reports
+/// its `maxBufferLength`, often more) would have its far elements clamped onto others,
+/// silently corrupting them instead of failing.
+pub fn binding_limit(limits: &wgpu::Limits) -> (u64, &'static str) {
+    let device = limits.max_storage_buffer_binding_size;
+    let cap = u64::from(u32::MAX);
+    if device > cap {
+        (
+            cap,
+            "max_storage_buffer_binding_size (capped at u32::MAX: shader bounds checks are 32-bit)",
+        )
+    } else {
+        (device, "max_storage_buffer_binding_size")
     }
 }
 
