@@ -23,6 +23,12 @@ fn linear_cell(c: vec3<u32>) -> u32 {
 }
 
 // Cell of each active particle and its arrival rank in that cell (NO_CELL when inactive).
+// A non-finite offset (a particle that blew up: kick_drift leaves it for gather_kick to
+// report with the step, the particle and the cause) gets NO_CELL too. cell_coords would keep
+// a NaN in the grid only by IEEE comparison rules, which WGSL lets a driver assume away, and
+// a garbage cell index would then write outside cell_counts (or, clamped, corrupt the scan
+// the report reads). The test is on the bit pattern, which no such assumption can fold.
+// Here the CPU twin differs on purpose: its NaN position stops the run before any hash.
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn hash_count(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_index(gid, nwg);
@@ -30,7 +36,7 @@ fn hash_count(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
         return;
     }
     let p = particles[i];
-    if p.in_play == 0u {
+    if p.in_play == 0u || !is_finite_vec3(p.offset.xyz) {
         cell_rank[i] = vec2<u32>(NO_CELL, 0u);
         return;
     }

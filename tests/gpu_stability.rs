@@ -243,3 +243,30 @@ fn particles_removed_before_the_first_step_never_interact() {
     assert!((g.position[0] - c.position[0]).length() < 1e-14, "{g:?}");
     assert!(!g.active[1] && !c.active[1]);
 }
+
+/// A particle whose f32 velocity is infinite (1e300 m/s in the f64 setup) leaves a
+/// non-finite position after the first drift. The hash gives it no cell (a NaN must not
+/// pick a cell index: shaders/hash.wgsl), so nothing writes out of bounds, and the run stops
+/// at step 1 naming that particle and the cause.
+#[test]
+fn a_non_finite_position_is_reported_and_never_hashed() {
+    let Some(ctx) = gpu_support::context() else {
+        return;
+    };
+    let mut setup = pair_setup(0.02, 0.0, 1e-6);
+    setup.particles[1].velocity = DVec3::new(0.0, 0.0, -1e300);
+    let mut gpu = GpuEngine::new(&setup, ctx, GpuOptions::default()).unwrap();
+    let err = gpu.advance(10).unwrap_err();
+    eprintln!("{err}");
+    match &err {
+        Error::Unstable {
+            step,
+            particle,
+            cause,
+        } => {
+            assert_eq!((*step, *particle), (1, 1), "{err}");
+            assert!(cause.contains("no longer finite"), "{err}");
+        }
+        other => panic!("expected Unstable, got {other}"),
+    }
+}
