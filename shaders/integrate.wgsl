@@ -9,18 +9,45 @@ struct RotationState {
     momentum: vec3<f32>,
 }
 
-// mirrors cpu::integrate::rotate_about_body_axis: exact flow of pi_k^2/(2 I_k) for time h.
+// Half angles up to this take the series: at |x| = 1/16 the first omitted terms (x^7/7! of the
+// sine, x^6/6! of the cosine) are below 1e-10 relative, far under one f32 ulp (6e-8). A step
+// turns a particle by about 1e-3, so the library sin and cos are the rare exception.
+const SERIES_HALF_ANGLE: f32 = 0.0625;
+
+// (sin x, cos x) of a sub-rotation's half angle: the Taylor series (mirrors
+// cpu::integrate::half_angle_sin_cos, with the terms f32 needs) or, beyond its range, the
+// library's, and either way put back on the unit circle. WGSL promises sin and cos only to
+// 2^-11 (real GPUs: about 1e-6); off the circle, the pair would rescale whatever it rotates.
+fn half_angle_sin_cos(x: f32) -> vec2<f32> {
+    var sc: vec2<f32>;
+    if abs(x) > SERIES_HALF_ANGLE {
+        sc = vec2<f32>(sin(x), cos(x));
+    } else {
+        let x2 = x * x;
+        sc = vec2<f32>(x + x * x2 * (-1.0 / 6.0 + x2 * (1.0 / 120.0)), 1.0 + x2 * (-0.5 + x2 * (1.0 / 24.0)));
+    }
+    sc += vec2<f32>(TEST_TRIG_ERROR);
+    return sc * inverseSqrt(dot(sc, sc));
+}
+
+// mirrors cpu::integrate::rotate_about_body_axis: exact flow of pi_k^2/(2 I_k) for time h. The
+// body turns by theta = h pi_k / I_k: the quaternion by the half-angle pair (s2, c2), the momentum
+// back by sin theta = 2 s2 c2 and the versine 1 - cos theta = 2 s2^2, applied as
+// m + (s m_b - v m_a). In f32, cos theta itself would round near 1 to 6e-8, an error of the same
+// sign at every sub-rotation of a steady spin, so |pi| would drift by that each time (5e-4 over
+// 2e4 steps, tests/gpu_rotation.rs); the small v carries it to full relative precision instead.
 fn rotate_about_body_axis(orientation: vec4<f32>, momentum: vec3<f32>, inertia: vec3<f32>, axis: u32, h: f32) -> RotationState {
     let theta = h * momentum[axis] / inertia[axis];
-    let s = sin(theta);
-    let c = cos(theta);
-    let s2 = sin(0.5 * theta);
-    let c2 = cos(0.5 * theta);
+    let half_angle = half_angle_sin_cos(0.5 * theta);
+    let s2 = half_angle.x;
+    let c2 = half_angle.y;
+    let s = 2.0 * s2 * c2;
+    let v = 2.0 * s2 * s2;
     var m = momentum;
     let a = (axis + 1u) % 3u;
     let b = (axis + 2u) % 3u;
-    m[a] = c * momentum[a] + s * momentum[b];
-    m[b] = -s * momentum[a] + c * momentum[b];
+    m[a] = momentum[a] + (s * momentum[b] - v * momentum[a]);
+    m[b] = momentum[b] - (s * momentum[a] + v * momentum[b]);
     var q_axis = vec3<f32>(0.0);
     q_axis[axis] = s2;
     return RotationState(quat_mul(orientation, vec4<f32>(q_axis, c2)), m);

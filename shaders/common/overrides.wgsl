@@ -21,3 +21,4 @@ override SECULAR_TOLERANCE: f32;       // cold start: | |u| - 1 | accepted befor
 override MAX_SECULAR_ITERATIONS: u32;
 override MAX_OVERLAP_FRACTION: f32;    // cpu::MAX_OVERLAP_FRACTION: overlap sanity limit / min semi-axis
 override ROLLING_REGULARISATION_CONTACTS: f32;  // contact::law::ROLLING_REGULARISATION_CONTACTS
+override TEST_TRIG_ERROR: f32;         // test only, 0 in runs: error added to the rotation's sin/cos

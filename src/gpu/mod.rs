@@ -96,6 +96,10 @@ pub struct GpuOptions {
     /// How sphere contacts are computed; anything but the default exists to measure what the
     /// specialisation gains (`ellipdem bench --specialisation`).
     pub sphere_path: SpherePath,
+    /// Test only, 0 in every run: an absolute error added to each half-angle sine and cosine
+    /// of the rotation, standing in for a real GPU's hardware sin/cos (about 1e-6; WGSL
+    /// promises only 2^-11) on lavapipe, whose sin/cos are accurate (tests/gpu_rotation.rs).
+    pub test_trig_error: f32,
 }
 
 /// The code path of sphere contacts.
@@ -157,6 +161,7 @@ impl GpuOptions {
                 .max_secular_iterations
                 .unwrap_or(solver.max_secular_iterations),
             max_overlap_fraction: crate::cpu::MAX_OVERLAP_FRACTION,
+            test_trig_error: self.test_trig_error,
         }
     }
 }
@@ -185,6 +190,7 @@ impl Default for GpuOptions {
             max_secular_iterations: None,
             steps_per_submit: 256,
             sphere_path: SpherePath::Specialised,
+            test_trig_error: 0.0,
         }
     }
 }

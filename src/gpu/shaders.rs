@@ -196,6 +196,8 @@ pub struct Specialization {
     pub secular_tolerance: f32,
     pub max_secular_iterations: u32,
     pub max_overlap_fraction: f64,
+    /// [`super::GpuOptions::test_trig_error`]: 0 outside its test.
+    pub test_trig_error: f32,
 }
 
 impl Specialization {
@@ -221,6 +223,7 @@ impl Specialization {
             ("SECULAR_TOLERANCE", self.secular_tolerance as f64),
             ("MAX_SECULAR_ITERATIONS", self.max_secular_iterations as f64),
             ("MAX_OVERLAP_FRACTION", self.max_overlap_fraction),
+            ("TEST_TRIG_ERROR", self.test_trig_error as f64),
             (
                 "ROLLING_REGULARISATION_CONTACTS",
                 crate::contact::law::ROLLING_REGULARISATION_CONTACTS,
