@@ -100,11 +100,22 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
 }
 
 @compute @workgroup_size(WORKGROUP_SIZE)
-fn pair_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+fn pair_contacts(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lix: u32,
+) {
+    let stop = workgroup_halted(lix);
     let i = linear_index(gid, nwg);
-    if i >= params.n_particles || halted() {
-        return;
+    var tally: SolveTally;
+    if i < params.n_particles && !stop {
+        particle_pair_contacts(&tally, i);
     }
+    flush_workgroup_tally(tally, false, lix);
+}
+
+// The owned pairs of particle i, into its tally.
+fn particle_pair_contacts(tally: ptr<function, SolveTally>, i: u32) {
     let base = i * NEIGHBOUR_CAPACITY;
     let range = record_range[i];
     if particles[i].in_play == 0u {
@@ -129,10 +140,8 @@ fn pair_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     let pi = particles[i];
     let body_i = bodies[i];
     let rot_i = quat_to_mat3(pi.orientation);
-    var tally: SolveTally;
     for (var t = 0u; t < range.y; t++) {
         let j = neighbours[base + first_owned + t];
-        owned_pair_contact(&tally, i, range.x + t, j, pi, body_i, rot_i, unchanged, previous);
+        owned_pair_contact(tally, i, range.x + t, j, pi, body_i, rot_i, unchanged, previous);
     }
-    flush_tally(tally, false);
 }

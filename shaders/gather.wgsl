@@ -6,9 +6,13 @@
 // contact get negated f32 values.
 
 @compute @workgroup_size(WORKGROUP_SIZE)
-fn gather_kick(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+fn gather_kick(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lix: u32,
+) {
     let p = linear_index(gid, nwg);
-    if halted() {
+    if workgroup_halted(lix) {
         return;
     }
     if p == 0u {

@@ -30,9 +30,14 @@ fn linear_cell(c: vec3<u32>) -> u32 {
 // the report reads). The test is on the bit pattern, which no such assumption can fold.
 // Here the CPU twin differs on purpose: its NaN position stops the run before any hash.
 @compute @workgroup_size(WORKGROUP_SIZE)
-fn hash_count(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+fn hash_count(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lix: u32,
+) {
+    let stop = workgroup_halted(lix);
     let i = linear_index(gid, nwg);
-    if i >= params.n_particles || halted() {
+    if i >= params.n_particles || stop {
         return;
     }
     let p = particles[i];
@@ -46,9 +51,14 @@ fn hash_count(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
 
 // Scatter into the cell ranges that the scan produced.
 @compute @workgroup_size(WORKGROUP_SIZE)
-fn hash_scatter(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+fn hash_scatter(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lix: u32,
+) {
+    let stop = workgroup_halted(lix);
     let i = linear_index(gid, nwg);
-    if i >= params.n_particles || halted() {
+    if i >= params.n_particles || stop {
         return;
     }
     let cr = cell_rank[i];
@@ -60,9 +70,14 @@ fn hash_scatter(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
 // Ids ascending within each cell (insertion sort: cells hold a handful of particles), and the
 // counts cleared for the next step's hash_count.
 @compute @workgroup_size(WORKGROUP_SIZE)
-fn cell_sort(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+fn cell_sort(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lix: u32,
+) {
+    let stop = workgroup_halted(lix);
     let c = linear_index(gid, nwg);
-    if c >= params.grid_dims.w || halted() {
+    if c >= params.grid_dims.w || stop {
         return;
     }
     let start = cell_start[c];

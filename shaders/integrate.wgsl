@@ -64,9 +64,14 @@ fn free_rotation(orientation: vec4<f32>, momentum: vec3<f32>, inertia: vec3<f32>
 }
 
 @compute @workgroup_size(WORKGROUP_SIZE)
-fn kick_drift(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+fn kick_drift(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lix: u32,
+) {
+    let stop = workgroup_halted(lix);
     let i = linear_index(gid, nwg);
-    if i >= params.n_particles || halted() {
+    if i >= params.n_particles || stop {
         return;
     }
     // The record ranges carry over; a build this step replaces them (pair_search.wgsl).

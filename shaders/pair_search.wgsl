@@ -25,9 +25,14 @@ fn sort_list(base: u32, count: u32) {
 }
 
 @compute @workgroup_size(WORKGROUP_SIZE)
-fn pair_search(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+fn pair_search(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lix: u32,
+) {
+    let stop = workgroup_halted(lix);
     let i = linear_index(gid, nwg);
-    if i >= params.n_particles || halted() {
+    if i >= params.n_particles || stop {
         return;
     }
     let cell = cell_rank[i].x;
@@ -140,9 +145,14 @@ fn record_of(j: u32, p: u32) -> u32 {
 // i's own range, a partner's from its place in the owner's list. gather_kick then reads each
 // pair's force with no search.
 @compute @workgroup_size(WORKGROUP_SIZE)
-fn list_link(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+fn list_link(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lix: u32,
+) {
+    let stop = workgroup_halted(lix);
     let i = linear_index(gid, nwg);
-    if i >= params.n_particles || halted() {
+    if i >= params.n_particles || stop {
         return;
     }
     let count = neighbour_count[i];

@@ -40,7 +40,8 @@ fn scan_reduce(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_
     workgroup_inclusive_scan(lid.x);
     // After a failure (bindings.wgsl `halted`) only the stores are skipped: the barriers above
     // must be reached by the whole workgroup.
-    if lid.x == SCAN_WORKGROUP_SIZE - 1u && !halted() {
+    let stop = workgroup_halted(lid.x);
+    if lid.x == SCAN_WORKGROUP_SIZE - 1u && !stop {
         block_sums[wid.x] = scan_shared[lid.x];
     }
 }
@@ -59,7 +60,7 @@ fn scan_block_sums(@builtin(local_invocation_id) lid: vec3<u32>) {
     workgroupBarrier();
     workgroup_inclusive_scan(lid.x);
     var running = scan_shared[lid.x] - local_sum;
-    if halted() {
+    if workgroup_halted(lid.x) {
         return;
     }
     for (var k = first; k < last; k++) {
@@ -87,7 +88,7 @@ fn scan_apply(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_i
     workgroupBarrier();
     workgroup_inclusive_scan(lid.x);
     var running = block_sums[wid.x] + scan_shared[lid.x] - sum;
-    if halted() {
+    if workgroup_halted(lid.x) {
         return;
     }
     for (var k = 0u; k < SCAN_ITEMS; k++) {

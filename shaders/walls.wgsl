@@ -72,11 +72,22 @@ fn finish_wall_contact(
 }
 
 @compute @workgroup_size(WORKGROUP_SIZE)
-fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+fn wall_contacts(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lix: u32,
+) {
+    let stop = workgroup_halted(lix);
     let i = linear_index(gid, nwg);
-    if i >= params.n_particles || halted() {
-        return;
+    var tally: SolveTally;
+    if i < params.n_particles && !stop {
+        particle_wall_contacts(&tally, i);
     }
+    flush_workgroup_tally(tally, true, lix);
+}
+
+// The wall contacts of particle i, into its tally.
+fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
     // Every slot starts empty; only the flags are written (gather.wgsl and the host read a
     // slot's force only where lever.w marks a contact, the history search only valid states).
     let base = i * WALL_SLOTS;
@@ -91,7 +102,6 @@ fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     let body = bodies[i];
     let rot = quat_to_mat3(p.orientation);
     let centre = qvec_value(qvec_difference(params.grid_origin.xyz, params.grid_origin_rem.xyz, p.anchor.xyz, p.offset.xyz));
-    var tally: SolveTally;
     for (var w = 0u; w < params.n_walls; w++) {
         let wall = walls[w];
         let direction = wall.direction.xyz;
@@ -123,7 +133,7 @@ fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
                 QScalar(wall.radius_quanta, wall.radius_rem), wall.radius, warm);
             // Only the cylinder is solved by Newton: planes and the plate face have closed forms and
             // the rim bracketed root finding, which stay out of the Newton statistics (as on the CPU).
-            record_solve(&tally, wg.geom);
+            record_solve(tally, wg.geom);
             g0 = wg.geom;
             warm = wg.warm;
             has_warm = wg.has_warm;
@@ -163,8 +173,7 @@ fn wall_contacts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
             } else if c == 2u {
                 g = g2;
             }
-            finish_wall_contact(&tally, i, p, body, wall, wall.slot + c, g, warm, has_warm, centre);
+            finish_wall_contact(tally, i, p, body, wall, wall.slot + c, g, warm, has_warm, centre);
         }
     }
-    flush_tally(tally, true);
 }

@@ -48,6 +48,19 @@ fn halted() -> bool {
     return min(atomicLoad(&status.fail_step), atomicLoad(&status.overflow_step)) < step_info.step;
 }
 
+// halted(), read by one thread per workgroup: the others take its copy through
+// workgroupUniformLoad (a barrier), so a kernel does one pair of atomic loads per workgroup, not
+// per thread (on hardware GPUs every thread loading the same atomic word serialises them). A
+// barrier: call it in uniform control flow, before any return.
+var<workgroup> workgroup_halted_flag: u32;
+
+fn workgroup_halted(local_index: u32) -> bool {
+    if local_index == 0u {
+        workgroup_halted_flag = select(0u, 1u, halted());
+    }
+    return workgroupUniformLoad(&workgroup_halted_flag) != 0u;
+}
+
 // Records an instability: the first failing step wins; at that step the smallest particle and
 // every cause are kept (atomicMin returns the previous value, so later steps see it smaller).
 fn record_failure(step: u32, particle: u32, cause: u32) {
@@ -81,6 +94,39 @@ fn record_solve(tally: ptr<function, SolveTally>, g: ContactGeom) {
     (*tally).max_iterations = max((*tally).max_iterations, iterations);
     (*tally).not_converged += select(0u, 1u, g.solve.y == 0u);
     (*tally).cold_starts += select(0u, 1u, g.solve.z != 0u);
+}
+
+// A workgroup's tallies, summed in workgroup memory (zeroed at the start of each workgroup:
+// the pipelines ask for zero_initialize_workgroup_memory) before one thread adds them to the
+// status counters, so the contact kernels do one set of global atomics per workgroup, not per
+// thread. Slots: contacts, solves, iterations, max iterations, not converged, cold starts. A
+// workgroup's iterations stay far below 2^32 (64 threads x their contacts x the iteration cap).
+var<workgroup> workgroup_tally: array<atomic<u32>, 6>;
+
+// flush_tally for a whole workgroup. A barrier: every thread calls it, in uniform control flow.
+fn flush_workgroup_tally(tally: SolveTally, walls: bool, local_index: u32) {
+    if tally.contacts != 0u {
+        atomicAdd(&workgroup_tally[0], tally.contacts);
+    }
+    if tally.solves != 0u {
+        atomicAdd(&workgroup_tally[1], tally.solves);
+        atomicAdd(&workgroup_tally[2], tally.iterations);
+        atomicMax(&workgroup_tally[3], tally.max_iterations);
+        atomicAdd(&workgroup_tally[4], tally.not_converged);
+        atomicAdd(&workgroup_tally[5], tally.cold_starts);
+    }
+    workgroupBarrier();
+    if local_index == 0u {
+        let total = SolveTally(
+            atomicLoad(&workgroup_tally[1]),
+            atomicLoad(&workgroup_tally[2]),
+            atomicLoad(&workgroup_tally[3]),
+            atomicLoad(&workgroup_tally[4]),
+            atomicLoad(&workgroup_tally[5]),
+            atomicLoad(&workgroup_tally[0]),
+        );
+        flush_tally(total, walls);
+    }
 }
 
 // Adds a thread's tally to the status counters (64-bit solve and iteration totals as lo/hi),
