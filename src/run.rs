@@ -233,7 +233,11 @@ pub fn choose_engine(backend: Backend, scene: &Scene) -> Result<(Box<dyn Engine>
         }
         Backend::Auto => match find_hardware() {
             AdapterSearch::Hardware(adapter) => {
-                let context = Arc::new(GpuContext::from_adapter(adapter)?);
+                let context = match GpuContext::from_adapter(adapter) {
+                    Ok(context) => Arc::new(context),
+                    // Refused (the precision self-test, Metal) or no device: the CPU engine.
+                    Err(e) => return cpu(format!("auto: {e}; using the CPU engine")),
+                };
                 let name = context.describe();
                 let report = context.report();
                 match GpuEngine::new(&setup, context, gpu_options(scene)) {

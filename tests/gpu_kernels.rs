@@ -912,3 +912,14 @@ fn walls_replaced_between_steps_match_the_cpu() {
     let plane = check_wall_loads(&mut cpu, &mut gpu, &scene);
     assert!(plane.planes > 40 && plane.rims == 0, "{plane:?}");
 }
+
+/// The precision self-test that every device passes before use (src/gpu/precision.rs): the
+/// engine's own anchored-position functions come out exact on this adapter, and a drift with an
+/// infinite or NaN force is seen as non-finite.
+#[test]
+fn the_precision_self_test_passes_on_this_adapter() {
+    let Some(ctx) = context() else { return };
+    let outputs = ellipdem::gpu::precision::run_probe(&ctx).unwrap();
+    eprintln!("precision probe: {outputs:x?}");
+    assert_eq!(outputs.verdict(), Ok(()));
+}

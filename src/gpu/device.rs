@@ -191,7 +191,7 @@ impl GpuContext {
                 list.push(e.to_string());
             }
         }));
-        Ok(Self {
+        let context = Self {
             adapter,
             device,
             queue,
@@ -199,7 +199,9 @@ impl GpuContext {
             limits,
             lost,
             errors,
-        })
+        };
+        super::precision::check_adapter(&context)?;
+        Ok(context)
     }
 
     /// One context per process, for tests and tools that would otherwise create dozens of

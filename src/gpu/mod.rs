@@ -9,6 +9,7 @@
 //! - [`passes`]: recording of steps.
 //! - [`anchor`]: positions as integer quanta plus an f32 remainder (the precision scheme).
 //! - [`probe`]: contact geometry of independent cases through the WGSL kernel.
+//! - [`precision`]: the self-test every device passes before use (and the Metal refusal).
 //!
 //! - [`list_rebuild`]: the neighbour skin, decided on the device.
 //!
@@ -37,6 +38,7 @@ pub mod layout;
 pub mod list_rebuild;
 pub mod passes;
 pub mod pipelines;
+pub mod precision;
 pub mod probe;
 pub mod shaders;
 
