@@ -8,7 +8,7 @@
 //! would cap storage bindings and buffer sizes far below what the hardware offers.
 
 use crate::error::{Error, Result};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, Mutex};
 
 /// A device, its queue, and what is known about the adapter behind it.
 pub struct GpuContext {
@@ -205,12 +205,27 @@ impl GpuContext {
     }
 
     /// One context per process, for tests and tools that would otherwise create dozens of
-    /// devices. `Err` (cached) when no adapter exists.
+    /// devices. `Err` (cached) when no adapter exists. A context whose device was lost is
+    /// replaced by a fresh one at the next call: engines already holding the dead one still
+    /// report the loss (pointing to their last checkpoint), new ones get a working device.
     pub fn shared() -> Result<Arc<GpuContext>> {
-        static SHARED: OnceLock<std::result::Result<Arc<GpuContext>, Error>> = OnceLock::new();
-        SHARED
-            .get_or_init(|| GpuContext::new().map(Arc::new))
+        type Slot = Option<std::result::Result<Arc<GpuContext>, Error>>;
+        static SHARED: Mutex<Slot> = Mutex::new(None);
+        let mut slot = SHARED
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        if matches!(&*slot, Some(Ok(context)) if context.is_lost()) {
+            *slot = None;
+        }
+        slot.get_or_insert_with(|| GpuContext::new().map(Arc::new))
             .clone()
+    }
+
+    /// Whether the device was lost (destroyed, reset by the driver, or a failed poll).
+    pub fn is_lost(&self) -> bool {
+        // A loss is reported by the callback, which runs during a poll.
+        let _ = self.device.poll(wgpu::PollType::Poll);
+        self.lost.lock().map_or(true, |l| l.is_some())
     }
 
     /// Whether the device can time GPU work (timestamp queries at pass boundaries).

@@ -527,6 +527,9 @@ impl GpuEngine {
             context.info.device_type == wgpu::DeviceType::Cpu,
             crate::cpu::footprint::available_bytes(),
         )?;
+        // Validation (a limit the size check missed) and out-of-memory errors of the buffers,
+        // caught here rather than surfacing later as uncaptured errors.
+        let validation = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let out_of_memory = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let params = buffers::uniform(device, "params", size_of::<SimParams>() as u64);
         let wall_uniform = buffers::uniform(
@@ -567,7 +570,14 @@ impl GpuEngine {
         ];
         let pair_contact = storage("pair_contact");
         let status_staging = buffers::staging(device, "status staging", status_bytes);
-        if let Some(e) = pollster::block_on(out_of_memory.pop()) {
+        let out_of_memory = pollster::block_on(out_of_memory.pop());
+        if let Some(e) = pollster::block_on(validation.pop()) {
+            return Err(Error::Gpu(format!(
+                "creating the engine's buffers on {} failed: {e}",
+                context.describe()
+            )));
+        }
+        if let Some(e) = out_of_memory {
             return Err(footprint::allocation_error(
                 n as u64,
                 estimate,

@@ -379,7 +379,10 @@ pub fn compute_pipeline(
 ) -> Result<wgpu::ComputePipeline> {
     let source = kernel_source(kernel, specialization.variant);
     let constants = specialization.constants();
-    let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    // Validation errors (naga, wgpu) and internal ones (the driver's own compiler failing),
+    // each caught here with the kernel's name rather than surfacing later as uncaptured.
+    let validation = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let internal = device.push_error_scope(wgpu::ErrorFilter::Internal);
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some(kernel.entry_point()),
         source: wgpu::ShaderSource::Wgsl(source.into()),
@@ -395,7 +398,10 @@ pub fn compute_pipeline(
         },
         cache: None,
     });
-    if let Some(e) = pollster::block_on(scope.pop()) {
+    // Scopes pop innermost first.
+    let internal = pollster::block_on(internal.pop());
+    let validation = pollster::block_on(validation.pop());
+    if let Some(e) = validation.or(internal) {
         return Err(Error::Gpu(format!(
             "pipeline {} failed to build: {e}",
             kernel.entry_point()
