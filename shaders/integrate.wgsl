@@ -71,9 +71,27 @@ fn kick_drift(
 ) {
     let stop = workgroup_halted(lix);
     let i = linear_index(gid, nwg);
-    if i >= params.n_particles || stop {
-        return;
+    var moved_far = false;
+    if i < params.n_particles && !stop {
+        moved_far = particle_kick_drift(i);
     }
+    // Skin check (list_rebuild.wgsl): a particle past the trigger since the last build makes
+    // this step rebuild the lists. The workgroup gathers its movers' votes in workgroup memory
+    // and one thread sets the device flag, rather than every mover storing to that one word.
+    if moved_far {
+        atomicOr(&workgroup_rebuild_vote, 1u);
+    }
+    workgroupBarrier();
+    if lix == 0u && atomicLoad(&workgroup_rebuild_vote) != 0u {
+        atomicStore(&status.rebuild, 1u);
+    }
+}
+
+var<workgroup> workgroup_rebuild_vote: atomic<u32>;
+
+// One particle's first half step; whether it moved past the skin trigger since the last build.
+fn particle_kick_drift(i: u32) -> bool {
+    var moved_far = false;
     // The record ranges carry over; a build this step replaces them (pair_search.wgsl).
     previous_range[i] = record_range[i];
     var p = particles[i];
@@ -112,12 +130,8 @@ fn kick_drift(
                 discharge.events[index] = DischargeEvent(i, step_lo, step_hi, 0u);
             }
         }
-        // Skin check (list_rebuild.wgsl): past the trigger since the last build, this step
-        // rebuilds the lists. Only the particles that moved that far touch the flag.
         let moved = qvec_value(qvec_difference(build_anchor[i].xyz, vec3<f32>(0.0), p.anchor.xyz, p.offset.xyz));
-        if !REBUILD_EVERY_STEP && p.in_play != 0u && dot(moved, moved) > SKIN_TRIGGER * SKIN_TRIGGER {
-            atomicStore(&status.rebuild, 1u);
-        }
+        moved_far = !REBUILD_EVERY_STEP && p.in_play != 0u && dot(moved, moved) > SKIN_TRIGGER * SKIN_TRIGGER;
         particles[i] = p;
     }
     // Velocities for the contact law (cpu::CpuEngine::predicted_motions): at the priming
@@ -132,4 +146,5 @@ fn kick_drift(
     }
     motion[i] = Motion(vec4<f32>(velocity, inverse_mass), vec4<f32>(quat_rotate(p.orientation, momentum / inertia), 0.0),
         vec4<f32>(p.velocity.xyz, 0.0), vec4<f32>(quat_rotate(p.orientation, p.momentum.xyz / inertia), 0.0));
+    return moved_far;
 }
