@@ -18,9 +18,10 @@
 //! only for counters and the record allocation, whose order nothing depends on. Runs repeat bit
 //! for bit on one adapter and the two sides of a contact receive exactly negated f32 forces.
 //! No kernel has every thread touch one atomic word: the halt check is read once per workgroup
-//! (`workgroup_halted`) and the contact kernels' tallies are summed in workgroup memory and
-//! added once per workgroup (`flush_workgroup_tally`, shaders/common/bindings.wgsl), since
-//! same-address atomics from every thread serialise on hardware GPUs.
+//! (`workgroup_halted`), the contact kernels' tallies are summed in workgroup memory and
+//! added once per workgroup (`flush_workgroup_tally`, shaders/common/bindings.wgsl), and so is
+//! the skin's rebuild vote (`kick_drift`), since same-address atomics from every thread
+//! serialise on hardware GPUs.
 //!
 //! Storage (docs/ENGINES.md, "GPU pair records"): per particle its records (`Particle` 128 B,
 //! `Body` 48, `Motion` 64), hash and build bookkeeping (about 60 B), a list of partner ids and
