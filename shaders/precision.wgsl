@@ -2,9 +2,9 @@
 // precision"): the engine's own anchored-position functions (anchor.wgsl) and its finiteness
 // test (quat.wgsl), on inputs read from a buffer so that nothing can be folded at compile time.
 // A compiler that reassociates these expressions, or assumes values finite, fails it.
-// Textbook probes such as (a + b) - a or inf - inf are no use here: Mesa's NIR rewrites those
-// patterns (to b and 0) even on lavapipe, whose engine tests all pass, because the engine's
-// expressions avoid them.
+// Textbook probes such as (a + b) - a or inf - inf are no use here: lavapipe turns those
+// patterns into b and 0 (most likely Mesa's NIR algebraic rewrites), yet its engine tests all
+// pass, because the engine's expressions avoid them.
 
 @group(0) @binding(0) var<storage, read> probe_inputs: array<u32, 16>;
 @group(0) @binding(1) var<storage, read_write> probe_outputs: array<u32, 4>;
