@@ -709,9 +709,11 @@ pub fn run(cli: Cli) -> Result<()> {
                 }));
             }
             let csv = csvs[0].clone();
-            let (groups, fit) =
-                crate::analysis::beverloo::fit_over_fills(&fills, &unsteady, excluded);
-            let points: Vec<_> = groups.iter().filter_map(|g| g.merged).collect();
+            let crate::analysis::beverloo::FillsFit {
+                groups,
+                points,
+                fit,
+            } = crate::analysis::beverloo::fit_over_fills(&fills, &unsteady, excluded);
             let dir = out.unwrap_or_else(|| {
                 csv.parent()
                     .map(|p| p.to_path_buf())

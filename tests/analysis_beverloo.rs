@@ -125,7 +125,8 @@ fn sphere_constants_at_beverloo_scale() {
     );
     // As `ellipdem fit` does: one point per orifice, the mean over its fills with the
     // larger of the over-fill and within-run errors.
-    let (groups, fit) = fit_over_fills(&rows.points, &rows.unsteady, rows.excluded);
+    let fitted = fit_over_fills(&rows.points, &rows.unsteady, rows.excluded);
+    let (groups, fit) = (fitted.groups, fitted.fit);
     assert!(groups.iter().all(|g| g.steady == 3), "{groups:?}");
     assert_eq!(groups.iter().filter(|g| g.merged.is_some()).count(), 3);
     let f = fit.per_aspect_ratio.first().expect("a fit for AR 1");

@@ -538,21 +538,34 @@ fn distinct_values(values: impl Iterator<Item = f64>) -> Vec<f64> {
     v
 }
 
-/// Groups the points by aspect ratio, fits Beverloo per group, then C(AR) and k(AR).
+/// What [`fit_over_fills`] gives: the fill groups, the merged point of each group that
+/// has one, and the fit over those points.
+#[derive(Clone, Debug)]
+pub struct FillsFit {
+    pub groups: Vec<super::replicates::FillGroup>,
+    pub points: Vec<RatePoint>,
+    pub fit: SweepFit,
+}
+
 /// What `ellipdem fit` fits: one point per (AR, D0), the mean over its fills with the
 /// over-fill error (docs/PHYSICS.md §5; jammed fills become its jamming probability),
-/// then [`fit_sweep`] over those points. Returns the fill groups with the fit.
+/// then [`fit_sweep`] over those points.
 pub fn fit_over_fills(
     fills: &[RatePoint],
     unsteady: &[UnsteadyFill],
     excluded: Vec<String>,
-) -> (Vec<super::replicates::FillGroup>, SweepFit) {
+) -> FillsFit {
     let groups = super::replicates::group_fills(fills, unsteady);
     let points: Vec<RatePoint> = groups.iter().filter_map(|g| g.merged).collect();
     let fit = fit_sweep(&points, excluded);
-    (groups, fit)
+    FillsFit {
+        groups,
+        points,
+        fit,
+    }
 }
 
+/// Groups the points by aspect ratio, fits Beverloo per group, then C(AR) and k(AR).
 pub fn fit_sweep(points: &[RatePoint], excluded: Vec<String>) -> SweepFit {
     let ars = distinct_values(points.iter().map(|p| p.aspect_ratio));
     let mut per = Vec::new();
