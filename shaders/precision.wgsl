@@ -30,8 +30,9 @@ fn precision_probe() {
     let length = precise_length(separation);
     probe_outputs[1] = bitcast<u32>(length.quanta);
     probe_outputs[2] = bitcast<u32>(length.rem);
-    // kick_drift's drift with an infinite and with a NaN force (inputs 8-12: offset, dt,
-    // velocity, inverse mass, then the bits of +inf and of a NaN): both must be seen.
+    // A drift of kick_drift's form (half kick by f/m, then offset + dt v; written out here, as
+    // kick_drift has no function of its own for it) with an infinite and with a NaN force
+    // (inputs 8-13: offset, dt, velocity, inverse mass, then +inf and a NaN): both must be seen.
     let offset = input_f32(8);
     let dt = input_f32(9);
     let velocity = input_f32(10);

@@ -377,23 +377,39 @@ pub fn compute_pipeline(
     kernel: Kernel,
     specialization: &Specialization,
 ) -> Result<wgpu::ComputePipeline> {
-    let source = kernel_source(kernel, specialization.variant);
-    let constants = specialization.constants();
-    // Validation errors (naga, wgpu) and internal ones (the driver's own compiler failing),
-    // each caught here with the kernel's name rather than surfacing later as uncaptured.
+    compile_compute(
+        device,
+        kernel.entry_point(),
+        kernel_source(kernel, specialization.variant),
+        Some(layout),
+        &specialization.constants(),
+    )
+}
+
+/// Compiles the WGSL `source`'s entry point `entry` into a pipeline (`layout` `None`: derived
+/// from the shader), with its override constants. Validation errors (naga, wgpu) and
+/// internal ones (the driver's own compiler failing) are caught here with the entry point's
+/// name rather than surfacing later as uncaptured.
+pub fn compile_compute(
+    device: &wgpu::Device,
+    entry: &str,
+    source: String,
+    layout: Option<&wgpu::PipelineLayout>,
+    constants: &[(&str, f64)],
+) -> Result<wgpu::ComputePipeline> {
     let validation = device.push_error_scope(wgpu::ErrorFilter::Validation);
     let internal = device.push_error_scope(wgpu::ErrorFilter::Internal);
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some(kernel.entry_point()),
+        label: Some(entry),
         source: wgpu::ShaderSource::Wgsl(source.into()),
     });
     let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: Some(kernel.entry_point()),
-        layout: Some(layout),
+        label: Some(entry),
+        layout,
         module: &module,
-        entry_point: Some(kernel.entry_point()),
+        entry_point: Some(entry),
         compilation_options: wgpu::PipelineCompilationOptions {
-            constants: &constants,
+            constants,
             zero_initialize_workgroup_memory: true,
         },
         cache: None,
@@ -402,10 +418,7 @@ pub fn compute_pipeline(
     let internal = pollster::block_on(internal.pop());
     let validation = pollster::block_on(validation.pop());
     if let Some(e) = validation.or(internal) {
-        return Err(Error::Gpu(format!(
-            "pipeline {} failed to build: {e}",
-            kernel.entry_point()
-        )));
+        return Err(Error::Gpu(format!("pipeline {entry} failed to build: {e}")));
     }
     Ok(pipeline)
 }

@@ -9,6 +9,7 @@
 
 use super::buffers::{read_pod, storage};
 use super::device::GpuContext;
+use super::pipelines::compile_compute;
 use super::shaders::{ANCHOR_WGSL, QUAT_WGSL};
 use crate::error::{Error, Result};
 
@@ -96,21 +97,13 @@ impl ProbeOutputs {
 pub fn run_probe(context: &GpuContext) -> Result<ProbeOutputs> {
     let device = &context.device;
     let source = format!("override QUANTUM: f32;\n{QUAT_WGSL}\n{ANCHOR_WGSL}\n{PRECISION_WGSL}");
-    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some("precision probe"),
-        source: wgpu::ShaderSource::Wgsl(source.into()),
-    });
-    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: Some("precision probe"),
-        layout: None,
-        module: &module,
-        entry_point: Some("precision_probe"),
-        compilation_options: wgpu::PipelineCompilationOptions {
-            constants: &[("QUANTUM", QUANTUM)],
-            zero_initialize_workgroup_memory: true,
-        },
-        cache: None,
-    });
+    let pipeline = compile_compute(
+        device,
+        "precision_probe",
+        source,
+        None,
+        &[("QUANTUM", QUANTUM)],
+    )?;
     let inputs = storage(device, "precision probe inputs", 64);
     context
         .queue
