@@ -117,6 +117,38 @@ fn trajectories_of_a_small_hopper_grow_like_f32_rounding() {
     );
 }
 
+/// Where the submits end changes nothing: the same 300 steps in submits of 256 + 44, of 7
+/// steps each, and paced to 1 ms (lengths that follow the measured time, so that they differ
+/// from run to run) give the same bits. Pacing by time is safe only because of this.
+#[test]
+fn submit_lengths_change_no_bit() {
+    let Some(ctx) = context() else { return };
+    let setup = small_hopper(7, 151, 0.02, 0.006, 1e7, 1.0);
+    let run = |steps_per_submit, submit_target| {
+        let options = GpuOptions {
+            steps_per_submit,
+            submit_target,
+            ..Default::default()
+        };
+        let mut e = GpuEngine::new(&setup, ctx.clone(), options).unwrap();
+        e.advance(300).unwrap();
+        (
+            e.snapshot().unwrap(),
+            e.pair_loads().unwrap(),
+            e.solver_stats(),
+        )
+    };
+    let long = run(256, None);
+    assert!(!long.1.is_empty(), "the run must have contacts");
+    let short = run(7, None);
+    let paced = run(256, Some(std::time::Duration::from_millis(1)));
+    for (what, other) in [("7-step submits", &short), ("paced submits", &paced)] {
+        assert_eq!(long.0, other.0, "snapshots, {what}");
+        assert_eq!(long.1, other.1, "pair loads, {what}");
+        assert_eq!(long.2, other.2, "solver statistics, {what}");
+    }
+}
+
 /// Two GPU runs of the same scene are bitwise identical (positions, velocities, orientations,
 /// angular velocities, contact loads, solver statistics), although the scatter into cells runs
 /// with atomics in whatever order: the per-cell sort and the gathered sums fix every order.

@@ -8,7 +8,15 @@
 //! would cap storage bindings and buffer sizes far below what the hardware offers.
 
 use crate::error::{Error, Result};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// How long a wait for submitted work may take before it counts as a hang: 120 s. The engine
+/// paces its submits at about 0.25 s (gpu::pacing), so a wait this long is a GPU that stopped,
+/// not a slow one; without a bound a hung device would block the host forever (Linux has no
+/// watchdog for compute work on a headless GPU).
+pub const DEFAULT_POLL_TIMEOUT: Duration = Duration::from_secs(120);
 
 /// A device, its queue, and what is known about the adapter behind it.
 pub struct GpuContext {
@@ -20,6 +28,8 @@ pub struct GpuContext {
     pub limits: wgpu::Limits,
     lost: Arc<Mutex<Option<String>>>,
     errors: Arc<Mutex<Vec<String>>>,
+    /// The wait bound of [`Self::wait`], in nanoseconds.
+    poll_timeout_ns: AtomicU64,
 }
 
 /// One adapter as `ellipdem adapters` lists it.
@@ -199,6 +209,7 @@ impl GpuContext {
             limits,
             lost,
             errors,
+            poll_timeout_ns: AtomicU64::new(DEFAULT_POLL_TIMEOUT.as_nanos() as u64),
         };
         super::precision::check_adapter(&context)?;
         Ok(context)
@@ -283,11 +294,38 @@ impl GpuContext {
         Ok(())
     }
 
-    /// Waits for all submitted work; a poll failure is reported like a lost device.
+    /// The longest a wait for submitted work may take ([`DEFAULT_POLL_TIMEOUT`] unless set).
+    pub fn poll_timeout(&self) -> Duration {
+        Duration::from_nanos(self.poll_timeout_ns.load(Ordering::Relaxed))
+    }
+
+    /// Sets the wait bound for every engine on this context (tests set a tiny one to see a
+    /// hang reported).
+    pub fn set_poll_timeout(&self, timeout: Duration) {
+        let ns = timeout.as_nanos().min(u64::MAX as u128) as u64;
+        self.poll_timeout_ns.store(ns, Ordering::Relaxed);
+    }
+
+    /// Waits for all submitted work, at most [`Self::poll_timeout`]. A poll failure is reported
+    /// like a lost device, and so is a wait past the bound: the work is still queued or running,
+    /// so nothing read from this device afterwards could be trusted.
     pub fn wait(&self, last_good: Option<u64>) -> Result<()> {
-        if let Err(e) = self.device.poll(wgpu::PollType::wait_indefinitely()) {
+        let timeout = self.poll_timeout();
+        let poll = self.device.poll(wgpu::PollType::Wait {
+            submission_index: None,
+            timeout: Some(timeout),
+        });
+        if let Err(e) = poll {
+            let reason = match e {
+                wgpu::PollError::Timeout => format!(
+                    "submitted work did not finish within {:.3} s (a hung GPU, or one far slower \
+                     than the engine's pacing of about 0.25 s per submit assumed)",
+                    timeout.as_secs_f64()
+                ),
+                other => format!("poll failed: {other}"),
+            };
             if let Ok(mut l) = self.lost.lock() {
-                l.get_or_insert_with(|| format!("poll failed: {e}"));
+                l.get_or_insert(reason);
             }
         }
         self.check(last_good)

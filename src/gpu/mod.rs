@@ -37,6 +37,7 @@ pub mod device;
 pub mod footprint;
 pub mod layout;
 pub mod list_rebuild;
+pub mod pacing;
 pub mod passes;
 pub mod pipelines;
 pub mod precision;
@@ -67,6 +68,11 @@ use shaders::{ShapeVariant, Specialization};
 use std::mem::{offset_of, size_of};
 use std::sync::Arc;
 
+/// Steps recorded into one command buffer; a submit holds as many command buffers as its
+/// steps need (gpu::pacing sets those). 16: a submit of 256 steps is 16 command buffers, and
+/// recording one costs a few microseconds against the steps' tens of microseconds each.
+const STEPS_PER_COMMAND_BUFFER: u32 = 16;
+
 /// GPU-specific settings; the physics comes from [`EngineSetup`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GpuOptions {
@@ -96,10 +102,14 @@ pub struct GpuOptions {
     /// the same as the CPU reference.
     pub max_newton_iterations: Option<u32>,
     pub max_secular_iterations: Option<u32>,
-    /// Steps recorded into one command buffer and submit. 256: long enough to amortise the
-    /// submit and status read-back, short enough to keep one submit well under the watchdog
-    /// limits of desktop drivers (seconds) at a million particles.
+    /// The most steps one submit holds (the per-step uniform is sized for it). 256: enough to
+    /// amortise the submit and status read-back where steps take microseconds.
     pub steps_per_submit: u32,
+    /// The wall time one submit aims at: the steps of the next submit follow the last one's
+    /// measured time (gpu::pacing), so that no submit nears a desktop driver's watchdog limit
+    /// (Windows' TDR: 2 s) whatever N and the adapter. `None`: every submit holds
+    /// `steps_per_submit` steps (the trajectory is the same bit for bit either way).
+    pub submit_target: Option<std::time::Duration>,
     /// How sphere contacts are computed; anything but the default exists to measure what the
     /// specialisation gains (`ellipdem bench --specialisation`).
     pub sphere_path: SpherePath,
@@ -196,6 +206,7 @@ impl Default for GpuOptions {
             max_newton_iterations: None,
             max_secular_iterations: None,
             steps_per_submit: 256,
+            submit_target: Some(pacing::DEFAULT_TARGET),
             sphere_path: SpherePath::Specialised,
             test_trig_error: 0.0,
         }
@@ -360,6 +371,8 @@ pub struct GpuEngine {
     scene_walls: Vec<WallSpec>,
     walls: WallResources,
     grid: GridSpec,
+    /// Steps of the next submit (from the last one's measured time).
+    pacing: pacing::SubmitPacing,
     cells: u64,
     events_capacity: u64,
     step_stride: u64,
@@ -698,6 +711,7 @@ impl GpuEngine {
             scene_walls: setup.walls.clone(),
             walls,
             grid,
+            pacing: pacing::SubmitPacing::new(options.steps_per_submit, options.submit_target),
             cells,
             events_capacity,
             step_stride,
@@ -880,8 +894,9 @@ impl GpuEngine {
         }
     }
 
-    /// Records `count` steps (or the initial evaluation) into one encoder and pass, submits once,
-    /// reads the status back and turns it into errors and statistics.
+    /// Records `count` steps (or the initial evaluation) into command buffers of at most
+    /// [`STEPS_PER_COMMAND_BUFFER`] steps, submits them at once, reads the status back and turns
+    /// it into errors and statistics.
     fn run(&mut self, count: u32, initial: bool) -> Result<()> {
         self.run_profiled(count, initial, None)
     }
@@ -914,12 +929,12 @@ impl GpuEngine {
             group: &self.rebuild_group,
             dispatch: &self.rebuild_dispatch,
         };
-        let mut encoder =
-            self.context
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                    label: Some("steps"),
-                });
+        let device = &self.context.device;
+        let new_encoder = || {
+            device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("steps"),
+            })
+        };
         let entry = |k: u64| {
             let entry = if initial {
                 self.options.steps_per_submit.max(1) as u64
@@ -928,6 +943,11 @@ impl GpuEngine {
             };
             (entry * self.step_stride) as u32
         };
+        // Command buffers of at most STEPS_PER_COMMAND_BUFFER steps, all in one submit: a
+        // driver schedules (and a watchdog times) command buffers, so none runs long even when
+        // a submit does. The status copies go into the last one.
+        let mut finished = Vec::new();
+        let mut encoder = new_encoder();
         if let Some(profiler) = profiler {
             for k in 0..count as u64 {
                 for (s, stage) in passes::Stage::ALL.into_iter().enumerate() {
@@ -957,21 +977,27 @@ impl GpuEngine {
                 used as u64 * 8,
             );
         } else {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("steps"),
-                timestamp_writes: None,
-            });
-            pass.set_bind_group(0, &self.state_group, &[]);
-            for k in 0..count as u64 {
-                shape.record(
-                    &mut pass,
-                    &self.pipelines,
-                    &self.history_groups[self.parity],
-                    &self.step_group,
-                    entry(k),
-                    &rebuild,
-                );
-                self.parity = 1 - self.parity;
+            for first in (0..count as u64).step_by(STEPS_PER_COMMAND_BUFFER as usize) {
+                if first > 0 {
+                    finished.push(std::mem::replace(&mut encoder, new_encoder()).finish());
+                }
+                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("steps"),
+                    timestamp_writes: None,
+                });
+                pass.set_bind_group(0, &self.state_group, &[]);
+                let last = (first + STEPS_PER_COMMAND_BUFFER as u64).min(count as u64);
+                for k in first..last {
+                    shape.record(
+                        &mut pass,
+                        &self.pipelines,
+                        &self.history_groups[self.parity],
+                        &self.step_group,
+                        entry(k),
+                        &rebuild,
+                    );
+                    self.parity = 1 - self.parity;
+                }
             }
         }
         let status_size = size_of::<Status>() as u64;
@@ -983,7 +1009,8 @@ impl GpuEngine {
             status_size,
             size_of::<DischargeLog>() as u64,
         );
-        queue.submit([encoder.finish()]);
+        finished.push(encoder.finish());
+        queue.submit(finished);
         let bytes = map_read(
             &self.context,
             &self.status_staging,
@@ -1430,12 +1457,13 @@ impl Engine for GpuEngine {
         if steps > 0 {
             self.prime_forces()?;
         }
-        let per_submit = self.options.steps_per_submit.max(1) as u64;
         let mut remaining = steps;
         while remaining > 0 {
-            let count = remaining.min(per_submit);
-            self.run(count as u32, false)?;
-            remaining -= count;
+            let count = remaining.min(self.pacing.next_steps() as u64) as u32;
+            let started = std::time::Instant::now();
+            self.run(count, false)?;
+            self.pacing.record(count, started.elapsed());
+            remaining -= count as u64;
         }
         Ok(())
     }
