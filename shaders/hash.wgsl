@@ -1,12 +1,12 @@
 // Spatial hashing (docs/PHYSICS.md §2 broad phase). Mirrors src/cpu/broadphase.rs: cell index per particle
-// (positions outside the grid clamp onto its boundary cells), a counting sort (counts here, the
+// (positions outside the grid clamp onto its boundary cells; kick_drift parks a particle whose
+// centre leaves the grid, so only a reach past the edge is clamped), a counting sort (counts here, the
 // prefix scan in scan.wgsl, then the scatter) and a per-cell sort so that ids ascend within each
 // cell exactly as CellList::build leaves them, whatever order the atomics ran in.
 
 // mirrors cpu::broadphase::GridSpec::cell_coords (relative to the anchored grid origin).
 fn cell_coords(anchor: vec3<i32>, offset: vec3<f32>) -> vec3<u32> {
-    let rel = (vec3<f32>(anchor - params.grid_origin.xyz) * QUANTUM + (offset - params.grid_origin_rem.xyz))
-        * params.grid_origin_rem.w;
+    let rel = grid_relative(anchor, offset);
     var c = vec3<u32>(0u);
     for (var k = 0u; k < 3u; k++) {
         let top = f32(params.grid_dims[k] - 1u);

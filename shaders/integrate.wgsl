@@ -63,6 +63,14 @@ fn free_rotation(orientation: vec4<f32>, momentum: vec3<f32>, inertia: vec3<f32>
     return RotationState(normalize(r.orientation), r.momentum);
 }
 
+// A finite anchored centre outside the grid's cells, [0, dims) in each coordinate (mirrors
+// cpu::broadphase::GridSpec::is_outside; hash.wgsl's cell_coords would clamp it).
+fn outside_grid(anchor: vec3<i32>, offset: vec3<f32>) -> bool {
+    let rel = grid_relative(anchor, offset);
+    let dims = vec3<f32>(params.grid_dims.xyz);
+    return any(rel < vec3<f32>(0.0)) || any(rel >= dims);
+}
+
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn kick_drift(
     @builtin(global_invocation_id) gid: vec3<u32>,
@@ -117,9 +125,18 @@ fn particle_kick_drift(i: u32) -> bool {
         let turned = free_rotation(p.orientation, kicked, inertia, dt);
         p.orientation = turned.orientation;
         p.momentum = vec4<f32>(turned.momentum, 0.0);
-        // Sink: a centre below the sink plane has discharged (exact anchored comparison).
+        // Sink: a centre below the sink plane has discharged (exact anchored comparison). A
+        // finite centre outside the grid has escaped (cpu::broadphase::GridSpec::is_outside):
+        // parked the same way, so that no boundary cell of the hash collects particles. A
+        // non-finite one stays for gather_kick to report as an instability.
         let below = qscalar_value(QScalar(p.anchor.z - params.sink_quanta, p.offset.z - params.sink_rem));
+        var leaves = NONE;
         if params.has_sink != 0u && below < 0.0 {
+            leaves = EVENT_DISCHARGED;
+        } else if is_finite_vec3(p.offset.xyz) && outside_grid(p.anchor.xyz, p.offset.xyz) {
+            leaves = EVENT_ESCAPED;
+        }
+        if leaves != NONE {
             p.in_play = 0u;
             p.force = vec4<f32>(0.0);
             p.torque = vec4<f32>(0.0);
@@ -127,7 +144,7 @@ fn particle_kick_drift(i: u32) -> bool {
             if index < params.events_capacity {
                 let step_lo = chunk.base_step_lo + step_info.step + 1u;
                 let step_hi = chunk.base_step_hi + select(0u, 1u, step_lo < chunk.base_step_lo);
-                discharge.events[index] = DischargeEvent(i, step_lo, step_hi, 0u);
+                discharge.events[index] = DischargeEvent(i, step_lo, step_hi, leaves);
             }
         }
         let moved = qvec_value(qvec_difference(build_anchor[i].xyz, vec3<f32>(0.0), p.anchor.xyz, p.offset.xyz));

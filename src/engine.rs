@@ -51,7 +51,8 @@ pub struct EngineSetup {
     pub dt: f64,
     pub overlap: OverlapDefinition,
     pub solver: SolverSettings,
-    /// Box the broad-phase grid covers (particles outside still collide correctly).
+    /// Box the broad-phase grid covers, rounded up to whole cells: a particle whose centre
+    /// leaves it is parked and reported by [`Engine::take_escaped`].
     pub domain_min: DVec3,
     pub domain_max: DVec3,
     /// Particles whose centre falls below this height have discharged: they leave the
@@ -85,7 +86,8 @@ pub struct Snapshot {
     pub active: Vec<bool>,
 }
 
-/// A particle whose centre passed the sink plane, and the step at which it did.
+/// A particle whose centre passed the sink plane (or, from `take_escaped`, left the grid),
+/// and the step at which it did.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Discharge {
     pub particle: u32,
@@ -278,6 +280,10 @@ pub trait Engine {
     fn snapshot(&mut self) -> Result<Snapshot>;
     /// Particles that passed the sink plane since the last call.
     fn take_discharged(&mut self) -> Result<Vec<Discharge>>;
+    /// Particles whose centre left the broad phase's grid (the domain box rounded up to whole
+    /// cells) since the last call: parked like discharged ones, but not discharged (thrown over
+    /// a wall's top, or through a wall), in step and id order.
+    fn take_escaped(&mut self) -> Result<Vec<Discharge>>;
     /// Puts particle `id` back in play at a new place, at rest, with fresh contact history.
     fn place(&mut self, id: u32, position: DVec3, orientation: DQuat) -> Result<()>;
     /// Takes particle `id` out of the simulation.

@@ -127,6 +127,9 @@ pub struct HostState {
     pub discharge_wall_seconds: f64,
     pub particle_steps: u64,
     pub fill_steps: u64,
+    /// Particles that left the simulation box (`Engine::take_escaped`), fill and discharge.
+    #[serde(default)]
+    pub escaped: u64,
     /// Observer states by name, for resume.
     #[serde(default)]
     pub observers: std::collections::BTreeMap<String, Value>,
@@ -333,6 +336,37 @@ impl Reporter {
     }
 }
 
+/// Counts the particles that left the simulation box since the last call and says so: each is
+/// mass the hopper lost without discharging it (not in W, not recycled in steady mode).
+fn note_escapes(engine: &mut dyn Engine, host: &mut HostState, reporter: &Reporter) -> Result<()> {
+    let escaped = engine.take_escaped()?;
+    let Some(last) = escaped.last() else {
+        return Ok(());
+    };
+    host.escaped += escaped.len() as u64;
+    let ids: Vec<String> = escaped
+        .iter()
+        .take(8)
+        .map(|e| e.particle.to_string())
+        .collect();
+    reporter.say(&format!(
+        "warning: {} particle(s) left the simulation box (the hopper's bounding box, rounded up \
+         to whole grid cells) by step {}: id {}{}; parked, not counted as discharged and not \
+         recycled ({} in this run so far). Likely cause: particles thrown over the wall's top \
+         (too fast an insertion), or through a wall (a time step too large for the stiffness)",
+        escaped.len(),
+        last.step,
+        ids.join(", "),
+        if escaped.len() > ids.len() {
+            ", ..."
+        } else {
+            ""
+        },
+        host.escaped
+    ));
+    Ok(())
+}
+
 fn active_count(s: &Snapshot) -> usize {
     s.active.iter().filter(|&&a| a).count()
 }
@@ -418,6 +452,7 @@ fn fresh_host(scene: &Scene) -> HostState {
         discharge_wall_seconds: 0.0,
         particle_steps: 0,
         fill_steps: 0,
+        escaped: 0,
         observers: Default::default(),
         csv_written: None,
         finished: false,
@@ -522,6 +557,7 @@ fn fill_phase(
         let before = engine.step_count();
         let active_before = host.fill.inserted as u64;
         fill_step(engine, scene, &mut host.rng, &mut host.fill)?;
+        note_escapes(engine, host, reporter)?;
         let advanced = engine.step_count() - before;
         host.particle_steps += advanced * active_before.max(host.fill.inserted as u64);
         host.fill_steps += advanced;
@@ -666,6 +702,7 @@ fn drive(
         let steps = chunk.min(total_steps - done_steps);
         crate::engine::advance_for_observers(engine, steps)?;
         let events = engine.take_discharged()?;
+        note_escapes(engine, &mut host, &reporter)?;
         let t = (engine.step_count() - opened) as f64 * dt;
         for e in &events {
             host.counter
@@ -945,6 +982,7 @@ fn summary_json(
         "particles_inserted": host.fill.inserted,
         "steps": engine.step_count(),
         "fill_steps": host.fill_steps,
+        "escaped_particles": host.escaped,
         "dt": scene.dt,
         "dt_over_rayleigh_time": scene.dt / scene.rayleigh_time,
         "rayleigh_time": scene.rayleigh_time,

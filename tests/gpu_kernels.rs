@@ -419,8 +419,9 @@ fn contact_geometry_against_tilted_walls() {
 
 /// A scene of 2001 spheres on a dyadic lattice, where every quantity of the broad phase (cell
 /// coordinates, squared distances, reaches) is exact in f32 and in f64, with radii, cells and the
-/// grid origin powers of two: some particles outside the grid (clamped onto its boundary cells),
-/// most in a corner of it (dense, but still with empty cells)
+/// grid origin powers of two: some particles outside the grid (parked as escaped by the step, so
+/// in no cell, as the CPU engine parks them), most in a corner of it (dense, but still with empty
+/// cells)
 /// and some removed. E = 0, so nothing moves in the step that rebuilds the lists.
 fn lattice_scene(rng: &mut Rng) -> EngineSetup {
     let m = material(0.0, 0.3);
@@ -493,10 +494,27 @@ fn hashing_sort_and_pair_lists_equal_the_cpu_exactly() {
         snapshot.position, positions,
         "E = 0: nothing moved, positions are exact"
     );
-    let active: Vec<bool> = (0..positions.len() as u32)
-        .map(|k| !removed.contains(&k))
-        .collect();
     let grid = *gpu.grid();
+    let outside: Vec<u32> = (0..positions.len() as u32)
+        .filter(|&k| !removed.contains(&k) && grid.is_outside(positions[k as usize]))
+        .collect();
+    assert!(
+        !outside.is_empty(),
+        "the scene must have particles outside the grid"
+    );
+    let escaped: Vec<u32> = gpu
+        .take_escaped()
+        .unwrap()
+        .iter()
+        .map(|e| e.particle)
+        .collect();
+    assert_eq!(
+        escaped, outside,
+        "particles outside the grid are parked as escaped"
+    );
+    let active: Vec<bool> = (0..positions.len() as u32)
+        .map(|k| !removed.contains(&k) && !outside.contains(&k))
+        .collect();
     assert_eq!(grid.cell_size, 2f64.powi(-7));
     let cpu = CellList::build(&grid, &positions, &active);
     let lists = gpu.cell_list().unwrap();
@@ -532,7 +550,7 @@ fn hashing_sort_and_pair_lists_equal_the_cpu_exactly() {
             .iter()
             .filter(|&&c| c == ellipdem::cpu::broadphase::NO_CELL)
             .count()
-            == removed.len()
+            == removed.len() + outside.len()
     );
 }
 

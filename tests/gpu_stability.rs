@@ -270,3 +270,59 @@ fn a_non_finite_position_is_reported_and_never_hashed() {
         other => panic!("expected Unstable, got {other}"),
     }
 }
+
+/// 26 spheroids (AR 1 and 2) thrown outwards from a 3 x 3 x 3 lattice at 2-4.5 m/s without
+/// gravity or walls leave the grid's box (the domain rounded up to whole cells): each is
+/// parked and reported once by `take_escaped`, at the step a free flight predicts (`x0 + n dt
+/// v` first outside `GridSpec::is_outside`, within one step for the f64 sum's rounding), none
+/// as discharged, and the one at rest in the middle stays in play. The GPU engine reports the
+/// same particles at the same steps (its f32 flight differs from the f64 one by far less than
+/// a step's travel), so that none of them ever piles into a boundary cell of the hash.
+#[test]
+fn particles_that_leave_the_grid_are_parked_and_reported_like_the_cpu() {
+    let mut particles = Vec::new();
+    for k in 0..27 {
+        let cell = DVec3::new((k % 3) as f64, ((k / 3) % 3) as f64, (k / 9) as f64) - 1.0;
+        let shape = Ellipsoid::spheroid(0.004, if k % 2 == 0 { 1.0 } else { 2.0 });
+        let direction = cell.normalize_or_zero();
+        particles.push(spheroid_at(
+            shape,
+            cell * 0.012,
+            direction * (2.0 + 0.1 * k as f64),
+        ));
+    }
+    let material = ellipdem::bench::bench_material();
+    let setup = gpu_support::setup(particles, &material, vec![], DVec3::ZERO, 1e-5);
+    let steps = 1500;
+    let mut cpu = CpuEngine::new(&setup).unwrap();
+    cpu.advance(steps).unwrap();
+    let escaped = cpu.take_escaped().unwrap();
+    assert!(cpu.take_discharged().unwrap().is_empty());
+    assert_eq!(escaped.len(), 26, "{escaped:?}");
+    let grid = *cpu.grid();
+    for e in &escaped {
+        let p = &setup.particles[e.particle as usize];
+        let predicted = (1..=steps)
+            .find(|&n| grid.is_outside(p.position + n as f64 * setup.dt * p.velocity))
+            .unwrap();
+        assert!(
+            e.step.abs_diff(predicted) <= 1,
+            "particle {} escaped at step {}, a free flight predicts {predicted}",
+            e.particle,
+            e.step
+        );
+    }
+    let snapshot = cpu.snapshot().unwrap();
+    let active: Vec<usize> = (0..27).filter(|&i| snapshot.active[i]).collect();
+    assert_eq!(active, vec![13], "only the particle at rest stays in play");
+    assert!(cpu.take_escaped().unwrap().is_empty(), "reported once");
+
+    let Some(ctx) = gpu_support::context() else {
+        return;
+    };
+    let mut gpu = GpuEngine::new(&setup, ctx, GpuOptions::default()).unwrap();
+    gpu.advance(steps).unwrap();
+    assert_eq!(gpu.take_escaped().unwrap(), escaped);
+    assert!(gpu.take_discharged().unwrap().is_empty());
+    assert_eq!(gpu.snapshot().unwrap().active, snapshot.active);
+}

@@ -211,7 +211,7 @@ fn gpu_structs_match_wgsl() {
             particle,
             step_lo,
             step_hi,
-            _pad0
+            kind
         }
     );
     assert_mirrors!(

@@ -41,6 +41,13 @@
 
 @group(2) @binding(0) var<uniform> step_info: StepInfo;
 
+// A position in cells from the grid origin, anchored (mirrors cpu::broadphase::GridSpec, whose
+// cell_coords and is_outside start from the same relative coordinate).
+fn grid_relative(anchor: vec3<i32>, offset: vec3<f32>) -> vec3<f32> {
+    return (vec3<f32>(anchor - params.grid_origin.xyz) * QUANTUM + (offset - params.grid_origin_rem.xyz))
+        * params.grid_origin_rem.w;
+}
+
 // Whether an earlier step of this submit failed (instability or neighbour-list overflow): every
 // kernel then returns at once, so that the buffers keep the failing step's contacts and velocities
 // for the host's report (GpuEngine::overlap_cause) instead of running on from a broken state.

@@ -19,6 +19,8 @@ const CAUSE_NON_FINITE: u32 = 1u;
 const CAUSE_OVERLAP: u32 = 2u;
 const OVERLAP_PROJECTED: u32 = 0u;
 const OVERLAP_DEEPEST_DISTANCE: u32 = 1u;
+const EVENT_DISCHARGED: u32 = 0u;
+const EVENT_ESCAPED: u32 = 1u;
 const PROBE_PAIR: u32 = 0u;
 const PROBE_PLANE: u32 = 1u;
 const PROBE_CYLINDER: u32 = 2u;
@@ -193,12 +195,12 @@ struct Status {
     _pad2: u32,
 }
 
-// A particle that passed the sink plane.
+// A particle that passed the sink plane (EVENT_DISCHARGED) or left the grid (EVENT_ESCAPED).
 struct DischargeEvent {
     particle: u32,
     step_lo: u32,   // absolute step count after the step in which it discharged, 64-bit
     step_hi: u32,
-    _pad0: u32,
+    kind: u32,
 }
 
 // Per-submit and per-step values (uniforms; StepInfo with a dynamic offset per step).

@@ -7,7 +7,9 @@ use glam::DVec3;
 
 /// A box of cubic cells. Positions outside the box are clamped onto its boundary
 /// cells: clamping never separates two particles that were in neighbouring cells, so
-/// no contact is lost, only a few extra candidates are tested.
+/// no contact is lost, only a few extra candidates are tested. The engines park a
+/// particle whose centre leaves the box ([`GridSpec::is_outside`]), so clamping only
+/// ever concerns inactive slots and the reach of a particle just inside.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GridSpec {
     pub origin: DVec3,
@@ -54,6 +56,21 @@ impl GridSpec {
             clamp(rel.y, self.dims[1]),
             clamp(rel.z, self.dims[2]),
         ]
+    }
+
+    /// Whether a finite point lies outside the grid's box, `origin` to `origin + dims
+    /// cell_size` (the cells [`Self::cell_coords`] would clamp it onto). A particle there has
+    /// left the scene: both engines park it and report it (`Engine::take_escaped`), so that
+    /// no boundary cell collects particles. NaN is never outside: a non-finite position is an
+    /// instability, which the integration reports with the step and the particle.
+    pub fn is_outside(&self, p: DVec3) -> bool {
+        let rel = (p - self.origin) / self.cell_size;
+        let dims = DVec3::new(
+            self.dims[0] as f64,
+            self.dims[1] as f64,
+            self.dims[2] as f64,
+        );
+        p.is_finite() && (rel.cmplt(DVec3::ZERO).any() || rel.cmpge(dims).any())
     }
 
     pub fn linear_index(&self, c: [u32; 3]) -> u32 {

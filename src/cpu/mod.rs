@@ -158,6 +158,8 @@ pub struct CpuEngine {
     step: u64,
     stats: SolverStats,
     discharged: Vec<Discharge>,
+    /// Particles whose centre left the grid's box, parked like discharged ones.
+    escaped: Vec<Discharge>,
     needs_build: bool,
     builds: u64,
     record_loads: bool,
@@ -258,6 +260,7 @@ impl CpuEngine {
             step: 0,
             stats: SolverStats::default(),
             discharged: Vec::new(),
+            escaped: Vec::new(),
             needs_build: true,
             builds: 0,
             record_loads: true,
@@ -285,6 +288,11 @@ impl CpuEngine {
     /// Skin of the neighbour lists (m).
     pub fn skin(&self) -> f64 {
         self.skin
+    }
+
+    /// The broad phase's grid; a particle whose centre leaves its box is parked as escaped.
+    pub fn grid(&self) -> &GridSpec {
+        &self.grid
     }
 
     /// Neighbour-list builds since the engine started.
@@ -465,7 +473,7 @@ impl CpuEngine {
     /// sink. A list build that follows reorders the slots, so it stores the motions
     /// again.
     fn drift_and_store_motions(&mut self) -> (f64, bool) {
-        let (kick, sink, rolling) = (self.kick, self.sink_height, self.rolling);
+        let (kick, sink, rolling, grid) = (self.kick, self.sink_height, self.rolling, self.grid);
         let Particles {
             body,
             inverse_mass,
@@ -482,8 +490,8 @@ impl CpuEngine {
             }
             kick.first_half_and_drift(b, inverse_mass[k], inverse_inertia[k]);
             let full = kick.predicted_motion(b, inverse_mass[k], inverse_inertia[k], rolling);
-            let below = sink.is_some_and(|s| b.position.z < s);
-            (full, ((b.position - built_at[k]).length_squared(), below))
+            let leaves = sink.is_some_and(|s| b.position.z < s) || grid.is_outside(b.position);
+            (full, ((b.position - built_at[k]).length_squared(), leaves))
         };
         let arrays = (
             &mut self.motions,
@@ -681,10 +689,10 @@ impl CpuEngine {
         self.prime_forces()?;
         let kick = self.kick;
         let clock = std::time::Instant::now();
-        let (moved, sunk) = self.drift_and_store_motions();
-        if sunk {
+        let (moved, leaving) = self.drift_and_store_motions();
+        if leaving {
             // Parked slots are inactive: no contact reads the motions just stored.
-            self.park_discharged();
+            self.park_leaving();
         }
         self.stage_times.integrate += clock.elapsed().as_secs_f64();
 
@@ -713,24 +721,34 @@ impl CpuEngine {
         Ok(())
     }
 
-    /// Parks the particles whose centre is below the sink plane, reporting them in id
-    /// order.
-    fn park_discharged(&mut self) {
-        let Some(sink) = self.sink_height else { return };
+    /// Parks the particles whose centre is below the sink plane (discharged) or outside the
+    /// grid's box (escaped), reporting each kind in id order.
+    fn park_leaving(&mut self) {
+        let (sink, grid) = (self.sink_height, self.grid);
         let p = &mut self.particles;
-        let first = self.discharged.len();
+        let (first_discharged, first_escaped) = (self.discharged.len(), self.escaped.len());
         for k in 0..p.len() {
-            if p.active[k] && p.body[k].position.z < sink {
-                p.active[k] = false;
-                p.body[k].force = DVec3::ZERO;
-                p.body[k].torque = DVec3::ZERO;
-                self.discharged.push(Discharge {
-                    particle: p.id[k],
-                    step: self.step + 1,
-                });
+            if !p.active[k] {
+                continue;
             }
+            let position = p.body[k].position;
+            let list = if sink.is_some_and(|s| position.z < s) {
+                &mut self.discharged
+            } else if grid.is_outside(position) {
+                &mut self.escaped
+            } else {
+                continue;
+            };
+            p.active[k] = false;
+            p.body[k].force = DVec3::ZERO;
+            p.body[k].torque = DVec3::ZERO;
+            list.push(Discharge {
+                particle: p.id[k],
+                step: self.step + 1,
+            });
         }
-        self.discharged[first..].sort_unstable_by_key(|d| d.particle);
+        self.discharged[first_discharged..].sort_unstable_by_key(|d| d.particle);
+        self.escaped[first_escaped..].sort_unstable_by_key(|d| d.particle);
     }
 
     /// Every pair of active particles whose bounding spheres overlap, and every
@@ -870,6 +888,10 @@ impl Engine for CpuEngine {
 
     fn take_discharged(&mut self) -> Result<Vec<Discharge>> {
         Ok(std::mem::take(&mut self.discharged))
+    }
+
+    fn take_escaped(&mut self) -> Result<Vec<Discharge>> {
+        Ok(std::mem::take(&mut self.escaped))
     }
 
     fn place(&mut self, id: u32, position: DVec3, orientation: DQuat) -> Result<()> {

@@ -21,6 +21,9 @@ pub const CAUSE_NON_FINITE: u32 = 1;
 pub const CAUSE_OVERLAP: u32 = 2;
 pub const OVERLAP_PROJECTED: u32 = 0;
 pub const OVERLAP_DEEPEST_DISTANCE: u32 = 1;
+/// Kinds of `DischargeEvent`: a centre below the sink plane, and one outside the grid.
+pub const EVENT_DISCHARGED: u32 = 0;
+pub const EVENT_ESCAPED: u32 = 1;
 pub const PROBE_PAIR: u32 = 0;
 pub const PROBE_PLANE: u32 = 1;
 pub const PROBE_CYLINDER: u32 = 2;
@@ -45,6 +48,8 @@ pub const MIRRORED_CONSTANTS: &[(&str, u32)] = &[
     ("CAUSE_OVERLAP", CAUSE_OVERLAP),
     ("OVERLAP_PROJECTED", OVERLAP_PROJECTED),
     ("OVERLAP_DEEPEST_DISTANCE", OVERLAP_DEEPEST_DISTANCE),
+    ("EVENT_DISCHARGED", EVENT_DISCHARGED),
+    ("EVENT_ESCAPED", EVENT_ESCAPED),
     ("PROBE_PAIR", PROBE_PAIR),
     ("PROBE_PLANE", PROBE_PLANE),
     ("PROBE_CYLINDER", PROBE_CYLINDER),
@@ -245,7 +250,8 @@ pub struct DischargeEvent {
     pub particle: u32,
     pub step_lo: u32,
     pub step_hi: u32,
-    pub _pad0: u32,
+    /// `EVENT_DISCHARGED` or `EVENT_ESCAPED`.
+    pub kind: u32,
 }
 
 /// The header of WGSL `DischargeLog`; its `events` array follows at `size_of::<DischargeLog>()`.

@@ -421,6 +421,8 @@ pub struct GpuEngine {
     stats: SolverStats,
     /// Events read from the device but not yet taken.
     pending_events: Vec<Discharge>,
+    /// Escapes read back (`EVENT_ESCAPED`), not yet taken.
+    pending_escapes: Vec<Discharge>,
     /// Events in the device log.
     device_events: u64,
     /// The last step whose state was read back (for the device-loss message).
@@ -753,6 +755,7 @@ impl GpuEngine {
             step: 0,
             stats: SolverStats::default(),
             pending_events: Vec::new(),
+            pending_escapes: Vec::new(),
             device_events: 0,
             last_read: Some(0),
             forces_ready: false,
@@ -1328,10 +1331,16 @@ impl GpuEngine {
             self.last_read,
         )?;
         let events: Vec<DischargeEvent> = bytemuck::pod_collect_to_vec(&bytes);
-        self.pending_events.extend(events.iter().map(|e| Discharge {
-            particle: e.particle,
-            step: e.step_lo as u64 | ((e.step_hi as u64) << 32),
-        }));
+        for e in &events {
+            let event = Discharge {
+                particle: e.particle,
+                step: e.step_lo as u64 | ((e.step_hi as u64) << 32),
+            };
+            match e.kind {
+                EVENT_ESCAPED => self.pending_escapes.push(event),
+                _ => self.pending_events.push(event),
+            }
+        }
         self.context.queue.write_buffer(
             &self.discharge,
             0,
@@ -1500,6 +1509,13 @@ impl Engine for GpuEngine {
     fn take_discharged(&mut self) -> Result<Vec<Discharge>> {
         self.flush_events()?;
         let mut events = std::mem::take(&mut self.pending_events);
+        events.sort_by_key(|e| (e.step, e.particle));
+        Ok(events)
+    }
+
+    fn take_escaped(&mut self) -> Result<Vec<Discharge>> {
+        self.flush_events()?;
+        let mut events = std::mem::take(&mut self.pending_escapes);
         events.sort_by_key(|e| (e.step, e.particle));
         Ok(events)
     }
@@ -1888,6 +1904,7 @@ impl Engine for GpuEngine {
         self.generation = vec![0; n];
         self.device_events = 0;
         self.pending_events.clear();
+        self.pending_escapes.clear();
         self.stats = state.stats;
         self.step = state.step;
         self.forces_ready = true;
