@@ -192,6 +192,9 @@ fn discharge_events_and_recycling_match_the_cpu() {
     // 51 spheroids over a wide orifice (1.5 cm radius in a 2 cm hopper): most drop straight out.
     let mut setup = small_hopper(7, 51, 0.02, 0.015, 1e6, 0.0);
     setup.sink_height = Some(-0.001);
+    // Room for the recycling spots (up to 0.07 m): above the box they would be parked as
+    // escaped.
+    setup.domain_max.z = 0.08;
     let mut cpu = CpuEngine::new(&setup).unwrap();
     let mut gpu = GpuEngine::new(&setup, ctx, GpuOptions::default()).unwrap();
     let steps = (0.035 / setup.dt) as u64;

@@ -18,7 +18,8 @@ fn resting_sphere(r: f64, rho: f64, p: &Material, w: &Material) -> (CpuEngine, f
     let k = 4.0 / 3.0 * effective_modulus(p, w) * r.sqrt();
     let overlap = (mass * G / k).powf(2.0 / 3.0);
     let dt = 0.1 * rayleigh_time(r, rho, p);
-    let eng = engine(
+    // Room for the roll (up to about 0.3 m): outside the box the sphere would be parked.
+    let eng = engine_in_box(
         vec![sphere_at(
             r,
             rho,
@@ -29,6 +30,7 @@ fn resting_sphere(r: f64, rho: f64, p: &Material, w: &Material) -> (CpuEngine, f
         vec![floor(p, w)],
         DVec3::new(0.0, 0.0, -G),
         dt,
+        1.0,
     );
     (eng, dt)
 }

@@ -261,7 +261,9 @@ pub fn fill_step(
 
 /// Random free spots above the bed for recycled particles (steady mode): the zone
 /// from `base` (the settled surface) up by one insertion height, clear of every
-/// active particle. The zone grows upwards if it is full.
+/// active particle. The zone grows upwards if it is full, up to the wall's top: a spot
+/// above it would be outside the simulation box, where the engine parks particles as
+/// escaped. Fewer spots than `count` means the hopper is too full.
 pub fn recycle_spots(
     scene: &Scene,
     snapshot: &Snapshot,
@@ -275,10 +277,14 @@ pub fn recycle_spots(
     let mut bottom = base + reach;
     let height = 4.0 * scene.shape.equivalent_diameter().max(reach);
     for _ in 0..20 {
+        let top = (bottom + height).min(scene.wall_height);
+        if top - bottom < 2.0 * reach {
+            break;
+        }
         let zone = Zone {
             radius: scene.hopper_radius - reach - 1e-9 * scene.hopper_radius,
             bottom,
-            top: bottom + height,
+            top,
         };
         let mut all = existing.clone();
         all.extend(spots.iter().copied());

@@ -33,7 +33,8 @@ pub fn sphere_at(radius: f64, density: f64, position: DVec3, velocity: DVec3) ->
     }
 }
 
-/// Engine with the given particles, optional walls, gravity and dt.
+/// Engine with the given particles, optional walls, gravity and dt, in a box four bounding
+/// radii beyond the particles.
 pub fn engine(
     particles: Vec<ParticleInit>,
     particle_params: PairParams,
@@ -41,10 +42,23 @@ pub fn engine(
     gravity: DVec3,
     dt: f64,
 ) -> CpuEngine {
+    engine_in_box(particles, particle_params, walls, gravity, dt, 0.0)
+}
+
+/// `engine` in a box `margin` (m) wider on every side: a particle whose centre leaves the
+/// box is parked as escaped, so a test whose particles travel far gives them room.
+pub fn engine_in_box(
+    particles: Vec<ParticleInit>,
+    particle_params: PairParams,
+    walls: Vec<WallSpec>,
+    gravity: DVec3,
+    dt: f64,
+    margin: f64,
+) -> CpuEngine {
     let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
     for p in &particles {
-        lo = lo.min(p.position - p.shape.bounding_radius() * 4.0);
-        hi = hi.max(p.position + p.shape.bounding_radius() * 4.0);
+        lo = lo.min(p.position - p.shape.bounding_radius() * 4.0 - margin);
+        hi = hi.max(p.position + p.shape.bounding_radius() * 4.0 + margin);
     }
     CpuEngine::new(&EngineSetup {
         particles,
