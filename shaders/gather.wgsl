@@ -65,9 +65,12 @@ fn gather_kick(
         let body = bodies[p];
         let half = 0.5 * params.gravity_dt.w;
         let velocity = part.velocity.xyz + half * (force * body.inertia_inv_mass.w + params.gravity_dt.xyz);
-        let momentum = part.momentum.xyz + half * quat_rotate_inverse(part.orientation, torque);
+        let kicked = split_add(SplitVec(part.momentum.xyz, part.momentum_fine.xyz),
+            half * quat_rotate_inverse(part.orientation, torque));
+        let momentum = split_value(kicked);
         part.velocity = vec4<f32>(velocity, 0.0);
-        part.momentum = vec4<f32>(momentum, 0.0);
+        part.momentum = vec4<f32>(kicked.coarse, 0.0);
+        part.momentum_fine = vec4<f32>(kicked.fine, 0.0);
         if !(is_finite_vec3(part.offset.xyz) && is_finite_vec3(velocity) && is_finite_vec3(momentum)) {
             record_failure(step_info.step, p, CAUSE_NON_FINITE);
         }

@@ -6,7 +6,7 @@
 
 struct RotationState {
     orientation: vec4<f32>,
-    momentum: vec3<f32>,
+    momentum: SplitVec,
 }
 
 // Half angles up to this take the series: at |x| = 1/16 the first omitted terms (x^7/7! of the
@@ -32,29 +32,31 @@ fn half_angle_sin_cos(x: f32) -> vec2<f32> {
 
 // mirrors cpu::integrate::rotate_about_body_axis: exact flow of pi_k^2/(2 I_k) for time h. The
 // body turns by theta = h pi_k / I_k: the quaternion by the half-angle pair (s2, c2), the momentum
-// back by sin theta = 2 s2 c2 and the versine 1 - cos theta = 2 s2^2, applied as
-// m + (s m_b - v m_a). In f32, cos theta itself would round near 1 to 6e-8, an error of the same
-// sign at every sub-rotation of a steady spin, so |pi| would drift by that each time (5e-4 over
-// 2e4 steps, tests/gpu_rotation.rs); the small v carries it to full relative precision instead.
-fn rotate_about_body_axis(orientation: vec4<f32>, momentum: vec3<f32>, inertia: vec3<f32>, axis: u32, h: f32) -> RotationState {
+// back by sin theta = 2 s2 c2 and the versine 1 - cos theta = 2 s2^2, applied as the change
+// (s m_b - v m_a, -(s m_a + v m_b)) added to the split momentum. In f32, cos theta itself would
+// round near 1 to 6e-8, an error of the same sign at every sub-rotation of a steady spin; the
+// small v carries it to full relative precision instead, and the split momentum keeps the sum
+// to 2^-40 where one f32 would round every change to 6e-8 (docs/ENGINES.md, "GPU rotation").
+fn rotate_about_body_axis(orientation: vec4<f32>, split: SplitVec, inertia: vec3<f32>, axis: u32, h: f32) -> RotationState {
+    let momentum = split_value(split);
     let theta = h * momentum[axis] / inertia[axis];
     let half_angle = half_angle_sin_cos(0.5 * theta);
     let s2 = half_angle.x;
     let c2 = half_angle.y;
     let s = 2.0 * s2 * c2;
     let v = 2.0 * s2 * s2;
-    var m = momentum;
+    var change = vec3<f32>(0.0);
     let a = (axis + 1u) % 3u;
     let b = (axis + 2u) % 3u;
-    m[a] = momentum[a] + (s * momentum[b] - v * momentum[a]);
-    m[b] = momentum[b] - (s * momentum[a] + v * momentum[b]);
+    change[a] = s * momentum[b] - v * momentum[a];
+    change[b] = -(s * momentum[a] + v * momentum[b]);
     var q_axis = vec3<f32>(0.0);
     q_axis[axis] = s2;
-    return RotationState(quat_mul(orientation, vec4<f32>(q_axis, c2)), m);
+    return RotationState(quat_mul(orientation, vec4<f32>(q_axis, c2)), split_add(split, change));
 }
 
 // mirrors cpu::integrate::free_rotation: R1(h/2) R2(h/2) R3(h) R2(h/2) R1(h/2), renormalised.
-fn free_rotation(orientation: vec4<f32>, momentum: vec3<f32>, inertia: vec3<f32>, dt: f32) -> RotationState {
+fn free_rotation(orientation: vec4<f32>, momentum: SplitVec, inertia: vec3<f32>, dt: f32) -> RotationState {
     var r = rotate_about_body_axis(orientation, momentum, inertia, 0u, 0.5 * dt);
     r = rotate_about_body_axis(r.orientation, r.momentum, inertia, 1u, 0.5 * dt);
     r = rotate_about_body_axis(r.orientation, r.momentum, inertia, 2u, dt);
@@ -121,10 +123,12 @@ fn particle_kick_drift(i: u32) -> bool {
             p.offset = vec4<f32>(drifted.rem, 0.0);
         }
         p.velocity = vec4<f32>(velocity, 0.0);
-        let kicked = p.momentum.xyz + half * quat_rotate_inverse(p.orientation, p.torque.xyz);
+        let kicked = split_add(SplitVec(p.momentum.xyz, p.momentum_fine.xyz),
+            half * quat_rotate_inverse(p.orientation, p.torque.xyz));
         let turned = free_rotation(p.orientation, kicked, inertia, dt);
         p.orientation = turned.orientation;
-        p.momentum = vec4<f32>(turned.momentum, 0.0);
+        p.momentum = vec4<f32>(turned.momentum.coarse, 0.0);
+        p.momentum_fine = vec4<f32>(turned.momentum.fine, 0.0);
         // Sink: a centre below the sink plane has discharged (exact anchored comparison). A
         // finite centre outside the grid has escaped (cpu::broadphase::GridSpec::is_outside):
         // parked the same way, so that no boundary cell of the hash collects particles. A
@@ -156,12 +160,13 @@ fn particle_kick_drift(i: u32) -> bool {
     // the values predicted to the end of the step from last step's forces, v + dt/2 a_old,
     // pi + dt/2 R^T tau_old. Angular velocities use the orientation after the drift, for both.
     var velocity = p.velocity.xyz;
-    var momentum = p.momentum.xyz;
+    let current_momentum = split_value(SplitVec(p.momentum.xyz, p.momentum_fine.xyz));
+    var momentum = current_momentum;
     if step_info.initial == 0u {
         velocity += half * (p.force.xyz * inverse_mass + gravity);
         momentum += half * quat_rotate_inverse(p.orientation, p.torque.xyz);
     }
     motion[i] = Motion(vec4<f32>(velocity, inverse_mass), vec4<f32>(quat_rotate(p.orientation, momentum / inertia), 0.0),
-        vec4<f32>(p.velocity.xyz, 0.0), vec4<f32>(quat_rotate(p.orientation, p.momentum.xyz / inertia), 0.0));
+        vec4<f32>(p.velocity.xyz, 0.0), vec4<f32>(quat_rotate(p.orientation, current_momentum / inertia), 0.0));
     return moved_far;
 }

@@ -58,19 +58,17 @@ fn momentum_drift(trig_error: f32, steps: u64, every: u64) -> Option<f64> {
     Some(worst)
 }
 
-/// An error of 1e-6 in every sine and cosine (what real GPUs give) leaves |pi| where exact ones
-/// leave it: the rotation takes its half-angle pair back onto the unit circle and turns the
-/// momentum by the versine, so no sin/cos error can rescale it. Before, the same error drifted
-/// |pi| by 6.2e-2 over these 2e4 steps (exact sin/cos: 5.6e-4); now both give 2.7e-4 on lavapipe.
-///
-/// What remains is f32 rounding of the momentum update itself: near a steady spin a
-/// component's change per step is a few ulps or less, and round-to-nearest drops or keeps the
-/// same fraction of it each step, so it adds up rather than averaging out. The bound, 1e-3
-/// (4x what lavapipe gives), guards that floor: the old full-angle cosine, rounded near 1,
-/// doubled it, and a sin/cos error of 1e-6 would exceed it 60 times over.
+/// |pi| = |L| stays within 1e-6 over 1e5 steps, with exact sines and cosines and with an error
+/// of 1e-6 injected into every one (what real GPUs give). The rotation takes its half-angle pair
+/// back onto the unit circle and turns the momentum by the versine, so no sin/cos error can
+/// rescale it; the momentum is held split in two f32 (anchor.wgsl `SplitVec`, about 40 bits), so
+/// the f32 rounding of each change no longer adds up. On lavapipe: 4.8e-9 exact and 1.1e-8 with
+/// the error over 1e5 steps. With one f32 momentum the same run drifted by 2.7e-4 in 2e4 steps
+/// (round-to-nearest keeps or drops the same fraction of a near-steady spin's tiny changes), and
+/// before the half-angle pair by 6.2e-2 with the error injected.
 #[test]
 fn free_rotation_keeps_the_momentum_length_whatever_the_sin_cos_error() {
-    let steps = std::env::var("ROTATION_STEPS").map_or(20_000, |s| s.parse().unwrap());
+    let steps = std::env::var("ROTATION_STEPS").map_or(100_000, |s| s.parse().unwrap());
     let Some(exact) = momentum_drift(0.0, steps, steps / 10) else {
         return;
     };
@@ -78,9 +76,12 @@ fn free_rotation_keeps_the_momentum_length_whatever_the_sin_cos_error() {
     eprintln!(
         "|pi| drift over {steps} steps: exact sin/cos {exact:.3e}, error 1e-6 {perturbed:.3e}"
     );
-    assert!(exact < 1e-3, "f32 floor exceeded: {exact:.3e}");
     assert!(
-        perturbed < 1.1 * exact + 1e-6,
-        "a sin/cos error of 1e-6 moved |pi| by {perturbed:.3e} against {exact:.3e} without it"
+        exact < 1e-6,
+        "|pi| drifted by {exact:.3e} with exact sin/cos"
+    );
+    assert!(
+        perturbed < 1e-6,
+        "a sin/cos error of 1e-6 moved |pi| by {perturbed:.3e} (exact sin/cos: {exact:.3e})"
     );
 }

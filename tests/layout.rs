@@ -95,6 +95,7 @@ fn gpu_structs_match_wgsl() {
             velocity,
             orientation,
             momentum,
+            momentum_fine,
             force,
             torque,
             in_play,

@@ -122,3 +122,55 @@ fn qvec_perpendicular(v: QVec, direction: vec3<f32>, aligned_axis: u32) -> QVec 
     let value = qvec_value(v);
     return qvec_normalize(QVec(vec3<i32>(0), value - direction * dot(direction, value)));
 }
+
+// --- Split angular momentum: mirrors gpu::anchor::split_momentum and join_momentum ---
+//
+// A body-frame angular momentum held as a coarse f32 vector c on a power-of-two grid g plus a
+// fine f32 vector f with |f| <= g/2, pi = c + f exactly, about 40 significant bits (docs/
+// ENGINES.md, "GPU rotation"). Free rotation conserves |pi|, and in one f32 its per-step
+// rounding (6e-8 relative, in part systematic near a steady spin) would drift |pi| by 1e-4 over
+// 1e4 steps. g is 2^-16 of the largest component's power of two, so c keeps at most 17
+// significant bits and every carry below is exact; like the anchored positions, no float
+// error-free transform is used (round() does the splitting), so a compiler's reassociation
+// cannot fold it away.
+struct SplitVec {
+    coarse: vec3<f32>,
+    fine: vec3<f32>,
+}
+
+// Smallest grid, 2^-100: momenta below 2^-84 kg m^2/s (1e-25; a 1 mm grain turns at 1e-12
+// rad/s with 1e-13) keep at least this absolute resolution.
+const SPLIT_MIN_GRID: f32 = 0x1p-100f;
+
+// Grid of a vector's coarse part: its largest component's power of two (the exponent bits,
+// exact), times 2^-16.
+fn split_grid(v: vec3<f32>) -> f32 {
+    let largest = max(abs(v.x), max(abs(v.y), abs(v.z)));
+    let power = bitcast<f32>(bitcast<u32>(largest) & 0x7f800000u);
+    return max(power * (1.0 / 65536.0), SPLIT_MIN_GRID);
+}
+
+// The nearest f32 of c + f (one rounding).
+fn split_value(v: SplitVec) -> vec3<f32> {
+    return v.coarse + v.fine;
+}
+
+// v + d, back on the grid of the sum: the fine part takes d (one rounding, at 2^-40 of the
+// momentum), then whole grid steps move into the coarse part. c - c_hi and r - k are exact
+// (multiples of ulp on both sides, the difference smaller than either), c_hi + k is exact (both
+// multiples of g, below 2^18 g). A non-finite sum is kept whole in the coarse part, where the
+// bit-pattern finiteness tests see it.
+fn split_add(v: SplitVec, d: vec3<f32>) -> SplitVec {
+    let fine = v.fine + d;
+    let sum = v.coarse + fine;
+    if !is_finite_vec3(sum) {
+        return SplitVec(sum, vec3<f32>(0.0));
+    }
+    let g = split_grid(sum);
+    // 1/g by the exponent bits (exact; WGSL allows 2.5 ulp for a division).
+    let inverse = bitcast<f32>(0x7f000000u - bitcast<u32>(g));
+    let coarse_hi = round(v.coarse * inverse) * g;
+    let r = (v.coarse - coarse_hi) + fine;
+    let k = round(r * inverse) * g;
+    return SplitVec(coarse_hi + k, r - k);
+}

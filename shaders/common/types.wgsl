@@ -74,7 +74,9 @@ struct Particle {
     offset: vec4<f32>,       // xyz remainder (m), |offset| <= QUANTUM/2 after each drift; w unused
     velocity: vec4<f32>,     // xyz (m/s); w unused
     orientation: vec4<f32>,  // unit quaternion xyzw, body to world
-    momentum: vec4<f32>,     // xyz body-frame angular momentum I omega_body (kg m^2/s); w unused
+    momentum: vec4<f32>,     // xyz coarse part of the body-frame angular momentum I omega_body
+                             // (kg m^2/s, anchor.wgsl SplitVec); w unused
+    momentum_fine: vec4<f32>, // xyz its fine part; w unused
     force: vec4<f32>,        // xyz contact force of the last evaluation (N); w unused
     torque: vec4<f32>,       // xyz contact torque (N m), world; w unused
     in_play: u32,             // 0: parked or removed (no contacts, no motion)

@@ -14,7 +14,7 @@ use super::buffers::Sizes;
 use crate::error::{Error, Result};
 
 /// Host bytes per particle of a GPU run besides the device buffers: the engine's host arrays
-/// (mass properties, generations, about 60 B), the read-back of the particle records (128 B)
+/// (mass properties, generations, about 60 B), the read-back of the particle records (144 B)
 /// and the run's host copies (snapshot about 110 B, height band, setup), rounded up.
 pub const HOST_BYTES_PER_PARTICLE: f64 = 500.0;
 

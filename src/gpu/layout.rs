@@ -106,7 +106,9 @@ pub struct Particle {
     pub offset: [f32; 4],
     pub velocity: [f32; 4],
     pub orientation: [f32; 4],
+    /// Body-frame angular momentum as `momentum + momentum_fine` (anchor::split_momentum).
     pub momentum: [f32; 4],
+    pub momentum_fine: [f32; 4],
     pub force: [f32; 4],
     pub torque: [f32; 4],
     pub in_play: u32,

@@ -297,6 +297,11 @@ pub fn body_record(quantum: &Quantum, shape: &Ellipsoid, mass: f64) -> Body {
     }
 }
 
+/// A record's body-frame angular momentum, its two parts joined (exact in f64).
+fn momentum_of(p: &Particle) -> DVec3 {
+    anchor::join_momentum(p.momentum, p.momentum_fine)
+}
+
 /// A particle's dynamic record at a pose and motion.
 pub fn particle_record(
     quantum: &Quantum,
@@ -307,12 +312,14 @@ pub fn particle_record(
     generation: u32,
 ) -> Particle {
     let (anchor, offset) = quantum.split_vec(position);
+    let (momentum, momentum_fine) = anchor::split_momentum(momentum);
     Particle {
         anchor,
         offset,
         velocity: vec4(velocity, 0.0),
         orientation: quat4(orientation),
-        momentum: vec4(momentum, 0.0),
+        momentum,
+        momentum_fine,
         force: [0.0; 4],
         torque: [0.0; 4],
         in_play: 1,
@@ -1500,7 +1507,7 @@ impl Engine for GpuEngine {
             angular_velocity: records
                 .iter()
                 .zip(&self.inertia)
-                .map(|(p, i)| dquat(p.orientation) * (dvec3(p.momentum) / *i))
+                .map(|(p, i)| dquat(p.orientation) * (momentum_of(p) / *i))
                 .collect(),
             active: records.iter().map(|p| p.in_play != 0).collect(),
         })
@@ -1747,7 +1754,7 @@ impl Engine for GpuEngine {
             position: records.iter().map(|p| self.position_of(p)).collect(),
             velocity: records.iter().map(|p| dvec3(p.velocity)).collect(),
             orientation: records.iter().map(|p| dquat(p.orientation)).collect(),
-            momentum: records.iter().map(|p| dvec3(p.momentum)).collect(),
+            momentum: records.iter().map(momentum_of).collect(),
             momentum_frame: MomentumFrame::Body,
             force: records.iter().map(|p| dvec3(p.force)).collect(),
             torque: records.iter().map(|p| dvec3(p.torque)).collect(),
