@@ -194,6 +194,9 @@ pub struct BenchRow {
     pub candidates_per_particle: Option<f64>,
     /// Wall time by stage (s) within the timed steps, where the backend measures it.
     pub stages: serde_json::Value,
+    /// GPU rows: the device memory traffic per particle-step by kernel, a model
+    /// (`gpu::traffic`) fed with this row's measured lists, contacts and builds.
+    pub traffic: Option<Vec<crate::gpu::traffic::KernelTraffic>>,
 }
 
 /// Backends a bench can run on.
@@ -269,6 +272,7 @@ pub fn bench_row(
                     "wall_contacts": stages.walls - stages0.walls,
                     "gather": stages.gather - stages0.gather,
                 }),
+                traffic: None,
             })
         }
     }
@@ -302,6 +306,19 @@ pub fn gpu_bench_row(
     let mut engine = GpuEngine::new(&setup, context.clone(), *options)?;
     let m = measure_gpu(&mut engine, warmup, steps)?;
     let builds = m.builds;
+    let entries: usize = engine.neighbour_lists()?.iter().map(Vec::len).sum();
+    let candidates = entries as f64 / m.active as f64;
+    let spec = *engine.specialization();
+    let inputs = crate::gpu::traffic::TrafficInputs {
+        list_entries: candidates,
+        pair_contacts: 2.0 * m.pair_contacts as f64 / m.active as f64,
+        wall_contacts: m.wall_contacts as f64 / m.active as f64,
+        builds_per_step: builds as f64 / steps.max(1) as f64,
+        particles_per_cell: m.active as f64 / engine.grid().cell_count() as f64,
+        walls: setup.walls.len() as u32,
+        has_cylinder: spec.has_cylinder,
+        warm_starts: spec.variant == crate::gpu::shaders::ShapeVariant::Ellipsoids,
+    };
     Ok(BenchRow {
         backend: engine.describe(),
         shape,
@@ -315,8 +332,9 @@ pub fn gpu_bench_row(
         newton_iterations_per_solve: m.iterations_per_solve,
         memory_bytes_per_particle: engine.device_bytes() as f64 / particles as f64,
         list_builds_per_100_steps: 100.0 * builds as f64 / steps as f64,
-        candidates_per_particle: None,
+        candidates_per_particle: Some(candidates),
         stages: m.stages,
+        traffic: Some(crate::gpu::traffic::step_traffic(&inputs)),
     })
 }
 

@@ -170,6 +170,10 @@ pub enum Command {
         /// run's output folder), time per step and by stage.
         #[arg(long, value_name = "DIR", conflicts_with = "specialisation")]
         checkpoint: Option<PathBuf>,
+        /// A GPU's memory bandwidth (bytes/s, e.g. 3.35e12 for an H100): GPU rows also print
+        /// the particle-steps/s that the traffic model's bytes per particle-step allow at it.
+        #[arg(long, value_name = "BYTES_PER_S")]
+        bandwidth: Option<f64>,
     },
     /// Error against run time: sweep dt, Newton tolerance and cap, overlap definition;
     /// errors of contact forces, trajectories, elastic-collision energy (and W with
@@ -376,7 +380,17 @@ pub fn run(cli: Cli) -> Result<()> {
             particles,
             specialisation,
             checkpoint,
+            bandwidth,
         } => {
+            if let Some(bw) = bandwidth {
+                if !(bw.is_finite() && bw > 0.0) {
+                    return Err(Error::config(
+                        "--bandwidth",
+                        bw,
+                        "a finite memory bandwidth above 0 bytes/s (an H100: 3.35e12)",
+                    ));
+                }
+            }
             use crate::bench::{
                 gpu_bench_row, ladder, specialisation_gain, stage_table, steps_for, table, write,
                 BenchBackend, BenchScene,
@@ -512,6 +526,17 @@ pub fn run(cli: Cli) -> Result<()> {
             }
             println!("{}", table(&rows));
             println!("{}", stage_table(&rows));
+            let traffic: Vec<_> = rows
+                .iter()
+                .filter_map(|r| {
+                    let label =
+                        format!("{} {} N = {}", r.shape.name(), r.scene.name(), r.particles);
+                    r.traffic.clone().map(|t| (label, t))
+                })
+                .collect();
+            if !traffic.is_empty() {
+                println!("{}", crate::gpu::traffic::table(&traffic, bandwidth));
+            }
             for line in &too_large {
                 println!("{line}");
             }

@@ -93,6 +93,26 @@ fn bench_row_counts_the_device_buffers() {
     assert!(row.contacts_per_particle > 5.0, "{row:?}");
     let stages = row.stages.as_object().unwrap();
     assert!(stages.contains_key("observers"));
+    // The traffic model is fed with this row's lists: the pair kernel reads each owned entry's
+    // partner record and body (half the list entries), and the lists hold the contacts.
+    let candidates = row.candidates_per_particle.unwrap();
+    assert!(candidates > row.contacts_per_particle, "{row:?}");
+    let traffic = row.traffic.as_ref().unwrap();
+    let pairs = traffic
+        .iter()
+        .find(|k| k.kernel == "pair_contacts")
+        .unwrap();
+    let partner = 0.5 * candidates * (size_of::<Particle>() + size_of::<Body>()) as f64;
+    assert!(
+        (pairs.partner_read - partner).abs() < 1e-9 * partner,
+        "{pairs:?}"
+    );
+    for kernel in ["kick_drift", "gather_kick", "wall_contacts", "list_build"] {
+        assert!(
+            traffic.iter().any(|k| k.kernel == kernel),
+            "{kernel}: {traffic:?}"
+        );
+    }
 }
 
 /// The three sphere paths of `--specialisation` compute the same contacts: after a few steps of

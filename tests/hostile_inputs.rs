@@ -143,3 +143,21 @@ fn check_calls_a_capacity_a_capacity() {
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(report["particles"], 900);
 }
+
+/// A bandwidth that is not a positive finite number is refused naming the option, before any
+/// benchmark runs.
+#[test]
+fn bench_refuses_a_meaningless_bandwidth() {
+    for value in ["0", "-3e12", "inf", "NaN"] {
+        let out = Command::new(env!("CARGO_BIN_EXE_ellipdem"))
+            .args(["bench", "--quick", &format!("--bandwidth={value}")])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{value}: {err}");
+        assert!(
+            err.contains("--bandwidth") && err.contains("above 0"),
+            "{value}: {err}"
+        );
+    }
+}

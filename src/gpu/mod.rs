@@ -43,6 +43,7 @@ pub mod pipelines;
 pub mod precision;
 pub mod probe;
 pub mod shaders;
+pub mod traffic;
 
 use crate::contact::geometry::WarmPoint;
 use crate::contact::OverlapDefinition;
