@@ -14,7 +14,8 @@ fn empty_wall_force() -> WallForce {
     return WallForce(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
 }
 
-// Contact law and history of one wall contact, written to slot `slot` of particle i. The wall's
+// Contact law and history of one wall contact, written to slot `slot` of particle i; whether it
+// touches (the gather's wall_mask bit). The wall's
 // previous contacts are its SLOTS_PER_WALL slots from wall.slot. `centre` is the particle centre
 // relative to the grid origin.
 fn finish_wall_contact(
@@ -28,7 +29,7 @@ fn finish_wall_contact(
     warm: vec4<f32>,
     has_warm: bool,
     centre: vec3<f32>,
-) {
+) -> bool {
     let base = i * WALL_SLOTS;
     let point = geom.point_radius.xyz;
     // The contact point relative to the grid origin, for matching (f32 is ample: matches are
@@ -69,6 +70,7 @@ fn finish_wall_contact(
     }
     wall_cur[base + slot] = state;
     wall_force[base + slot] = force;
+    return in_contact(geom);
 }
 
 @compute @workgroup_size(WORKGROUP_SIZE)
@@ -97,8 +99,10 @@ fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
     }
     let p = particles[i];
     if p.in_play == 0u {
+        particles[i].wall_mask = 0u;
         return;
     }
+    var mask = 0u;
     let body = bodies[i];
     let rot = quat_to_mat3(p.orientation);
     let centre = qvec_value(qvec_difference(params.grid_origin.xyz, params.grid_origin_rem.xyz, p.anchor.xyz, p.offset.xyz));
@@ -173,7 +177,12 @@ fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
             } else if c == 2u {
                 g = g2;
             }
-            finish_wall_contact(tally, i, p, body, wall, wall.slot + c, g, warm, has_warm, centre);
+            if finish_wall_contact(tally, i, p, body, wall, wall.slot + c, g, warm, has_warm, centre) {
+                mask |= 1u << (wall.slot + c);
+            }
         }
     }
+    // The slots in contact, for the gather: it then reads no empty slot's force (6 of them, 384 B,
+    // for every particle of a hopper, of which about 0.1 touch a wall).
+    particles[i].wall_mask = mask;
 }

@@ -100,7 +100,7 @@ fn gpu_structs_match_wgsl() {
             torque,
             in_play,
             generation,
-            _pad0,
+            wall_mask,
             _pad1
         }
     );

@@ -81,7 +81,7 @@ struct Particle {
     torque: vec4<f32>,       // xyz contact torque (N m), world; w unused
     in_play: u32,             // 0: parked or removed (no contacts, no motion)
     generation: u32,         // bumped by place(): histories carry only between equal generations
-    _pad0: u32,
+    wall_mask: u32,          // bit s: wall slot s holds a contact (walls.wgsl), read by gather.wgsl
     _pad1: u32,
 }
 

@@ -33,6 +33,8 @@ pub const MAX_WALLS: u32 = 8;
 /// (contact::walls::MAX_PLATE_CONTACTS), so that a wall can change kind (Engine::set_wall)
 /// without moving any history; planes and cylinders use the first.
 pub const SLOTS_PER_WALL: u32 = 3;
+// `Particle::wall_mask` has a bit per wall slot.
+const _: () = assert!(SLOTS_PER_WALL * MAX_WALLS <= 32);
 
 /// Every WGSL constant above, for the mirror check in `tests/layout.rs`.
 pub const MIRRORED_CONSTANTS: &[(&str, u32)] = &[
@@ -113,7 +115,8 @@ pub struct Particle {
     pub torque: [f32; 4],
     pub in_play: u32,
     pub generation: u32,
-    pub _pad0: u32,
+    /// Bit `s`: wall slot `s` holds a contact this step (walls.wgsl); the gather reads only those.
+    pub wall_mask: u32,
     pub _pad1: u32,
 }
 

@@ -325,7 +325,7 @@ pub fn particle_record(
         torque: [0.0; 4],
         in_play: 1,
         generation,
-        _pad0: 0,
+        wall_mask: 0,
         _pad1: 0,
     }
 }

@@ -92,10 +92,15 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
                 + (owned - pairs).max(0.0) * 8.0,
         },
         // Per entry its record link and partner id, and the pair load: half its own records,
-        // half its partners'.
+        // half its partners'; the wall loads of the slots its mask marks.
         KernelTraffic {
             kernel: "gather_kick",
-            read: particle + body + 4.0 + c * 8.0 + owned * force + slots * wall_force,
+            read: particle
+                + body
+                + 4.0
+                + c * 8.0
+                + owned * force
+                + inputs.wall_contacts * wall_force,
             partner_read: (c - owned) * force,
             write: particle,
         },
@@ -233,13 +238,13 @@ mod tests {
         assert!((pairs.partner_read - 6.5 * 192.0).abs() < 1e-9);
         assert!((pairs.write - (6.5 * 48.0 + 3.2 * 64.0 + 3.3 * 8.0)).abs() < 1e-9);
         let gather = &k[2];
-        assert!((gather.read - (196.0 + 13.0 * 8.0 + 6.5 * 48.0 + 6.0 * 64.0)).abs() < 1e-9);
+        assert!((gather.read - (196.0 + 13.0 * 8.0 + 6.5 * 48.0 + 0.1 * 64.0)).abs() < 1e-9);
         assert!((gather.partner_read - 6.5 * 48.0).abs() < 1e-9);
         let walls = &k[3];
         assert!((walls.read - (256.0 + 0.1 * 256.0)).abs() < 1e-9);
         assert!((walls.write - (48.0 + 0.1 * 128.0)).abs() < 1e-9);
         let (own, partner) = sums(&k);
-        let unbuilt = 432.0 + (pairs.read + pairs.write) + 1140.0 + (walls.read + walls.write);
+        let unbuilt = 432.0 + (pairs.read + pairs.write) + 762.4 + (walls.read + walls.write);
         assert!(
             (own - unbuilt - k[4].read - k[4].write).abs() < 1e-9,
             "{own}"
