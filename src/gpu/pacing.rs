@@ -13,9 +13,10 @@ use std::time::Duration;
 /// eighth of Windows' 2 s TDR limit.
 pub const DEFAULT_TARGET: Duration = Duration::from_millis(250);
 
-/// The first submit's length, when nothing is measured yet: a single step of a million
-/// ellipsoids on a software adapter stays within the watchdog limits.
-pub const FIRST_STEPS: u32 = 4;
+/// The first submit's length, when nothing is measured yet: one step, since a step of a
+/// million ellipsoids on a software adapter takes tens of seconds (the growth to 256 steps
+/// costs four more submits where steps are fast).
+pub const FIRST_STEPS: u32 = 1;
 
 /// A measured submit can at most quadruple the next one, so that one fast submit (a step
 /// without a list build, say) cannot make the next overshoot the target many times.
@@ -87,6 +88,8 @@ mod tests {
         let mut p = SubmitPacing::new(256, Some(ms(250)));
         assert_eq!(p.next_steps(), FIRST_STEPS);
         // 10 ms a step: 25 steps reach the target, reached after a growth of at most 4x.
+        p.record(1, ms(10));
+        assert_eq!(p.next_steps(), 4);
         p.record(4, ms(40));
         assert_eq!(p.next_steps(), 16);
         p.record(16, ms(160));
