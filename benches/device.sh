@@ -15,9 +15,11 @@
 # stays inside 10 minutes on a workstation GPU:
 #   1. `ellipdem adapters`;
 #   2. the CPU-vs-GPU cross-check tests (kernels, trajectories, the skin's bitwise test,
-#      stiff case, checkpoints, errors, hopper discharge rate against the CPU engine);
+#      stiff case, checkpoints, errors, hopper discharge rate against the CPU engine,
+#      and free rotation with the adapter's own sin/cos, 1e5 steps);
 #   3. the bench ladder on the GPU up to the largest N that fits (1e6 by default,
-#      MAX_N overrides), the quick CPU ladder on the same machine for ratios, and the
+#      MAX_N overrides) with the traffic model's bound at BANDWIDTH bytes/s (3.35e12,
+#      an H100, by default), the quick CPU ladder on the same machine for ratios, and the
 #      sphere-specialisation ratio;
 #   4. the accuracy sweep with its f32 GPU row;
 # and prints a short table. Everything lands in OUT_DIR (default: $OUT, else
@@ -41,7 +43,7 @@ prepare() {
 import json, shutil, sys
 pack = sys.argv[1]
 wanted = {"gpu_kernels", "gpu_trajectories", "gpu_stiff", "gpu_checkpoint", "gpu_errors",
-          "gpu_hopper", "gpu_stability", "gpu_bench", "gpu_cli", "gpu_skin"}
+          "gpu_hopper", "gpu_stability", "gpu_bench", "gpu_cli", "gpu_skin", "gpu_rotation"}
 found = set()
 for line in open(f"{pack}/build.json"):
     msg = json.loads(line)
@@ -131,10 +133,11 @@ run() {
     deadline=$((SECONDS + ${BUDGET_S:-570}))
     step adapters 30 "$bin" adapters
     for t in gpu_kernels gpu_trajectories gpu_skin gpu_stiff gpu_checkpoint gpu_errors \
-        gpu_stability gpu_bench gpu_cli gpu_hopper; do
+        gpu_stability gpu_bench gpu_cli gpu_hopper gpu_rotation; do
                 step "$t" 150 "$bindir/$t" --nocapture
     done
-        step bench_gpu 300 "$bin" bench --backend gpu --max-particles "$max_n" --json "$out/bench_gpu.json"
+        step bench_gpu 300 "$bin" bench --backend gpu --max-particles "$max_n" \
+            --bandwidth "${BANDWIDTH:-3.35e12}" --json "$out/bench_gpu.json"
     step bench_cpu_quick 120 "$bin" bench --backend cpu --quick --json "$out/bench_cpu.json"
         step specialisation 150 "$bin" bench --specialisation --json "$out/specialisation.json"
     step accuracy 90 "$bin" accuracy --quick --gpu on --out "$out/accuracy"
@@ -161,7 +164,7 @@ run() {
             echo '```'
                         # The table and stage split as the bench prints them at the end.
             if grep -q '^backend ' "$out/$b.log"; then
-                sed -n '/^backend /,$p' "$out/$b.log" | head -80
+                sed -n '/^backend /,$p' "$out/$b.log" | head -120
             else
                 head -40 "$out/$b.log"
             fi
