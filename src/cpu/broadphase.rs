@@ -17,6 +17,24 @@ pub struct GridSpec {
     pub dims: [u32; 3],
 }
 
+/// The box a grid covers (see [`GridSpec::grid_box`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GridBox {
+    pub lo: DVec3,
+    pub hi: DVec3,
+}
+
+impl GridBox {
+    /// Whether a finite point lies outside (`p < lo` or `p >= hi` in some coordinate).
+    /// Compared against the corners, with no division, because the CPU engine asks it of
+    /// every particle at every step. NaN is never outside: a non-finite position is an
+    /// instability, which the integration reports with the step and the particle.
+    #[inline]
+    pub fn is_outside(&self, p: DVec3) -> bool {
+        (p.cmplt(self.lo).any() || p.cmpge(self.hi).any()) && p.is_finite()
+    }
+}
+
 impl GridSpec {
     /// Grid over `[lo, hi]` with cells at least `min_cell` wide (the largest bounding
     /// diameter plus skin), capped at `max_cells` cells by growing the cells.
@@ -58,19 +76,25 @@ impl GridSpec {
         ]
     }
 
-    /// Whether a finite point lies outside the grid's box, `origin` to `origin + dims
-    /// cell_size` (the cells [`Self::cell_coords`] would clamp it onto). A particle there has
-    /// left the scene: both engines park it and report it (`Engine::take_escaped`), so that
-    /// no boundary cell collects particles. NaN is never outside: a non-finite position is an
-    /// instability, which the integration reports with the step and the particle.
-    pub fn is_outside(&self, p: DVec3) -> bool {
-        let rel = (p - self.origin) / self.cell_size;
+    /// The grid's box, `origin` to `origin + dims cell_size`: the cells
+    /// [`Self::cell_coords`] would clamp a point outside onto. A particle whose centre leaves
+    /// it has left the scene: both engines park it and report it (`Engine::take_escaped`), so
+    /// that no boundary cell collects particles.
+    pub fn grid_box(&self) -> GridBox {
         let dims = DVec3::new(
             self.dims[0] as f64,
             self.dims[1] as f64,
             self.dims[2] as f64,
         );
-        p.is_finite() && (rel.cmplt(DVec3::ZERO).any() || rel.cmpge(dims).any())
+        GridBox {
+            lo: self.origin,
+            hi: self.origin + dims * self.cell_size,
+        }
+    }
+
+    /// [`GridBox::is_outside`] of [`Self::grid_box`].
+    pub fn is_outside(&self, p: DVec3) -> bool {
+        self.grid_box().is_outside(p)
     }
 
     pub fn linear_index(&self, c: [u32; 3]) -> u32 {

@@ -473,7 +473,8 @@ impl CpuEngine {
     /// sink. A list build that follows reorders the slots, so it stores the motions
     /// again.
     fn drift_and_store_motions(&mut self) -> (f64, bool) {
-        let (kick, sink, rolling, grid) = (self.kick, self.sink_height, self.rolling, self.grid);
+        let (kick, sink, rolling) = (self.kick, self.sink_height, self.rolling);
+        let grid = self.grid.grid_box();
         let Particles {
             body,
             inverse_mass,
@@ -724,7 +725,7 @@ impl CpuEngine {
     /// Parks the particles whose centre is below the sink plane (discharged) or outside the
     /// grid's box (escaped), reporting each kind in id order.
     fn park_leaving(&mut self) {
-        let (sink, grid) = (self.sink_height, self.grid);
+        let (sink, grid) = (self.sink_height, self.grid.grid_box());
         let p = &mut self.particles;
         let (first_discharged, first_escaped) = (self.discharged.len(), self.escaped.len());
         for k in 0..p.len() {
