@@ -696,3 +696,57 @@ fn shared_beds_fill_once_per_fill_identity() {
         "{e}"
     );
 }
+
+/// An interrupt stops the whole sweep, not just its current point: the point checkpoints
+/// (it is `partial`, and the same command resumes it), no later point starts, and the
+/// command fails naming the interrupt. The first point's discharge is 100 s long, so the
+/// signal (sent once that point's output folder holds its first file) lands inside it.
+#[test]
+fn an_interrupt_stops_the_sweep_at_its_current_point() {
+    let dir = temp("sweep-interrupt");
+    let file = write_sweep(
+        &dir,
+        json!({"hopper.orifice_diameter": [0.02, 0.024]}),
+        json!({"discharge.duration": 100.0}),
+    );
+    let s = sweep::load(&file).unwrap();
+    let bin = env!("CARGO_BIN_EXE_ellipdem");
+    let child = Command::new(bin)
+        .args([
+            "sweep",
+            file.to_str().unwrap(),
+            "--backend",
+            "cpu",
+            "--quiet",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let first = &s.points[0].dir;
+    let started = std::time::Instant::now();
+    while !first.join("discharge.csv").exists() && !first.join("checkpoint.json").exists() {
+        assert!(
+            started.elapsed().as_secs() < 120,
+            "the first point never started"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let killed = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("interrupted") && err.contains("run the same sweep command"),
+        "{err}"
+    );
+    assert_eq!(s.points[0].state(), PointState::Partial, "{err}");
+    assert!(
+        !s.points[1].dir.join("checkpoint.json").exists(),
+        "the second point must not start: {err}"
+    );
+}

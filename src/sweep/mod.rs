@@ -611,7 +611,9 @@ pub struct SweepReport {
 
 /// Runs every unfinished point (in order; each is a full independent run), then
 /// writes `sweep.csv`. A failing point is recorded in its `error.txt` and the sweep
-/// goes on; the report lists the failures.
+/// goes on; the report lists the failures. An interrupt (SIGINT or SIGTERM) is not a
+/// failure of the point: its run checkpoints, `sweep.csv` is collected, and the sweep
+/// stops with the interrupt, so that the same command goes on from there.
 pub fn run_sweep(sweep: &Sweep, opts: &SweepOptions) -> Result<SweepReport> {
     std::fs::create_dir_all(&sweep.out).map_err(|e| Error::io(&sweep.out, e))?;
     for p in &sweep.points {
@@ -664,6 +666,17 @@ pub fn run_sweep(sweep: &Sweep, opts: &SweepOptions) -> Result<SweepReport> {
         };
         match result {
             Ok(_) => report.ran += 1,
+            Err(e @ Error::Interrupted { .. }) => {
+                collect(sweep)?;
+                eprintln!(
+                    "sweep: interrupted at point {} of {} `{}` (checkpointed); run the same \
+                     sweep command to go on: finished points are skipped, this one resumes",
+                    i + 1,
+                    sweep.points.len(),
+                    p.name
+                );
+                return Err(e);
+            }
             Err(e) => {
                 let path = p.dir.join(ERROR_TXT);
                 std::fs::write(&path, format!("{e}\n")).map_err(|e| Error::io(&path, e))?;
