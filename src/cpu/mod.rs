@@ -473,8 +473,7 @@ impl CpuEngine {
     /// sink. A list build that follows reorders the slots, so it stores the motions
     /// again.
     fn drift_and_store_motions(&mut self) -> (f64, bool) {
-        let (kick, sink, rolling) = (self.kick, self.sink_height, self.rolling);
-        let grid = self.grid.grid_box();
+        let (kick, exits, rolling) = (self.kick, self.exits(), self.rolling);
         let Particles {
             body,
             inverse_mass,
@@ -491,7 +490,7 @@ impl CpuEngine {
             }
             kick.first_half_and_drift(b, inverse_mass[k], inverse_inertia[k]);
             let full = kick.predicted_motion(b, inverse_mass[k], inverse_inertia[k], rolling);
-            let leaves = sink.is_some_and(|s| b.position.z < s) || grid.is_outside(b.position);
+            let leaves = exits.of(b.position).is_some();
             (full, ((b.position - built_at[k]).length_squared(), leaves))
         };
         let arrays = (
@@ -722,23 +721,28 @@ impl CpuEngine {
         Ok(())
     }
 
+    /// The sink plane and the grid's box, as the drift and the parking test them.
+    fn exits(&self) -> Exits {
+        Exits {
+            sink: self.sink_height,
+            grid: self.grid.grid_box(),
+        }
+    }
+
     /// Parks the particles whose centre is below the sink plane (discharged) or outside the
     /// grid's box (escaped), reporting each kind in id order.
     fn park_leaving(&mut self) {
-        let (sink, grid) = (self.sink_height, self.grid.grid_box());
+        let exits = self.exits();
         let p = &mut self.particles;
         let (first_discharged, first_escaped) = (self.discharged.len(), self.escaped.len());
         for k in 0..p.len() {
             if !p.active[k] {
                 continue;
             }
-            let position = p.body[k].position;
-            let list = if sink.is_some_and(|s| position.z < s) {
-                &mut self.discharged
-            } else if grid.is_outside(position) {
-                &mut self.escaped
-            } else {
-                continue;
+            let list = match exits.of(p.body[k].position) {
+                Some(Exit::Discharged) => &mut self.discharged,
+                Some(Exit::Escaped) => &mut self.escaped,
+                None => continue,
             };
             p.active[k] = false;
             p.body[k].force = DVec3::ZERO;
@@ -791,6 +795,37 @@ impl CpuEngine {
                     self.step + 1
                 ),
             }),
+        }
+    }
+}
+
+/// How a particle leaves the simulation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Exit {
+    /// Its centre fell below the sink plane.
+    Discharged,
+    /// Its finite centre left the grid's box.
+    Escaped,
+}
+
+/// The sink plane (if any) and the grid's box: one test for the drift's "someone leaves"
+/// flag and for the parking that follows, so that the two always agree.
+#[derive(Clone, Copy, Debug)]
+struct Exits {
+    sink: Option<f64>,
+    grid: broadphase::GridBox,
+}
+
+impl Exits {
+    /// How a particle at `position` leaves; the sink first (the box reaches below it).
+    #[inline]
+    fn of(&self, position: DVec3) -> Option<Exit> {
+        if self.sink.is_some_and(|s| position.z < s) {
+            Some(Exit::Discharged)
+        } else if self.grid.is_outside(position) {
+            Some(Exit::Escaped)
+        } else {
+            None
         }
     }
 }
