@@ -65,8 +65,9 @@ fn free_rotation(orientation: vec4<f32>, momentum: SplitVec, inertia: vec3<f32>,
     return RotationState(normalize(r.orientation), r.momentum);
 }
 
-// A finite anchored centre outside the grid's cells, [0, dims) in each coordinate (mirrors
-// cpu::broadphase::GridSpec::is_outside; hash.wgsl's cell_coords would clamp it).
+// A finite anchored centre outside the grid's cells, [0, dims) in each coordinate (the twin of
+// cpu::broadphase::GridBox::is_outside, which compares f64 positions with the box's corners;
+// hash.wgsl's cell_coords would clamp it).
 fn outside_grid(anchor: vec3<i32>, offset: vec3<f32>) -> bool {
     let rel = grid_relative(anchor, offset);
     let dims = vec3<f32>(params.grid_dims.xyz);

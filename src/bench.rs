@@ -306,7 +306,7 @@ pub fn gpu_bench_row(
     let mut engine = GpuEngine::new(&setup, context.clone(), *options)?;
     let m = measure_gpu(&mut engine, warmup, steps)?;
     let builds = m.builds;
-    let entries: usize = engine.neighbour_lists()?.iter().map(Vec::len).sum();
+    let entries: u64 = engine.neighbour_counts()?.iter().map(|&c| c as u64).sum();
     let candidates = entries as f64 / m.active as f64;
     let spec = *engine.specialization();
     let inputs = crate::gpu::traffic::TrafficInputs {

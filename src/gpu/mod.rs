@@ -23,7 +23,7 @@
 //! the skin's rebuild vote (`kick_drift`), since same-address atomics from every thread
 //! serialise on hardware GPUs.
 //!
-//! Storage (docs/ENGINES.md, "GPU pair records"): per particle its records (`Particle` 128 B,
+//! Storage (docs/ENGINES.md, "GPU pair records"): per particle its records (`Particle` 144 B,
 //! `Body` 48, `Motion` 64), hash and build bookkeeping (about 60 B), a list of partner ids and
 //! their pair records (8 B per slot, `neighbour_capacity` slots), and `ceil(capacity / 2)` pair
 //! records, one per owned pair, since pairs number half the list entries: `PairState` 32 B
@@ -296,6 +296,13 @@ pub fn body_record(quantum: &Quantum, shape: &Ellipsoid, mass: f64) -> Body {
         is_sphere: shape.is_sphere() as u32,
         min_semi_axis: shape.semi_axes.min_element() as f32,
     }
+}
+
+/// Events read back in whatever order the device's atomics gave them, sorted as the CPU
+/// engine reports them: by step, then particle id.
+fn in_step_order(mut events: Vec<Discharge>) -> Vec<Discharge> {
+    events.sort_by_key(|e| (e.step, e.particle));
+    events
 }
 
 /// A record's body-frame angular momentum, its two parts joined (exact in f64).
@@ -1446,10 +1453,15 @@ impl GpuEngine {
             .collect())
     }
 
+    /// How many candidate partners each particle's list held at the last evaluation (one
+    /// word per particle read back, not the lists).
+    pub fn neighbour_counts(&mut self) -> Result<Vec<u32>> {
+        read_pod(&self.context, &self.neighbour_count, self.n, self.last_read)
+    }
+
     /// Each particle's candidate partners of the last evaluation, in list order.
     pub fn neighbour_lists(&mut self) -> Result<Vec<Vec<u32>>> {
-        let counts: Vec<u32> =
-            read_pod(&self.context, &self.neighbour_count, self.n, self.last_read)?;
+        let counts = self.neighbour_counts()?;
         let lists: Vec<u32> = read_pod(
             &self.context,
             &self.neighbours,
@@ -1516,16 +1528,12 @@ impl Engine for GpuEngine {
 
     fn take_discharged(&mut self) -> Result<Vec<Discharge>> {
         self.flush_events()?;
-        let mut events = std::mem::take(&mut self.pending_events);
-        events.sort_by_key(|e| (e.step, e.particle));
-        Ok(events)
+        Ok(in_step_order(std::mem::take(&mut self.pending_events)))
     }
 
     fn take_escaped(&mut self) -> Result<Vec<Discharge>> {
         self.flush_events()?;
-        let mut events = std::mem::take(&mut self.pending_escapes);
-        events.sort_by_key(|e| (e.step, e.particle));
-        Ok(events)
+        Ok(in_step_order(std::mem::take(&mut self.pending_escapes)))
     }
 
     fn place(&mut self, id: u32, position: DVec3, orientation: DQuat) -> Result<()> {
