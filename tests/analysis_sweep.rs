@@ -26,6 +26,19 @@ const BASE: &str = r#"{
   "output": { "every": 0.01, "snapshot_every": 0, "checkpoint_every": 0.1 }
 }"#;
 
+/// `ellipdem sweep FILE --backend cpu --quiet`, to be run.
+fn cpu_sweep(file: &Path) -> Command {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_ellipdem"));
+    command.args([
+        "sweep",
+        file.to_str().unwrap(),
+        "--backend",
+        "cpu",
+        "--quiet",
+    ]);
+    command
+}
+
 fn write_sweep(dir: &Path, grid: Value, set: Value) -> PathBuf {
     let base = dir.join("base.json");
     std::fs::write(&base, BASE).unwrap();
@@ -410,17 +423,7 @@ fn real_two_point_sweep_runs_and_resumes() {
         json!({"hopper.orifice_diameter": [0.02, 0.024]}),
         json!({}),
     );
-    let bin = env!("CARGO_BIN_EXE_ellipdem");
-    let out = Command::new(bin)
-        .args([
-            "sweep",
-            file.to_str().unwrap(),
-            "--backend",
-            "cpu",
-            "--quiet",
-        ])
-        .output()
-        .unwrap();
+    let out = cpu_sweep(&file).output().unwrap();
     assert!(
         out.status.success(),
         "{}",
@@ -490,16 +493,7 @@ fn real_two_point_sweep_runs_and_resumes() {
         assert_eq!(row[col("side_normal_stress_discharge")], sigma.to_string());
         assert_eq!(row[col("wall_weight_share_discharge")], share.to_string());
     }
-    let out = Command::new(bin)
-        .args([
-            "sweep",
-            file.to_str().unwrap(),
-            "--backend",
-            "cpu",
-            "--quiet",
-        ])
-        .output()
-        .unwrap();
+    let out = cpu_sweep(&file).output().unwrap();
     assert!(out.status.success());
     assert!(
         String::from_utf8_lossy(&out.stdout).contains("0 run"),
@@ -710,15 +704,7 @@ fn an_interrupt_stops_the_sweep_at_its_current_point() {
         json!({"discharge.duration": 100.0}),
     );
     let s = sweep::load(&file).unwrap();
-    let bin = env!("CARGO_BIN_EXE_ellipdem");
-    let child = Command::new(bin)
-        .args([
-            "sweep",
-            file.to_str().unwrap(),
-            "--backend",
-            "cpu",
-            "--quiet",
-        ])
+    let child = cpu_sweep(&file)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
