@@ -23,6 +23,30 @@ pub fn workgroups(threads: u64, workgroup_size: u32, max_per_dimension: u32) -> 
     (x as u32, groups.div_ceil(x) as u32)
 }
 
+/// One dispatch of `pipeline` over `(x, y)` workgroups with `bind` as group 0, in a pass and
+/// a submit of its own (the probes' single kernels; the engine records steps instead).
+pub fn submit_one_dispatch(
+    context: &super::GpuContext,
+    label: &str,
+    pipeline: &wgpu::ComputePipeline,
+    bind: &wgpu::BindGroup,
+    (x, y): (u32, u32),
+) {
+    let mut encoder = context
+        .device
+        .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
+    {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(label),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(pipeline);
+        pass.set_bind_group(0, bind, &[]);
+        pass.dispatch_workgroups(x, y, 1);
+    }
+    context.queue.submit([encoder.finish()]);
+}
+
 /// Dispatch sizes of one step.
 #[derive(Clone, Copy, Debug)]
 pub struct StepShape {

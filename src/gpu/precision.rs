@@ -123,19 +123,7 @@ pub fn run_probe(context: &GpuContext) -> Result<ProbeOutputs> {
             },
         ],
     });
-    let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-        label: Some("precision probe"),
-    });
-    {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("precision probe"),
-            timestamp_writes: None,
-        });
-        pass.set_pipeline(&pipeline);
-        pass.set_bind_group(0, &bind, &[]);
-        pass.dispatch_workgroups(1, 1, 1);
-    }
-    context.queue.submit([encoder.finish()]);
+    super::passes::submit_one_dispatch(context, "precision probe", &pipeline, &bind, (1, 1));
     let words: Vec<u32> = read_pod(context, &outputs, 4, None)?;
     Ok(ProbeOutputs([words[0], words[1], words[2], words[3]]))
 }

@@ -148,24 +148,12 @@ pub fn contact_geometries(
             },
         ],
     });
-    let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-        label: Some("probe"),
-    });
-    {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("probe"),
-            timestamp_writes: None,
-        });
-        pass.set_pipeline(&pipeline);
-        pass.set_bind_group(0, &bind, &[]);
-        let (x, y) = super::passes::workgroups(
-            records.len() as u64,
-            options.workgroup_size,
-            context.limits.max_compute_workgroups_per_dimension,
-        );
-        pass.dispatch_workgroups(x, y, 1);
-    }
-    context.queue.submit([encoder.finish()]);
+    let groups = super::passes::workgroups(
+        records.len() as u64,
+        options.workgroup_size,
+        context.limits.max_compute_workgroups_per_dimension,
+    );
+    super::passes::submit_one_dispatch(context, "probe", &pipeline, &bind, groups);
     let results: Vec<ContactGeom> =
         super::buffers::read_pod(context, &output, records.len(), None)?;
     Ok(cases
