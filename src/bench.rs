@@ -574,6 +574,19 @@ pub fn table(rows: &[BenchRow]) -> String {
     out
 }
 
+/// The traffic model of the rows that carry one (GPU rows), labelled by shape, scene and N,
+/// with the bound at `bandwidth` (bytes/s) if given; `None` without GPU rows.
+pub fn traffic_table(rows: &[BenchRow], bandwidth: Option<f64>) -> Option<String> {
+    let traffic: Vec<_> = rows
+        .iter()
+        .filter_map(|r| {
+            let label = format!("{} {} N = {}", r.shape.name(), r.scene.name(), r.particles);
+            r.traffic.clone().map(|t| (label, t))
+        })
+        .collect();
+    (!traffic.is_empty()).then(|| crate::gpu::traffic::table(&traffic, bandwidth))
+}
+
 /// Each row's time by stage, as a share of its wall time (stages as the backend reports them).
 pub fn stage_table(rows: &[BenchRow]) -> String {
     let mut out = String::from("time by stage (share of wall time):\n");

@@ -526,16 +526,8 @@ pub fn run(cli: Cli) -> Result<()> {
             }
             println!("{}", table(&rows));
             println!("{}", stage_table(&rows));
-            let traffic: Vec<_> = rows
-                .iter()
-                .filter_map(|r| {
-                    let label =
-                        format!("{} {} N = {}", r.shape.name(), r.scene.name(), r.particles);
-                    r.traffic.clone().map(|t| (label, t))
-                })
-                .collect();
-            if !traffic.is_empty() {
-                println!("{}", crate::gpu::traffic::table(&traffic, bandwidth));
+            if let Some(traffic) = crate::bench::traffic_table(&rows, bandwidth) {
+                println!("{traffic}");
             }
             for line in &too_large {
                 println!("{line}");
