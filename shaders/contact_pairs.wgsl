@@ -122,7 +122,7 @@ fn particle_pair_contacts(tally: ptr<function, SolveTally>, i: u32) {
         // Left play since the build (the sink, Engine::remove): an empty list and no records, as
         // a fresh search gives it, so that its histories end; its records say "apart", so that
         // partners linked to them (gather.wgsl) add nothing until the next build.
-        for (var t = 0u; t < range.y; t++) {
+        for (var t = 0u; t < range.y && range.x + t < arrayLength(&pair_force); t++) {
             pair_force[range.x + t] = PairForce(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
         }
         neighbour_count[i] = 0u;

@@ -98,7 +98,10 @@ var<workgroup> records_base: u32;
 // prefix-summed in the workgroup (scan.wgsl) and placed with one atomic allocation per workgroup,
 // so that the records take the pairs' number, not the lists' capacity. Workgroups allocate in
 // whatever order they run, so ranges may differ between runs; nothing depends on where a range
-// lies (histories are found by partner, sums run in list order).
+// lies (histories are found by partner, sums run in list order). The pool is sized for a dense
+// packing's mean, not for every list full (gpu::default_pair_records): a build that outgrows it
+// is an overflow like a full list, which halts the kernels after this step and stops the run with
+// the records it needed; contact_pairs.wgsl skips every range past the pool.
 @compute @workgroup_size(SCAN_WORKGROUP_SIZE)
 fn list_alloc(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -111,7 +114,14 @@ fn list_alloc(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_i
     workgroupBarrier();
     workgroup_inclusive_scan(lid.x);
     if lid.x == SCAN_WORKGROUP_SIZE - 1u {
-        records_base = atomicAdd(&status.records_used, scan_shared[lid.x]);
+        let first = atomicAdd(&status.records_used, scan_shared[lid.x]);
+        records_base = first;
+        let end = first + scan_shared[lid.x];
+        atomicMax(&status.records_peak, end);
+        if end > arrayLength(&pair_force) {
+            atomicMax(&status.records_needed, end);
+            atomicMin(&status.overflow_step, step_info.step);
+        }
     }
     workgroupBarrier();
     if i < params.n_particles {

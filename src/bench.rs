@@ -447,6 +447,8 @@ pub fn checkpoint_profile(
         "wall_contacts_per_particle": m.wall_contacts as f64 / m.active as f64,
         "newton_iterations_per_solve": m.iterations_per_solve,
         "memory_bytes_per_particle": engine.device_bytes() as f64 / engine.particle_count() as f64,
+        "pair_records_peak_per_particle": engine.pair_records_peak() as f64 / engine.particle_count() as f64,
+        "pair_record_pool_per_particle": engine.sizes().pair_records,
         "stages": m.stages,
     }))
 }

@@ -415,6 +415,15 @@ pub fn run(cli: Cli) -> Result<()> {
                     per_step * 1e6,
                     result["particle_steps_per_second"].as_f64().unwrap_or(0.0)
                 );
+                println!(
+                    "  device memory {:.0} B per particle; pair records: at most {:.2} per \
+                     particle used, of a pool of {}",
+                    result["memory_bytes_per_particle"].as_f64().unwrap_or(0.0),
+                    result["pair_records_peak_per_particle"]
+                        .as_f64()
+                        .unwrap_or(0.0),
+                    result["pair_record_pool_per_particle"]
+                );
                 if let Some(stages) = result["stages"].as_object() {
                     for (name, v) in stages {
                         if let Some(t) = v.as_f64() {

@@ -172,11 +172,13 @@ pub struct RunSummary {
 }
 
 /// The GPU engine's settings for a scene: the neighbour capacity from `gpu.contact_capacity`
-/// when given, else derived from the shapes and skin (gpu::default_neighbour_capacity), and
-/// the skin from `contact.skin` when given.
+/// and the record pool from `gpu.pair_records` when given, else derived from the shapes and
+/// skin (gpu::default_neighbour_capacity, gpu::default_pair_records), and the skin from
+/// `contact.skin` when given.
 pub fn gpu_options(scene: &Scene) -> GpuOptions {
     GpuOptions {
         neighbour_capacity: scene.config.contact_capacity,
+        pair_records: scene.config.pair_records,
         skin: scene.config.skin,
         ..GpuOptions::default()
     }

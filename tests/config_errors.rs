@@ -104,6 +104,7 @@ fn documented_errors_name_field_value_and_range() {
             "gpu.contact_capacity",
             "[4, 1024]",
         ),
+        ("gpu.pair_records=0", "gpu.pair_records", "[1, 1024]"),
         (
             "hopper.orifice_diamter=0.02",
             "hopper.orifice_diamter",

@@ -26,6 +26,7 @@ fn bindings_are_capped_at_four_gib_whatever_the_adapter_reports() {
         particles,
         cells: 4 * particles,
         neighbour_capacity: 16,
+        pair_records: 8,
         wall_slots: 5,
         events_capacity: 2 * particles,
         warm_starts: false,
@@ -64,6 +65,7 @@ fn limits_check_names_the_limit_and_the_largest_count_that_fits() {
         particles: 100_001,
         cells: 400_004,
         neighbour_capacity: 16,
+        pair_records: 8,
         wall_slots: 5,
         events_capacity: 200_002,
         warm_starts: true,
@@ -179,6 +181,72 @@ fn neighbour_list_overflow_names_the_capacity() {
             && text.contains("neighbour_capacity"),
         "{text}"
     );
+}
+
+/// A list build that needs more pair records than the pool holds stops the run at that step with
+/// the count it needed and the key to raise; the engine then refuses read-backs of the records
+/// instead of reading past them.
+#[test]
+fn pair_record_overflow_names_the_pool_and_the_count() {
+    let Some(ctx) = context() else { return };
+    let (setup, _) = dense_packing(2, [5, 5, 3], 0.2, 1e8);
+    let mut gpu = GpuEngine::new(
+        &setup,
+        ctx,
+        GpuOptions {
+            pair_records: Some(1),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let err = gpu.advance(400).unwrap_err();
+    let text = err.to_string();
+    eprintln!("{text}");
+    assert!(matches!(err, Error::Gpu(_)), "{text}");
+    let n = setup.particles.len();
+    assert!(
+        text.contains("pair record overflow at step 0")
+            && text.contains(&format!("the pool holds {n} (1 per particle"))
+            && text.contains("gpu.pair_records"),
+        "{text}"
+    );
+    let at_least: u32 = text
+        .split("to at least ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(at_least >= 2, "{text}");
+    assert!(gpu.pair_loads().is_err());
+}
+
+/// The default pool (gpu::default_pair_records) against what dense beds use: the bench's
+/// lattice beds of 2000 spheres and prolate AR 2 spheroids (above the small-scene size, so
+/// the pool is the mean bound, below every list full) use at most 80% of it.
+#[test]
+fn the_default_record_pool_holds_dense_beds_with_margin() {
+    let Some(ctx) = context() else { return };
+    use ellipdem::bench::{bench_setup, BenchScene, BenchShape};
+    for shape in [BenchShape::Sphere, BenchShape::ProlateAr2] {
+        let setup = bench_setup(shape, 2000, BenchScene::Bed, 7);
+        let mut gpu = GpuEngine::new(&setup, ctx.clone(), GpuOptions::default()).unwrap();
+        gpu.advance(5).unwrap();
+        let sizes = *gpu.sizes();
+        let peak = gpu.pair_records_peak() as u64;
+        eprintln!(
+            "{}: {peak} records used of {} ({} per particle, every list full {})",
+            shape.name(),
+            sizes.records(),
+            sizes.pair_records,
+            sizes.neighbour_capacity.div_ceil(2)
+        );
+        assert!(sizes.pair_records < sizes.neighbour_capacity.div_ceil(2));
+        assert!(
+            peak > 0 && 5 * peak <= 4 * sizes.records(),
+            "{}",
+            shape.name()
+        );
+    }
 }
 
 /// As the CPU reference (tests/cpu_engine.rs): a time step far above the critical one stops the

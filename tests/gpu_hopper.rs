@@ -251,8 +251,13 @@ fn scene_contact_capacity_reaches_the_gpu_engine() {
         text.contains("more than 4 candidate") && text.contains("gpu.contact_capacity"),
         "{text}"
     );
-    // Absent, the engine derives it from the shapes.
+    // Absent, the engine derives it from the shapes; so it does the record pool, which
+    // gpu.pair_records sets.
     let config = scene::parse(RESTART, "restart", &[]).unwrap();
     let scene = ellipdem::scene::Scene::from_config(config).unwrap();
     assert_eq!(ellipdem::run::gpu_options(&scene).neighbour_capacity, None);
+    assert_eq!(ellipdem::run::gpu_options(&scene).pair_records, None);
+    let config = scene::parse(RESTART, "restart", &["gpu.pair_records=3".into()]).unwrap();
+    let scene = ellipdem::scene::Scene::from_config(config).unwrap();
+    assert_eq!(ellipdem::run::gpu_options(&scene).pair_records, Some(3));
 }

@@ -22,9 +22,9 @@ fn discharge_with_recycling(
     options: GpuOptions,
     chunks: usize,
     steps: u64,
-) -> (Vec<String>, u64) {
+) -> (Vec<String>, u64, u32) {
     let Some(ctx) = context() else {
-        return (Vec::new(), 0);
+        return (Vec::new(), 0, 0);
     };
     let mut engine = GpuEngine::new(setup, ctx, options).unwrap();
     let spot = |k: usize| {
@@ -79,7 +79,7 @@ fn discharge_with_recycling(
             events
         ));
     }
-    (record, engine.list_builds())
+    (record, engine.list_builds(), engine.pair_records_peak())
 }
 
 fn skin_matches_every_step_builds(setup: &EngineSetup, what: &str) {
@@ -94,14 +94,14 @@ fn skin_matches_every_step_builds(setup: &EngineSetup, what: &str) {
         steps_per_submit: 64,
         ..Default::default()
     };
-    let (reference, reference_builds) =
+    let (reference, reference_builds, _) =
         discharge_with_recycling(setup, with(0.2, ListRebuild::EveryStep), chunks, steps);
     // The priming evaluation builds too.
     assert_eq!(reference_builds, chunks as u64 * steps + 1, "{what}");
     let recycled = reference.iter().any(|r| !r.ends_with("[]"));
     assert!(recycled, "{what}: particles must discharge and be recycled");
     for skin in [0.05, 0.2, 0.6] {
-        let (skinned, builds) =
+        let (skinned, builds, _) =
             discharge_with_recycling(setup, with(skin, ListRebuild::Skin), chunks, steps);
         eprintln!(
             "{what}: skin {skin} d_v, {builds} list builds in {} steps",
@@ -138,4 +138,42 @@ fn skinned_lists_give_the_trajectories_of_every_step_builds_for_spheres() {
         p.shape = ellipdem::shape::Ellipsoid::sphere(0.5 * p.shape.equivalent_diameter());
     }
     skin_matches_every_step_builds(&setup, "spheres");
+}
+
+/// The pair-record pool's size changes no bit: the spheroid hopper above with every list's
+/// records (the default for a small scene) and with a pool just large enough for the most
+/// records any build of the run used gives the same chunks.
+#[test]
+fn a_record_pool_just_large_enough_changes_no_bit() {
+    if context().is_none() {
+        return;
+    }
+    let mut setup = small_hopper(7, 51, 0.02, 0.015, 1e6, 0.5);
+    setup.sink_height = Some(-0.001);
+    let n = setup.particles.len() as u32;
+    let options = GpuOptions {
+        steps_per_submit: 64,
+        ..Default::default()
+    };
+    let (reference, _, peak) = discharge_with_recycling(&setup, options, 6, 100);
+    let tight = peak.div_ceil(n);
+    let full = ellipdem::gpu::default_neighbour_capacity(
+        &setup.particles.iter().map(|p| p.shape).collect::<Vec<_>>(),
+        ellipdem::cpu::default_skin(&setup),
+    )
+    .div_ceil(2);
+    eprintln!("peak {peak} pair records for {n} particles: pool of {tight} per particle (every list full: {full})");
+    assert!(peak > 0 && tight < full, "the tight pool must be smaller");
+    let tight_options = GpuOptions {
+        pair_records: Some(tight),
+        ..options
+    };
+    let (tight_run, _, tight_peak) = discharge_with_recycling(&setup, tight_options, 6, 100);
+    assert_eq!(tight_peak, peak);
+    for (k, (a, b)) in reference.iter().zip(&tight_run).enumerate() {
+        assert!(
+            a == b,
+            "chunk {k} differs with a pool of {tight} records per particle"
+        );
+    }
 }

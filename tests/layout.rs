@@ -202,8 +202,8 @@ fn gpu_structs_match_wgsl() {
             wall_contacts,
             builds,
             records_used,
-            _pad1,
-            _pad2
+            records_needed,
+            records_peak
         }
     );
     assert_mirrors!(

@@ -193,8 +193,8 @@ struct Status {
     wall_contacts: array<atomic<u32>, 2>,
     builds: atomic<u32>,             // neighbour-list builds in the submit
     records_used: atomic<u32>,       // pair records allocated at the last build (pair_search.wgsl)
-    _pad1: u32,
-    _pad2: u32,
+    records_needed: atomic<u32>,     // records a build needed when it outgrew the pool (0: never)
+    records_peak: atomic<u32>,       // the most records a build of the submit allocated
 }
 
 // A particle that passed the sink plane (EVENT_DISCHARGED) or left the grid (EVENT_ESCAPED).

@@ -41,6 +41,7 @@
 //! | `output.snapshot_every` | s | 0.1 | VTU snapshot interval (0 = none) |
 //! | `output.checkpoint_every` | s | 0.1 | checkpoint interval (0 = only at the end) |
 //! | `gpu.contact_capacity` | - | from the shapes | candidate partners per particle on the GPU engine; by default `gpu::default_neighbour_capacity` (with the default skin 20 for spheres, ~64 at AR 2, ~340 at AR 5: the bounding spheres within reach and skin in a dense packing, twice over); set it only when a run stops with a neighbour-list overflow that names a larger value |
+//! | `gpu.pair_records` | - | from the shapes | pair records per particle in the GPU engine's pool (one per owned candidate pair); by default `gpu::default_pair_records` (9 for spheres, ~24 at AR 2: 1.5 times a dense packing's mean, every list full up to 1024 particles); set it only when a run stops with a pair-record overflow that names a larger value |
 
 use super::json::{join, show};
 use crate::contact::material::RayleighRadius;
@@ -131,6 +132,8 @@ pub struct SceneConfig {
     pub checkpoint_every: f64,
     /// `None`: derived from the shapes by the GPU engine.
     pub contact_capacity: Option<u32>,
+    /// `None`: derived from the shapes by the GPU engine.
+    pub pair_records: Option<u32>,
     /// The JSON the config came from (after `--set` overrides), for the summary echo
     /// and checkpoints.
     pub source: Value,
@@ -181,7 +184,7 @@ const TIME_KEYS: &[&str] = &["dt", "dt_fraction", "dt_radius", "gravity"];
 const FILL_KEYS: &[&str] = &["seed", "settle_kinetic_energy", "max_time"];
 const DISCHARGE_KEYS: &[&str] = &["mode", "duration", "measure_from", "jam_time"];
 const OUTPUT_KEYS: &[&str] = &["dir", "every", "snapshot_every", "checkpoint_every"];
-const GPU_KEYS: &[&str] = &["contact_capacity"];
+const GPU_KEYS: &[&str] = &["contact_capacity", "pair_records"];
 
 /// Levenshtein distance, for did-you-mean.
 fn edit_distance(a: &str, b: &str) -> usize {
@@ -843,9 +846,15 @@ pub fn from_value(root: Value, default_name: &str) -> Result<SceneConfig> {
     // Absent: the GPU engine derives the capacity from the shapes (spheres need 16, AR 5
     // spheroids ~280), which one fixed default could not serve. The upper bound is the
     // derivation's own cap.
-    let contact_capacity = match gpu {
+    let contact_capacity = match &gpu {
         Some(g) if g.get("contact_capacity").is_some() => {
             Some(g.integer("contact_capacity", 16, 4, 1024, " of partner slots")? as u32)
+        }
+        _ => None,
+    };
+    let pair_records = match gpu {
+        Some(g) if g.get("pair_records").is_some() => {
+            Some(g.integer("pair_records", 9, 1, 1024, " of pair records")? as u32)
         }
         _ => None,
     };
@@ -881,6 +890,7 @@ pub fn from_value(root: Value, default_name: &str) -> Result<SceneConfig> {
         snapshot_every,
         checkpoint_every,
         contact_capacity,
+        pair_records,
         source: root,
     })
 }

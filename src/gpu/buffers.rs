@@ -13,6 +13,9 @@ pub struct Sizes {
     pub particles: u64,
     pub cells: u64,
     pub neighbour_capacity: u64,
+    /// Pair records per particle: the pool holds `particles x pair_records`, one record per
+    /// owned candidate pair ([`crate::gpu::default_pair_records`]).
+    pub pair_records: u64,
     pub wall_slots: u64,
     pub events_capacity: u64,
     /// Whether pairs carry deepest-point warm starts (a scene with ellipsoids).
@@ -20,10 +23,10 @@ pub struct Sizes {
 }
 
 impl Sizes {
-    /// Pair records (state and force), one per owned candidate pair: the pairs number half the
-    /// list entries, so `particles x ceil(capacity / 2)` holds every build that fits the lists.
+    /// Pair records (state and force) in the pool, one per owned candidate pair. A build that
+    /// needs more stops the run (pair_search.wgsl, `list_alloc`).
     pub fn records(&self) -> u64 {
-        self.particles.max(1) * self.neighbour_capacity.div_ceil(2).max(1)
+        self.particles.max(1) * self.pair_records.max(1)
     }
 
     pub fn scan_blocks(&self) -> u64 {
@@ -139,9 +142,9 @@ impl Sizes {
         Err(Error::GpuTooLarge {
             message: format!(
                 "the scene does not fit the GPU: buffer `{name}` needs {bytes} B but the adapter's \
-                 {limit_name} is {limit}; with neighbour_capacity {} and {} wall slots per particle \
-                 the largest particle count that fits is {lo} (this scene has {})",
-                self.neighbour_capacity, self.wall_slots, self.particles
+                 {limit_name} is {limit}; with neighbour_capacity {}, {} pair records and {} wall \
+                 slots per particle the largest particle count that fits is {lo} (this scene has {})",
+                self.neighbour_capacity, self.pair_records, self.wall_slots, self.particles
             ),
             largest_particles: lo,
         })

@@ -230,8 +230,8 @@ pub struct Status {
     pub wall_contacts: [u32; 2],
     pub builds: u32,
     pub records_used: u32,
-    pub _pad1: u32,
-    pub _pad2: u32,
+    pub records_needed: u32,
+    pub records_peak: u32,
 }
 
 impl Status {

@@ -25,10 +25,11 @@
 //!
 //! Storage (docs/ENGINES.md, "GPU pair records"): per particle its records (`Particle` 144 B,
 //! `Body` 48, `Motion` 64), hash and build bookkeeping (about 60 B), a list of partner ids and
-//! their pair records (8 B per slot, `neighbour_capacity` slots), and `ceil(capacity / 2)` pair
-//! records, one per owned pair, since pairs number half the list entries: `PairState` 32 B
-//! twice, `PairForce` 48, `PairContact` 32, and with ellipsoids `PairWarm` 32 twice (144 B
-//! spheres, 208 B ellipsoids); and 192 B per wall contact slot (`WallForce` 64, `WallState` 64 twice),
+//! their pair records (8 B per slot, `neighbour_capacity` slots), and a pool of pair records,
+//! one per owned pair, [`default_pair_records`] per particle (a dense packing's mean with
+//! margin; every list full, `ceil(capacity / 2)`, for small scenes): `PairState` 32 B twice,
+//! `PairForce` 48, `PairContact` 32, and with ellipsoids `PairWarm` 32 twice (144 B spheres,
+//! 208 B ellipsoids); and 192 B per wall contact slot (`WallForce` 64, `WallState` 64 twice),
 //! `SLOTS_PER_WALL` per wall.
 
 pub mod anchor;
@@ -81,6 +82,9 @@ pub struct GpuOptions {
     /// shapes and the skin, see [`default_neighbour_capacity`]. A build that needs more stops
     /// the run with an error.
     pub neighbour_capacity: Option<u32>,
+    /// Pair records per particle in the pool that each list build allocates from. `None`:
+    /// [`default_pair_records`]. A build that needs more stops the run with an error.
+    pub pair_records: Option<u32>,
     /// Neighbour skin (m): the lists hold the bounding spheres within it and are rebuilt when
     /// a particle has moved about half of it (docs/ENGINES.md, "GPU neighbour skin"). `None`:
     /// the CPU engine's default, [`crate::cpu::default_skin`]. It changes speed and memory,
@@ -199,6 +203,7 @@ impl Default for GpuOptions {
     fn default() -> Self {
         Self {
             neighbour_capacity: None,
+            pair_records: None,
             skin: None,
             list_rebuild: ListRebuild::Skin,
             workgroup_size: 64,
@@ -220,6 +225,12 @@ impl Default for GpuOptions {
 /// random packing, and at least 16 (12 touching equal spheres plus margin). With the default
 /// skin (0.2 d_v): 20 for spheres, about 64 at aspect ratio 2.
 pub fn default_neighbour_capacity(shapes: &[Ellipsoid], skin: f64) -> u32 {
+    ((2.0 * dense_candidates(shapes, skin)).ceil() as u32).clamp(16, 1024)
+}
+
+/// The bounding spheres within reach and skin of a particle in a dense packing (solid
+/// fraction 0.7): `0.7 (r_b + r_b,max + skin)^3 / (a1 a2 a3)_min`, the largest over the shapes.
+fn dense_candidates(shapes: &[Ellipsoid], skin: f64) -> f64 {
     let r_max = shapes
         .iter()
         .map(|s| s.bounding_radius())
@@ -228,11 +239,32 @@ pub fn default_neighbour_capacity(shapes: &[Ellipsoid], skin: f64) -> u32 {
         .iter()
         .map(|s| s.semi_axes.element_product())
         .fold(f64::INFINITY, f64::min);
-    let worst = shapes
+    shapes
         .iter()
         .map(|s| 0.7 * (s.bounding_radius() + r_max + skin).powi(3) / v_min)
-        .fold(0.0, f64::max);
-    ((2.0 * worst).ceil() as u32).clamp(16, 1024)
+        .fold(0.0, f64::max)
+}
+
+/// Scenes up to this many particles get a record pool for every list full: there a cluster can
+/// hold every particle, so the mean says nothing.
+pub const SMALL_SCENE_PARTICLES: usize = 1024;
+
+/// Pair records per particle in the pool (docs/ENGINES.md, "GPU pair records"). Records are
+/// allocated per build for the owned pairs, half the list entries, so the pool needs the mean
+/// count, not every list full: the lists' capacity doubles the dense-packing estimate for the
+/// fluctuations of single particles, which average out over a pool of many. The pool holds 1.5
+/// times the owned pairs of that estimate, taken as at least 12 candidates (the touching
+/// neighbours of a sphere): 9 per sphere, 14 at AR 0.5 and 24 at AR 2 with the default skin,
+/// where dense beds use 6.5, 7.4 and 14.4 (`ellipdem bench`); never more than every list full
+/// (`ceil(capacity / 2)`), which small scenes get ([`SMALL_SCENE_PARTICLES`]). A build that needs
+/// more stops the run and names the count (`gpu.pair_records`).
+pub fn default_pair_records(shapes: &[Ellipsoid], skin: f64, capacity: u32, n: usize) -> u32 {
+    let every_list_full = capacity.div_ceil(2);
+    if n <= SMALL_SCENE_PARTICLES {
+        return every_list_full;
+    }
+    let mean = (0.75 * dense_candidates(shapes, skin).max(12.0)).ceil() as u32;
+    mean.clamp(1, every_list_full)
 }
 
 /// `direction` along a coordinate axis exactly: its index, else `AXIS_NONE`.
@@ -376,6 +408,8 @@ pub struct GpuEngine {
     capacity: u32,
     /// What the buffer sizes were made from (the pair records among them).
     sizes: Sizes,
+    /// The most pair records a build has used (`Status::records_peak`).
+    records_peak: u32,
     dt: f64,
     mass: Vec<f64>,
     inertia: Vec<DVec3>,
@@ -501,6 +535,12 @@ impl GpuEngine {
         if capacity == 0 {
             return Err(Error::config("neighbour_capacity", 0, "at least 1"));
         }
+        let pair_records = options
+            .pair_records
+            .unwrap_or_else(|| default_pair_records(&shapes, skin, capacity, n));
+        if pair_records == 0 {
+            return Err(Error::config("pair_records", 0, "at least 1"));
+        }
         let wall_slots = SLOTS_PER_WALL * setup.walls.len() as u32;
         let events_capacity = 2 * n as u64;
         let base = options.specialization(&shapes, quantum, setup.overlap, &setup.solver);
@@ -508,6 +548,7 @@ impl GpuEngine {
             particles: n as u64,
             cells,
             neighbour_capacity: capacity as u64,
+            pair_records: pair_records as u64,
             wall_slots: wall_slots as u64,
             events_capacity,
             warm_starts: base.variant == ShapeVariant::Ellipsoids,
@@ -719,6 +760,7 @@ impl GpuEngine {
             n,
             capacity,
             sizes,
+            records_peak: 0,
             dt: setup.dt,
             mass,
             inertia,
@@ -1066,9 +1108,24 @@ impl GpuEngine {
         s.not_converged += status.not_converged as u64;
         s.cold_starts += status.cold_starts as u64;
         self.builds += status.builds as u64;
+        self.records_peak = self.records_peak.max(status.records_peak);
         let last = if initial { 0 } else { (count - 1) as usize & 1 };
         s.pair_contacts = status.pair_contacts[last] as u64;
         s.wall_contacts = status.wall_contacts[last] as u64;
+    }
+
+    /// A list build at step `at` needed `needed` pair records, more than the pool holds.
+    fn record_overflow(&self, at: u64, needed: u32) -> Error {
+        let n = self.n.max(1) as u64;
+        Error::Gpu(format!(
+            "pair record overflow at step {at}: the neighbour-list build needed {needed} pair \
+             records, the pool holds {} ({} per particle for {n} particles); raise \
+             gpu.pair_records (GpuOptions::pair_records) to at least {} and resume from the last \
+             checkpoint",
+            self.sizes.records(),
+            self.sizes.pair_records,
+            (u64::from(needed) * 5 / 4).div_ceil(n),
+        ))
     }
 
     /// The first failure of a submit as the CPU reference would report it. The kernels halt after
@@ -1081,6 +1138,9 @@ impl GpuEngine {
                 // The step being computed, 1-based (0: the priming evaluation), as for failures.
                 let at = if initial { 0 } else { base + local as u64 + 1 };
                 self.step = at;
+                if status.overflow_needed <= self.capacity && status.records_needed > 0 {
+                    return Err(self.record_overflow(at, status.records_needed));
+                }
                 return Err(Error::Gpu(format!(
                     "neighbour list overflow at step {}: particle {} has more than {} candidate \
                      partners (up to {} seen); raise the capacity to at least {} (the scene's \
@@ -1392,6 +1452,12 @@ impl GpuEngine {
         self.capacity
     }
 
+    /// The most pair records one list build has used so far, against the pool's
+    /// `sizes().records()` (the headroom of [`default_pair_records`]).
+    pub fn pair_records_peak(&self) -> u32 {
+        self.records_peak
+    }
+
     /// Neighbour-list builds so far (the priming evaluation's included).
     pub fn list_builds(&self) -> u64 {
         self.builds
@@ -1447,10 +1513,19 @@ impl GpuEngine {
     fn record_ranges(&self) -> Result<Vec<std::ops::Range<usize>>> {
         let ranges: Vec<[u32; 2]> =
             read_pod(&self.context, &self.record_range, self.n, self.last_read)?;
-        Ok(ranges
+        let pool = self.sizes.records() as usize;
+        let ranges: Vec<_> = ranges
             .iter()
             .map(|&[first, count]| first as usize..(first + count) as usize)
-            .collect())
+            .collect();
+        if ranges.iter().any(|r| r.end > pool) {
+            // Only a build that outgrew the pool leaves such ranges, and it stopped the run.
+            return Err(Error::Gpu(format!(
+                "the pair records of the last build do not fit the pool of {pool}: the run \
+                 stopped at a pair-record overflow"
+            )));
+        }
+        Ok(ranges)
     }
 
     /// How many candidate partners each particle's list held at the last evaluation (one
@@ -1856,10 +1931,11 @@ impl Engine for GpuEngine {
         if pair_states.len() as u64 > self.sizes.records() {
             return Err(Error::Gpu(format!(
                 "the checkpoint holds {} pair histories, more than the GPU's {} pair records \
-                 (neighbour capacity {k} / 2 per particle); raise gpu.contact_capacity \
-                 (GpuOptions::neighbour_capacity)",
+                 ({} per particle); raise gpu.pair_records (GpuOptions::pair_records) to at least {}",
                 pair_states.len(),
-                self.sizes.records()
+                self.sizes.records(),
+                self.sizes.pair_records,
+                (pair_states.len() as u64).div_ceil(n.max(1) as u64)
             )));
         }
         let mut wall_states = vec![WallState::default(); n * slots];
