@@ -14,10 +14,19 @@ fn empty_wall_force() -> WallForce {
     return WallForce(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
 }
 
-// Contact law and history of one wall contact, written to slot `slot` of particle i; whether it
-// touches (the gather's wall_mask bit). The wall's
-// previous contacts are its SLOTS_PER_WALL slots from wall.slot. `centre` is the particle centre
-// relative to the grid origin.
+// Wall histories are kept in place (one buffer, not a previous and a current one): only particle
+// i's thread touches i's slots, and the wall loop below writes a wall's new states only after every
+// contact of that wall has read the old ones.
+const_assert SLOTS_PER_WALL == 3u; // the wall loop's s0..s2
+struct WallOutcome {
+    state: WallState,
+    touches: bool,
+}
+
+// Contact law of one wall contact, its force written to slot `slot` of particle i; returns the
+// contact's new history for that slot and whether it touches (the gather's wall_mask bit). The
+// wall's previous contacts are its SLOTS_PER_WALL slots from wall.slot, not yet overwritten.
+// `centre` is the particle centre relative to the grid origin.
 fn finish_wall_contact(
     tally: ptr<function, SolveTally>,
     i: u32,
@@ -29,7 +38,7 @@ fn finish_wall_contact(
     warm: vec4<f32>,
     has_warm: bool,
     centre: vec3<f32>,
-) -> bool {
+) -> WallOutcome {
     let base = i * WALL_SLOTS;
     let point = geom.point_radius.xyz;
     // The contact point relative to the grid origin, for matching (f32 is ample: matches are
@@ -45,7 +54,7 @@ fn finish_wall_contact(
         var previous = vec3<f32>(0.0);
         var best = body.semi_axes.w;
         for (var t = wall.slot; t < wall.slot + SLOTS_PER_WALL; t++) {
-            let s = wall_prev[base + t];
+            let s = wall_state[base + t];
             if (s.flags & STATE_VALID) != 0u && s.generation == p.generation {
                 let d = length(s.point.xyz - wall_point);
                 if d < best {
@@ -68,9 +77,8 @@ fn finish_wall_contact(
         state = WallState(vec4<f32>(tangential, 0.0), vec4<f32>(wall_point, 0.0), warm,
             STATE_VALID | select(0u, STATE_WARM, has_warm), p.generation, 0u, 0u);
     }
-    wall_cur[base + slot] = state;
     wall_force[base + slot] = force;
-    return in_contact(geom);
+    return WallOutcome(state, in_contact(geom));
 }
 
 @compute @workgroup_size(WORKGROUP_SIZE)
@@ -92,13 +100,17 @@ fn wall_contacts(
 fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
     // Every slot starts empty; only the flags are written (gather.wgsl and the host read a
     // slot's force only where lever.w marks a contact, the history search only valid states).
+    // The states are replaced or cleared wall by wall below, once the wall's contacts have read
+    // the old ones.
     let base = i * WALL_SLOTS;
     for (var s = 0u; s < WALL_SLOTS; s++) {
-        wall_cur[base + s].flags = 0u;
         wall_force[base + s].lever.w = 0.0;
     }
     let p = particles[i];
     if p.in_play == 0u {
+        for (var s = 0u; s < WALL_SLOTS; s++) {
+            wall_state[base + s].flags = 0u;
+        }
         particles[i].wall_mask = 0u;
         return;
     }
@@ -129,7 +141,7 @@ fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
         if HAS_CYLINDER && wall.kind == WALL_CYLINDER {
             let radial = qvec_perpendicular(to_centre, direction, wall.aligned_axis);
             let rho = precise_length(radial);
-            let old = wall_prev[base + wall.slot];
+            let old = wall_state[base + wall.slot];
             if (old.flags & STATE_WARM) != 0u && old.generation == p.generation {
                 warm = old.warm;
             }
@@ -170,6 +182,11 @@ fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
                 }
             }
         }
+        // The new histories wait in s0..s2 until every contact has matched the old ones; a slot
+        // without a contact this step gets only its flags cleared.
+        var s0: WallState;
+        var s1: WallState;
+        var s2: WallState;
         for (var c = 0u; c < count; c++) {
             var g = g0;
             if c == 1u {
@@ -177,9 +194,33 @@ fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
             } else if c == 2u {
                 g = g2;
             }
-            if finish_wall_contact(tally, i, p, body, wall, wall.slot + c, g, warm, has_warm, centre) {
+            let outcome = finish_wall_contact(tally, i, p, body, wall, wall.slot + c, g, warm, has_warm, centre);
+            if c == 0u {
+                s0 = outcome.state;
+            } else if c == 1u {
+                s1 = outcome.state;
+            } else {
+                s2 = outcome.state;
+            }
+            if outcome.touches {
                 mask |= 1u << (wall.slot + c);
             }
+        }
+        let first = base + wall.slot;
+        if count > 0u {
+            wall_state[first] = s0;
+        } else {
+            wall_state[first].flags = 0u;
+        }
+        if count > 1u {
+            wall_state[first + 1u] = s1;
+        } else {
+            wall_state[first + 1u].flags = 0u;
+        }
+        if count > 2u {
+            wall_state[first + 2u] = s2;
+        } else {
+            wall_state[first + 2u].flags = 0u;
         }
     }
     // The slots in contact, for the gather: it then reads no empty slot's force (6 of them, 384 B,

@@ -31,11 +31,11 @@
 // The pair record of each list entry (NONE: none), beside `neighbours` (pair_search.wgsl).
 @group(0) @binding(21) var<storage, read_write> pair_record: array<u32>;
 
-// Contact histories, ping-ponged: step s reads what step s - 1 wrote.
+// Pair histories, ping-ponged: step s reads what step s - 1 wrote (a build moves them between
+// records). Wall histories stay in their slots, one buffer updated in place (walls.wgsl).
 @group(1) @binding(0) var<storage, read> pair_prev: array<PairState>;
 @group(1) @binding(1) var<storage, read_write> pair_cur: array<PairState>;
-@group(1) @binding(2) var<storage, read> wall_prev: array<WallState>;
-@group(1) @binding(3) var<storage, read_write> wall_cur: array<WallState>;
+@group(1) @binding(2) var<storage, read_write> wall_state: array<WallState>;
 @group(1) @binding(4) var<storage, read> warm_prev: array<PairWarm>;
 @group(1) @binding(5) var<storage, read_write> warm_cur: array<PairWarm>;
 

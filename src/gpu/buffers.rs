@@ -79,10 +79,7 @@ impl Sizes {
             ),
             ("record_range", n * 8),
             ("previous_range", n * 8),
-            (
-                "wall_prev / wall_cur",
-                wall_slots * size_of::<WallState>() as u64,
-            ),
+            ("wall_state", wall_slots * size_of::<WallState>() as u64),
         ]
     }
 

@@ -29,8 +29,8 @@
 //! one per owned pair, [`default_pair_records`] per particle (a dense packing's mean with
 //! margin; every list full, `ceil(capacity / 2)`, for small scenes): `PairState` 32 B twice,
 //! `PairForce` 48, `PairContact` 32, and with ellipsoids `PairWarm` 32 twice (144 B spheres,
-//! 208 B ellipsoids); and 192 B per wall contact slot (`WallForce` 64, `WallState` 64 twice),
-//! `SLOTS_PER_WALL` per wall.
+//! 208 B ellipsoids); and 128 B per wall contact slot (`WallForce` 64, `WallState` 64, kept in
+//! place), `SLOTS_PER_WALL` per wall.
 
 pub mod anchor;
 pub mod buffers;
@@ -397,7 +397,8 @@ struct WallResources {
     records: Vec<Wall>,
     total_slots: u32,
     force: wgpu::Buffer,
-    state: [wgpu::Buffer; 2],
+    /// Contact histories, updated in place by `wall_contacts`.
+    state: wgpu::Buffer,
 }
 
 pub struct GpuEngine {
@@ -850,10 +851,7 @@ impl GpuEngine {
             records,
             total_slots: sizes.wall_slots as u32,
             force: buffers::storage(device, "wall_force", size("wall_force")),
-            state: [
-                buffers::storage(device, "wall state", size("wall_prev / wall_cur")),
-                buffers::storage(device, "wall state", size("wall_prev / wall_cur")),
-            ],
+            state: buffers::storage(device, "wall_state", size("wall_state")),
         }
     }
 
@@ -923,12 +921,8 @@ impl GpuEngine {
                         resource: whole(&self.pair_state[1 - prev]),
                     },
                     wgpu::BindGroupEntry {
-                        binding: binding::WALL_PREV,
-                        resource: whole(&self.walls.state[prev]),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: binding::WALL_CUR,
-                        resource: whole(&self.walls.state[1 - prev]),
+                        binding: binding::WALL_STATE,
+                        resource: whole(&self.walls.state),
                     },
                     wgpu::BindGroupEntry {
                         binding: binding::WARM_PREV,
@@ -1361,8 +1355,7 @@ impl GpuEngine {
             &self.status_staging,
             &self.step_info,
             &self.walls.force,
-            &self.walls.state[0],
-            &self.walls.state[1],
+            &self.walls.state,
         ]
         .iter()
         .map(|b| b.size())
@@ -1782,12 +1775,8 @@ impl Engine for GpuEngine {
         } else {
             vec![PairWarm::default(); self.sizes.records() as usize]
         };
-        let wall_states: Vec<WallState> = read_pod(
-            &self.context,
-            &self.walls.state[self.parity],
-            n * slots,
-            self.last_read,
-        )?;
+        let wall_states: Vec<WallState> =
+            read_pod(&self.context, &self.walls.state, n * slots, self.last_read)?;
         let warm_point = |w: [f32; 4]| WarmPoint {
             body_offset: dvec3(w),
             multiplier: w[3] as f64,
@@ -1983,11 +1972,7 @@ impl Engine for GpuEngine {
                 bytemuck::cast_slice(&warm_starts),
             );
         }
-        queue.write_buffer(
-            &self.walls.state[self.parity],
-            0,
-            bytemuck::cast_slice(&wall_states),
-        );
+        queue.write_buffer(&self.walls.state, 0, bytemuck::cast_slice(&wall_states));
         queue.write_buffer(
             &self.discharge,
             0,
