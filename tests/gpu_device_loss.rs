@@ -49,6 +49,13 @@ fn a_submit_past_the_poll_bound_is_reported_as_a_hang() {
         submit_target: None,
         ..Default::default()
     };
+    // The bound by adapter kind: a software one shares the host's cores and gets longer.
+    let expected = if context.info.device_type == wgpu::DeviceType::Cpu {
+        ellipdem::gpu::device::SOFTWARE_POLL_TIMEOUT
+    } else {
+        ellipdem::gpu::device::DEFAULT_POLL_TIMEOUT
+    };
+    assert_eq!(context.poll_timeout(), expected);
     let mut engine = GpuEngine::new(&setup, context.clone(), options).unwrap();
     engine.advance(64).unwrap();
     context.set_poll_timeout(Duration::from_nanos(1));

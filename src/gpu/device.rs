@@ -18,6 +18,13 @@ use std::time::Duration;
 /// watchdog for compute work on a headless GPU).
 pub const DEFAULT_POLL_TIMEOUT: Duration = Duration::from_secs(120);
 
+/// The bound on a software adapter (lavapipe): 600 s. It runs the kernels on the host's cores,
+/// shared with every other process, and has no watchdog to protect; a submit is paced from the
+/// last one's time, but the first (one step, with the cold-started deepest points of every
+/// pair) of 1e5 AR 2 spheroids takes tens of seconds on a quiet 2-core host and outlasted 120 s
+/// on a loaded one (benches/RESULTS.md).
+pub const SOFTWARE_POLL_TIMEOUT: Duration = Duration::from_secs(600);
+
 /// A device, its queue, and what is known about the adapter behind it.
 pub struct GpuContext {
     pub adapter: wgpu::Adapter,
@@ -201,6 +208,11 @@ impl GpuContext {
                 list.push(e.to_string());
             }
         }));
+        let poll_timeout = if info.device_type == wgpu::DeviceType::Cpu {
+            SOFTWARE_POLL_TIMEOUT
+        } else {
+            DEFAULT_POLL_TIMEOUT
+        };
         let context = Self {
             adapter,
             device,
@@ -209,7 +221,7 @@ impl GpuContext {
             limits,
             lost,
             errors,
-            poll_timeout_ns: AtomicU64::new(DEFAULT_POLL_TIMEOUT.as_nanos() as u64),
+            poll_timeout_ns: AtomicU64::new(poll_timeout.as_nanos() as u64),
         };
         super::precision::check_adapter(&context)?;
         Ok(context)
@@ -294,7 +306,8 @@ impl GpuContext {
         Ok(())
     }
 
-    /// The longest a wait for submitted work may take ([`DEFAULT_POLL_TIMEOUT`] unless set).
+    /// The longest a wait for submitted work may take ([`DEFAULT_POLL_TIMEOUT`], on a software
+    /// adapter [`SOFTWARE_POLL_TIMEOUT`], unless set).
     pub fn poll_timeout(&self) -> Duration {
         Duration::from_nanos(self.poll_timeout_ns.load(Ordering::Relaxed))
     }
