@@ -506,12 +506,10 @@ pub fn run(cli: Cli) -> Result<()> {
                             Ok(row) => row,
                             // "Up to the largest N that fits": a rung beyond the adapter's
                             // limits is reported and skipped, the ladder goes on.
-                            Err(Error::GpuTooLarge {
-                                largest_particles, ..
-                            }) => {
+                            // The line names the binding that stops it, as the error does.
+                            Err(Error::GpuTooLarge { message, .. }) => {
                                 let line = format!(
-                                    "gpu: {} {} N = {n} does not fit this adapter (largest N that \
-                                     fits: {largest_particles}); skipped",
+                                    "gpu: {} {} N = {n} skipped: {message}",
                                     shape.name(),
                                     scene.name()
                                 );

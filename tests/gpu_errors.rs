@@ -81,10 +81,11 @@ fn limits_check_names_the_limit_and_the_largest_count_that_fits() {
         .split("largest particle count that fits is ")
         .nth(1)
         .and_then(|t| t.split_whitespace().next())
-        .and_then(|n| n.parse().ok())
+        .and_then(|n| n.trim_end_matches(',').parse().ok())
         .unwrap_or_else(|| panic!("{text}"));
-    // The largest buffer per particle: the pair forces, 8 records (16 slots / 2) x 48 B.
+    // The largest buffer per particle: the pair forces, 8 records x 48 B; the message names it.
     assert_eq!(largest, (1u64 << 20) / (8 * 48));
+    assert!(text.contains("set by buffer `pair_force`"), "{text}");
     // The same number reaches callers as data (the bench ladder skips such rungs).
     assert!(
         matches!(err, Error::GpuTooLarge { largest_particles, .. } if largest_particles == largest),

@@ -117,7 +117,7 @@ impl Sizes {
         let Some((name, bytes, limit_name, limit)) = self.first_excess(limits) else {
             return Ok(());
         };
-        let fits = |n: u64| {
+        let excess_at = |n: u64| {
             Sizes {
                 particles: n,
                 cells: self.cells.min(4 * n).max(64),
@@ -125,8 +125,8 @@ impl Sizes {
                 ..*self
             }
             .first_excess(limits)
-            .is_none()
         };
+        let fits = |n: u64| excess_at(n).is_none();
         let (mut lo, mut hi) = (0u64, self.particles);
         while hi - lo > 1 {
             let mid = lo + (hi - lo) / 2;
@@ -136,11 +136,15 @@ impl Sizes {
                 hi = mid;
             }
         }
+        // The buffer that sets the largest count: the first past a limit one particle beyond it
+        // (not always the first past a limit at this scene's count).
+        let limiting = excess_at(lo + 1).map_or(name, |(b, ..)| b);
         Err(Error::GpuTooLarge {
             message: format!(
                 "the scene does not fit the GPU: buffer `{name}` needs {bytes} B but the adapter's \
                  {limit_name} is {limit}; with neighbour_capacity {}, {} pair records and {} wall \
-                 slots per particle the largest particle count that fits is {lo} (this scene has {})",
+                 slots per particle the largest particle count that fits is {lo}, set by buffer \
+                 `{limiting}` (this scene has {})",
                 self.neighbour_capacity, self.pair_records, self.wall_slots, self.particles
             ),
             largest_particles: lo,
