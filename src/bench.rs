@@ -197,6 +197,8 @@ pub struct BenchRow {
     /// GPU rows: the device memory traffic per particle-step by kernel, a model
     /// (`gpu::traffic`) fed with this row's measured lists, contacts and builds.
     pub traffic: Option<Vec<crate::gpu::traffic::KernelTraffic>>,
+    /// GPU rows: dispatches per step, recorded and with work between list builds.
+    pub dispatches: Option<crate::gpu::passes::Dispatches>,
 }
 
 /// Backends a bench can run on.
@@ -273,6 +275,7 @@ pub fn bench_row(
                     "gather": stages.gather - stages0.gather,
                 }),
                 traffic: None,
+                dispatches: None,
             })
         }
     }
@@ -335,6 +338,7 @@ pub fn gpu_bench_row(
         candidates_per_particle: Some(candidates),
         stages: m.stages,
         traffic: Some(crate::gpu::traffic::step_traffic(&inputs)),
+        dispatches: Some(engine.dispatches_per_step()),
     })
 }
 
@@ -582,7 +586,13 @@ pub fn traffic_table(rows: &[BenchRow], bandwidth: Option<f64>) -> Option<String
     let traffic: Vec<_> = rows
         .iter()
         .filter_map(|r| {
-            let label = format!("{} {} N = {}", r.shape.name(), r.scene.name(), r.particles);
+            let mut label = format!("{} {} N = {}", r.shape.name(), r.scene.name(), r.particles);
+            if let Some(d) = r.dispatches {
+                label.push_str(&format!(
+                    " ({} dispatches per step, {} with work between list builds)",
+                    d.recorded, d.between_builds
+                ));
+            }
             r.traffic.clone().map(|t| (label, t))
         })
         .collect();

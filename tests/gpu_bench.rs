@@ -113,6 +113,10 @@ fn bench_row_counts_the_device_buffers() {
             "{kernel}: {traffic:?}"
         );
     }
+    // A walled scene: kick_drift, rebuild_decide, the pairs, the walls and gather_kick have work
+    // between builds; the nine build kernels are recorded as empty indirect dispatches then.
+    let d = row.dispatches.unwrap();
+    assert_eq!((d.recorded, d.between_builds), (14, 5), "{d:?}");
 }
 
 /// The three sphere paths of `--specialisation` compute the same contacts: after a few steps of

@@ -1445,6 +1445,11 @@ impl GpuEngine {
         self.capacity
     }
 
+    /// The dispatches one step records, and how many of them have work between list builds.
+    pub fn dispatches_per_step(&self) -> passes::Dispatches {
+        self.shape().dispatches()
+    }
+
     /// The most pair records one list build has used so far, against the pool's
     /// `sizes().records()` (the headroom of [`default_pair_records`]).
     pub fn pair_records_peak(&self) -> u32 {

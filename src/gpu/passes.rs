@@ -57,7 +57,30 @@ pub struct StepShape {
     pub max_per_dimension: u32,
 }
 
+/// Dispatches one step records.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct Dispatches {
+    /// Recorded per step: every kernel of [`StepShape::record_stage`].
+    pub recorded: u32,
+    /// Those with work in a step without a list build: the build's nine kernels are indirect
+    /// dispatches that `rebuild_decide` sizes to zero workgroups then.
+    pub between_builds: u32,
+}
+
 impl StepShape {
+    /// What [`Self::record_stage`] records per step: kick_drift and rebuild_decide, the six
+    /// hash kernels and three list kernels (indirect), the pair contacts, the wall contacts
+    /// (scenes with walls) and gather_kick.
+    pub fn dispatches(&self) -> Dispatches {
+        let walls = self.has_walls as u32;
+        let build = 6 + 3;
+        let work = 2 + 1 + walls + 1;
+        Dispatches {
+            recorded: work + build,
+            between_builds: work,
+        }
+    }
+
     fn dispatch(
         &self,
         pass: &mut wgpu::ComputePass<'_>,
