@@ -158,24 +158,30 @@ fn device_memory_estimate_is_what_the_engine_allocates() {
     }
 }
 
-#[test]
-fn neighbour_list_overflow_names_the_capacity() {
-    let Some(ctx) = context() else { return };
+/// The dense packing of the overflow tests run with `options` until it fails: the engine and
+/// the error's text (a GPU error).
+fn dense_packing_error(
+    ctx: std::sync::Arc<GpuContext>,
+    options: GpuOptions,
+) -> (GpuEngine, usize, String) {
     let (setup, _) = dense_packing(2, [5, 5, 3], 0.2, 1e8);
-    // The packing compresses into ~6 candidates per particle; a capacity of 2 overflows.
-    let mut gpu = GpuEngine::new(
-        &setup,
-        ctx,
-        GpuOptions {
-            neighbour_capacity: Some(2),
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let mut gpu = GpuEngine::new(&setup, ctx, options).unwrap();
     let err = gpu.advance(400).unwrap_err();
     let text = err.to_string();
     eprintln!("{text}");
     assert!(matches!(err, Error::Gpu(_)), "{text}");
+    (gpu, setup.particles.len(), text)
+}
+
+#[test]
+fn neighbour_list_overflow_names_the_capacity() {
+    let Some(ctx) = context() else { return };
+    // The packing compresses into ~6 candidates per particle; a capacity of 2 overflows.
+    let options = GpuOptions {
+        neighbour_capacity: Some(2),
+        ..Default::default()
+    };
+    let (_, _, text) = dense_packing_error(ctx, options);
     assert!(
         text.contains("overflow")
             && text.contains("more than 2 candidate")
@@ -190,21 +196,11 @@ fn neighbour_list_overflow_names_the_capacity() {
 #[test]
 fn pair_record_overflow_names_the_pool_and_the_count() {
     let Some(ctx) = context() else { return };
-    let (setup, _) = dense_packing(2, [5, 5, 3], 0.2, 1e8);
-    let mut gpu = GpuEngine::new(
-        &setup,
-        ctx,
-        GpuOptions {
-            pair_records: Some(1),
-            ..Default::default()
-        },
-    )
-    .unwrap();
-    let err = gpu.advance(400).unwrap_err();
-    let text = err.to_string();
-    eprintln!("{text}");
-    assert!(matches!(err, Error::Gpu(_)), "{text}");
-    let n = setup.particles.len();
+    let options = GpuOptions {
+        pair_records: Some(1),
+        ..Default::default()
+    };
+    let (mut gpu, n, text) = dense_packing_error(ctx, options);
     assert!(
         text.contains("pair record overflow at step 0")
             && text.contains(&format!("the pool holds {n} (1 per particle"))
