@@ -1,13 +1,14 @@
 //! Field averaging and flow zones on synthetic snapshots: mass
 //! conservation of the solid-fraction field, its local accuracy, velocity and
 //! orientation averages with known answers, coordination from pair loads, and the
-//! stagnant-zone angle and mixed region of constructed fields.
+//! stagnant-zone angle, its seeding at the bottom corner and the mixed region of
+//! constructed fields.
 
 mod common;
 
 use common::Rng;
 use ellipdem::analysis::fields::{FieldParams, Fields, FlowFields, Grid};
-use ellipdem::analysis::zones::{flow_zones, ZoneSettings};
+use ellipdem::analysis::zones::{corner_seeds, flow_zones, ZoneSettings};
 use ellipdem::analysis::{Observation, Observer, Stage};
 use ellipdem::engine::{PairLoad, Snapshot};
 use ellipdem::shape::Ellipsoid;
@@ -486,6 +487,144 @@ fn stagnant_wedge_angle_is_recovered() {
             "{lo} {hi}"
         );
     }
+}
+
+/// A field of uniform solid fraction `phi` and mean-flow speed `v` on `grid`.
+fn uniform_fields(grid: Grid, phi: f64, v: f64) -> Fields {
+    let n = grid.len();
+    Fields {
+        grid,
+        samples: 10,
+        solid_fraction: vec![phi; n],
+        solid_fraction_settled: vec![phi; n],
+        velocity_r: vec![0.0; n],
+        velocity_z: vec![0.0; n],
+        velocity_theta: vec![0.0; n],
+        speed: vec![v; n],
+        flow_speed: vec![v; n],
+        granular_temperature: vec![0.0; n],
+        coordination: vec![6.0; n],
+        wall_coordination: vec![0.0; n],
+        p2_flow: vec![f64::NAN; n],
+        p2_vertical: vec![f64::NAN; n],
+        band_mean: vec![5.0; n],
+        band_std: vec![0.2; n],
+        labelled_fraction: vec![1.0; n],
+        particle_volume: 0.0,
+    }
+}
+
+/// The grid of the corner tests: R = 50 mm in 20 rings of 2.5 mm = d_v / 2 (the
+/// default bin) for d_v = 5 mm, 40 rows; orifice radius 10 mm.
+const CORNER_D_V: f64 = 0.005;
+const CORNER_R0: f64 = 0.01;
+const CORNER_V0: f64 = 0.5;
+
+fn corner_grid() -> Grid {
+    Grid::new(0.05, 0.5 * CORNER_D_V, 0.1)
+}
+
+/// At the default bin (d_v / 2) the seed neighbourhood is the corner bin and its two
+/// neighbours (centres 0.35 and 0.79 d_v from the corner; the diagonal bin is at
+/// 1.06 d_v). A finer grid (d_v / 4) takes every bin whose centre is within one d_v
+/// of the corner, counted here by hand: rows 0..3 hold 4, 4, 3, 2 such bins.
+#[test]
+fn corner_seed_neighbourhood() {
+    let g = corner_grid();
+    let w = g.n_r - 1;
+    let mut seeds = corner_seeds(&g, CORNER_D_V);
+    seeds.sort();
+    let mut expected = vec![g.index(w, 0), g.index(w - 1, 0), g.index(w, 1)];
+    expected.sort();
+    assert_eq!(seeds, expected);
+    let fine = Grid::new(0.05, 0.25 * CORNER_D_V, 0.1);
+    assert_eq!(corner_seeds(&fine, CORNER_D_V).len(), 4 + 4 + 3 + 2);
+    // A coarse grid (bin = 1.25 d_v) still seeds from the corner bin's two neighbours.
+    let coarse = Grid::new(0.05, 1.25 * CORNER_D_V, 0.1);
+    assert_eq!(corner_seeds(&coarse, CORNER_D_V).len(), 3);
+}
+
+/// The defect of the corner-bin seed: the corner bin, packed loosely by wall and
+/// plate, is at solid fraction 0.29, just below the dense cut 0.3, while the 4 x 4
+/// block of bins at the corner is slow (1e-4 m/s, under 1% of the orifice speed
+/// 0.5 m/s) and the rest of it dense (0.6). The zone is the block less the corner
+/// bin: 15 bins. By hand, rings ir = 16..19 have (2 ir + 1) = 33, 35, 37, 39, four
+/// rows each, less the corner bin (ring 19): 4 (33 + 35 + 37 + 39) - 39 = 537, so the
+/// volume is 537 pi dr^2 dz and the area 15 dr dz. An isolated slow dense bin
+/// elsewhere stays out. Seeded from the corner bin alone this zone was empty.
+#[test]
+fn stagnant_zone_found_when_the_corner_bin_is_below_the_dense_cut() {
+    let g = corner_grid();
+    assert_eq!((g.n_r, g.dr), (20, 0.0025));
+    let mut f = uniform_fields(g, 0.6, CORNER_V0);
+    for iz in 0..4 {
+        for ir in 16..20 {
+            f.flow_speed[g.index(ir, iz)] = 1e-4;
+        }
+    }
+    f.solid_fraction[g.index(19, 0)] = 0.29;
+    f.flow_speed[g.index(8, 20)] = 1e-4;
+    let z = flow_zones(&f, &ZoneSettings::default(), CORNER_R0, CORNER_D_V, 0.1);
+    assert!((z.orifice_speed - CORNER_V0).abs() < 1e-12);
+    let expected_volume = 537.0 * PI * g.dr * g.dr * g.dz;
+    assert!(
+        (z.stagnant_volume - expected_volume).abs() < 1e-12 * expected_volume,
+        "{} vs {expected_volume}",
+        z.stagnant_volume
+    );
+    assert!((z.stagnant_area - 15.0 * g.dr * g.dz).abs() < 1e-15);
+    assert_eq!(z.stagnant.iter().filter(|&&s| s).count(), 15);
+    assert!(!z.stagnant[g.index(19, 0)] && !z.stagnant[g.index(8, 20)]);
+    assert!(z.stagnant[g.index(19, 1)] && z.stagnant[g.index(18, 0)]);
+    // Columns 16..18 stand on the plate with the boundary between rows 3 and 4 (the
+    // same height in each: a flat top, angle 0). The wall column does not start on
+    // the plate, so it has no boundary point and there is no wall height.
+    assert_eq!(z.boundary.len(), 3);
+    assert!(z
+        .boundary
+        .iter()
+        .all(|p| p.1 > 3.5 * g.dz && p.1 < 4.5 * g.dz));
+    assert!(z.angle_deg.unwrap().abs() < 1e-9);
+    assert_eq!(z.wall_height, None);
+    let r_in = z.inner_radius.unwrap();
+    assert!(r_in > g.r_center(15) && r_in < g.r_center(16), "{r_in}");
+}
+
+/// The wider seed must not invent zones. Corner neighbourhood dense (0.6, the corner
+/// bin at 0.29) but flowing at the orifice speed: no zone, even with slow dense bins
+/// just outside the neighbourhood (the diagonal bin, 1.06 d_v from the corner, and a
+/// block above it) or far from the corner. A slow corner neighbourhood that is not
+/// dense (0.2, outside the bed) gives no zone either.
+#[test]
+fn no_stagnant_zone_without_a_slow_dense_corner_neighbourhood() {
+    let g = corner_grid();
+    let mut f = uniform_fields(g, 0.6, CORNER_V0);
+    f.solid_fraction[g.index(19, 0)] = 0.29;
+    f.flow_speed[g.index(18, 1)] = 1e-4;
+    for iz in 2..6 {
+        for ir in 15..20 {
+            f.flow_speed[g.index(ir, iz)] = 1e-4;
+        }
+    }
+    for iz in 10..14 {
+        for ir in 2..6 {
+            f.flow_speed[g.index(ir, iz)] = 1e-4;
+        }
+    }
+    let z = flow_zones(&f, &ZoneSettings::default(), CORNER_R0, CORNER_D_V, 0.1);
+    assert!((z.orifice_speed - CORNER_V0).abs() < 1e-12);
+    assert!(z.stagnant.iter().all(|&s| !s));
+    assert_eq!(z.stagnant_volume, 0.0);
+    assert_eq!((z.inner_radius, z.angle_deg), (None, None));
+
+    let mut f = uniform_fields(g, 0.6, CORNER_V0);
+    for (ir, iz) in [(19, 0), (18, 0), (19, 1)] {
+        f.solid_fraction[g.index(ir, iz)] = 0.2;
+        f.flow_speed[g.index(ir, iz)] = 1e-4;
+    }
+    let z = flow_zones(&f, &ZoneSettings::default(), CORNER_R0, CORNER_D_V, 0.1);
+    assert!(z.stagnant.iter().all(|&s| !s));
+    assert_eq!(z.stagnant_volume, 0.0);
 }
 
 /// The observers' accumulated state goes through the checkpoint: a run stopped

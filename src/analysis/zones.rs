@@ -1,5 +1,6 @@
-//! Flow zones from the time-averaged fields (docs/PHYSICS.md §5): the stagnant zone
-//! at the bottom corner with its angle, and the mixed region near the side wall.
+//! Flow zones from the time-averaged fields (docs/PHYSICS.md §5 "Flow pattern"): the
+//! stagnant zone at the bottom corner with its angle, and the mixed region near the
+//! side wall.
 //!
 //! # Stagnant zone
 //! 1. Orifice speed `v_o`: the solid-mass-weighted mean of the mean-flow speed
@@ -8,16 +9,38 @@
 //! 2. A bin is a stagnant candidate when it is dense (`solid_fraction >=
 //!    dense_fraction`, 0.3: inside the bed, not the dilute recycling zone above it)
 //!    and `|<v>| < stagnant_fraction * v_o` (1%).
-//! 3. The stagnant zone is the 4-connected set of candidates that contains the
-//!    bottom corner bin (wall column, bottom row); isolated slow bins elsewhere do
-//!    not count. Area (m^2, in the r–z half plane) and volume (m^3, revolved).
+//! 3. The stagnant zone is the 4-connected set of candidates grown from the
+//!    *corner neighbourhood* ([`corner_seeds`]): the bottom corner bin (wall column,
+//!    bottom row), its neighbour along the wall (wall column, second row), its
+//!    neighbour along the base (bottom row, next column in), and any further bin
+//!    whose centre lies within one `d_v` of the corner (`r = R`, `z = 0`). Every bin
+//!    of that neighbourhood that is itself a candidate seeds the zone; the others do
+//!    not. Isolated slow bins elsewhere do not count. Area (m^2, in the r–z half
+//!    plane) and volume (m^3, revolved). The rule is stated in docs/PHYSICS.md §5
+//!    "Flow pattern".
+//!
+//!    Why a neighbourhood and not the corner bin alone: the wall and the plate each
+//!    loosen the first particle layer, about one `d_v` thick, and in the corner both
+//!    act, so the corner bin is only partly filled. At the default bin (`d_v / 2`)
+//!    its solid fraction sits at the dense cut: in the D = 20 `d_v` shape sweep it
+//!    was 0.287–0.298 in 9 of the 18 non-sphere runs, and the former rule, seeded
+//!    from the corner bin alone, found no zone although the slow dense region beside
+//!    it was as large as in the other fills (docs/RESULTS.md "Flow pattern"). The
+//!    neighbourhood is the layer within one `d_v` of the corner, where that loss of
+//!    packing acts. At `bin = d_v / 2` it is exactly the corner bin and its two
+//!    neighbours (centres 0.35 and 0.79 `d_v` from the corner; the diagonal bin is at
+//!    1.06 `d_v`); coarser grids keep the two neighbours, finer grids take the whole
+//!    layer. The thresholds are unchanged, and a seed must itself be dense and slow,
+//!    so this cannot make a zone where there is no slow dense bed at the corner.
 //! 4. Boundary: in every column whose bottom bin is stagnant, the height where the
 //!    speed crosses the threshold above the contiguous stagnant bins, interpolated
 //!    linearly in `ln |<v>|` between the bin centres on either side (the speed decays
 //!    roughly exponentially into the shoulder, so this is sub-bin accurate). A
 //!    column stagnant up to the top of the dense bed has no crossing and is flagged.
 //!    The inner radius, where the zone meets the plate, is interpolated the same way
-//!    along the bottom row.
+//!    along the bottom row. When the corner bin is below the dense cut the wall
+//!    column does not start on the plate: it gives no boundary point, and there is
+//!    no wall height and no secant angle (step 5).
 //! 5. Angle at the bottom corner (the inclination of the stagnant boundary to the
 //!    plate, an internal angle of repose): `atan` of the slope of the least-squares
 //!    line `h(r)` through the boundary points of the columns with a crossing, the wall
@@ -124,6 +147,36 @@ fn flood(grid: &Grid, candidate: &[bool], seeds: &[usize]) -> Vec<bool> {
     set
 }
 
+/// The seed bins of the stagnant zone (module docs, step 3): the bottom corner bin,
+/// its neighbours along the wall and along the base, and every bin whose centre lies
+/// within `d_v` of the corner `(r = R, z = 0)`.
+pub fn corner_seeds(grid: &Grid, d_v: f64) -> Vec<usize> {
+    let (wall, radius) = (grid.n_r - 1, grid.radius());
+    let mut seeds = vec![grid.index(wall, 0)];
+    if grid.n_z > 1 {
+        seeds.push(grid.index(wall, 1));
+    }
+    if grid.n_r > 1 {
+        seeds.push(grid.index(wall - 1, 0));
+    }
+    for iz in 0..grid.n_z {
+        if grid.z_center(iz) > d_v {
+            break;
+        }
+        for ir in (0..grid.n_r).rev() {
+            let (x, z) = (radius - grid.r_center(ir), grid.z_center(iz));
+            if x > d_v {
+                break;
+            }
+            let k = grid.index(ir, iz);
+            if x.hypot(z) <= d_v && !seeds.contains(&k) {
+                seeds.push(k);
+            }
+        }
+    }
+    seeds
+}
+
 /// Position between two bin centres `x1 < x2` where `ln v` crosses `ln threshold`.
 fn log_crossing(x1: f64, v1: f64, x2: f64, v2: f64, threshold: f64) -> f64 {
     let tiny = 1e-300;
@@ -174,9 +227,8 @@ pub fn flow_zones(
     let candidate: Vec<bool> = (0..n)
         .map(|k| dense[k] && f.flow_speed[k].is_finite() && f.flow_speed[k] < threshold)
         .collect();
-    let corner = g.index(g.n_r - 1, 0);
     let stagnant = if orifice_speed > 0.0 {
-        flood(&g, &candidate, &[corner])
+        flood(&g, &candidate, &corner_seeds(&g, d_v))
     } else {
         vec![false; n]
     };
@@ -320,7 +372,9 @@ impl Zones {
     pub fn stagnant_json(&self) -> Value {
         json!({
             "criterion": format!(
-                "dense bins (solid fraction >= {}) with |<v>| < {} x the orifice speed, connected to the bottom corner",
+                "dense bins (solid fraction >= {}) with |<v>| < {} x the orifice speed, connected to the bottom corner \
+                 (grown from every such bin among the corner bin, its neighbours along the wall and the base, \
+                 and the bins within one d_v of the corner)",
                 self.settings.dense_fraction, self.settings.stagnant_fraction
             ),
             "orifice_speed": num(self.orifice_speed),
