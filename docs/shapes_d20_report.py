@@ -261,8 +261,15 @@ def stagnant_from_fields(rows, threshold, seeds_relaxed):
 
     Candidates: dense bins (solid fraction >= 0.3) with flow speed below `threshold`.
     The zone is the 4-connected set of candidates containing the bottom corner bin
-    (the engine's rule) or, with seeds_relaxed, containing the corner bin or either of
-    its two neighbours. Returns (volume, area, boundary points, angle in degrees)."""
+    (the engine's rule when these runs were made, which their summaries carry) or,
+    with seeds_relaxed, containing the corner bin or either of its two neighbours. The
+    corner bin alone falls below the dense cut in 9 runs (docs/RESULTS.md "Flow
+    pattern"). The engine is fixed as of commit 3f0e2fb: it seeds from every
+    qualifying bin among the corner bin, its two neighbours and any bin within one d_v
+    of the corner, which at these runs' bin size (d_v / 2) is the relaxed seed here,
+    and gives the same zones as seeds_relaxed on all 27 runs' fields.csv. The
+    committed summaries predate the fix, so this recomputation stays the source for
+    these runs. Returns (volume, area, boundary points, angle in degrees)."""
     n_r = max(int(r["ir"]) for r in rows) + 1
     n_z = max(int(r["iz"]) for r in rows) + 1
     dr = float(rows[0]["r_max"]) - float(rows[0]["r_min"])
@@ -332,7 +339,8 @@ def derive(run_root):
         rows = read_csv(os.path.join(run_root, r["point"], "fields.csv"))
         bed = math.pi * (r["D"] / 2) ** 2 * r["surface"]
         v0, a0, n0, ang0, corner_phi = stagnant_from_fields(rows, sz["threshold_speed"], False)
-        # The engine's rule, recomputed, must reproduce the summary.
+        # The engine's rule as the summaries were written (corner bin only, before the
+        # fix of commit 3f0e2fb), recomputed, must reproduce the summary.
         assert abs(v0 / bed - sz["volume_fraction_of_bed"]) < 1e-6, (r["point"], v0 / bed, sz["volume_fraction_of_bed"])
         assert (ang0 is None) == (sz["angle_deg"] is None), r["point"]
         assert ang0 is None or abs(ang0 - sz["angle_deg"]) < 1e-3, (r["point"], ang0, sz["angle_deg"])
