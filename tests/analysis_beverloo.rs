@@ -111,7 +111,9 @@ fn sphere_sweep_fits_the_five_halves_law() {
 ///
 /// It fails at present, and is kept as the open finding it records: the sweep gives
 /// C = 0.521 +- 0.014 at k = 1.5 (docs/RESULTS.md, "Spheres at Beverloo scale"), below
-/// the band's edge at 0.53; the interval reaches 0.535.
+/// the band's edge at 0.53; the interval reaches 0.535. The deficit belongs to the
+/// material, not the engine: LIGGGHTS discharges the same bed at the same rate
+/// (docs/VALIDATION.md §7), and rolling friction accounts for 2.2 of the 10%.
 #[test]
 #[ignore = "about 80 minutes of runs; fails at present: C(k = 1.5) = 0.521 +- 0.014 is below Beverloo's 0.58 +- 0.05 (docs/RESULTS.md)"]
 fn sphere_constants_at_beverloo_scale() {

@@ -429,24 +429,8 @@ fn stagnant_wedge_angle_is_recovered() {
         let (r0, ell, v0) = (0.015, 0.002, 0.5);
         let tan = alpha_deg.to_radians().tan();
         let mut f = Fields {
-            grid,
-            samples: 10,
-            solid_fraction: vec![0.6; n],
-            solid_fraction_settled: vec![0.6; n],
-            velocity_r: vec![0.0; n],
-            velocity_z: vec![0.0; n],
-            velocity_theta: vec![0.0; n],
             speed: vec![0.0; n],
-            flow_speed: vec![v0; n],
-            granular_temperature: vec![0.0; n],
-            coordination: vec![6.0; n],
-            wall_coordination: vec![0.0; n],
-            p2_flow: vec![f64::NAN; n],
-            p2_vertical: vec![f64::NAN; n],
-            band_mean: vec![5.0; n],
-            band_std: vec![0.2; n],
-            labelled_fraction: vec![1.0; n],
-            particle_volume: 0.0,
+            ..uniform_fields(grid, 0.6, v0)
         };
         for iz in 0..grid.n_z {
             for ir in 0..grid.n_r {
