@@ -560,18 +560,22 @@ fn stagnant_zone_found_when_the_corner_bin_is_below_the_dense_cut() {
     assert_eq!(z.stagnant.iter().filter(|&&s| s).count(), 15);
     assert!(!z.stagnant[g.index(19, 0)] && !z.stagnant[g.index(8, 20)]);
     assert!(z.stagnant[g.index(19, 1)] && z.stagnant[g.index(18, 0)]);
-    // Columns 16..18 stand on the plate with the boundary between rows 3 and 4 (the
-    // same height in each: a flat top, angle 0). The wall column does not start on
-    // the plate, so it has no boundary point and there is no wall height.
-    assert_eq!(z.boundary.len(), 3);
+    // Columns 16..18 stand on the plate, and the wall column on its loosened corner
+    // bin, each with the boundary between rows 3 and 4 at the same height (a flat
+    // top, angle 0): the wall column gives its point from the bin above the corner.
+    assert_eq!(z.boundary.len(), 4);
     assert!(z
         .boundary
         .iter()
         .all(|p| p.1 > 3.5 * g.dz && p.1 < 4.5 * g.dz));
     assert!(z.angle_deg.unwrap().abs() < 1e-9);
-    assert_eq!(z.wall_height, None);
+    let h = z.wall_height.expect("the wall column's boundary");
+    assert!(h > 3.5 * g.dz && h < 4.5 * g.dz, "{h}");
     let r_in = z.inner_radius.unwrap();
     assert!(r_in > g.r_center(15) && r_in < g.r_center(16), "{r_in}");
+    let secant = z.angle_secant_deg.expect("a secant angle");
+    let expected = (h / (g.radius() - r_in)).atan().to_degrees();
+    assert!((secant - expected).abs() < 1e-12, "{secant} vs {expected}");
 }
 
 /// The wider seed must not invent zones. Corner neighbourhood dense (0.6, the corner

@@ -38,9 +38,11 @@
 //!    roughly exponentially into the shoulder, so this is sub-bin accurate). A
 //!    column stagnant up to the top of the dense bed has no crossing and is flagged.
 //!    The inner radius, where the zone meets the plate, is interpolated the same way
-//!    along the bottom row. When the corner bin is below the dense cut the wall
-//!    column does not start on the plate: it gives no boundary point, and there is
-//!    no wall height and no secant angle (step 5).
+//!    along the bottom row. A column whose foot is a seed bin below the dense cut
+//!    (the loosened corner bin of step 3) is measured from the first bin above it
+//!    that is dense, so the wall column still gives its boundary point, the wall
+//!    height and the secant angle of step 5 when the corner bin itself is too loose
+//!    to count.
 //! 5. Angle at the bottom corner (the inclination of the stagnant boundary to the
 //!    plate, an internal angle of repose): `atan` of the slope of the least-squares
 //!    line `h(r)` through the boundary points of the columns with a crossing, the wall
@@ -227,8 +229,9 @@ pub fn flow_zones(
     let candidate: Vec<bool> = (0..n)
         .map(|k| dense[k] && f.flow_speed[k].is_finite() && f.flow_speed[k] < threshold)
         .collect();
+    let seeds = corner_seeds(&g, d_v);
     let stagnant = if orifice_speed > 0.0 {
-        flood(&g, &candidate, &corner_seeds(&g, d_v))
+        flood(&g, &candidate, &seeds)
     } else {
         vec![false; n]
     };
@@ -244,10 +247,19 @@ pub fn flow_zones(
     let mut boundary = Vec::new();
     let mut at_surface = Vec::new();
     for ir in 0..g.n_r {
-        if !stagnant[g.index(ir, 0)] {
+        // A column stands on the plate, or on the loosened corner: seed bins below the
+        // dense cut at its foot are skipped (step 4).
+        let mut bottom = 0;
+        while bottom + 1 < g.n_z
+            && !dense[g.index(ir, bottom)]
+            && seeds.contains(&g.index(ir, bottom))
+        {
+            bottom += 1;
+        }
+        if !stagnant[g.index(ir, bottom)] {
             continue;
         }
-        let mut top = 0;
+        let mut top = bottom;
         while top + 1 < g.n_z && stagnant[g.index(ir, top + 1)] {
             top += 1;
         }
