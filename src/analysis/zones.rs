@@ -189,20 +189,11 @@ fn log_crossing(x1: f64, v1: f64, x2: f64, v2: f64, threshold: f64) -> f64 {
     x1 + ((t - a) / (b - a)).clamp(0.0, 1.0) * (x2 - x1)
 }
 
-/// Computes the zones of `f` (the orifice radius and `d_v` in m; `surface` the
-/// settled free-surface height, for the bed volume).
-pub fn flow_zones(
-    f: &Fields,
-    settings: &ZoneSettings,
-    orifice_radius: f64,
-    d_v: f64,
-    surface: f64,
-) -> Zones {
+/// Module docs, step 1: the solid-mass-weighted mean flow speed over the orifice
+/// (`r < orifice_radius`) in the bins within `d_v` of the plate (at least the bottom
+/// row); NaN when no bin there holds solid.
+fn orifice_speed(f: &Fields, orifice_radius: f64, d_v: f64) -> f64 {
     let g = f.grid;
-    let n = g.len();
-    let dense: Vec<bool> = (0..n)
-        .map(|k| f.solid_fraction[k].is_finite() && f.solid_fraction[k] >= settings.dense_fraction)
-        .collect();
     let mass = |ir: usize, iz: usize| {
         let phi = f.solid_fraction[g.index(ir, iz)];
         if phi.is_finite() {
@@ -224,26 +215,24 @@ pub fn flow_zones(
             }
         }
     }
-    let orifice_speed = if w > 0.0 { s / w } else { f64::NAN };
-    let threshold = settings.stagnant_fraction * orifice_speed;
-    let candidate: Vec<bool> = (0..n)
-        .map(|k| dense[k] && f.flow_speed[k].is_finite() && f.flow_speed[k] < threshold)
-        .collect();
-    let seeds = corner_seeds(&g, d_v);
-    let stagnant = if orifice_speed > 0.0 {
-        flood(&g, &candidate, &seeds)
+    if w > 0.0 {
+        s / w
     } else {
-        vec![false; n]
-    };
-    let area_of = |set: &[bool]| (0..n).filter(|&k| set[k]).count() as f64 * g.dr * g.dz;
-    // `fold(0.0, ..)`: an empty f64 `sum()` is -0.0.
-    let volume_of = |set: &[bool]| -> f64 {
-        (0..n)
-            .filter(|&k| set[k])
-            .fold(0.0, |v, k| v + g.bin_volume(k % g.n_r))
-    };
+        f64::NAN
+    }
+}
 
-    // Boundary heights per column.
+/// Module docs, step 4: the boundary point `(r, h)` of every column standing on the
+/// plate (or on a loosened seed bin) whose stagnant bins end below dense bed, and the
+/// radii of the columns stagnant up to the top of the dense bed.
+fn column_boundaries(
+    f: &Fields,
+    dense: &[bool],
+    stagnant: &[bool],
+    seeds: &[usize],
+    threshold: f64,
+) -> (Vec<(f64, f64)>, Vec<f64>) {
+    let g = f.grid;
     let mut boundary = Vec::new();
     let mut at_surface = Vec::new();
     for ir in 0..g.n_r {
@@ -278,6 +267,43 @@ pub fn flow_zones(
             at_surface.push(g.r_center(ir));
         }
     }
+    (boundary, at_surface)
+}
+
+/// Computes the zones of `f` (the orifice radius and `d_v` in m; `surface` the
+/// settled free-surface height, for the bed volume).
+pub fn flow_zones(
+    f: &Fields,
+    settings: &ZoneSettings,
+    orifice_radius: f64,
+    d_v: f64,
+    surface: f64,
+) -> Zones {
+    let g = f.grid;
+    let n = g.len();
+    let dense: Vec<bool> = (0..n)
+        .map(|k| f.solid_fraction[k].is_finite() && f.solid_fraction[k] >= settings.dense_fraction)
+        .collect();
+    let orifice_speed = orifice_speed(f, orifice_radius, d_v);
+    let threshold = settings.stagnant_fraction * orifice_speed;
+    let candidate: Vec<bool> = (0..n)
+        .map(|k| dense[k] && f.flow_speed[k].is_finite() && f.flow_speed[k] < threshold)
+        .collect();
+    let seeds = corner_seeds(&g, d_v);
+    let stagnant = if orifice_speed > 0.0 {
+        flood(&g, &candidate, &seeds)
+    } else {
+        vec![false; n]
+    };
+    let area_of = |set: &[bool]| (0..n).filter(|&k| set[k]).count() as f64 * g.dr * g.dz;
+    // `fold(0.0, ..)`: an empty f64 `sum()` is -0.0.
+    let volume_of = |set: &[bool]| -> f64 {
+        (0..n)
+            .filter(|&k| set[k])
+            .fold(0.0, |v, k| v + g.bin_volume(k % g.n_r))
+    };
+
+    let (boundary, at_surface) = column_boundaries(f, &dense, &stagnant, &seeds, threshold);
     // Inner radius along the bottom row.
     let inner_radius = (0..g.n_r).find(|&ir| stagnant[g.index(ir, 0)]).map(|i0| {
         if i0 == 0 {
