@@ -100,8 +100,11 @@ impl ContactContext<'_> {
     }
 
     /// One candidate pair: geometry and law, its history updated in `state`; the
-    /// forces when it touches.
-    fn pair(
+    /// forces when it touches. `SPHERES` is `spheres_only`, a constant so that the
+    /// sphere scenes' loop holds only the closed form (no Newton, no warm start, and
+    /// its geometry kept in registers rather than merged with the ellipsoid branch's
+    /// through memory).
+    fn pair<const SPHERES: bool>(
         &self,
         ends: [u32; 2],
         state: &mut PairState,
@@ -127,7 +130,7 @@ impl ContactContext<'_> {
             }
             return None;
         }
-        let (geometry, next_warm) = if self.spheres_only {
+        let (geometry, next_warm) = if SPHERES {
             // Sphere pairs take the closed form directly: the bounding radius is the
             // radius, and orientation plays no part (what `pair_contact` does for them).
             let pose = |b: [f64; 4]| Pose::new(DVec3::new(b[0], b[1], b[2]), DQuat::IDENTITY);
@@ -186,7 +189,12 @@ impl ContactContext<'_> {
 
     /// The pairs of one slot (`view`: its range of the lists, starting at candidate
     /// `first`), in sequence: the slot's own sum, and each partner's load.
-    fn slot_pairs(&self, first: usize, view: SlotPairs, report: &mut ChunkReport) -> OwnLoad {
+    fn slot_pairs<const SPHERES: bool>(
+        &self,
+        first: usize,
+        view: SlotPairs,
+        report: &mut ChunkReport,
+    ) -> OwnLoad {
         let mut own = OwnLoad::default();
         let SlotPairs {
             ends,
@@ -197,7 +205,7 @@ impl ContactContext<'_> {
         for (q, ((e, s), load)) in ends.iter().zip(pairs).zip(partner_loads).enumerate() {
             let was_touching = s.touching;
             let w = warm.as_mut().map(|w| &mut w[q]);
-            match self.pair(*e, s, w, report, first + q) {
+            match self.pair::<SPHERES>(*e, s, w, report, first + q) {
                 Some(f) => {
                     own.force += f.force_on_i;
                     own.torque += f.torque_on_i;
@@ -361,12 +369,16 @@ pub fn evaluate_pairs(
         partner_loads,
         warm: (!warm.is_empty()).then_some(&mut warm[..]),
     };
-    evaluate_slots(ctx, pair_start, 0, view, own_loads, reports);
+    if ctx.spheres_only {
+        evaluate_slots::<true>(ctx, pair_start, 0, view, own_loads, reports);
+    } else {
+        evaluate_slots::<false>(ctx, pair_start, 0, view, own_loads, reports);
+    }
 }
 
 /// Slots `first_slot..first_slot + own.len()`, whose pairs are `view`, one chunk per
 /// report: a single chunk in sequence, more by halves in parallel.
-fn evaluate_slots(
+fn evaluate_slots<const SPHERES: bool>(
     ctx: &ContactContext,
     pair_start: &[u32],
     first_slot: usize,
@@ -380,7 +392,7 @@ fn evaluate_slots(
         for (k, own) in (first_slot..).zip(own.iter_mut()) {
             let (start, end) = (pair_start[k] as usize, pair_start[k + 1] as usize);
             let (mine, tail) = rest.split_at(end - start);
-            *own = ctx.slot_pairs(start, mine, report);
+            *own = ctx.slot_pairs::<SPHERES>(start, mine, report);
             rest = tail;
         }
         return;
@@ -394,8 +406,8 @@ fn evaluate_slots(
     let (o0, o1) = own.split_at_mut(half * SLOT_CHUNK);
     let (v0, v1) = view.split_at((pair_start[mid_slot] - pair_start[first_slot]) as usize);
     rayon::join(
-        || evaluate_slots(ctx, pair_start, first_slot, v0, o0, r0),
-        || evaluate_slots(ctx, pair_start, mid_slot, v1, o1, r1),
+        || evaluate_slots::<SPHERES>(ctx, pair_start, first_slot, v0, o0, r0),
+        || evaluate_slots::<SPHERES>(ctx, pair_start, mid_slot, v1, o1, r1),
     );
 }
 
