@@ -30,6 +30,35 @@ pub const SLOT_CHUNK: usize = 32;
 /// solve (cylinder) or a rim search, so smaller chunks keep both threads busy.
 pub const WALL_CHUNK: usize = 32;
 
+/// Candidates between a partner's prefetch and its pair (about one owner slot).
+pub const PREFETCH_AHEAD: usize = 4;
+
+/// Incidence entries between a partner load's prefetch and its gather.
+pub const GATHER_AHEAD: usize = 8;
+
+/// Asks the cache for every line of `*value` (a byte each 64, and the last), for a
+/// read that comes a little later. A hint only: it reads nothing and cannot fault.
+#[inline(always)]
+fn prefetch_lines<T>(value: &T) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        let first = (value as *const T).cast::<i8>();
+        let size = std::mem::size_of::<T>();
+        // SAFETY: SSE is part of the x86_64 baseline, and a prefetch neither reads nor
+        // faults (the addresses are in bounds besides).
+        let line = |offset: usize| unsafe {
+            _mm_prefetch::<_MM_HINT_T0>(first.wrapping_add(offset));
+        };
+        for offset in (0..size).step_by(64) {
+            line(offset);
+        }
+        line(size - 1);
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = value;
+}
+
 /// What one chunk of candidates tallies: integer statistics (order-free sums), the
 /// first overlap beyond the model's range, and the loads for observers.
 #[derive(Clone, Debug, Default)]
@@ -193,6 +222,7 @@ impl ContactContext<'_> {
         &self,
         first: usize,
         view: SlotPairs,
+        ahead: &[[u32; 2]],
         report: &mut ChunkReport,
     ) -> OwnLoad {
         let mut own = OwnLoad::default();
@@ -203,6 +233,9 @@ impl ContactContext<'_> {
             mut warm,
         } = view;
         for (q, ((e, s), load)) in ends.iter().zip(pairs).zip(partner_loads).enumerate() {
+            if let Some(&[_, j]) = ahead.get(q) {
+                self.prefetch_partner(j as usize);
+            }
             let was_touching = s.touching;
             let w = warm.as_mut().map(|w| &mut w[q]);
             match self.pair::<SPHERES>(*e, s, w, report, first + q) {
@@ -219,6 +252,18 @@ impl ContactContext<'_> {
             }
         }
         own
+    }
+
+    /// Asks the cache for what a pair reads of its partner `j` (bounds and motion),
+    /// [`PREFETCH_AHEAD`] candidates before the pair needs it: the partners are spread
+    /// over the slots around the owner (docs/ENGINES.md, "Cache order"), and their
+    /// reads were the pair loop's longest waits. A hint only: no result depends on it.
+    #[inline(always)]
+    fn prefetch_partner(&self, j: usize) {
+        if let (Some(b), Some(m)) = (self.bounds.get(j), self.motions.get(j)) {
+            prefetch_lines(b);
+            prefetch_lines(m);
+        }
     }
 
     /// One particle near one wall: its contacts with it, matched to their histories.
@@ -391,8 +436,9 @@ fn evaluate_slots<const SPHERES: bool>(
         let mut rest = view;
         for (k, own) in (first_slot..).zip(own.iter_mut()) {
             let (start, end) = (pair_start[k] as usize, pair_start[k + 1] as usize);
+            let ahead = rest.ends.get(PREFETCH_AHEAD..).unwrap_or(&[]);
             let (mine, tail) = rest.split_at(end - start);
-            *own = ctx.slot_pairs::<SPHERES>(start, mine, report);
+            *own = ctx.slot_pairs::<SPHERES>(start, mine, ahead, report);
             rest = tail;
         }
         return;
@@ -441,8 +487,18 @@ pub fn gather(lists: &NeighbourLists, k: usize) -> (DVec3, DVec3) {
         mut torque,
     } = lists.own_loads[k];
     let range = lists.incidence_start[k] as usize..lists.incidence_start[k + 1] as usize;
+    // The loads are spread over the whole pair array, and waiting for them was most of
+    // the gather's time: each entry asks for the load [`GATHER_AHEAD`] entries on in
+    // the incidence array (the next slots' first), a hint that changes no result.
+    let ahead = lists
+        .incidence
+        .get(range.start + GATHER_AHEAD..)
+        .unwrap_or(&[]);
     // Idle pairs hold +0 and -0, which change no sum: no branch.
-    for &p in &lists.incidence[range] {
+    for (q, &p) in lists.incidence[range].iter().enumerate() {
+        if let Some(&later) = ahead.get(q) {
+            prefetch_lines(&lists.partner_loads[later as usize]);
+        }
         let load = &lists.partner_loads[p as usize];
         force -= load.force_on_i;
         torque += load.torque_on_j;
