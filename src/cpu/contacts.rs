@@ -234,7 +234,7 @@ impl ContactContext<'_> {
         } = view;
         for (q, ((e, s), load)) in ends.iter().zip(pairs).zip(partner_loads).enumerate() {
             if let Some(&[_, j]) = ahead.get(q) {
-                self.prefetch_partner(j as usize);
+                self.prefetch_partner::<SPHERES>(j as usize);
             }
             let was_touching = s.touching;
             let w = warm.as_mut().map(|w| &mut w[q]);
@@ -258,11 +258,19 @@ impl ContactContext<'_> {
     /// [`PREFETCH_AHEAD`] candidates before the pair needs it: the partners are spread
     /// over the slots around the owner (docs/ENGINES.md, "Cache order"), and their
     /// reads were the pair loop's longest waits. A hint only: no result depends on it.
+    /// Ellipsoids add the partner's shape and body matrices, the first reads of the
+    /// centre-line test.
     #[inline(always)]
-    fn prefetch_partner(&self, j: usize) {
+    fn prefetch_partner<const SPHERES: bool>(&self, j: usize) {
         if let (Some(b), Some(m)) = (self.bounds.get(j), self.motions.get(j)) {
             prefetch_lines(b);
             prefetch_lines(m);
+        }
+        if !SPHERES {
+            if let (Some(s), Some(m)) = (self.particles.shape.get(j), self.matrices.get(j)) {
+                prefetch_lines(s);
+                prefetch_lines(m);
+            }
         }
     }
 
