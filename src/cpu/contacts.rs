@@ -256,7 +256,7 @@ impl ContactContext<'_> {
 
     /// Asks the cache for what a pair reads of its partner `j` (bounds and motion),
     /// [`PREFETCH_AHEAD`] candidates before the pair needs it: the partners are spread
-    /// over the slots around the owner (docs/ENGINES.md, "Cache order"), and their
+    /// over the slots around the owner (docs/ENGINES.md, "Memory order"), and their
     /// reads were the pair loop's longest waits. A hint only: no result depends on it.
     /// Ellipsoids add the partner's shape and body matrices, the first reads of the
     /// centre-line test.
