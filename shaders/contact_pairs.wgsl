@@ -126,7 +126,7 @@ fn particle_pair_contacts(tally: ptr<function, SolveTally>, i: u32) {
             pair_force[range.x + t] = PairForce(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
         }
         neighbour_count[i] = 0u;
-        record_range[i] = vec2<u32>(range.x, 0u);
+        record_range[i].y = 0u;
         return;
     }
     // A range past the records would come only from an overflowing build, which stops the run.
@@ -136,12 +136,12 @@ fn particle_pair_contacts(tally: ptr<function, SolveTally>, i: u32) {
     // The owned partners are the tail of the sorted list; their records follow in that order.
     let first_owned = neighbour_count[i] - range.y;
     let previous = previous_range[i];
-    let unchanged = all(previous == range);
+    let unchanged = all(previous.xy == range.xy);
     let pi = particles[i];
     let body_i = bodies[i];
     let rot_i = quat_to_mat3(pi.orientation);
     for (var t = 0u; t < range.y; t++) {
         let j = neighbours[base + first_owned + t];
-        owned_pair_contact(tally, i, range.x + t, j, pi, body_i, rot_i, unchanged, previous);
+        owned_pair_contact(tally, i, range.x + t, j, pi, body_i, rot_i, unchanged, previous.xy);
     }
 }

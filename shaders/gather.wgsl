@@ -51,15 +51,18 @@ fn gather_kick(
             torque += f.torque_on_j.xyz;
         }
     }
-    // The wall slots in contact (walls.wgsl's mask), in slot order. A scene without walls never
-    // runs that kernel, and its masks stay 0 from the host.
+    // The wall slots in contact (walls.wgsl's mask), in slot order: wall order, then contact
+    // order. A scene without walls never runs that kernel, and its masks stay 0 from the host.
     var mask = part.wall_mask;
-    while mask != 0u {
-        let w = firstTrailingBit(mask);
-        mask &= mask - 1u;
-        let f = wall_force[p * WALL_SLOTS + w];
-        force += f.force.xyz;
-        torque += f.torque.xyz;
+    if mask != 0u {
+        let first = record_range[p].z;
+        while mask != 0u {
+            let w = firstTrailingBit(mask);
+            mask &= mask - 1u;
+            let f = wall_force[first + w];
+            force += f.force.xyz;
+            torque += f.torque.xyz;
+        }
     }
     part.force = vec4<f32>(force, 0.0);
     part.torque = vec4<f32>(torque, 0.0);

@@ -24,6 +24,7 @@ fn rebuild_decide() {
     if build {
         atomicAdd(&status.builds, 1u);
         atomicStore(&status.records_used, 0u);
+        atomicStore(&status.wall_slots_used, 0u);
     }
     for (var k = 0u; k < 3u * DISPATCH_SETS; k++) {
         rebuild_dispatch[3u * DISPATCH_SETS + k] = select(0u, rebuild_dispatch[k], build);

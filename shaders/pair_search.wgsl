@@ -24,6 +24,35 @@ fn sort_list(base: u32, count: u32) {
     }
 }
 
+// The walls whose contact tests particle p (bounding radius `reach`) can pass before the next
+// build, as wall_slot_count fields: Wall::slots for each, 0 for the others. The tests are those
+// of walls.wgsl (a plane's height, a plate's |height|, a cylinder's gap below the reach) with
+// the reach widened by the skin, which no particle crosses between builds (it moves less than
+// half of it), and by 1e-3 of the reach against the f32 rounding of these distances, computed
+// here by the same functions. The CPU's twin is cpu::neighbours::near_wall.
+fn near_walls(p: Particle, reach: f32) -> u32 {
+    let limit = reach + SKIN + 1e-3 * reach;
+    var packed = 0u;
+    for (var w = 0u; w < params.n_walls; w++) {
+        let wall = walls[w];
+        let to_centre = qvec_difference(wall.anchor.xyz, wall.anchor_rem.xyz, p.anchor.xyz, p.offset.xyz);
+        var distance: f32;
+        if wall.kind == WALL_CYLINDER {
+            let rho = precise_length(qvec_perpendicular(to_centre, wall.direction.xyz, wall.aligned_axis));
+            distance = qscalar_value(qscalar_sub(QScalar(wall.radius_quanta, wall.radius_rem), rho));
+        } else {
+            distance = qscalar_value(qvec_along(to_centre, wall.direction.xyz, wall.aligned_axis));
+            if wall.kind == WALL_PLATE {
+                distance = abs(distance);
+            }
+        }
+        if distance < limit {
+            packed |= wall.slots << (2u * w);
+        }
+    }
+    return packed;
+}
+
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn pair_search(
     @builtin(global_invocation_id) gid: vec3<u32>,
@@ -38,7 +67,7 @@ fn pair_search(
     let cell = cell_rank[i].x;
     if cell == NO_CELL {
         neighbour_count[i] = 0u;
-        record_range[i] = vec2<u32>(0u);
+        record_range[i] = vec4<u32>(0u);
         build_anchor[i] = vec4<i32>(0);
         return;
     }
@@ -80,8 +109,9 @@ fn pair_search(
     let kept = min(count, NEIGHBOUR_CAPACITY);
     neighbour_count[i] = kept;
     sort_list(i * NEIGHBOUR_CAPACITY, kept);
-    // The owned partners (j > i) are the tail of the sorted list; list_alloc places their records.
-    record_range[i] = vec2<u32>(0u, owned);
+    // The owned partners (j > i) are the tail of the sorted list; list_alloc places their records
+    // and the wall slots.
+    record_range[i] = vec4<u32>(0u, owned, 0u, near_walls(pi, reach_i));
     build_anchor[i] = vec4<i32>(pi.anchor.xyz, 1);
     if count > NEIGHBOUR_CAPACITY {
         atomicMax(&status.overflow_needed, count);
@@ -94,21 +124,26 @@ fn pair_search(
 
 var<workgroup> records_base: u32;
 
-// Record ranges after a build: the owned counts of SCAN_WORKGROUP_SIZE consecutive particles are
-// prefix-summed in the workgroup (scan.wgsl) and placed with one atomic allocation per workgroup,
-// so that the records take the pairs' number, not the lists' capacity. Workgroups allocate in
-// whatever order they run, so ranges may differ between runs; nothing depends on where a range
-// lies (histories are found by partner, sums run in list order). The pool is sized for a dense
-// packing's mean, not for every list full (gpu::default_pair_records): a build that outgrows it
-// is an overflow like a full list, which halts the kernels after this step and stops the run with
-// the records it needed; contact_pairs.wgsl skips every range past the pool.
+// Record ranges and wall slots after a build: the owned counts of SCAN_WORKGROUP_SIZE consecutive
+// particles are prefix-summed in the workgroup (scan.wgsl) and placed with one atomic allocation
+// per workgroup, so that the records take the pairs' number, not the lists' capacity; the wall
+// slots (near_walls) likewise. Workgroups allocate in whatever order they run, so ranges may
+// differ between runs; nothing depends on where a range lies (histories are found by partner or
+// by wall and contact point, sums run in list and wall order). The pools are sized for the mean,
+// not for every list full (gpu::default_pair_records, gpu::wall_pool::default_wall_slots): a
+// build that outgrows one is an overflow like a full list, which halts the kernels after this
+// step and stops the run with what it needed; contact_pairs.wgsl and walls.wgsl skip every range
+// past its pool.
 @compute @workgroup_size(SCAN_WORKGROUP_SIZE)
 fn list_alloc(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = (wid.x + wid.y * nwg.x) * SCAN_WORKGROUP_SIZE + lid.x;
     var owned = 0u;
+    var slots = 0u;
     if i < params.n_particles {
-        owned = record_range[i].y;
+        let range = record_range[i];
+        owned = range.y;
+        slots = wall_slot_offset(range.w, MAX_WALLS);
     }
     scan_shared[lid.x] = owned;
     workgroupBarrier();
@@ -124,8 +159,26 @@ fn list_alloc(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_i
         }
     }
     workgroupBarrier();
+    let first_record = records_base + scan_shared[lid.x] - owned;
+    // Every thread has read its records' sum before the scan of the wall slots reuses the array.
+    workgroupBarrier();
+    scan_shared[lid.x] = slots;
+    workgroupBarrier();
+    workgroup_inclusive_scan(lid.x);
+    if lid.x == SCAN_WORKGROUP_SIZE - 1u {
+        let first = atomicAdd(&status.wall_slots_used, scan_shared[lid.x]);
+        records_base = first;
+        let end = first + scan_shared[lid.x];
+        atomicMax(&status.wall_slots_peak, end);
+        if end > arrayLength(&wall_force) {
+            atomicMax(&status.wall_slots_needed, end);
+            atomicMin(&status.overflow_step, step_info.step);
+        }
+    }
+    workgroupBarrier();
     if i < params.n_particles {
-        record_range[i].x = records_base + scan_shared[lid.x] - owned;
+        record_range[i].x = first_record;
+        record_range[i].z = records_base + scan_shared[lid.x] - slots;
     }
 }
 

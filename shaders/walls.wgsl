@@ -1,10 +1,12 @@
 // Particle–wall contacts (docs/PHYSICS.md §3 "Walls", §5), one thread per particle. Mirrors the wall loop of
 // cpu::CpuEngine::evaluate_contacts with contact::walls: a plane, the inside of a cylinder, the
-// bottom plate (face contact plus up to two rim contacts). Each wall owns consecutive contact
-// slots (1 for planes and cylinders, SLOTS_PER_WALL for plates); a contact takes its tangential
-// history from the previous contact of the same wall nearest to it within the bounding radius, as
-// on the CPU, so history survives the face-to-rim handover and a change of the wall (set_wall). HAS_PLANE / HAS_CYLINDER / HAS_PLATE
-// are override constants: the kinds a scene lacks compile away.
+// bottom plate (face contact plus up to two rim contacts). A particle has contact slots only for
+// the walls it was near at the last build (record_range.zw, pair_search.wgsl; docs/ENGINES.md, "GPU
+// wall slots"): Wall::slots of them for each, consecutive in wall order. A contact takes its
+// tangential history from the previous step's contact of the same wall nearest to it within the
+// bounding radius, as on the CPU, so history survives the face-to-rim handover, a change of the
+// wall (set_wall) and a build that moves the slots. HAS_PLANE / HAS_CYLINDER / HAS_PLATE are
+// override constants: the kinds a scene lacks compile away.
 
 fn empty_wall_state() -> WallState {
     return WallState(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), 0u, 0u, 0u, 0u);
@@ -14,19 +16,16 @@ fn empty_wall_force() -> WallForce {
     return WallForce(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
 }
 
-// Wall histories are kept in place (one buffer, not a previous and a current one): only particle
-// i's thread touches i's slots, and the wall loop below writes a wall's new states only after every
-// contact of that wall has read the old ones.
 const_assert SLOTS_PER_WALL == 3u; // the wall loop's s0..s2
 struct WallOutcome {
     state: WallState,
     touches: bool,
 }
 
-// Contact law of one wall contact, its force written to slot `slot` of particle i; returns the
-// contact's new history for that slot and whether it touches (the gather's wall_mask bit). The
-// wall's previous contacts are its SLOTS_PER_WALL slots from wall.slot, not yet overwritten.
-// `centre` is the particle centre relative to the grid origin.
+// Contact law of one wall contact, its force written to wall slot `slot`; returns the contact's
+// new history for that slot and whether it touches (the gather's wall_mask bit). The wall's
+// previous contacts are the `previous.y` slots of wall_prev from `previous.x`. `centre` is the
+// particle centre relative to the grid origin.
 fn finish_wall_contact(
     tally: ptr<function, SolveTally>,
     i: u32,
@@ -34,12 +33,12 @@ fn finish_wall_contact(
     body: Body,
     wall: Wall,
     slot: u32,
+    previous_slots: vec2<u32>,
     geom: ContactGeom,
     warm: vec4<f32>,
     has_warm: bool,
     centre: vec3<f32>,
 ) -> WallOutcome {
-    let base = i * WALL_SLOTS;
     let point = geom.point_radius.xyz;
     // The contact point relative to the grid origin, for matching (f32 is ample: matches are
     // decided against the bounding radius).
@@ -53,8 +52,8 @@ fn finish_wall_contact(
         }
         var previous = vec3<f32>(0.0);
         var best = body.semi_axes.w;
-        for (var t = wall.slot; t < wall.slot + SLOTS_PER_WALL; t++) {
-            let s = wall_state[base + t];
+        for (var t = previous_slots.x; t < previous_slots.x + previous_slots.y; t++) {
+            let s = wall_prev[t];
             if (s.flags & STATE_VALID) != 0u && s.generation == p.generation {
                 let d = length(s.point.xyz - wall_point);
                 if d < best {
@@ -77,7 +76,7 @@ fn finish_wall_contact(
         state = WallState(vec4<f32>(tangential, 0.0), vec4<f32>(wall_point, 0.0), warm,
             STATE_VALID | select(0u, STATE_WARM, has_warm), p.generation, 0u, 0u);
     }
-    wall_force[base + slot] = force;
+    wall_force[slot] = force;
     return WallOutcome(state, in_contact(geom));
 }
 
@@ -98,18 +97,24 @@ fn wall_contacts(
 
 // The wall contacts of particle i, into its tally.
 fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
+    let range = record_range[i];
+    let previous = previous_range[i];
+    let first = range.z;
+    let total = wall_slot_offset(range.w, MAX_WALLS);
+    // A range past the pool would come only from an overflowing build, which stops the run.
+    if first + total > arrayLength(&wall_force) {
+        particles[i].wall_mask = 0u;
+        return;
+    }
     // Every slot starts empty; only the flags are written (gather.wgsl and the host read a
     // slot's force only where lever.w marks a contact, the history search only valid states).
-    // The states are replaced or cleared wall by wall below, once the wall's contacts have read
-    // the old ones.
-    let base = i * WALL_SLOTS;
-    for (var s = 0u; s < WALL_SLOTS; s++) {
-        wall_force[base + s].lever.w = 0.0;
+    for (var s = 0u; s < total; s++) {
+        wall_force[first + s].lever.w = 0.0;
     }
     let p = particles[i];
     if p.in_play == 0u {
-        for (var s = 0u; s < WALL_SLOTS; s++) {
-            wall_state[base + s].flags = 0u;
+        for (var s = 0u; s < total; s++) {
+            wall_cur[first + s].flags = 0u;
         }
         particles[i].wall_mask = 0u;
         return;
@@ -118,7 +123,18 @@ fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
     let body = bodies[i];
     let rot = quat_to_mat3(p.orientation);
     let centre = qvec_value(qvec_difference(params.grid_origin.xyz, params.grid_origin_rem.xyz, p.anchor.xyz, p.offset.xyz));
+    // Where wall w's slots start in this step's range and in the previous step's.
+    var slot = 0u;
+    var previous_slot = previous.z;
     for (var w = 0u; w < params.n_walls; w++) {
+        let slots = wall_slot_count(range.w, w);
+        let old = vec2<u32>(previous_slot, wall_slot_count(previous.w, w));
+        previous_slot += old.y;
+        if slots == 0u {
+            // Not near it at the build, so out of its reach until the next build: the wall's
+            // tests would find no contact and keep no history (pair_search.wgsl, near_walls).
+            continue;
+        }
         let wall = walls[w];
         let direction = wall.direction.xyz;
         let to_centre = qvec_difference(wall.anchor.xyz, wall.anchor_rem.xyz, p.anchor.xyz, p.offset.xyz);
@@ -141,9 +157,11 @@ fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
         if HAS_CYLINDER && wall.kind == WALL_CYLINDER {
             let radial = qvec_perpendicular(to_centre, direction, wall.aligned_axis);
             let rho = precise_length(radial);
-            let old = wall_state[base + wall.slot];
-            if (old.flags & STATE_WARM) != 0u && old.generation == p.generation {
-                warm = old.warm;
+            if old.y > 0u {
+                let state = wall_prev[old.x];
+                if (state.flags & STATE_WARM) != 0u && state.generation == p.generation {
+                    warm = state.warm;
+                }
             }
             let wg = cylinder_geometry(body, rot, rho, radial_direction(radial, direction), direction,
                 QScalar(wall.radius_quanta, wall.radius_rem), wall.radius, warm);
@@ -182,11 +200,13 @@ fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
                 }
             }
         }
-        // The new histories wait in s0..s2 until every contact has matched the old ones; a slot
-        // without a contact this step gets only its flags cleared.
+        // The new histories wait in s0..s2, written after the loop; a slot without a contact this
+        // step gets only its flags cleared. The kinds change only with a build (set_wall), so a
+        // wall's contacts never outnumber its slots; the min keeps every write in the range.
         var s0: WallState;
         var s1: WallState;
         var s2: WallState;
+        count = min(count, slots);
         for (var c = 0u; c < count; c++) {
             var g = g0;
             if c == 1u {
@@ -194,7 +214,8 @@ fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
             } else if c == 2u {
                 g = g2;
             }
-            let outcome = finish_wall_contact(tally, i, p, body, wall, wall.slot + c, g, warm, has_warm, centre);
+            let outcome = finish_wall_contact(tally, i, p, body, wall, first + slot + c, old, g, warm, has_warm,
+                centre);
             if c == 0u {
                 s0 = outcome.state;
             } else if c == 1u {
@@ -203,27 +224,27 @@ fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
                 s2 = outcome.state;
             }
             if outcome.touches {
-                mask |= 1u << (wall.slot + c);
+                mask |= 1u << (slot + c);
             }
         }
-        let first = base + wall.slot;
+        let at = first + slot;
         if count > 0u {
-            wall_state[first] = s0;
+            wall_cur[at] = s0;
         } else {
-            wall_state[first].flags = 0u;
+            wall_cur[at].flags = 0u;
         }
         if count > 1u {
-            wall_state[first + 1u] = s1;
-        } else {
-            wall_state[first + 1u].flags = 0u;
+            wall_cur[at + 1u] = s1;
+        } else if slots > 1u {
+            wall_cur[at + 1u].flags = 0u;
         }
         if count > 2u {
-            wall_state[first + 2u] = s2;
-        } else {
-            wall_state[first + 2u].flags = 0u;
+            wall_cur[at + 2u] = s2;
+        } else if slots > 2u {
+            wall_cur[at + 2u].flags = 0u;
         }
+        slot += slots;
     }
-    // The slots in contact, for the gather: it then reads no empty slot's force (6 of them, 384 B,
-    // for every particle of a hopper, of which about 0.1 touch a wall).
+    // The slots in contact, for the gather: it then reads no empty slot's force.
     particles[i].wall_mask = mask;
 }

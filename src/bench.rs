@@ -319,6 +319,7 @@ pub fn gpu_bench_row(
         builds_per_step: builds as f64 / steps.max(1) as f64,
         particles_per_cell: m.active as f64 / engine.grid().cell_count() as f64,
         walls: setup.walls.len() as u32,
+        wall_slots: engine.wall_slots_peak() as f64 / m.active as f64,
         has_cylinder: spec.has_cylinder,
         warm_starts: spec.variant == crate::gpu::shaders::ShapeVariant::Ellipsoids,
     };
@@ -453,6 +454,8 @@ pub fn checkpoint_profile(
         "memory_bytes_per_particle": engine.device_bytes() as f64 / engine.particle_count() as f64,
         "pair_records_peak_per_particle": engine.pair_records_peak() as f64 / engine.particle_count() as f64,
         "pair_record_pool_per_particle": engine.sizes().pair_records,
+        "wall_slots_peak_per_particle": engine.wall_slots_peak() as f64 / engine.particle_count() as f64,
+        "wall_slot_pool_per_particle": engine.sizes().wall_slots as f64 / engine.particle_count() as f64,
         "stages": m.stages,
     }))
 }

@@ -417,12 +417,19 @@ pub fn run(cli: Cli) -> Result<()> {
                 );
                 println!(
                     "  device memory {:.0} B per particle; pair records: at most {:.2} per \
-                     particle used, of a pool of {}",
+                     particle used, of a pool of {}; wall slots: at most {:.3} per particle \
+                     used, of a pool of {:.3}",
                     result["memory_bytes_per_particle"].as_f64().unwrap_or(0.0),
                     result["pair_records_peak_per_particle"]
                         .as_f64()
                         .unwrap_or(0.0),
-                    result["pair_record_pool_per_particle"]
+                    result["pair_record_pool_per_particle"],
+                    result["wall_slots_peak_per_particle"]
+                        .as_f64()
+                        .unwrap_or(0.0),
+                    result["wall_slot_pool_per_particle"]
+                        .as_f64()
+                        .unwrap_or(0.0),
                 );
                 if let Some(stages) = result["stages"].as_object() {
                     for (name, v) in stages {

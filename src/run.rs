@@ -179,6 +179,7 @@ pub fn gpu_options(scene: &Scene) -> GpuOptions {
     GpuOptions {
         neighbour_capacity: scene.config.contact_capacity,
         pair_records: scene.config.pair_records,
+        wall_slots: scene.config.wall_slots,
         skin: scene.config.skin,
         ..GpuOptions::default()
     }

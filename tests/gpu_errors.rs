@@ -27,7 +27,7 @@ fn bindings_are_capped_at_four_gib_whatever_the_adapter_reports() {
         cells: 4 * particles,
         neighbour_capacity: 16,
         pair_records: 8,
-        wall_slots: 5,
+        wall_slots: 5 * particles,
         events_capacity: 2 * particles,
         warm_starts: false,
     };
@@ -66,7 +66,7 @@ fn limits_check_names_the_limit_and_the_largest_count_that_fits() {
         cells: 400_004,
         neighbour_capacity: 16,
         pair_records: 8,
-        wall_slots: 5,
+        wall_slots: 500_005,
         events_capacity: 200_002,
         warm_starts: true,
     };
@@ -96,6 +96,7 @@ fn limits_check_names_the_limit_and_the_largest_count_that_fits() {
             particles: n,
             cells: 4 * n,
             events_capacity: 2 * n,
+            wall_slots: 5 * n,
             ..sizes
         }
         .check(&limits)
@@ -145,7 +146,11 @@ fn device_memory_estimate_is_what_the_engine_allocates() {
         let engine = GpuEngine::new(&setup, ctx.clone(), options).unwrap();
         let sizes = engine.sizes();
         assert_eq!(sizes.particles, setup.particles.len() as u64);
-        assert_eq!(sizes.wall_slots, 3 * setup.walls.len() as u64);
+        // Small scenes get a wall slot for every particle and contact a wall can have.
+        assert_eq!(
+            sizes.wall_slots,
+            ellipdem::gpu::wall_pool::full_wall_slots(&setup).max(1)
+        );
         assert_eq!(
             sizes.warm_starts,
             setup.particles.iter().any(|p| !p.shape.is_sphere())
@@ -187,6 +192,79 @@ fn neighbour_list_overflow_names_the_capacity() {
             && text.contains("more than 2 candidate")
             && text.contains("neighbour_capacity"),
         "{text}"
+    );
+}
+
+/// `small_hopper` with its plate raised by 1 mm and its cylinder narrowed by 2 mm, so that the
+/// lattice's bottom layer and outer ring start near the walls (their bands, with the default
+/// skin, reach 3 mm from the walls) without touching them.
+fn walls_closed_in(mut setup: ellipdem::engine::EngineSetup) -> ellipdem::engine::EngineSetup {
+    use ellipdem::engine::Wall;
+    for spec in &mut setup.walls {
+        match &mut spec.wall {
+            Wall::Cylinder(c) => c.radius -= 0.002,
+            Wall::Plate(p) => p.center.z += 0.001,
+            Wall::Plane(_) => {}
+        }
+    }
+    setup
+}
+
+/// A list build that needs more wall slots than the pool holds stops the run at that step with
+/// the count it needed and the key to raise; the engine then refuses read-backs of the wall
+/// loads instead of reading past the pool.
+#[test]
+fn wall_slot_overflow_names_the_pool_and_the_count() {
+    let Some(ctx) = context() else { return };
+    let setup = walls_closed_in(small_hopper(4, 60, 0.02, 0.006, 1e7, 0.0));
+    let options = GpuOptions {
+        wall_slots: Some(1),
+        ..Default::default()
+    };
+    let mut gpu = GpuEngine::new(&setup, ctx, options).unwrap();
+    let err = gpu.advance(10).unwrap_err();
+    let text = err.to_string();
+    eprintln!("{text}");
+    assert!(
+        matches!(err, Error::Gpu(_))
+            && text.contains("wall slot overflow at step 0")
+            && text.contains("the pool holds 1 ")
+            && text.contains("gpu.wall_slots"),
+        "{text}"
+    );
+    let at_least: u64 = text
+        .split("to at least ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(at_least >= 2, "{text}");
+    assert!(gpu.wall_loads().is_err());
+}
+
+/// The default wall pool (gpu::wall_pool::default_wall_slots) of a hopper larger than the
+/// full-pool threshold, against what its builds use while it settles.
+#[test]
+fn the_default_wall_pool_holds_a_hopper_with_margin() {
+    let Some(ctx) = context() else { return };
+    let mut setup = walls_closed_in(small_hopper(5, 3000, 0.03, 0.01, 1e7, 0.0));
+    setup.sink_height = Some(-0.01);
+    let mut gpu = GpuEngine::new(&setup, ctx, GpuOptions::default()).unwrap();
+    gpu.advance(200).unwrap();
+    let pool = gpu.sizes().wall_slots;
+    let full = ellipdem::gpu::wall_pool::full_wall_slots(&setup);
+    let peak = gpu.wall_slots_peak() as u64;
+    eprintln!(
+        "{} particles: {peak} wall slots used at most, pool {pool}, every slot {full}",
+        setup.particles.len()
+    );
+    assert!(
+        pool < full / 2,
+        "the pool must cost less than half of every slot"
+    );
+    assert!(
+        peak > 0 && 2 * peak <= pool,
+        "the pool must hold twice the use"
     );
 }
 

@@ -22,9 +22,9 @@ fn discharge_with_recycling(
     options: GpuOptions,
     chunks: usize,
     steps: u64,
-) -> (Vec<String>, u64, u32) {
+) -> (Vec<String>, u64, u32, u32) {
     let Some(ctx) = context() else {
-        return (Vec::new(), 0, 0);
+        return (Vec::new(), 0, 0, 0);
     };
     let mut engine = GpuEngine::new(setup, ctx, options).unwrap();
     let spot = |k: usize| {
@@ -79,7 +79,12 @@ fn discharge_with_recycling(
             events
         ));
     }
-    (record, engine.list_builds(), engine.pair_records_peak())
+    (
+        record,
+        engine.list_builds(),
+        engine.pair_records_peak(),
+        engine.wall_slots_peak(),
+    )
 }
 
 fn skin_matches_every_step_builds(setup: &EngineSetup, what: &str) {
@@ -94,14 +99,14 @@ fn skin_matches_every_step_builds(setup: &EngineSetup, what: &str) {
         steps_per_submit: 64,
         ..Default::default()
     };
-    let (reference, reference_builds, _) =
+    let (reference, reference_builds, ..) =
         discharge_with_recycling(setup, with(0.2, ListRebuild::EveryStep), chunks, steps);
     // The priming evaluation builds too.
     assert_eq!(reference_builds, chunks as u64 * steps + 1, "{what}");
     let recycled = reference.iter().any(|r| !r.ends_with("[]"));
     assert!(recycled, "{what}: particles must discharge and be recycled");
     for skin in [0.05, 0.2, 0.6] {
-        let (skinned, builds, _) =
+        let (skinned, builds, ..) =
             discharge_with_recycling(setup, with(skin, ListRebuild::Skin), chunks, steps);
         eprintln!(
             "{what}: skin {skin} d_v, {builds} list builds in {} steps",
@@ -155,7 +160,7 @@ fn a_record_pool_just_large_enough_changes_no_bit() {
         steps_per_submit: 64,
         ..Default::default()
     };
-    let (reference, _, peak) = discharge_with_recycling(&setup, options, 6, 100);
+    let (reference, _, peak, _) = discharge_with_recycling(&setup, options, 6, 100);
     let tight = peak.div_ceil(n);
     let full = ellipdem::gpu::default_neighbour_capacity(
         &setup.particles.iter().map(|p| p.shape).collect::<Vec<_>>(),
@@ -168,12 +173,47 @@ fn a_record_pool_just_large_enough_changes_no_bit() {
         pair_records: Some(tight),
         ..options
     };
-    let (tight_run, _, tight_peak) = discharge_with_recycling(&setup, tight_options, 6, 100);
+    let (tight_run, _, tight_peak, _) = discharge_with_recycling(&setup, tight_options, 6, 100);
     assert_eq!(tight_peak, peak);
     for (k, (a, b)) in reference.iter().zip(&tight_run).enumerate() {
         assert!(
             a == b,
             "chunk {k} differs with a pool of {tight} records per particle"
         );
+    }
+}
+
+/// The wall pool's size changes no bit (docs/ENGINES.md, "GPU wall slots"): the spheroid hopper
+/// above with a slot for every particle at every wall (the default for a small scene) and with
+/// a pool just large enough for the most slots any build of the run used gives the same chunks.
+#[test]
+fn a_wall_pool_just_large_enough_changes_no_bit() {
+    if context().is_none() {
+        return;
+    }
+    let mut setup = small_hopper(7, 51, 0.02, 0.015, 1e6, 0.5);
+    setup.sink_height = Some(-0.001);
+    let options = GpuOptions {
+        steps_per_submit: 64,
+        ..Default::default()
+    };
+    let (reference, _, _, peak) = discharge_with_recycling(&setup, options, 6, 100);
+    let full = ellipdem::gpu::wall_pool::full_wall_slots(&setup);
+    eprintln!(
+        "peak {peak} wall slots for {} particles (every slot: {full})",
+        setup.particles.len()
+    );
+    assert!(
+        peak > 0 && (peak as u64) < full,
+        "the tight pool must be smaller"
+    );
+    let tight_options = GpuOptions {
+        wall_slots: Some(peak as u64),
+        ..options
+    };
+    let (tight_run, _, _, tight_peak) = discharge_with_recycling(&setup, tight_options, 6, 100);
+    assert_eq!(tight_peak, peak);
+    for (k, (a, b)) in reference.iter().zip(&tight_run).enumerate() {
+        assert!(a == b, "chunk {k} differs with a pool of {peak} wall slots");
     }
 }

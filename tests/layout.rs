@@ -158,7 +158,7 @@ fn gpu_structs_match_wgsl() {
         m,
         Wall {
             kind,
-            slot,
+            slots,
             aligned_axis,
             _pad0,
             anchor,
@@ -203,7 +203,11 @@ fn gpu_structs_match_wgsl() {
             builds,
             records_used,
             records_needed,
-            records_peak
+            records_peak,
+            wall_slots_used,
+            wall_slots_needed,
+            wall_slots_peak,
+            _pad0
         }
     );
     assert_mirrors!(

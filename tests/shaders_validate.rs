@@ -31,7 +31,6 @@ fn specialization(variant: ShapeVariant) -> Specialization {
     assert_eq!(base.variant, variant);
     Specialization {
         neighbour_capacity: 24,
-        wall_slots: 6,
         has_rolling: true,
         has_plane: true,
         has_cylinder: true,

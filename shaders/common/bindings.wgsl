@@ -23,23 +23,41 @@
 // Anchor (quanta) of each particle at the last neighbour-list build; w 1 when it was in play.
 @group(0) @binding(17) var<storage, read_write> build_anchor: array<vec4<i32>>;
 // Each particle's range of pair records (x first record, y count: its owned partners, the tail of
-// its sorted list): this step's, for pair_cur and pair_force, and the previous step's, for
-// pair_prev (kick_drift copies one into the other). Ranges change only at builds.
-@group(0) @binding(18) var<storage, read_write> record_range: array<vec2<u32>>;
-@group(0) @binding(19) var<storage, read_write> previous_range: array<vec2<u32>>;
+// its sorted list) and of wall contact slots (z first slot, w the slots of each wall, 2 bits per
+// wall: wall_slot_count): this step's, for pair_cur, pair_force, wall_cur and wall_force, and the
+// previous step's, for pair_prev and wall_prev (kick_drift copies one into the other). Ranges
+// change only at builds.
+@group(0) @binding(18) var<storage, read_write> record_range: array<vec4<u32>>;
+@group(0) @binding(19) var<storage, read_write> previous_range: array<vec4<u32>>;
 @group(0) @binding(20) var<storage, read_write> pair_contact: array<PairContact>;
 // The pair record of each list entry (NONE: none), beside `neighbours` (pair_search.wgsl).
 @group(0) @binding(21) var<storage, read_write> pair_record: array<u32>;
 
-// Pair histories, ping-ponged: step s reads what step s - 1 wrote (a build moves them between
-// records). Wall histories stay in their slots, one buffer updated in place (walls.wgsl).
+// Pair and wall histories, ping-ponged: step s reads what step s - 1 wrote (a build moves them
+// between records and slots).
 @group(1) @binding(0) var<storage, read> pair_prev: array<PairState>;
 @group(1) @binding(1) var<storage, read_write> pair_cur: array<PairState>;
-@group(1) @binding(2) var<storage, read_write> wall_state: array<WallState>;
+@group(1) @binding(2) var<storage, read_write> wall_cur: array<WallState>;
+@group(1) @binding(3) var<storage, read> wall_prev: array<WallState>;
 @group(1) @binding(4) var<storage, read> warm_prev: array<PairWarm>;
 @group(1) @binding(5) var<storage, read_write> warm_cur: array<PairWarm>;
 
 @group(2) @binding(0) var<uniform> step_info: StepInfo;
+
+// The wall contact slots of wall w in a particle's range (record_range.w): SLOTS_PER_WALL or 1
+// when the particle was near it at the build, 0 otherwise (pair_search.wgsl, near_walls).
+fn wall_slot_count(packed: u32, w: u32) -> u32 {
+    return (packed >> (2u * w)) & 3u;
+}
+
+// The slots of the walls below w: where wall w's slots start in the range (w = MAX_WALLS: all).
+fn wall_slot_offset(packed: u32, w: u32) -> u32 {
+    var sum = 0u;
+    for (var v = 0u; v < w; v++) {
+        sum += wall_slot_count(packed, v);
+    }
+    return sum;
+}
 
 // A position in cells from the grid origin, anchored (mirrors cpu::broadphase::GridSpec, whose
 // cell_coords and is_outside start from the same relative coordinate).

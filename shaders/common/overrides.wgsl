@@ -9,7 +9,6 @@ override NEIGHBOUR_CAPACITY: u32;      // candidate partners per particle (pair_
 override SKIN: f32;                    // neighbour skin (m): lists hold bounding spheres within it
 override SKIN_TRIGGER: f32;            // displacement since the build (m) that forces a rebuild
 override REBUILD_EVERY_STEP: bool;     // build every step (the reference of the skin's tests)
-override WALL_SLOTS: u32;              // wall contact slots per particle
 override HAS_ROLLING: bool;            // any rolling friction in the scene
 override HAS_PLANE: bool;              // which wall kinds the scene has
 override HAS_CYLINDER: bool;

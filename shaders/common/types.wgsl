@@ -25,8 +25,8 @@ const PROBE_PAIR: u32 = 0u;
 const PROBE_PLANE: u32 = 1u;
 const PROBE_CYLINDER: u32 = 2u;
 const MAX_WALLS: u32 = 8u;
-// Contact slots of every wall (a plate: face and two rim contacts); planes and cylinders use the
-// first, and a wall can change kind without moving histories.
+// The most contacts of a particle with one wall (a plate: face and two rim contacts): a plate's
+// contact slots in the wall pool; planes and cylinders take one (pair_search.wgsl, near_walls).
 const SLOTS_PER_WALL: u32 = 3u;
 
 // Contact-law parameters of one pair type. Mirrors contact::law::PairParams.
@@ -81,7 +81,8 @@ struct Particle {
     torque: vec4<f32>,       // xyz contact torque (N m), world; w unused
     in_play: u32,             // 0: parked or removed (no contacts, no motion)
     generation: u32,         // bumped by place(): histories carry only between equal generations
-    wall_mask: u32,          // bit s: wall slot s holds a contact (walls.wgsl), read by gather.wgsl
+    wall_mask: u32,          // bit s: the particle's wall slot s (from record_range.z) holds a contact
+                             //   (walls.wgsl), read by gather.wgsl
     _pad1: u32,
 }
 
@@ -127,7 +128,7 @@ struct PairContact {
     normal: vec4<f32>,       // xyz unit normal from i into j; w reduced radius R* (m)
 }
 
-// Contact history of one particle-wall contact slot.
+// Contact history of one particle-wall contact slot of the wall pool (record_range.zw).
 struct WallState {
     tangential: vec4<f32>,   // xyz tangential displacement (m); w unused
     point: vec4<f32>,        // xyz contact point relative to the grid origin (m), to match plate
@@ -139,7 +140,7 @@ struct WallState {
     _pad1: u32,
 }
 
-// Force of one particle-wall contact slot.
+// Force of one particle-wall contact slot of the wall pool.
 struct WallForce {
     force: vec4<f32>,   // xyz force on the particle (N); w normal overlap (m)
     torque: vec4<f32>,  // xyz (N m); w unused
@@ -150,7 +151,7 @@ struct WallForce {
 // A wall (uniform array). Mirrors engine::Wall with its contact parameters.
 struct Wall {
     kind: u32,                // WALL_PLANE, WALL_CYLINDER, WALL_PLATE
-    slot: u32,                // first of the wall's SLOTS_PER_WALL contact slots of a particle
+    slots: u32,               // contact slots a particle near it takes: SLOTS_PER_WALL for a plate, else 1
     aligned_axis: u32,        // 0, 1, 2 when `direction` is +-e_k exactly; AXIS_NONE otherwise
     _pad0: u32,
     anchor: vec4<i32>,        // reference point in quanta: plane point, axis point, plate centre
@@ -195,6 +196,10 @@ struct Status {
     records_used: atomic<u32>,       // pair records allocated at the last build (pair_search.wgsl)
     records_needed: atomic<u32>,     // records a build needed when it outgrew the pool (0: never)
     records_peak: atomic<u32>,       // the most records a build of the submit allocated
+    wall_slots_used: atomic<u32>,    // wall contact slots allocated at the last build (pair_search.wgsl)
+    wall_slots_needed: atomic<u32>,  // slots a build needed when it outgrew the wall pool (0: never)
+    wall_slots_peak: atomic<u32>,    // the most wall slots a build of the submit allocated
+    _pad0: u32,
 }
 
 // A particle that passed the sink plane (EVENT_DISCHARGED) or left the grid (EVENT_ESCAPED).

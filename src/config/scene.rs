@@ -42,6 +42,7 @@
 //! | `output.checkpoint_every` | s | 0.1 | checkpoint interval (0 = only at the end) |
 //! | `gpu.contact_capacity` | - | from the shapes | candidate partners per particle on the GPU engine; by default `gpu::default_neighbour_capacity` (with the default skin 20 for spheres, ~64 at AR 2, ~340 at AR 5: the bounding spheres within reach and skin in a dense packing, twice over); set it only when a run stops with a neighbour-list overflow that names a larger value |
 //! | `gpu.pair_records` | - | from the shapes | pair records per particle in the GPU engine's pool (one per owned candidate pair); by default `gpu::default_pair_records` (9 for spheres, ~24 at AR 2: 1.5 times a dense packing's mean, every list full up to 1024 particles); set it only when a run stops with a pair-record overflow that names a larger value |
+//! | `gpu.wall_slots` | - | from the walls | wall contact slots in the GPU engine's pool, for the whole scene (the particles near a wall at a list build take one per plane or cylinder, three per plate); by default `gpu::wall_pool::default_wall_slots` (what a dense packing puts near each wall inside the domain, every slot up to 1024 particles); set it only when a run stops with a wall-slot overflow that names a larger value |
 
 use super::json::{join, show};
 use crate::contact::material::RayleighRadius;
@@ -134,6 +135,8 @@ pub struct SceneConfig {
     pub contact_capacity: Option<u32>,
     /// `None`: derived from the shapes by the GPU engine.
     pub pair_records: Option<u32>,
+    /// `None`: derived from the walls by the GPU engine.
+    pub wall_slots: Option<u64>,
     /// The JSON the config came from (after `--set` overrides), for the summary echo
     /// and checkpoints.
     pub source: Value,
@@ -184,7 +187,7 @@ const TIME_KEYS: &[&str] = &["dt", "dt_fraction", "dt_radius", "gravity"];
 const FILL_KEYS: &[&str] = &["seed", "settle_kinetic_energy", "max_time"];
 const DISCHARGE_KEYS: &[&str] = &["mode", "duration", "measure_from", "jam_time"];
 const OUTPUT_KEYS: &[&str] = &["dir", "every", "snapshot_every", "checkpoint_every"];
-const GPU_KEYS: &[&str] = &["contact_capacity", "pair_records"];
+const GPU_KEYS: &[&str] = &["contact_capacity", "pair_records", "wall_slots"];
 
 /// Levenshtein distance, for did-you-mean.
 fn edit_distance(a: &str, b: &str) -> usize {
@@ -852,9 +855,15 @@ pub fn from_value(root: Value, default_name: &str) -> Result<SceneConfig> {
         }
         _ => None,
     };
-    let pair_records = match gpu {
+    let pair_records = match &gpu {
         Some(g) if g.get("pair_records").is_some() => {
             Some(g.integer("pair_records", 9, 1, 1024, " of pair records")? as u32)
+        }
+        _ => None,
+    };
+    let wall_slots = match gpu {
+        Some(g) if g.get("wall_slots").is_some() => {
+            Some(g.integer("wall_slots", 1, 1, u32::MAX as u64, " of wall slots")?)
         }
         _ => None,
     };
@@ -891,6 +900,7 @@ pub fn from_value(root: Value, default_name: &str) -> Result<SceneConfig> {
         checkpoint_every,
         contact_capacity,
         pair_records,
+        wall_slots,
         source: root,
     })
 }

@@ -16,6 +16,8 @@ pub struct Sizes {
     /// Pair records per particle: the pool holds `particles x pair_records`, one record per
     /// owned candidate pair ([`crate::gpu::default_pair_records`]).
     pub pair_records: u64,
+    /// Wall contact slots in the pool (the whole scene's), handed out at each build to the
+    /// particles near a wall ([`crate::gpu::wall_pool`]).
     pub wall_slots: u64,
     pub events_capacity: u64,
     /// Whether pairs carry deepest-point warm starts (a scene with ellipsoids).
@@ -38,7 +40,7 @@ impl Sizes {
     pub fn storage_buffers(&self) -> Vec<(&'static str, u64)> {
         let n = self.particles.max(1);
         let slots = n * self.neighbour_capacity.max(1);
-        let wall_slots = n * self.wall_slots.max(1);
+        let wall_slots = self.wall_slots.max(1);
         vec![
             ("bodies", n * size_of::<Body>() as u64),
             ("particles", n * size_of::<Particle>() as u64),
@@ -77,9 +79,12 @@ impl Sizes {
                     size_of::<PairWarm>() as u64
                 },
             ),
-            ("record_range", n * 8),
-            ("previous_range", n * 8),
-            ("wall_state", wall_slots * size_of::<WallState>() as u64),
+            ("record_range", n * 16),
+            ("previous_range", n * 16),
+            (
+                "wall_prev / wall_cur",
+                wall_slots * size_of::<WallState>() as u64,
+            ),
         ]
     }
 
@@ -122,6 +127,9 @@ impl Sizes {
                 particles: n,
                 cells: self.cells.min(4 * n).max(64),
                 events_capacity: 2 * n,
+                // The wall pool in proportion to the particles.
+                wall_slots: (self.wall_slots as u128 * n as u128 / self.particles.max(1) as u128)
+                    .max(1) as u64,
                 ..*self
             }
             .first_excess(limits)
@@ -142,9 +150,9 @@ impl Sizes {
         Err(Error::GpuTooLarge {
             message: format!(
                 "the scene does not fit the GPU: buffer `{name}` needs {bytes} B but the adapter's \
-                 {limit_name} is {limit}; with neighbour_capacity {}, {} pair records and {} wall \
-                 slots per particle the largest particle count that fits is {lo}, set by buffer \
-                 `{limiting}` (this scene has {})",
+                 {limit_name} is {limit}; with neighbour_capacity {}, {} pair records per particle \
+                 and {} wall slots the largest particle count that fits is {lo}, set by buffer \
+                 `{limiting}` (this scene has {}; the wall slots taken in proportion)",
                 self.neighbour_capacity, self.pair_records, self.wall_slots, self.particles
             ),
             largest_particles: lo,

@@ -29,12 +29,13 @@ pub const PROBE_PLANE: u32 = 1;
 pub const PROBE_CYLINDER: u32 = 2;
 /// Walls a scene may have (the uniform array in bindings.wgsl).
 pub const MAX_WALLS: u32 = 8;
-/// Contact slots of every wall: as many as a plate needs, one face and two rim contacts
-/// (contact::walls::MAX_PLATE_CONTACTS), so that a wall can change kind (Engine::set_wall)
-/// without moving any history; planes and cylinders use the first.
+/// The most contacts of a particle with one wall: a plate's, one face and two rim contacts
+/// (contact::walls::MAX_PLATE_CONTACTS), the wall slots a particle near a plate takes; near a
+/// plane or a cylinder it takes one (`Wall::slots`, docs/ENGINES.md "GPU wall slots").
 pub const SLOTS_PER_WALL: u32 = 3;
-// `Particle::wall_mask` has a bit per wall slot.
-const _: () = assert!(SLOTS_PER_WALL * MAX_WALLS <= 32);
+// `Particle::wall_mask` has a bit per wall slot of the particle, and a wall's slot count fits
+// the 2 bits of its field in the packed range (bindings.wgsl, wall_slot_count).
+const _: () = assert!(SLOTS_PER_WALL * MAX_WALLS <= 32 && SLOTS_PER_WALL <= 3);
 
 /// Every WGSL constant above, for the mirror check in `tests/layout.rs`.
 pub const MIRRORED_CONSTANTS: &[(&str, u32)] = &[
@@ -186,7 +187,7 @@ pub struct WallForce {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct Wall {
     pub kind: u32,
-    pub slot: u32,
+    pub slots: u32,
     pub aligned_axis: u32,
     pub _pad0: u32,
     pub anchor: [i32; 4],
@@ -232,6 +233,10 @@ pub struct Status {
     pub records_used: u32,
     pub records_needed: u32,
     pub records_peak: u32,
+    pub wall_slots_used: u32,
+    pub wall_slots_needed: u32,
+    pub wall_slots_peak: u32,
+    pub _pad0: u32,
 }
 
 impl Status {

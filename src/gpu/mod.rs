@@ -29,8 +29,8 @@
 //! one per owned pair, [`default_pair_records`] per particle (a dense packing's mean with
 //! margin; every list full, `ceil(capacity / 2)`, for small scenes): `PairState` 32 B twice,
 //! `PairForce` 48, `PairContact` 32, and with ellipsoids `PairWarm` 32 twice (144 B spheres,
-//! 208 B ellipsoids); and 128 B per wall contact slot (`WallForce` 64, `WallState` 64, kept in
-//! place), `SLOTS_PER_WALL` per wall.
+//! 208 B ellipsoids); and a pool of wall contact slots for the particles near a wall
+//! ([`wall_pool`]; `WallForce` 64 B, `WallState` 64 twice, per slot).
 
 pub mod anchor;
 pub mod buffers;
@@ -45,6 +45,7 @@ pub mod precision;
 pub mod probe;
 pub mod shaders;
 pub mod traffic;
+pub mod wall_pool;
 
 use crate::contact::geometry::WarmPoint;
 use crate::contact::OverlapDefinition;
@@ -52,7 +53,7 @@ use crate::contact::PairWarmStart;
 use crate::cpu::broadphase::GridSpec;
 use crate::engine::{
     Discharge, Engine, EngineSetup, EngineState, MomentumFrame, PairHistory, PairLoad, SolverStats,
-    Wall as SceneWall, WallHistory, WallLoad, WallSpec,
+    Wall as SceneWall, WallLoad, WallSpec,
 };
 use crate::error::{Error, Result};
 use crate::shape::Ellipsoid;
@@ -85,6 +86,9 @@ pub struct GpuOptions {
     /// Pair records per particle in the pool that each list build allocates from. `None`:
     /// [`default_pair_records`]. A build that needs more stops the run with an error.
     pub pair_records: Option<u32>,
+    /// Wall contact slots in the pool that each list build hands out to the particles near a
+    /// wall. `None`: [`wall_pool::default_wall_slots`]. A build that needs more stops the run.
+    pub wall_slots: Option<u64>,
     /// Neighbour skin (m): the lists hold the bounding spheres within it and are rebuilt when
     /// a particle has moved about half of it (docs/ENGINES.md, "GPU neighbour skin"). `None`:
     /// the CPU engine's default, [`crate::cpu::default_skin`]. It changes speed and memory,
@@ -165,7 +169,6 @@ impl GpuOptions {
             skin: 0.0,
             skin_trigger: 0.0,
             rebuild_every_step: true,
-            wall_slots: 0,
             has_rolling: false,
             has_plane: false,
             has_cylinder: false,
@@ -204,6 +207,7 @@ impl Default for GpuOptions {
         Self {
             neighbour_capacity: None,
             pair_records: None,
+            wall_slots: None,
             skin: None,
             list_rebuild: ListRebuild::Skin,
             workgroup_size: 64,
@@ -291,8 +295,8 @@ fn contact_params(p: &crate::contact::law::PairParams) -> ContactParams {
     }
 }
 
-/// The GPU mirror of a scene wall, with its first contact slot.
-pub fn wall_record(quantum: &Quantum, spec: &WallSpec, slot: u32) -> Wall {
+/// The GPU mirror of a scene wall, with the contact slots a particle near it takes.
+pub fn wall_record(quantum: &Quantum, spec: &WallSpec) -> Wall {
     let (kind, point, direction, radius) = match &spec.wall {
         SceneWall::Plane(p) => (WALL_PLANE, p.point, p.normal, 0.0),
         SceneWall::Cylinder(c) => (WALL_CYLINDER, c.axis_point, c.axis, c.radius),
@@ -302,7 +306,7 @@ pub fn wall_record(quantum: &Quantum, spec: &WallSpec, slot: u32) -> Wall {
     let (radius_quanta, radius_rem) = quantum.split(radius);
     Wall {
         kind,
-        slot,
+        slots: wall_pool::slots_of(&spec.wall),
         aligned_axis: aligned_axis(direction),
         _pad0: 0,
         anchor,
@@ -391,16 +395,6 @@ fn whole(b: &wgpu::Buffer) -> wgpu::BindingResource<'_> {
     b.as_entire_binding()
 }
 
-/// The walls on the device: their records (uniform), contact forces and histories, with
-/// `SLOTS_PER_WALL` contact slots per wall and particle.
-struct WallResources {
-    records: Vec<Wall>,
-    total_slots: u32,
-    force: wgpu::Buffer,
-    /// Contact histories, updated in place by `wall_contacts`.
-    state: wgpu::Buffer,
-}
-
 pub struct GpuEngine {
     context: Arc<GpuContext>,
     options: GpuOptions,
@@ -411,6 +405,8 @@ pub struct GpuEngine {
     sizes: Sizes,
     /// The most pair records a build has used (`Status::records_peak`).
     records_peak: u32,
+    /// The most wall slots a build has used (`Status::wall_slots_peak`).
+    wall_slots_peak: u32,
     dt: f64,
     mass: Vec<f64>,
     inertia: Vec<DVec3>,
@@ -419,7 +415,7 @@ pub struct GpuEngine {
     particle_params: crate::contact::law::PairParams,
     generation: Vec<u32>,
     scene_walls: Vec<WallSpec>,
-    walls: WallResources,
+    walls: wall_pool::WallResources,
     grid: GridSpec,
     /// Steps of the next submit (from the last one's measured time).
     pacing: pacing::SubmitPacing,
@@ -542,7 +538,12 @@ impl GpuEngine {
         if pair_records == 0 {
             return Err(Error::config("pair_records", 0, "at least 1"));
         }
-        let wall_slots = SLOTS_PER_WALL * setup.walls.len() as u32;
+        let wall_slots = options
+            .wall_slots
+            .unwrap_or_else(|| wall_pool::default_wall_slots(setup, skin));
+        if wall_slots == 0 {
+            return Err(Error::config("wall_slots", 0, "at least 1"));
+        }
         let events_capacity = 2 * n as u64;
         let base = options.specialization(&shapes, quantum, setup.overlap, &setup.solver);
         let sizes = Sizes {
@@ -550,7 +551,7 @@ impl GpuEngine {
             cells,
             neighbour_capacity: capacity as u64,
             pair_records: pair_records as u64,
-            wall_slots: wall_slots as u64,
+            wall_slots,
             events_capacity,
             warm_starts: base.variant == ShapeVariant::Ellipsoids,
         };
@@ -574,7 +575,6 @@ impl GpuEngine {
                 skin_trigger,
                 rebuild_every_step: options.list_rebuild == ListRebuild::EveryStep
                     || skin_trigger <= 0.0,
-                wall_slots,
                 has_rolling: setup.particle_params.rolling_friction > 0.0
                     || setup.walls.iter().any(|w| w.params.rolling_friction > 0.0),
                 ..base
@@ -613,7 +613,15 @@ impl GpuEngine {
         let chunk = buffers::uniform(device, "chunk", size_of::<ChunkInfo>() as u64);
         let step_info = buffers::uniform(device, "step info", step_stride * (steps_per_submit + 1));
         let status_bytes = (size_of::<Status>() + size_of::<DischargeLog>()) as u64;
-        let walls = Self::wall_resources(device, &quantum, &setup.walls, &sizes);
+        let walls = wall_pool::WallResources::new(
+            device,
+            setup
+                .walls
+                .iter()
+                .map(|w| wall_record(&quantum, w))
+                .collect(),
+            &sizes,
+        );
         let bodies = storage("bodies");
         let particles = storage("particles");
         let motion = storage("motion");
@@ -762,6 +770,7 @@ impl GpuEngine {
             capacity,
             sizes,
             records_peak: 0,
+            wall_slots_peak: 0,
             dt: setup.dt,
             mass,
             inertia,
@@ -834,27 +843,6 @@ impl GpuEngine {
         Ok(())
     }
 
-    fn wall_resources(
-        device: &wgpu::Device,
-        quantum: &Quantum,
-        specs: &[WallSpec],
-        sizes: &Sizes,
-    ) -> WallResources {
-        let records = specs
-            .iter()
-            .enumerate()
-            .map(|(w, spec)| wall_record(quantum, spec, w as u32 * SLOTS_PER_WALL))
-            .collect();
-        let sb = sizes.storage_buffers();
-        let size = |name: &str| sb.iter().find(|(b, _)| *b == name).map_or(16, |(_, s)| *s);
-        WallResources {
-            records,
-            total_slots: sizes.wall_slots as u32,
-            force: buffers::storage(device, "wall_force", size("wall_force")),
-            state: buffers::storage(device, "wall_state", size("wall_state")),
-        }
-    }
-
     fn write_walls(&self) {
         let mut records = [Wall::default(); MAX_WALLS as usize];
         records[..self.walls.records.len()].copy_from_slice(&self.walls.records);
@@ -921,8 +909,12 @@ impl GpuEngine {
                         resource: whole(&self.pair_state[1 - prev]),
                     },
                     wgpu::BindGroupEntry {
-                        binding: binding::WALL_STATE,
-                        resource: whole(&self.walls.state),
+                        binding: binding::WALL_CUR,
+                        resource: whole(&self.walls.state[1 - prev]),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: binding::WALL_PREV,
+                        resource: whole(&self.walls.state[prev]),
                     },
                     wgpu::BindGroupEntry {
                         binding: binding::WARM_PREV,
@@ -1103,6 +1095,7 @@ impl GpuEngine {
         s.cold_starts += status.cold_starts as u64;
         self.builds += status.builds as u64;
         self.records_peak = self.records_peak.max(status.records_peak);
+        self.wall_slots_peak = self.wall_slots_peak.max(status.wall_slots_peak);
         let last = if initial { 0 } else { (count - 1) as usize & 1 };
         s.pair_contacts = status.pair_contacts[last] as u64;
         s.wall_contacts = status.wall_contacts[last] as u64;
@@ -1134,6 +1127,14 @@ impl GpuEngine {
                 self.step = at;
                 if status.overflow_needed <= self.capacity && status.records_needed > 0 {
                     return Err(self.record_overflow(at, status.records_needed));
+                }
+                if status.overflow_needed <= self.capacity && status.wall_slots_needed > 0 {
+                    return Err(wall_pool::overflow_error(
+                        at,
+                        status.wall_slots_needed,
+                        self.sizes.wall_slots,
+                        self.n,
+                    ));
                 }
                 return Err(Error::Gpu(format!(
                     "neighbour list overflow at step {}: particle {} has more than {} candidate \
@@ -1220,7 +1221,7 @@ impl GpuEngine {
         };
         let count = self.read_range::<u32>(&self.neighbour_count, i, 1)?[0] as usize;
         let partners: Vec<u32> = self.read_range(&self.neighbours, i * k, count)?;
-        let [first, owned] = self.read_range::<[u32; 2]>(&self.record_range, i, 1)?[0];
+        let [first, owned, ..] = self.read_range::<[u32; 4]>(&self.record_range, i, 1)?[0];
         let (first, owned) = (first as usize, (owned as usize).min(count));
         let forces: Vec<PairForce> = self.read_range(&self.pair_force, first, owned)?;
         let contacts: Vec<PairContact> = self.read_range(&self.pair_contact, first, owned)?;
@@ -1238,12 +1239,16 @@ impl GpuEngine {
                 }));
             }
         }
-        let slots = self.walls.total_slots as usize;
-        let walls: Vec<WallForce> = self.read_range(&self.walls.force, i * slots, slots)?;
-        for (s, f) in walls.iter().enumerate() {
+        let range = self.read_range::<[u32; 4]>(&self.record_range, i, 1)?[0];
+        wall_pool::check_ranges(&[range], self.scene_walls.len(), self.sizes.wall_slots)?;
+        for (w, first, slots) in wall_pool::wall_slots(range, self.scene_walls.len()) {
+            let walls: Vec<WallForce> = self.read_range(&self.walls.force, first, slots)?;
             let scale = self.min_semi_axis[i];
-            if f.lever[3] == 1.0 && f.force[3] > limit(scale) {
-                let wall = &self.scene_walls[s / SLOTS_PER_WALL as usize];
+            let over = walls
+                .iter()
+                .find(|f| f.lever[3] == 1.0 && f.force[3] > limit(scale));
+            if let Some(f) = over {
+                let wall = &self.scene_walls[w];
                 return Ok(crate::cpu::overlap_error(&crate::cpu::OverlapExcess {
                     reduced_mass: self.mass[i],
                     approach: -motion_of(i)?.dot(dvec3(f.normal)),
@@ -1355,7 +1360,8 @@ impl GpuEngine {
             &self.status_staging,
             &self.step_info,
             &self.walls.force,
-            &self.walls.state,
+            &self.walls.state[0],
+            &self.walls.state[1],
         ]
         .iter()
         .map(|b| b.size())
@@ -1367,15 +1373,14 @@ impl GpuEngine {
         let same_kind = std::mem::discriminant(&self.scene_walls[index].wall)
             == std::mem::discriminant(&spec.wall);
         self.scene_walls[index] = spec;
-        self.walls.records[index] = wall_record(
-            &self.quantum,
-            &self.scene_walls[index],
-            index as u32 * SLOTS_PER_WALL,
-        );
+        self.walls.records[index] = wall_record(&self.quantum, &self.scene_walls[index]);
         self.write_walls();
+        // The wall moved or changed kind: which particles are near it, and the slots they take,
+        // are the next build's to find (docs/ENGINES.md, "GPU wall slots").
+        self.force_rebuild = true;
         if !same_kind {
-            // Another kind: the pipelines' wall-kind specialisation changes. Contact slots and
-            // histories stay where they are, matched by contact point as on the CPU.
+            // Another kind: the pipelines' wall-kind specialisation changes. The histories carry
+            // over the build, matched by contact point as on the CPU.
             let specialization = with_walls(self.specialization, &self.scene_walls);
             self.pipelines = EnginePipelines::new(&self.context.device, specialization)?;
             self.specialization = specialization;
@@ -1456,6 +1461,12 @@ impl GpuEngine {
         self.records_peak
     }
 
+    /// The most wall slots one list build has used so far, against the pool's
+    /// `sizes().wall_slots` (the headroom of [`wall_pool::default_wall_slots`]).
+    pub fn wall_slots_peak(&self) -> u32 {
+        self.wall_slots_peak
+    }
+
     /// Neighbour-list builds so far (the priming evaluation's included).
     pub fn list_builds(&self) -> u64 {
         self.builds
@@ -1506,15 +1517,23 @@ impl GpuEngine {
         })
     }
 
+    /// Each particle's `record_range` at the last evaluation, checked against the wall pool.
+    fn wall_ranges(&self) -> Result<Vec<[u32; 4]>> {
+        let ranges: Vec<[u32; 4]> =
+            read_pod(&self.context, &self.record_range, self.n, self.last_read)?;
+        wall_pool::check_ranges(&ranges, self.scene_walls.len(), self.sizes.wall_slots)?;
+        Ok(ranges)
+    }
+
     /// Each particle's range of pair records at the last evaluation (its owned partners, the
     /// tail of its list, in list order).
     fn record_ranges(&self) -> Result<Vec<std::ops::Range<usize>>> {
-        let ranges: Vec<[u32; 2]> =
+        let ranges: Vec<[u32; 4]> =
             read_pod(&self.context, &self.record_range, self.n, self.last_read)?;
         let pool = self.sizes.records() as usize;
         let ranges: Vec<_> = ranges
             .iter()
-            .map(|&[first, count]| first as usize..(first + count) as usize)
+            .map(|&[first, count, ..]| first as usize..(first + count) as usize)
             .collect();
         if ranges.iter().any(|r| r.end > pool) {
             // Only a build that outgrew the pool leaves such ranges, and it stopped the run.
@@ -1686,33 +1705,20 @@ impl Engine for GpuEngine {
 
     fn wall_loads(&mut self) -> Result<Vec<WallLoad>> {
         let records = self.read_particles()?;
-        let slots = self.walls.total_slots as usize;
+        let ranges = self.wall_ranges()?;
         let forces: Vec<WallForce> = read_pod(
             &self.context,
             &self.walls.force,
-            self.n * slots,
+            self.sizes.wall_slots as usize,
             self.last_read,
         )?;
-        let mut loads = Vec::new();
-        for (i, p) in records.iter().enumerate() {
-            let centre = self.position_of(p);
-            for w in 0..self.walls.records.len() {
-                let first = w as u32 * SLOTS_PER_WALL;
-                for s in first..first + SLOTS_PER_WALL {
-                    let f = &forces[i * slots + s as usize];
-                    if f.lever[3] == 1.0 {
-                        loads.push(WallLoad {
-                            wall: w as u32,
-                            particle: i as u32,
-                            point: centre + dvec3(f.lever),
-                            force: -dvec3(f.force),
-                            normal: dvec3(f.normal),
-                        });
-                    }
-                }
-            }
-        }
-        Ok(loads)
+        let centres: Vec<DVec3> = records.iter().map(|p| self.position_of(p)).collect();
+        Ok(wall_pool::loads(
+            &ranges,
+            &forces,
+            &centres,
+            self.scene_walls.len(),
+        ))
     }
 
     fn pair_loads(&mut self) -> Result<Vec<PairLoad>> {
@@ -1761,7 +1767,6 @@ impl Engine for GpuEngine {
     fn save_state(&mut self) -> Result<EngineState> {
         let records = self.read_particles()?;
         let n = self.n;
-        let slots = self.walls.total_slots as usize;
         let ranges = self.record_ranges()?;
         let pair_states: Vec<PairState> = read_pod(
             &self.context,
@@ -1780,8 +1785,12 @@ impl Engine for GpuEngine {
         } else {
             vec![PairWarm::default(); self.sizes.records() as usize]
         };
-        let wall_states: Vec<WallState> =
-            read_pod(&self.context, &self.walls.state, n * slots, self.last_read)?;
+        let wall_states: Vec<WallState> = read_pod(
+            &self.context,
+            &self.walls.state[self.parity],
+            self.sizes.wall_slots as usize,
+            self.last_read,
+        )?;
         let warm_point = |w: [f32; 4]| WarmPoint {
             body_offset: dvec3(w),
             multiplier: w[3] as f64,
@@ -1810,23 +1819,14 @@ impl Engine for GpuEngine {
                     .collect()
             })
             .collect();
-        let wall_history = (0..n)
-            .map(|i| {
-                (0..slots)
-                    .filter_map(|slot| {
-                        let s = &wall_states[i * slots + slot];
-                        (s.flags & STATE_VALID != 0 && s.generation == records[i].generation).then(
-                            || WallHistory {
-                                wall: slot as u32 / SLOTS_PER_WALL,
-                                point: self.grid.origin + dvec3(s.point),
-                                tangential: dvec3(s.tangential),
-                                warm: (s.flags & STATE_WARM != 0).then(|| warm_point(s.warm)),
-                            },
-                        )
-                    })
-                    .collect()
-            })
-            .collect();
+        let generations: Vec<u32> = records.iter().map(|p| p.generation).collect();
+        let wall_history = wall_pool::histories(
+            &self.wall_ranges()?,
+            &wall_states,
+            &generations,
+            self.grid.origin,
+            self.scene_walls.len(),
+        );
         Ok(EngineState {
             step: self.step,
             position: records.iter().map(|p| self.position_of(p)).collect(),
@@ -1862,7 +1862,6 @@ impl Engine for GpuEngine {
             }
         }
         let k = self.capacity as usize;
-        let slots = self.walls.total_slots as usize;
         let mut records = Vec::with_capacity(n);
         for i in 0..n {
             self.quantum
@@ -1932,36 +1931,17 @@ impl Engine for GpuEngine {
                 (pair_states.len() as u64).div_ceil(n.max(1) as u64)
             )));
         }
-        let mut wall_states = vec![WallState::default(); n * slots];
-        for (i, list) in state.wall_history.iter().enumerate() {
-            let mut used = vec![0u32; self.scene_walls.len()];
-            for h in list {
-                let w = h.wall as usize;
-                if w >= used.len() || used[w] >= SLOTS_PER_WALL {
-                    return Err(Error::Input {
-                        context: "checkpoint".into(),
-                        message: format!(
-                            "particle {i} holds a history of wall {w}: the scene has {} walls with \
-                             at most {SLOTS_PER_WALL} contacts each",
-                            used.len()
-                        ),
-                    });
-                }
-                // A wall's contacts take its slots in order (a cylinder's warm start, read from
-                // the wall's first slot, is its only one).
-                let slot = w * SLOTS_PER_WALL as usize + used[w] as usize;
-                used[w] += 1;
-                wall_states[i * slots + slot] = WallState {
-                    tangential: vec4(h.tangential, 0.0),
-                    point: vec4(h.point - self.grid.origin, 0.0),
-                    warm: h.warm.as_ref().map_or([0.0; 4], warm4),
-                    flags: STATE_VALID | if h.warm.is_some() { STATE_WARM } else { 0 },
-                    generation: 0,
-                    _pad0: 0,
-                    _pad1: 0,
-                };
-            }
-        }
+        let (wall_states, wall_layout) = wall_pool::restored(
+            &state.wall_history,
+            self.scene_walls.len(),
+            self.sizes.wall_slots,
+            self.grid.origin,
+        )?;
+        let ranges: Vec<[u32; 4]> = ranges
+            .iter()
+            .zip(&wall_layout)
+            .map(|(p, w)| [p[0], p[1], w[0], w[1]])
+            .collect();
         let queue = &self.context.queue;
         queue.write_buffer(&self.particles, 0, bytemuck::cast_slice(&records));
         queue.write_buffer(
@@ -1977,7 +1957,11 @@ impl Engine for GpuEngine {
                 bytemuck::cast_slice(&warm_starts),
             );
         }
-        queue.write_buffer(&self.walls.state, 0, bytemuck::cast_slice(&wall_states));
+        queue.write_buffer(
+            &self.walls.state[self.parity],
+            0,
+            bytemuck::cast_slice(&wall_states),
+        );
         queue.write_buffer(
             &self.discharge,
             0,

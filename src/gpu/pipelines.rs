@@ -67,7 +67,8 @@ pub mod binding {
     pub const REBUILD_DISPATCH: u32 = 0;
     pub const PAIR_PREV: u32 = 0;
     pub const PAIR_CUR: u32 = 1;
-    pub const WALL_STATE: u32 = 2;
+    pub const WALL_CUR: u32 = 2;
+    pub const WALL_PREV: u32 = 3;
     pub const WARM_PREV: u32 = 4;
     pub const WARM_CUR: u32 = 5;
     pub const STEP_INFO: u32 = 0;
@@ -224,14 +225,14 @@ pub const ENGINE_BINDINGS: &[BindingSpec] = &[
         binding::RECORD_RANGE,
         "record_range",
         Access::ReadWrite,
-        8,
+        16,
     ),
     spec(
         GROUP_STATE,
         binding::PREVIOUS_RANGE,
         "previous_range",
         Access::ReadWrite,
-        8,
+        16,
     ),
     spec(
         GROUP_STATE,
@@ -263,9 +264,16 @@ pub const ENGINE_BINDINGS: &[BindingSpec] = &[
     ),
     spec(
         GROUP_HISTORY,
-        binding::WALL_STATE,
-        "wall_state",
+        binding::WALL_CUR,
+        "wall_cur",
         Access::ReadWrite,
+        size_of::<WallState>(),
+    ),
+    spec(
+        GROUP_HISTORY,
+        binding::WALL_PREV,
+        "wall_prev",
+        Access::ReadOnly,
         size_of::<WallState>(),
     ),
     spec(

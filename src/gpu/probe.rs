@@ -84,7 +84,6 @@ pub fn contact_geometries(
                         wall: w,
                         params: NO_PARAMS,
                     },
-                    0,
                 )
             };
             match &c.kind {

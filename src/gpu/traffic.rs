@@ -26,6 +26,8 @@ pub struct TrafficInputs {
     /// Particles per grid cell (N / cells): a build's search reads 27 cells of them.
     pub particles_per_cell: f64,
     pub walls: u32,
+    /// Wall contact slots per particle (what the builds handed out: the particles near a wall).
+    pub wall_slots: f64,
     /// Whether the scene has a cylinder (its kernel reads one warm start per particle).
     pub has_cylinder: bool,
     /// Ellipsoid scenes keep deepest-point warm starts with the pair histories.
@@ -64,23 +66,23 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
     let owned = 0.5 * c;
     let pairs = 0.5 * inputs.pair_contacts;
     let warm_bytes = if inputs.warm_starts { warm } else { 0.0 };
-    let slots = (SLOTS_PER_WALL * inputs.walls) as f64;
+    let slots = inputs.wall_slots;
     let mut kernels = vec![
-        // The record, body, build anchor and range in; the record, the law's motion and the
-        // range copy out.
+        // The record, body, build anchor and ranges (pair records and wall slots) in; the
+        // record, the law's motion and the ranges' copy out.
         KernelTraffic {
             kernel: "kick_drift",
-            read: particle + body + 16.0 + 8.0,
+            read: particle + body + 16.0 + 16.0,
             partner_read: 0.0,
-            write: particle + motion + 8.0,
+            write: particle + motion + 16.0,
         },
         // Per owned entry: the partner id and the previous history; per contact both motions and
         // the warm start. Out: a load record per entry, a history per contact (partner and flags
         // otherwise), the contact point and the new warm start.
         KernelTraffic {
             kernel: "pair_contacts",
-            read: 8.0
-                + 8.0
+            read: 16.0
+                + 16.0
                 + 4.0
                 + particle
                 + body
@@ -92,7 +94,8 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
                 + (owned - pairs).max(0.0) * 8.0,
         },
         // Per entry its record link and partner id, and the pair load: half its own records,
-        // half its partners'; the wall loads of the slots its mask marks.
+        // half its partners'; the wall loads of the slots its mask marks (and where its slots
+        // start).
         KernelTraffic {
             kernel: "gather_kick",
             read: particle
@@ -100,17 +103,25 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
                 + 4.0
                 + c * 8.0
                 + owned * force
-                + inputs.wall_contacts * wall_force,
+                + inputs.wall_contacts * (4.0 + wall_force),
             partner_read: (c - owned) * force,
             write: particle,
         },
     ];
     if inputs.walls > 0 {
+        // Both ranges, and per slot the cylinder's warm start (at most one a particle); per
+        // contact the previous states it matches against and the law's motion. Out: the flags
+        // of every slot, a state and a force per contact.
         kernels.push(KernelTraffic {
             kernel: "wall_contacts",
             read: particle
                 + body
-                + if inputs.has_cylinder { wall_state } else { 0.0 }
+                + 32.0
+                + if inputs.has_cylinder {
+                    slots.min(1.0) * wall_state
+                } else {
+                    0.0
+                }
                 + inputs.wall_contacts * (SLOTS_PER_WALL as f64 * wall_state + motion),
             partner_read: 0.0,
             write: slots * 8.0 + inputs.wall_contacts * (wall_state + wall_force),
@@ -201,13 +212,15 @@ mod tests {
             builds_per_step: 0.01,
             particles_per_cell: 0.25,
             walls: 2,
+            wall_slots: 0.25,
             has_cylinder: true,
             warm_starts: false,
         }
     }
 
     /// The sphere hopper's sums by hand from the record sizes: 144 B particle, 48 B body,
-    /// 64 B motion, 32 B history, 48 B load, 32 B contact point, 64 B wall state and force.
+    /// 64 B motion, 32 B history, 48 B load, 32 B contact point, 64 B wall state and force,
+    /// 16 B ranges.
     #[test]
     fn the_model_counts_the_records_each_kernel_touches() {
         assert_eq!(
@@ -230,21 +243,22 @@ mod tests {
         let kick = &k[0];
         assert_eq!(
             (kick.read, kick.write),
-            (144.0 + 48.0 + 24.0, 144.0 + 64.0 + 8.0)
+            (144.0 + 48.0 + 32.0, 144.0 + 64.0 + 16.0)
         );
         let pairs = &k[1];
         // 6.5 owned entries, 3.2 pairs in contact.
-        assert!((pairs.read - (212.0 + 6.5 * 36.0 + 3.2 * 128.0)).abs() < 1e-9);
+        assert!((pairs.read - (228.0 + 6.5 * 36.0 + 3.2 * 128.0)).abs() < 1e-9);
         assert!((pairs.partner_read - 6.5 * 192.0).abs() < 1e-9);
         assert!((pairs.write - (6.5 * 48.0 + 3.2 * 64.0 + 3.3 * 8.0)).abs() < 1e-9);
         let gather = &k[2];
-        assert!((gather.read - (196.0 + 13.0 * 8.0 + 6.5 * 48.0 + 0.1 * 64.0)).abs() < 1e-9);
+        assert!((gather.read - (196.0 + 13.0 * 8.0 + 6.5 * 48.0 + 0.1 * 68.0)).abs() < 1e-9);
         assert!((gather.partner_read - 6.5 * 48.0).abs() < 1e-9);
         let walls = &k[3];
-        assert!((walls.read - (256.0 + 0.1 * 256.0)).abs() < 1e-9);
-        assert!((walls.write - (48.0 + 0.1 * 128.0)).abs() < 1e-9);
+        // 0.25 slots per particle: the ranges and one warm start in, the slots' flags out.
+        assert!((walls.read - (192.0 + 32.0 + 0.25 * 64.0 + 0.1 * 256.0)).abs() < 1e-9);
+        assert!((walls.write - (0.25 * 8.0 + 0.1 * 128.0)).abs() < 1e-9);
         let (own, partner) = sums(&k);
-        let unbuilt = 432.0 + (pairs.read + pairs.write) + 762.4 + (walls.read + walls.write);
+        let unbuilt = 448.0 + (pairs.read + pairs.write) + 762.8 + (walls.read + walls.write);
         assert!(
             (own - unbuilt - k[4].read - k[4].write).abs() < 1e-9,
             "{own}"
