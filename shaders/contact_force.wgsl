@@ -194,7 +194,7 @@ fn contact_force(
 // cpu::CpuEngine::motion: velocities from kick_drift's Motion record.
 fn body_motion(i: u32) -> BodyMotion {
     let m = motion[i];
-    let b = bodies[i];
+    let b = bodies[particles[i].body];
     return BodyMotion(m.velocity.xyz, m.angular_velocity.xyz, m.mid_velocity.xyz, m.mid_angular_velocity.xyz,
         m.velocity.w, particles[i].orientation, 1.0 / b.inertia_inv_mass.xyz);
 }

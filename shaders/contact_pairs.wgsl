@@ -35,7 +35,7 @@ fn previous_record(record: u32, j: u32, unchanged: bool, previous: vec2<u32>) ->
 fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u32, pi: Particle, body_i: Body, rot_i: mat3x3<f32>,
     unchanged: bool, previous: vec2<u32>) {
     let pj = particles[j];
-    let body_j = bodies[j];
+    let body_j = bodies[pj.body];
     // History from the previous step, matched by partner id and both generations.
     var old = PairState(j, 0u, 0u, 0u, vec4<f32>(0.0));
     let separation = qvec_difference(pi.anchor.xyz, pi.offset.xyz, pj.anchor.xyz, pj.offset.xyz);
@@ -138,7 +138,7 @@ fn particle_pair_contacts(tally: ptr<function, SolveTally>, i: u32) {
     let previous = previous_range[i];
     let unchanged = all(previous.xy == range.xy);
     let pi = particles[i];
-    let body_i = bodies[i];
+    let body_i = bodies[pi.body];
     let rot_i = quat_to_mat3(pi.orientation);
     for (var t = 0u; t < range.y; t++) {
         let j = neighbours[base + first_owned + t];

@@ -67,7 +67,7 @@ fn gather_kick(
     part.force = vec4<f32>(force, 0.0);
     part.torque = vec4<f32>(torque, 0.0);
     if step_info.initial == 0u {
-        let body = bodies[p];
+        let body = bodies[part.body];
         let half = 0.5 * params.gravity_dt.w;
         let velocity = part.velocity.xyz + half * (force * body.inertia_inv_mass.w + params.gravity_dt.xyz);
         let kicked = split_add(SplitVec(part.momentum.xyz, part.momentum_fine.xyz),

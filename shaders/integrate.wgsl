@@ -106,7 +106,7 @@ fn particle_kick_drift(i: u32) -> bool {
     // The record ranges carry over; a build this step replaces them (pair_search.wgsl).
     previous_range[i] = record_range[i];
     var p = particles[i];
-    let body = bodies[i];
+    let body = bodies[p.body];
     let dt = params.gravity_dt.w;
     let half = 0.5 * dt;
     let gravity = params.gravity_dt.xyz;

@@ -74,7 +74,7 @@ fn pair_search(
     let dims = params.grid_dims.xyz;
     let c = vec3<i32>(vec3<u32>(cell % dims.x, (cell / dims.x) % dims.y, cell / (dims.x * dims.y)));
     let pi = particles[i];
-    let reach_i = bodies[i].semi_axes.w;
+    let reach_i = bodies[pi.body].semi_axes.w;
     var count = 0u;
     var owned = 0u;  // kept partners with a higher id
     for (var dz = -1; dz <= 1; dz++) {
@@ -94,7 +94,7 @@ fn pair_search(
                     let pj = particles[j];
                     // Symmetric in i and j bit for bit (negation is exact), so j's list holds i.
                     let d = qvec_value(qvec_difference(pi.anchor.xyz, pi.offset.xyz, pj.anchor.xyz, pj.offset.xyz));
-                    let reach = reach_i + bodies[j].semi_axes.w + SKIN;
+                    let reach = reach_i + bodies[pj.body].semi_axes.w + SKIN;
                     if dot(d, d) < reach * reach {
                         if count < NEIGHBOUR_CAPACITY {
                             neighbours[i * NEIGHBOUR_CAPACITY + count] = j;

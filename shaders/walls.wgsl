@@ -120,7 +120,7 @@ fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
         return;
     }
     var mask = 0u;
-    let body = bodies[i];
+    let body = bodies[p.body];
     let rot = quat_to_mat3(p.orientation);
     let centre = qvec_value(qvec_difference(params.grid_origin.xyz, params.grid_origin_rem.xyz, p.anchor.xyz, p.offset.xyz));
     // Where wall w's slots start in this step's range and in the previous step's.

@@ -30,6 +30,7 @@ fn bindings_are_capped_at_four_gib_whatever_the_adapter_reports() {
         wall_slots: 5 * particles,
         events_capacity: 2 * particles,
         warm_starts: false,
+        body_types: 1,
     };
     // 8 records of 48 B per particle in the largest buffer: 12e6 particles need 4.6 GB.
     let err = sizes(12_000_000).check(&limits).unwrap_err();
@@ -69,6 +70,7 @@ fn limits_check_names_the_limit_and_the_largest_count_that_fits() {
         wall_slots: 500_005,
         events_capacity: 200_002,
         warm_starts: true,
+        body_types: 1,
     };
     let err = sizes.check(&limits).unwrap_err();
     let text = err.to_string();

@@ -101,7 +101,7 @@ fn gpu_structs_match_wgsl() {
             in_play,
             generation,
             wall_mask,
-            _pad1
+            body
         }
     );
     assert_mirrors!(

@@ -6,6 +6,7 @@
 @group(0) @binding(0) var<uniform> params: SimParams;
 @group(0) @binding(1) var<uniform> walls: array<Wall, MAX_WALLS>;
 @group(0) @binding(2) var<uniform> chunk: ChunkInfo;
+// The scene's distinct bodies, indexed by Particle::body (gpu::bodies).
 @group(0) @binding(3) var<storage, read> bodies: array<Body>;
 @group(0) @binding(4) var<storage, read_write> particles: array<Particle>;
 @group(0) @binding(5) var<storage, read_write> motion: array<Motion>;

@@ -58,7 +58,7 @@ struct SimParams {
     particle_params: ContactParams,
 }
 
-// Static per-particle data.
+// Static data of a body, in a table of the scene's distinct bodies (Particle::body indexes it).
 struct Body {
     semi_axes: vec4<f32>,         // xyz semi-axes a1, a2, a3 (m); w bounding radius (m)
     inertia_inv_mass: vec4<f32>,  // xyz principal moments of inertia (kg m^2); w 1/m (1/kg)
@@ -83,7 +83,7 @@ struct Particle {
     generation: u32,         // bumped by place(): histories carry only between equal generations
     wall_mask: u32,          // bit s: the particle's wall slot s (from record_range.z) holds a contact
                              //   (walls.wgsl), read by gather.wgsl
-    _pad1: u32,
+    body: u32,               // its entry in `bodies`, the table of the scene's distinct bodies
 }
 
 // Velocities the contact law sees (contact::law::BodyMotion, cpu::CpuEngine::motion): predicted to

@@ -22,6 +22,8 @@ pub struct Sizes {
     pub events_capacity: u64,
     /// Whether pairs carry deepest-point warm starts (a scene with ellipsoids).
     pub warm_starts: bool,
+    /// Distinct bodies in the scene's table ([`crate::gpu::bodies`]).
+    pub body_types: u64,
 }
 
 impl Sizes {
@@ -42,7 +44,10 @@ impl Sizes {
         let slots = n * self.neighbour_capacity.max(1);
         let wall_slots = self.wall_slots.max(1);
         vec![
-            ("bodies", n * size_of::<Body>() as u64),
+            (
+                "bodies",
+                self.body_types.clamp(1, n) * size_of::<Body>() as u64,
+            ),
             ("particles", n * size_of::<Particle>() as u64),
             ("motion", n * size_of::<Motion>() as u64),
             ("cell_rank", n * 8),
@@ -127,6 +132,7 @@ impl Sizes {
                 particles: n,
                 cells: self.cells.min(4 * n).max(64),
                 events_capacity: 2 * n,
+                body_types: self.body_types.min(n),
                 // The wall pool in proportion to the particles.
                 wall_slots: (self.wall_slots as u128 * n as u128 / self.particles.max(1) as u128)
                     .max(1) as u64,

@@ -116,9 +116,11 @@ pub struct Particle {
     pub torque: [f32; 4],
     pub in_play: u32,
     pub generation: u32,
-    /// Bit `s`: wall slot `s` holds a contact this step (walls.wgsl); the gather reads only those.
+    /// Bit `s`: the particle's wall slot `s` holds a contact this step (walls.wgsl); the
+    /// gather reads only those.
     pub wall_mask: u32,
-    pub _pad1: u32,
+    /// Its entry in the table of distinct bodies (gpu::bodies).
+    pub body: u32,
 }
 
 #[repr(C)]

@@ -24,7 +24,7 @@
 //! serialise on hardware GPUs.
 //!
 //! Storage (docs/ENGINES.md, "GPU pair records"): per particle its records (`Particle` 144 B,
-//! `Body` 48, `Motion` 64), hash and build bookkeeping (about 60 B), a list of partner ids and
+//! which indexes its `Body` in the table of the scene's distinct bodies, [`bodies`]; `Motion` 64), hash and build bookkeeping (about 60 B), a list of partner ids and
 //! their pair records (8 B per slot, `neighbour_capacity` slots), and a pool of pair records,
 //! one per owned pair, [`default_pair_records`] per particle (a dense packing's mean with
 //! margin; every list full, `ceil(capacity / 2)`, for small scenes): `PairState` 32 B twice,
@@ -33,6 +33,7 @@
 //! ([`wall_pool`]; `WallForce` 64 B, `WallState` 64 twice, per slot).
 
 pub mod anchor;
+pub mod bodies;
 pub mod buffers;
 pub mod device;
 pub mod footprint;
@@ -369,7 +370,7 @@ pub fn particle_record(
         in_play: 1,
         generation,
         wall_mask: 0,
-        _pad1: 0,
+        body: 0,
     }
 }
 
@@ -414,6 +415,8 @@ pub struct GpuEngine {
     min_semi_axis: Vec<f64>,
     particle_params: crate::contact::law::PairParams,
     generation: Vec<u32>,
+    /// Each particle's entry in the body table (`Particle::body`, gpu::bodies).
+    body_of: Vec<u32>,
     scene_walls: Vec<WallSpec>,
     walls: wall_pool::WallResources,
     grid: GridSpec,
@@ -546,6 +549,19 @@ impl GpuEngine {
         }
         let events_capacity = 2 * n as u64;
         let base = options.specialization(&shapes, quantum, setup.overlap, &setup.solver);
+        let (mass, inertia) = setup.mass_properties();
+        let body_records: Vec<Body> = shapes
+            .iter()
+            .zip(&mass)
+            .map(|(s, &m)| {
+                let mut body = body_record(&quantum, s, m);
+                if options.sphere_path == SpherePath::Newton {
+                    body.is_sphere = 0;
+                }
+                body
+            })
+            .collect();
+        let (body_table, body_of) = bodies::body_table(&body_records);
         let sizes = Sizes {
             particles: n as u64,
             cells,
@@ -554,6 +570,7 @@ impl GpuEngine {
             wall_slots,
             events_capacity,
             warm_starts: base.variant == ShapeVariant::Ellipsoids,
+            body_types: body_table.len() as u64,
         };
         let limits = &context.limits;
         if limits.max_storage_buffers_per_shader_stage < pipelines::storage_bindings() {
@@ -566,7 +583,6 @@ impl GpuEngine {
         }
         sizes.check(limits)?;
 
-        let (mass, inertia) = setup.mass_properties();
         let skin_trigger = list_rebuild::skin_trigger(skin, quantum.size());
         let specialization = with_walls(
             Specialization {
@@ -706,32 +722,25 @@ impl GpuEngine {
                 limits.max_compute_workgroups_per_dimension,
             )),
         );
-        let body_records: Vec<Body> = shapes
-            .iter()
-            .zip(&mass)
-            .map(|(s, &m)| {
-                let mut body = body_record(&quantum, s, m);
-                if options.sphere_path == SpherePath::Newton {
-                    body.is_sphere = 0;
-                }
-                body
-            })
-            .collect();
-        queue.write_buffer(&bodies, 0, bytemuck::cast_slice(&body_records));
+        queue.write_buffer(&bodies, 0, bytemuck::cast_slice(&body_table));
         let particle_records: Vec<Particle> = setup
             .particles
             .iter()
             .zip(&inertia)
-            .map(|(p, i)| {
+            .zip(&body_of)
+            .map(|((p, i), &body)| {
                 let q = p.orientation.normalize();
-                particle_record(
-                    &quantum,
-                    p.position,
-                    q,
-                    p.velocity,
-                    (q.inverse() * p.angular_velocity) * *i,
-                    0,
-                )
+                Particle {
+                    body,
+                    ..particle_record(
+                        &quantum,
+                        p.position,
+                        q,
+                        p.velocity,
+                        (q.inverse() * p.angular_velocity) * *i,
+                        0,
+                    )
+                }
             })
             .collect();
         queue.write_buffer(&particles, 0, bytemuck::cast_slice(&particle_records));
@@ -777,6 +786,7 @@ impl GpuEngine {
             min_semi_axis: shapes.iter().map(|s| s.semi_axes.min_element()).collect(),
             particle_params: setup.particle_params,
             generation: vec![0; n],
+            body_of,
             scene_walls: setup.walls.clone(),
             walls,
             grid,
@@ -1643,14 +1653,17 @@ impl Engine for GpuEngine {
         self.generation[i] = self.generation[i].wrapping_add(1);
         // It moved arbitrarily far, and may come back into play: the lists are stale.
         self.force_rebuild = true;
-        let record = particle_record(
-            &self.quantum,
-            position,
-            orientation.normalize(),
-            DVec3::ZERO,
-            DVec3::ZERO,
-            self.generation[i],
-        );
+        let record = Particle {
+            body: self.body_of[i],
+            ..particle_record(
+                &self.quantum,
+                position,
+                orientation.normalize(),
+                DVec3::ZERO,
+                DVec3::ZERO,
+                self.generation[i],
+            )
+        };
         self.context.queue.write_buffer(
             &self.particles,
             (i * size_of::<Particle>()) as u64,
@@ -1877,6 +1890,7 @@ impl Engine for GpuEngine {
             p.force = vec4(state.force[i], 0.0);
             p.torque = vec4(state.torque[i], 0.0);
             p.in_play = state.active[i] as u32;
+            p.body = self.body_of[i];
             records.push(p);
         }
         let warm4 = |w: &WarmPoint| vec4(w.body_offset, w.multiplier as f32);
