@@ -36,17 +36,18 @@ pub const PREFETCH_AHEAD: usize = 4;
 /// Incidence entries between a partner load's prefetch and its gather.
 pub const GATHER_AHEAD: usize = 8;
 
-/// Asks the cache for every line of `*value` (a byte each 64, and the last), for a
-/// read that comes a little later. A hint only: it reads nothing and cannot fault.
+/// Asks the cache for every line of element `index` of `array` (a byte each 64, and
+/// the last), for a read that comes a little later. A hint only: it reads nothing and
+/// cannot fault, so the address needs no bounds check (it is in bounds besides).
 #[inline(always)]
-fn prefetch_lines<T>(value: &T) {
+fn prefetch_element<T>(array: &[T], index: usize) {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-        let first = (value as *const T).cast::<i8>();
+        let first = array.as_ptr().wrapping_add(index).cast::<i8>();
         let size = std::mem::size_of::<T>();
         // SAFETY: SSE is part of the x86_64 baseline, and a prefetch neither reads nor
-        // faults (the addresses are in bounds besides).
+        // faults, whatever the address.
         let line = |offset: usize| unsafe {
             _mm_prefetch::<_MM_HINT_T0>(first.wrapping_add(offset));
         };
@@ -56,7 +57,7 @@ fn prefetch_lines<T>(value: &T) {
         line(size - 1);
     }
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = value;
+    let _ = (array, index);
 }
 
 /// What one chunk of candidates tallies: integer statistics (order-free sums), the
@@ -262,15 +263,11 @@ impl ContactContext<'_> {
     /// centre-line test.
     #[inline(always)]
     fn prefetch_partner<const SPHERES: bool>(&self, j: usize) {
-        if let (Some(b), Some(m)) = (self.bounds.get(j), self.motions.get(j)) {
-            prefetch_lines(b);
-            prefetch_lines(m);
-        }
+        prefetch_element(self.bounds, j);
+        prefetch_element(self.motions, j);
         if !SPHERES {
-            if let (Some(s), Some(m)) = (self.particles.shape.get(j), self.matrices.get(j)) {
-                prefetch_lines(s);
-                prefetch_lines(m);
-            }
+            prefetch_element(&self.particles.shape, j);
+            prefetch_element(self.matrices, j);
         }
     }
 
@@ -441,13 +438,24 @@ fn evaluate_slots<const SPHERES: bool>(
 ) {
     if let [report] = reports {
         report.reset();
-        let mut rest = view;
+        let SlotPairs {
+            ends,
+            pairs,
+            partner_loads,
+            mut warm,
+        } = view;
+        let base = pair_start[first_slot] as usize;
         for (k, own) in (first_slot..).zip(own.iter_mut()) {
-            let (start, end) = (pair_start[k] as usize, pair_start[k + 1] as usize);
-            let ahead = rest.ends.get(PREFETCH_AHEAD..).unwrap_or(&[]);
-            let (mine, tail) = rest.split_at(end - start);
-            *own = ctx.slot_pairs::<SPHERES>(start, mine, ahead, report);
-            rest = tail;
+            // Slot k's pairs, as offsets into this chunk's share of the lists.
+            let mine = pair_start[k] as usize - base..pair_start[k + 1] as usize - base;
+            let view = SlotPairs {
+                ends: &ends[mine.clone()],
+                pairs: &mut pairs[mine.clone()],
+                partner_loads: &mut partner_loads[mine.clone()],
+                warm: warm.as_deref_mut().map(|w| &mut w[mine.clone()]),
+            };
+            let ahead = ends.get(mine.start + PREFETCH_AHEAD..).unwrap_or(&[]);
+            *own = ctx.slot_pairs::<SPHERES>(base + mine.start, view, ahead, report);
         }
         return;
     }
@@ -505,7 +513,7 @@ pub fn gather(lists: &NeighbourLists, k: usize) -> (DVec3, DVec3) {
     // Idle pairs hold +0 and -0, which change no sum: no branch.
     for (q, &p) in lists.incidence[range].iter().enumerate() {
         if let Some(&later) = ahead.get(q) {
-            prefetch_lines(&lists.partner_loads[later as usize]);
+            prefetch_element(&lists.partner_loads, later as usize);
         }
         let load = &lists.partner_loads[p as usize];
         force -= load.force_on_i;
