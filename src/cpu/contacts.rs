@@ -238,7 +238,12 @@ impl ContactContext<'_> {
                 self.prefetch_partner::<SPHERES>(j as usize);
             }
             let was_touching = s.touching;
-            let w = warm.as_mut().map(|w| &mut w[q]);
+            // Sphere lists keep no warm starts: known at compile time.
+            let w = if SPHERES {
+                None
+            } else {
+                warm.as_mut().map(|w| &mut w[q])
+            };
             match self.pair::<SPHERES>(*e, s, w, report, first + q) {
                 Some(f) => {
                     own.force += f.force_on_i;
