@@ -136,21 +136,22 @@ impl ContactContext<'_> {
     /// through memory).
     fn pair<const SPHERES: bool>(
         &self,
-        ends: [u32; 2],
+        owner: &Owner,
+        b: usize,
         state: &mut PairState,
         warm: Option<&mut Option<PairWarmStart>>,
         report: &mut ChunkReport,
         index: usize,
     ) -> Option<ContactForce> {
-        let (a, b) = (ends[0] as usize, ends[1] as usize);
+        let a = owner.slot;
         let p = self.particles;
         // The bounding-sphere test `pair_contact` starts with, on the stored radii (the
         // same numbers): most candidates of a skinned list stop here.
-        let (ba, bb) = (self.bounds[a], self.bounds[b]);
+        let (ba, bb) = (owner.bounds, self.bounds[b]);
         let reach = ba[3] + bb[3];
         let separation = DVec3::new(bb[0], bb[1], bb[2]) - DVec3::new(ba[0], ba[1], ba[2]);
         let apart = separation.length_squared() >= reach * reach;
-        if apart || !(p.active[a] && p.active[b]) {
+        if apart || !(owner.active && p.active[b]) {
             if let Some(w) = warm {
                 *w = None;
             }
@@ -221,6 +222,7 @@ impl ContactContext<'_> {
     /// `first`), in sequence: the slot's own sum, and each partner's load.
     fn slot_pairs<const SPHERES: bool>(
         &self,
+        slot: usize,
         first: usize,
         view: SlotPairs,
         ahead: &[[u32; 2]],
@@ -233,7 +235,14 @@ impl ContactContext<'_> {
             partner_loads,
             mut warm,
         } = view;
+        // Every pair of the slot has it as `i` (`NeighbourLists::ends`).
+        let owner = Owner {
+            slot,
+            bounds: self.bounds[slot],
+            active: self.particles.active[slot],
+        };
         for (q, ((e, s), load)) in ends.iter().zip(pairs).zip(partner_loads).enumerate() {
+            debug_assert_eq!(e[0] as usize, slot);
             if let Some(&[_, j]) = ahead.get(q) {
                 self.prefetch_partner::<SPHERES>(j as usize);
             }
@@ -244,7 +253,7 @@ impl ContactContext<'_> {
             } else {
                 warm.as_mut().map(|w| &mut w[q])
             };
-            match self.pair::<SPHERES>(*e, s, w, report, first + q) {
+            match self.pair::<SPHERES>(&owner, e[1] as usize, s, w, report, first + q) {
                 Some(f) => {
                     own.force += f.force_on_i;
                     own.torque += f.torque_on_i;
@@ -368,6 +377,13 @@ impl ContactContext<'_> {
     }
 }
 
+/// What every pair of one slot reads of the slot itself, read once for all of them.
+struct Owner {
+    slot: usize,
+    bounds: [f64; 4],
+    active: bool,
+}
+
 /// A run of slots' share of the pair arrays (their pairs are contiguous).
 struct SlotPairs<'a> {
     ends: &'a [[u32; 2]],
@@ -460,7 +476,7 @@ fn evaluate_slots<const SPHERES: bool>(
                 warm: warm.as_deref_mut().map(|w| &mut w[mine.clone()]),
             };
             let ahead = ends.get(mine.start + PREFETCH_AHEAD..).unwrap_or(&[]);
-            *own = ctx.slot_pairs::<SPHERES>(base + mine.start, view, ahead, report);
+            *own = ctx.slot_pairs::<SPHERES>(k, base + mine.start, view, ahead, report);
         }
         return;
     }
