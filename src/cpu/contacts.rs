@@ -192,7 +192,7 @@ impl ContactContext<'_> {
         let (f, history) = contact_force(
             &geometry,
             self.params,
-            &self.body(a),
+            &owner.body,
             &self.body(b),
             state.tangential,
             self.history_dt,
@@ -240,6 +240,7 @@ impl ContactContext<'_> {
             slot,
             bounds: self.bounds[slot],
             active: self.particles.active[slot],
+            body: self.body(slot),
         };
         for (q, ((e, s), load)) in ends.iter().zip(pairs).zip(partner_loads).enumerate() {
             debug_assert_eq!(e[0] as usize, slot);
@@ -382,6 +383,8 @@ struct Owner {
     slot: usize,
     bounds: [f64; 4],
     active: bool,
+    /// The contact law's view of the slot (`ContactContext::body`).
+    body: BodyMotion,
 }
 
 /// A run of slots' share of the pair arrays (their pairs are contiguous).
