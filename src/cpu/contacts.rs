@@ -229,12 +229,7 @@ impl ContactContext<'_> {
         report: &mut ChunkReport,
     ) -> OwnLoad {
         let mut own = OwnLoad::default();
-        let SlotPairs {
-            ends,
-            pairs,
-            partner_loads,
-            mut warm,
-        } = view;
+        let mut warm = view.warm;
         // Every pair of the slot has it as `i` (`NeighbourLists::ends`).
         let owner = Owner {
             slot,
@@ -242,7 +237,8 @@ impl ContactContext<'_> {
             active: self.particles.active[slot],
             body: self.body(slot),
         };
-        for (q, ((e, s), load)) in ends.iter().zip(pairs).zip(partner_loads).enumerate() {
+        let candidates = view.ends.iter().zip(view.pairs).zip(view.partner_loads);
+        for (q, ((e, s), load)) in candidates.enumerate() {
             debug_assert_eq!(e[0] as usize, slot);
             if let Some(&[_, j]) = ahead.get(q) {
                 self.prefetch_partner::<SPHERES>(j as usize);
