@@ -31,19 +31,25 @@ fn previous_record(record: u32, j: u32, unchanged: bool, previous: vec2<u32>) ->
     return NONE;
 }
 
+// The force record of a pair apart: all zero (`contact` 0, so gather_kick skips it).
+fn apart() -> PairForce {
+    let zero = packed3(vec3<f32>(0.0));
+    return PairForce(zero, 0.0, zero, 0.0, zero);
+}
+
 // The contact of particle i with its partner j > i, whose record is `slot`.
 fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u32, pi: Particle, body_i: Body, rot_i: mat3x3<f32>,
     unchanged: bool, previous: vec2<u32>) {
     let pj = particles[j];
     let body_j = bodies[pj.body];
     // History from the previous step, matched by partner id and both generations.
-    var old = PairState(j, 0u, 0u, 0u, vec4<f32>(0.0));
+    var old = PairState(j, 0u, 0u, 0u, packed3(vec3<f32>(0.0)));
     let separation = qvec_difference(pi.anchor.xyz, pi.offset.xyz, pj.anchor.xyz, pj.offset.xyz);
     // The candidate test of a fresh search (the skin's pair_search test without the skin).
     let d = qvec_value(separation);
     let reach = body_i.semi_axes.w + body_j.semi_axes.w;
     if pj.in_play == 0u || !(dot(d, d) < reach * reach) {
-        pair_force[slot] = PairForce(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+        pair_force[slot] = apart();
         pair_cur[slot].partner = j;
         pair_cur[slot].flags = 0u;
         return;
@@ -68,7 +74,7 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
     let geom = pair.geom;
     record_solve(tally, geom);
 
-    var out: PairForce;
+    var out = apart();
     var tangential = vec3<f32>(0.0);
     if in_contact(geom) {
         let overlap = geom.normal_overlap.w;
@@ -79,17 +85,16 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
         let history_dt = select(dt, 0.0, step_info.initial != 0u);
         let point = geom.point_radius.xyz;
         let f = contact_force(geom, params.particle_params, body_motion(i), point, body_motion(j),
-            point - qvec_value(separation), old.tangential.xyz, history_dt, dt);
+            point - qvec_value(separation), vec3_of(old.tangential), history_dt, dt);
         tangential = f.history;
-        out = PairForce(vec4<f32>(f.force_on_i, overlap), vec4<f32>(f.torque_on_i, 1.0),
-            vec4<f32>(f.torque_on_j, 0.0));
-        pair_contact[slot] = PairContact(vec4<f32>(point, 0.0), vec4<f32>(geom.normal_overlap.xyz, geom.point_radius.w));
+        out = PairForce(packed3(f.force_on_i), overlap, packed3(f.torque_on_i), 1.0, packed3(f.torque_on_j));
+        pair_contact[slot] = PairContact(packed3(point), packed3(geom.normal_overlap.xyz), geom.point_radius.w);
         (*tally).contacts += 1u;
     }
     pair_force[slot] = out;
     if in_contact(geom) || pair.has_warm {
         pair_cur[slot] = PairState(j, pi.generation, pj.generation, STATE_VALID | select(0u, STATE_WARM, pair.has_warm),
-            vec4<f32>(tangential, 0.0));
+            packed3(tangential));
         if PAIR_WARM_STARTS && pair.has_warm {
             warm_cur[slot] = PairWarm(pair.warm_i, pair.warm_j);
         }
@@ -123,7 +128,7 @@ fn particle_pair_contacts(tally: ptr<function, SolveTally>, i: u32) {
         // a fresh search gives it, so that its histories end; its records say "apart", so that
         // partners linked to them (gather.wgsl) add nothing until the next build.
         for (var t = 0u; t < range.y && range.x + t < arrayLength(&pair_force); t++) {
-            pair_force[range.x + t] = PairForce(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+            pair_force[range.x + t] = apart();
         }
         neighbour_count[i] = 0u;
         record_range[i].y = 0u;

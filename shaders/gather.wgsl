@@ -40,15 +40,15 @@ fn gather_kick(
             continue;
         }
         let f = pair_force[record];
-        if f.torque_on_i.w == 0.0 {
+        if f.contact == 0.0 {
             continue;
         }
         if neighbours[at] > p {
-            force += f.force_on_i.xyz;
-            torque += f.torque_on_i.xyz;
+            force += vec3_of(f.force_on_i);
+            torque += vec3_of(f.torque_on_i);
         } else {
-            force -= f.force_on_i.xyz;
-            torque += f.torque_on_j.xyz;
+            force -= vec3_of(f.force_on_i);
+            torque += vec3_of(f.torque_on_j);
         }
     }
     // The wall slots in contact (walls.wgsl's mask), in slot order: wall order, then contact
@@ -60,8 +60,8 @@ fn gather_kick(
             let w = firstTrailingBit(mask);
             mask &= mask - 1u;
             let f = wall_force[first + w];
-            force += f.force.xyz;
-            torque += f.torque.xyz;
+            force += vec3_of(f.force);
+            torque += vec3_of(f.torque);
         }
     }
     part.force = vec4<f32>(force, 0.0);

@@ -9,11 +9,12 @@
 // override constants: the kinds a scene lacks compile away.
 
 fn empty_wall_state() -> WallState {
-    return WallState(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), 0u, 0u, 0u, 0u);
+    return WallState(vec4<f32>(0.0), packed3(vec3<f32>(0.0)), packed3(vec3<f32>(0.0)), 0u, 0u);
 }
 
 fn empty_wall_force() -> WallForce {
-    return WallForce(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    let zero = packed3(vec3<f32>(0.0));
+    return WallForce(zero, 0.0, zero, zero, 0.0, zero, 0.0);
 }
 
 const_assert SLOTS_PER_WALL == 3u; // the wall loop's s0..s2
@@ -55,10 +56,10 @@ fn finish_wall_contact(
         for (var t = previous_slots.x; t < previous_slots.x + previous_slots.y; t++) {
             let s = wall_prev[t];
             if (s.flags & STATE_VALID) != 0u && s.generation == p.generation {
-                let d = length(s.point.xyz - wall_point);
+                let d = length(vec3_of(s.point) - wall_point);
                 if d < best {
                     best = d;
-                    previous = s.tangential.xyz;
+                    previous = vec3_of(s.tangential);
                 }
             }
         }
@@ -67,14 +68,14 @@ fn finish_wall_contact(
         let f = contact_force(geom, wall.params, body_motion(i), point, wall_motion(), vec3<f32>(0.0), previous,
             history_dt, dt);
         tangential = f.history;
-        force = WallForce(vec4<f32>(f.force_on_i, overlap), vec4<f32>(f.torque_on_i, 0.0), vec4<f32>(point, 1.0),
-            vec4<f32>(geom.normal_overlap.xyz, geom.point_radius.w));
+        force = WallForce(packed3(f.force_on_i), overlap, packed3(f.torque_on_i), packed3(point), 1.0,
+            packed3(geom.normal_overlap.xyz), geom.point_radius.w);
         (*tally).contacts += 1u;
     }
     var state = empty_wall_state();
     if in_contact(geom) || has_warm {
-        state = WallState(vec4<f32>(tangential, 0.0), vec4<f32>(wall_point, 0.0), warm,
-            STATE_VALID | select(0u, STATE_WARM, has_warm), p.generation, 0u, 0u);
+        state = WallState(warm, packed3(tangential), packed3(wall_point), STATE_VALID | select(0u, STATE_WARM, has_warm),
+            p.generation);
     }
     wall_force[slot] = force;
     return WallOutcome(state, in_contact(geom));
@@ -107,9 +108,9 @@ fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
         return;
     }
     // Every slot starts empty; only the flags are written (gather.wgsl and the host read a
-    // slot's force only where lever.w marks a contact, the history search only valid states).
+    // slot's force only where `contact` marks one, the history search only valid states).
     for (var s = 0u; s < total; s++) {
-        wall_force[first + s].lever.w = 0.0;
+        wall_force[first + s].contact = 0.0;
     }
     let p = particles[i];
     if p.in_play == 0u {

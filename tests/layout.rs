@@ -128,30 +128,40 @@ fn gpu_structs_match_wgsl() {
         m,
         PairForce {
             force_on_i,
+            overlap,
             torque_on_i,
+            contact,
             torque_on_j
         }
     );
-    assert_mirrors!(m, PairContact { lever_i, normal });
+    assert_mirrors!(
+        m,
+        PairContact {
+            lever_i,
+            normal,
+            reduced_radius
+        }
+    );
     assert_mirrors!(
         m,
         WallState {
+            warm,
             tangential,
             point,
-            warm,
             flags,
-            generation,
-            _pad0,
-            _pad1
+            generation
         }
     );
     assert_mirrors!(
         m,
         WallForce {
             force,
+            overlap,
             torque,
             lever,
-            normal
+            contact,
+            normal,
+            reduced_radius
         }
     );
     assert_mirrors!(
@@ -340,6 +350,15 @@ fn check_bindings(src: &str, table: &[BindingSpec]) {
             spec.access
         };
         assert_eq!(access, expected, "access of `{name}`");
+        // A storage array of structs has the stride of its element's size rounded to the
+        // element's alignment: the packed records (4-byte aligned) must take their size and no
+        // more, as the Rust table sizes them (min_size: one element).
+        if let TypeInner::Array { base, stride, .. } = m.types[g.ty].inner {
+            let storage = matches!(g.space, naga::AddressSpace::Storage { .. });
+            if storage && matches!(m.types[base].inner, TypeInner::Struct { .. }) {
+                assert_eq!(stride as u64, spec.min_size, "array stride of `{name}`");
+            }
+        }
         seen.insert(name);
     }
     let table_names: BTreeSet<String> = table.iter().map(|b| b.name.to_string()).collect();

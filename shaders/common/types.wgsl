@@ -2,7 +2,11 @@
 // bytemuck::Pod twin there with the same name, field order and byte offsets, checked by
 // tests/layout.rs through naga's reflection. Rules (ARCHITECTURE.md): only 4-byte scalars and
 // 16-byte vectors, no vec3 in buffers (vec4 with a stated `w`), explicit padding, enums and
-// bools as u32 with the same constants on both sides.
+// bools as u32 with the same constants on both sides. The per-pair and per-wall-slot records,
+// the bulk of the device memory, are packed instead: their vectors are `array<f32, 3>` (4-byte
+// aligned, Rust `[f32; 3]`), so PairState, PairForce, PairContact and WallForce have 4-byte
+// alignment and their arrays a stride of their size, with no padding (docs/ENGINES.md "GPU pair
+// records"); vec3_of / packed3 convert, bit for bit.
 
 // --- enum and flag constants (mirrored by gpu::layout consts, checked by tests/layout.rs) ---
 const NO_CELL: u32 = 0xffffffffu;
@@ -96,14 +100,23 @@ struct Motion {
     mid_angular_velocity: vec4<f32>,  // xyz mid-step, world (rad/s); w unused
 }
 
+// A packed vector of a pair or wall record and back: plain copies, no arithmetic.
+fn packed3(v: vec3<f32>) -> array<f32, 3> {
+    return array<f32, 3>(v.x, v.y, v.z);
+}
+
+fn vec3_of(a: array<f32, 3>) -> vec3<f32> {
+    return vec3<f32>(a[0], a[1], a[2]);
+}
+
 // Contact history of an owned pair (i < j), in i's range of pair records (record_range[i]: first
-// record, count), in the order of i's list: partner ids ascending.
+// record, count), in the order of i's list: partner ids ascending. Packed: 28 B.
 struct PairState {
     partner: u32,
     generation_i: u32,
     generation_j: u32,
-    flags: u32,              // STATE_VALID | STATE_WARM
-    tangential: vec4<f32>,   // xyz accumulated tangential displacement (m), world; w unused
+    flags: u32,                  // STATE_VALID | STATE_WARM
+    tangential: array<f32, 3>,   // accumulated tangential displacement (m), world
 }
 
 // Warm starts of an owned pair's two deepest points, at the pair's record (scenes with
@@ -114,38 +127,43 @@ struct PairWarm {
 }
 
 // Force of an owned pair, at the pair's record; j receives -force_on_i exactly and torque_on_j.
-// What gather_kick reads.
+// What gather_kick reads. Packed: 44 B.
 struct PairForce {
-    force_on_i: vec4<f32>,   // xyz (N); w normal overlap (m), 0 when apart
-    torque_on_i: vec4<f32>,  // xyz (N m); w 1 in contact, 0 apart
-    torque_on_j: vec4<f32>,  // xyz (N m); w unused
+    force_on_i: array<f32, 3>,   // (N)
+    overlap: f32,                // normal overlap (m), 0 when apart
+    torque_on_i: array<f32, 3>,  // (N m)
+    contact: f32,                // 1 in contact, 0 apart
+    torque_on_j: array<f32, 3>,  // (N m)
 }
 
 // Where an owned pair touches, at the pair's record, for observers and error reports; written
-// only in contact (PairForce says whether it is).
+// only in contact (PairForce says whether it is). Packed: 28 B.
 struct PairContact {
-    lever_i: vec4<f32>,      // xyz contact point relative to the centre of i (m); w unused
-    normal: vec4<f32>,       // xyz unit normal from i into j; w reduced radius R* (m)
+    lever_i: array<f32, 3>,      // contact point relative to the centre of i (m)
+    normal: array<f32, 3>,       // unit normal from i into j
+    reduced_radius: f32,         // R* (m)
 }
 
-// Contact history of one particle-wall contact slot of the wall pool (record_range.zw).
+// Contact history of one particle-wall contact slot of the wall pool (record_range.zw): 48 B,
+// the vec4 first so that the packed vectors after it leave no padding.
 struct WallState {
-    tangential: vec4<f32>,   // xyz tangential displacement (m); w unused
-    point: vec4<f32>,        // xyz contact point relative to the grid origin (m), to match plate
-                             //   contacts across face/rim handovers and wall changes; w unused
-    warm: vec4<f32>,         // xyz cylinder warm start, body frame (m); w multiplier
-    flags: u32,              // STATE_VALID | STATE_WARM
+    warm: vec4<f32>,             // xyz cylinder warm start, body frame (m); w multiplier
+    tangential: array<f32, 3>,   // tangential displacement (m)
+    point: array<f32, 3>,        // contact point relative to the grid origin (m), to match plate
+                                 //   contacts across face/rim handovers and wall changes
+    flags: u32,                  // STATE_VALID | STATE_WARM
     generation: u32,
-    _pad0: u32,
-    _pad1: u32,
 }
 
-// Force of one particle-wall contact slot of the wall pool.
+// Force of one particle-wall contact slot of the wall pool. Packed: 60 B.
 struct WallForce {
-    force: vec4<f32>,   // xyz force on the particle (N); w normal overlap (m)
-    torque: vec4<f32>,  // xyz (N m); w unused
-    lever: vec4<f32>,   // xyz contact point relative to the centre (m); w 1 in contact
-    normal: vec4<f32>,  // xyz unit normal from the particle into the wall; w R* (m), for error reports
+    force: array<f32, 3>,    // force on the particle (N)
+    overlap: f32,            // normal overlap (m)
+    torque: array<f32, 3>,   // (N m)
+    lever: array<f32, 3>,    // contact point relative to the centre (m)
+    contact: f32,            // 1 in contact, 0 apart
+    normal: array<f32, 3>,   // unit normal from the particle into the wall
+    reduced_radius: f32,     // R* (m), for error reports
 }
 
 // A wall (uniform array). Mirrors engine::Wall with its contact parameters.

@@ -118,11 +118,17 @@ pub fn vec4(v: DVec3, w: f32) -> [f32; 4] {
     [v.x as f32, v.y as f32, v.z as f32, w]
 }
 
+/// A packed vector of the pair and wall records (`array<f32, 3>` in WGSL).
+pub fn vec3(v: DVec3) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
+}
+
 pub fn quat4(q: DQuat) -> [f32; 4] {
     [q.x as f32, q.y as f32, q.z as f32, q.w as f32]
 }
 
-pub fn dvec3(v: [f32; 4]) -> DVec3 {
+/// The xyz of a vec4, or a packed vector.
+pub fn dvec3<const N: usize>(v: [f32; N]) -> DVec3 {
     DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64)
 }
 

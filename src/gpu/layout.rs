@@ -2,7 +2,9 @@
 //! offsets (checked against naga's reflection by `tests/layout.rs`, no GPU needed). Rules from
 //! ARCHITECTURE.md: only 4-byte scalars and 16-byte vectors (`[f32; 4]` where WGSL has
 //! `vec4<f32>`, with `w` given a meaning), explicit padding, enums and bools as `u32` with the
-//! constants below defined on both sides.
+//! constants below defined on both sides. The pair and wall-slot records are packed: `[f32; 3]`
+//! where WGSL has `array<f32, 3>`, 4-byte aligned, so that their arrays' stride is their size
+//! (docs/ENGINES.md "GPU pair records").
 
 use bytemuck::{Pod, Zeroable};
 
@@ -139,7 +141,7 @@ pub struct PairState {
     pub generation_i: u32,
     pub generation_j: u32,
     pub flags: u32,
-    pub tangential: [f32; 4],
+    pub tangential: [f32; 3],
 }
 
 #[repr(C)]
@@ -152,37 +154,45 @@ pub struct PairWarm {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct PairForce {
-    pub force_on_i: [f32; 4],
-    pub torque_on_i: [f32; 4],
-    pub torque_on_j: [f32; 4],
+    pub force_on_i: [f32; 3],
+    /// Normal overlap (m), 0 when apart.
+    pub overlap: f32,
+    pub torque_on_i: [f32; 3],
+    /// 1 in contact, 0 apart.
+    pub contact: f32,
+    pub torque_on_j: [f32; 3],
 }
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct PairContact {
-    pub lever_i: [f32; 4],
-    pub normal: [f32; 4],
+    pub lever_i: [f32; 3],
+    pub normal: [f32; 3],
+    pub reduced_radius: f32,
 }
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct WallState {
-    pub tangential: [f32; 4],
-    pub point: [f32; 4],
+    /// xyz cylinder warm start (body frame), w its multiplier.
     pub warm: [f32; 4],
+    pub tangential: [f32; 3],
+    pub point: [f32; 3],
     pub flags: u32,
     pub generation: u32,
-    pub _pad0: u32,
-    pub _pad1: u32,
 }
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct WallForce {
-    pub force: [f32; 4],
-    pub torque: [f32; 4],
-    pub lever: [f32; 4],
-    pub normal: [f32; 4],
+    pub force: [f32; 3],
+    pub overlap: f32,
+    pub torque: [f32; 3],
+    pub lever: [f32; 3],
+    /// 1 in contact, 0 apart.
+    pub contact: f32,
+    pub normal: [f32; 3],
+    pub reduced_radius: f32,
 }
 
 #[repr(C)]

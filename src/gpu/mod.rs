@@ -27,10 +27,10 @@
 //! which indexes its `Body` in the table of the scene's distinct bodies, [`bodies`]; `Motion` 64), hash and build bookkeeping (about 60 B), a list of partner ids and
 //! their pair records (8 B per slot, `neighbour_capacity` slots), and a pool of pair records,
 //! one per owned pair, [`default_pair_records`] per particle (a dense packing's mean with
-//! margin; every list full, `ceil(capacity / 2)`, for small scenes): `PairState` 32 B twice,
-//! `PairForce` 48, `PairContact` 32, and with ellipsoids `PairWarm` 32 twice (144 B spheres,
-//! 208 B ellipsoids); and a pool of wall contact slots for the particles near a wall
-//! ([`wall_pool`]; `WallForce` 64 B, `WallState` 64 twice, per slot).
+//! margin; every list full, `ceil(capacity / 2)`, for small scenes): `PairState` 28 B twice,
+//! `PairForce` 44, `PairContact` 28 (packed, no padding), and with ellipsoids `PairWarm` 32
+//! twice (128 B spheres, 192 B ellipsoids); and a pool of wall contact slots for the particles
+//! near a wall ([`wall_pool`]; `WallForce` 60 B, `WallState` 48 twice, per slot).
 
 pub mod anchor;
 pub mod bodies;
@@ -1214,13 +1214,13 @@ impl GpuEngine {
             let m: Vec<Motion> = self.read_range(&self.motion, p, 1)?;
             Ok(dvec3(m[0].velocity))
         };
-        let excess = |partner: Option<u32>, force: [f32; 4], normal: [f32; 4], scale: f64| {
+        let excess = |partner: Option<u32>, overlap: f32, reduced_radius: f32, scale: f64| {
             crate::cpu::OverlapExcess {
                 particle,
                 partner,
-                overlap: force[3] as f64,
+                overlap: overlap as f64,
                 scale,
-                reduced_radius: normal[3] as f64,
+                reduced_radius: reduced_radius as f64,
                 reduced_mass: 0.0,
                 approach: 0.0,
                 effective_modulus: 0.0,
@@ -1239,13 +1239,13 @@ impl GpuEngine {
         let owned_partners = partners[count - owned..].iter();
         for ((&j, f), c) in owned_partners.zip(&forces).zip(&contacts) {
             let scale = self.min_semi_axis[i].min(self.min_semi_axis[j as usize]);
-            if j > particle && f.torque_on_i[3] == 1.0 && f.force_on_i[3] > limit(scale) {
+            if j > particle && f.contact == 1.0 && f.overlap > limit(scale) {
                 let n = dvec3(c.normal);
                 return Ok(crate::cpu::overlap_error(&crate::cpu::OverlapExcess {
                     reduced_mass: 1.0 / (1.0 / self.mass[i] + 1.0 / self.mass[j as usize]),
                     approach: (motion_of(j as usize)? - motion_of(i)?).dot(n),
                     effective_modulus: self.particle_params.effective_modulus,
-                    ..excess(Some(j), f.force_on_i, c.normal, scale)
+                    ..excess(Some(j), f.overlap, c.reduced_radius, scale)
                 }));
             }
         }
@@ -1256,14 +1256,14 @@ impl GpuEngine {
             let scale = self.min_semi_axis[i];
             let over = walls
                 .iter()
-                .find(|f| f.lever[3] == 1.0 && f.force[3] > limit(scale));
+                .find(|f| f.contact == 1.0 && f.overlap > limit(scale));
             if let Some(f) = over {
                 let wall = &self.scene_walls[w];
                 return Ok(crate::cpu::overlap_error(&crate::cpu::OverlapExcess {
                     reduced_mass: self.mass[i],
                     approach: -motion_of(i)?.dot(dvec3(f.normal)),
                     effective_modulus: wall.params.effective_modulus,
-                    ..excess(None, f.force, f.normal, scale)
+                    ..excess(None, f.overlap, f.reduced_radius, scale)
                 }));
             }
         }
@@ -1758,14 +1758,14 @@ impl Engine for GpuEngine {
                 .iter()
                 .zip(&contacts[ranges[i].clone()]);
             for (&j, (f, c)) in owned.iter().zip(records) {
-                if f.torque_on_i[3] == 1.0 {
+                if f.contact == 1.0 {
                     loads.push(PairLoad {
                         i: i as u32,
                         j,
                         point: centre + dvec3(c.lever_i),
                         force_on_i: dvec3(f.force_on_i),
                         normal: dvec3(c.normal),
-                        overlap: f.force_on_i[3] as f64,
+                        overlap: f.overlap as f64,
                     });
                 }
             }
@@ -1927,7 +1927,7 @@ impl Engine for GpuEngine {
                     generation_i: 0,
                     generation_j: 0,
                     flags: STATE_VALID | if h.warm.is_some() { STATE_WARM } else { 0 },
-                    tangential: vec4(h.tangential, 0.0),
+                    tangential: anchor::vec3(h.tangential),
                 });
                 warm_starts.push(PairWarm {
                     warm_i: warm4(&warm.i),

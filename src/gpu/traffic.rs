@@ -219,8 +219,8 @@ mod tests {
     }
 
     /// The sphere hopper's sums by hand from the record sizes: 144 B particle, 48 B body,
-    /// 64 B motion, 32 B history, 48 B load, 32 B contact point, 64 B wall state and force,
-    /// 16 B ranges.
+    /// 64 B motion, 28 B history, 44 B load, 28 B contact point (the packed records), 48 B wall
+    /// state, 60 B wall force, 16 B ranges.
     #[test]
     fn the_model_counts_the_records_each_kernel_touches() {
         assert_eq!(
@@ -237,8 +237,9 @@ mod tests {
                 size_of::<PairForce>(),
                 size_of::<PairContact>()
             ],
-            [32, 48, 32]
+            [28, 44, 28]
         );
+        assert_eq!([size_of::<WallState>(), size_of::<WallForce>()], [48, 60]);
         let k = step_traffic(&sphere_hopper());
         let kick = &k[0];
         assert_eq!(
@@ -247,18 +248,18 @@ mod tests {
         );
         let pairs = &k[1];
         // 6.5 owned entries, 3.2 pairs in contact.
-        assert!((pairs.read - (228.0 + 6.5 * 36.0 + 3.2 * 128.0)).abs() < 1e-9);
+        assert!((pairs.read - (228.0 + 6.5 * 32.0 + 3.2 * 128.0)).abs() < 1e-9);
         assert!((pairs.partner_read - 6.5 * 192.0).abs() < 1e-9);
-        assert!((pairs.write - (6.5 * 48.0 + 3.2 * 64.0 + 3.3 * 8.0)).abs() < 1e-9);
+        assert!((pairs.write - (6.5 * 44.0 + 3.2 * 56.0 + 3.3 * 8.0)).abs() < 1e-9);
         let gather = &k[2];
-        assert!((gather.read - (196.0 + 13.0 * 8.0 + 6.5 * 48.0 + 0.1 * 68.0)).abs() < 1e-9);
-        assert!((gather.partner_read - 6.5 * 48.0).abs() < 1e-9);
+        assert!((gather.read - (196.0 + 13.0 * 8.0 + 6.5 * 44.0 + 0.1 * 64.0)).abs() < 1e-9);
+        assert!((gather.partner_read - 6.5 * 44.0).abs() < 1e-9);
         let walls = &k[3];
         // 0.25 slots per particle: the ranges and one warm start in, the slots' flags out.
-        assert!((walls.read - (192.0 + 32.0 + 0.25 * 64.0 + 0.1 * 256.0)).abs() < 1e-9);
-        assert!((walls.write - (0.25 * 8.0 + 0.1 * 128.0)).abs() < 1e-9);
+        assert!((walls.read - (192.0 + 32.0 + 0.25 * 48.0 + 0.1 * 208.0)).abs() < 1e-9);
+        assert!((walls.write - (0.25 * 8.0 + 0.1 * 108.0)).abs() < 1e-9);
         let (own, partner) = sums(&k);
-        let unbuilt = 448.0 + (pairs.read + pairs.write) + 762.8 + (walls.read + walls.write);
+        let unbuilt = 448.0 + (pairs.read + pairs.write) + 736.4 + (walls.read + walls.write);
         assert!(
             (own - unbuilt - k[4].read - k[4].write).abs() < 1e-9,
             "{own}"
@@ -268,7 +269,7 @@ mod tests {
             "builds are rare: {:?}",
             k[4]
         );
-        assert!((partner - (6.5 * 192.0 + 6.5 * 48.0 + 0.01 * 6.75 * 192.0)).abs() < 1e-9);
+        assert!((partner - (6.5 * 192.0 + 6.5 * 44.0 + 0.01 * 6.75 * 192.0)).abs() < 1e-9);
         // Without walls the wall kernel is gone; warm starts add to ellipsoid scenes.
         let bare = TrafficInputs {
             walls: 0,

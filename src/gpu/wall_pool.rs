@@ -160,7 +160,7 @@ pub fn loads(
     for (i, &range) in ranges.iter().enumerate() {
         for (w, first, count) in wall_slots(range, walls) {
             for f in &forces[first..first + count] {
-                if f.lever[3] == 1.0 {
+                if f.contact == 1.0 {
                     loads.push(WallLoad {
                         wall: w as u32,
                         particle: i as u32,
@@ -243,13 +243,11 @@ pub fn restored(
         for (w, histories) in by_wall.iter().enumerate() {
             counts |= (histories.len() as u32) << (2 * w);
             states.extend(histories.iter().map(|h| WallState {
-                tangential: super::anchor::vec4(h.tangential, 0.0),
-                point: super::anchor::vec4(h.point - origin, 0.0),
                 warm: h.warm.as_ref().map_or([0.0; 4], warm4),
+                tangential: super::anchor::vec3(h.tangential),
+                point: super::anchor::vec3(h.point - origin),
                 flags: STATE_VALID | if h.warm.is_some() { STATE_WARM } else { 0 },
                 generation: 0,
-                _pad0: 0,
-                _pad1: 0,
             }));
         }
         layout.push([first, counts]);
