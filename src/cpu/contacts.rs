@@ -1,13 +1,14 @@
 //! The contact stage of the CPU engine: the candidate pairs evaluated in parallel by
 //! groups of owner slots, each slot summing its own pairs (by the partner's ascending
 //! id) as it goes and leaving each partner its load; the particle–wall candidates each
-//! into their own record; then one gather per particle that adds, in a fixed order,
+//! into their own record; then one gather per particle (`cpu::gather`) that adds, in a fixed order,
 //! the loads its lower-id partners left it (by ascending id) and its walls (in scene
 //! order). So results are bitwise the same for any thread count and any memory order,
 //! and the pair's `j` receives exactly `-f` (action equals reaction bitwise).
 
 use super::bodies::{Motion, Particles};
 use super::neighbours::{NeighbourLists, OwnLoad, PairState, PartnerLoad, WallEntry, WallRecord};
+use super::prefetch::prefetch_element;
 use crate::contact::geometry::{SolverSettings, WarmPoint};
 use crate::contact::law::{contact_force, BodyMotion, ContactForce, PairParams};
 use crate::contact::walls::{cylinder_contact, for_each_plate_contact, plane_contact};
@@ -32,33 +33,6 @@ pub const WALL_CHUNK: usize = 32;
 
 /// Candidates between a partner's prefetch and its pair (about one owner slot).
 pub const PREFETCH_AHEAD: usize = 4;
-
-/// Incidence entries between a partner load's prefetch and its gather.
-pub const GATHER_AHEAD: usize = 8;
-
-/// Asks the cache for every line of element `index` of `array` (a byte each 64, and
-/// the last), for a read that comes a little later. A hint only: it reads nothing and
-/// cannot fault, so the address needs no bounds check (it is in bounds besides).
-#[inline(always)]
-fn prefetch_element<T>(array: &[T], index: usize) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-        let first = array.as_ptr().wrapping_add(index).cast::<i8>();
-        let size = std::mem::size_of::<T>();
-        // SAFETY: SSE is part of the x86_64 baseline, and a prefetch neither reads nor
-        // faults, whatever the address.
-        let line = |offset: usize| unsafe {
-            _mm_prefetch::<_MM_HINT_T0>(first.wrapping_add(offset));
-        };
-        for offset in (0..size).step_by(64) {
-            line(offset);
-        }
-        line(size - 1);
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = (array, index);
-}
 
 /// What one chunk of candidates tallies: integer statistics (order-free sums), the
 /// first overlap beyond the model's range, and the loads for observers.
@@ -511,41 +485,4 @@ pub fn evaluate_walls(
                 ctx.wall(r, report, c * WALL_CHUNK + k);
             }
         });
-}
-
-/// Force and torque on slot `k` from its contacts: its own pairs (partners of higher
-/// id, ascending, summed as they were evaluated), then the loads its partners of lower
-/// id left it (ascending), then walls in scene order, each wall's contacts in the
-/// order the wall gave them.
-pub fn gather(lists: &NeighbourLists, k: usize) -> (DVec3, DVec3) {
-    let OwnLoad {
-        mut force,
-        mut torque,
-    } = lists.own_loads[k];
-    let range = lists.incidence_start[k] as usize..lists.incidence_start[k + 1] as usize;
-    // The loads are spread over the whole pair array, and waiting for them was most of
-    // the gather's time: each entry asks for the load [`GATHER_AHEAD`] entries on in
-    // the incidence array (the next slots' first), a hint that changes no result.
-    let ahead = lists
-        .incidence
-        .get(range.start + GATHER_AHEAD..)
-        .unwrap_or(&[]);
-    // Idle pairs hold +0 and -0, which change no sum: no branch.
-    for (q, &p) in lists.incidence[range].iter().enumerate() {
-        if let Some(&later) = ahead.get(q) {
-            prefetch_element(&lists.partner_loads, later as usize);
-        }
-        let load = &lists.partner_loads[p as usize];
-        force -= load.force_on_i;
-        torque += load.torque_on_j;
-    }
-    for record in &lists.walls[lists.walls_of(k)] {
-        for entry in &record.entries {
-            if let Some((f, t, _)) = entry.load {
-                force += f;
-                torque += t;
-            }
-        }
-    }
-    (force, torque)
 }

@@ -22,9 +22,11 @@ pub mod bodies;
 pub mod broadphase;
 pub mod contacts;
 pub mod footprint;
+pub mod gather;
 pub mod instability;
 pub mod integrate;
 pub mod neighbours;
+mod prefetch;
 mod state;
 
 pub use instability::{overlap_error, OverlapExcess, MAX_OVERLAP_FRACTION};
@@ -662,7 +664,7 @@ impl CpuEngine {
                     b.torque = DVec3::ZERO;
                     return None;
                 }
-                let (f, t) = contacts::gather(lists, k);
+                let (f, t) = gather::gather(lists, k);
                 b.force = f;
                 b.torque = t;
                 let i = inverse_inertia[k];
