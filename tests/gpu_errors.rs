@@ -234,13 +234,7 @@ fn wall_slot_overflow_names_the_pool_and_the_count() {
             && text.contains("gpu.wall_slots"),
         "{text}"
     );
-    let at_least: u64 = text
-        .split("to at least ")
-        .nth(1)
-        .and_then(|t| t.split_whitespace().next())
-        .and_then(|t| t.parse().ok())
-        .unwrap_or_else(|| panic!("{text}"));
-    assert!(at_least >= 2, "{text}");
+    assert!(pool_needed(&text) >= 2, "{text}");
     assert!(gpu.wall_loads().is_err());
 }
 
@@ -287,13 +281,7 @@ fn pair_record_overflow_names_the_pool_and_the_count() {
             && text.contains("gpu.pair_records"),
         "{text}"
     );
-    let at_least: u32 = text
-        .split("to at least ")
-        .nth(1)
-        .and_then(|t| t.split_whitespace().next())
-        .and_then(|t| t.parse().ok())
-        .unwrap_or_else(|| panic!("{text}"));
-    assert!(at_least >= 2, "{text}");
+    assert!(pool_needed(&text) >= 2, "{text}");
     assert!(gpu.pair_loads().is_err());
 }
 
@@ -359,4 +347,13 @@ fn a_lost_device_points_to_the_last_checkpoint() {
         text.contains("lost") && text.contains("checkpoint") && text.contains("step 5"),
         "{text}"
     );
+}
+
+/// The count a pool overflow's message asks for ("... to at least N ...").
+fn pool_needed(text: &str) -> u64 {
+    text.split("to at least ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no needed count in: {text}"))
 }

@@ -1,9 +1,9 @@
 //! The contact stage of the CPU engine: the candidate pairs evaluated in parallel by
 //! groups of owner slots, each slot summing its own pairs (by the partner's ascending
 //! id) as it goes and leaving each partner its load; the particle–wall candidates each
-//! into their own record; then one gather per particle (`cpu::gather`) that adds, in a fixed order,
-//! the loads its lower-id partners left it (by ascending id) and its walls (in scene
-//! order). So results are bitwise the same for any thread count and any memory order,
+//! into their own record; then one gather per particle (`cpu::gather`) that adds, in a
+//! fixed order, the loads its lower-id partners left it (by ascending id) and its walls
+//! (in scene order). So results are bitwise the same for any thread count and any memory order,
 //! and the pair's `j` receives exactly `-f` (action equals reaction bitwise).
 
 use super::bodies::{Motion, Particles};
