@@ -19,6 +19,18 @@ pub enum Wall {
     Plate(Plate),
 }
 
+impl Wall {
+    /// The most contacts one particle can have with this wall at once: a plate's face and
+    /// two rim arcs (`contact::walls::MAX_PLATE_CONTACTS`), one for a plane or a cylinder.
+    /// Both engines size a particle's wall records by it.
+    pub fn max_contacts(&self) -> usize {
+        match self {
+            Wall::Plate(_) => crate::contact::walls::MAX_PLATE_CONTACTS,
+            _ => 1,
+        }
+    }
+}
+
 /// A wall with its particle–wall contact parameters.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct WallSpec {

@@ -328,7 +328,7 @@ impl ContactContext<'_> {
             if geometry.in_contact || warm.is_some() {
                 if record.entries.len() == capacity {
                     // More contacts with one wall than its geometry allows
-                    // (`wall_capacity`): keep them rather than drop a force.
+                    // (`Wall::max_contacts`): keep them rather than drop a force.
                     record.entries.reserve(1);
                 }
                 record.entries.push(entry);

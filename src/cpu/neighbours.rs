@@ -112,14 +112,6 @@ pub fn near_wall(wall: &Wall, center: DVec3, reach: f64, skin: f64) -> bool {
     }
 }
 
-/// Contacts one particle can have with one wall at once.
-pub fn wall_capacity(wall: &Wall) -> usize {
-    match wall {
-        Wall::Plate(_) => crate::contact::walls::MAX_PLATE_CONTACTS,
-        _ => 1,
-    }
-}
-
 /// Slots per chunk of parallel work in list building.
 const BUILD_CHUNK: usize = 256;
 
@@ -304,7 +296,7 @@ pub fn build(
                 if !near_wall(&spec.wall, center, particles.bounding_radius[k], skin) {
                     continue;
                 }
-                let mut entries = Vec::with_capacity(wall_capacity(&spec.wall));
+                let mut entries = Vec::with_capacity(spec.wall.max_contacts());
                 if let Some(prev) = &previous {
                     if !particles.fresh[k] {
                         let old = prev.slot[particles.id[k] as usize] as usize;

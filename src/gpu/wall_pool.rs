@@ -22,11 +22,11 @@ pub const FULL_POOL_PARTICLES: usize = 1024;
 
 /// Contact slots a particle near `wall` takes: the most contacts one particle can have with it.
 pub fn slots_of(wall: &SceneWall) -> u32 {
-    match wall {
-        SceneWall::Plate(_) => SLOTS_PER_WALL,
-        _ => 1,
-    }
+    wall.max_contacts() as u32
 }
+
+// A plate's contacts fit its slots (layout::SLOTS_PER_WALL).
+const _: () = assert!(crate::contact::walls::MAX_PLATE_CONTACTS == SLOTS_PER_WALL as usize);
 
 /// The pool when every particle is near every wall.
 pub fn full_wall_slots(setup: &EngineSetup) -> u64 {
