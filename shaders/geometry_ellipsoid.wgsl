@@ -60,8 +60,11 @@ fn pair_geometry(
     }
     let deepest_i = point_i.offset;
     let deepest_j = d + point_j.offset;
-    let outward_i = normalize(shape_i * point_i.offset);
-    let outward_j = normalize(shape_j * point_j.offset);
+    // Half the surfaces' gradients at the deepest points (grad F = 2 Q x).
+    let gradient_i = shape_i * point_i.offset;
+    let gradient_j = shape_j * point_j.offset;
+    let outward_i = normalize(gradient_i);
+    let outward_j = normalize(gradient_j);
     // Mean of i's outward normal at C_i and j's inward normal at C_j (never C_i - C_j).
     let normal = normalize(outward_i - outward_j);
     // C_i - C_j (world) as (C_i - d) - C_j: along the normal both subtractions are of nearly equal
@@ -73,12 +76,42 @@ fn pair_geometry(
     if OVERLAP_DEFINITION == OVERLAP_DEEPEST_DISTANCE {
         overlap = length(gap);
     }
-    let curvature_i = principal_curvatures(rot_i, axes_i, point_i.offset);
-    let curvature_j = principal_curvatures(rot_j, axes_j, point_j.offset);
+    let reduced = pair_reduced_radius(shape_i, gradient_i, shape_j, gradient_j, normal);
     let geom = contact_some(normal, overlap, 0.5 * (deepest_i + deepest_j),
-        reduced_radius(curvature_i, curvature_j, normal), deepest_i, deepest_j, iterations, converged,
+        reduced, deepest_i, deepest_j, iterations, converged,
         point_i.cold_start || point_j.cold_start, overlap > 0.0);
     return PairGeometry(geom, next_i, next_j, true);
+}
+
+// mirrors contact::pair_reduced_radius: R* = 1/sqrt(det(K_i + K_j)) on the contact plane, the basis
+// from the normal's sign-free direction (docs/PHYSICS.md §2).
+fn pair_reduced_radius(
+    shape_i: mat3x3<f32>,
+    gradient_i: vec3<f32>,
+    shape_j: mat3x3<f32>,
+    gradient_j: vec3<f32>,
+    normal: vec3<f32>,
+) -> f32 {
+    let basis = tangent_basis(normal * select(-1.0, 1.0, normal.z >= 0.0));
+    let k = shape_operator_on(shape_i, gradient_i, basis) + shape_operator_on(shape_j, gradient_j, basis);
+    let determinant = k.x * k.z - k.y * k.y;
+    if determinant > 0.0 {
+        return 1.0 / sqrt(determinant);
+    }
+    return 2.0 / max(k.x + k.z, 1e-30);
+}
+
+// One body's shape operator K_ab = w_a . Q w_b / |Q x| (as (K_11, K_12, K_22)), on the basis
+// projected onto the body's own tangent plane, w = (I - m m^T) t: the CPU's closure in
+// contact::pair_reduced_radius.
+fn shape_operator_on(q: mat3x3<f32>, gradient: vec3<f32>, basis: TangentBasis) -> vec3<f32> {
+    let inverse_norm = 1.0 / length(gradient);
+    let m = gradient * inverse_norm;
+    let w1 = basis.t1 - m * dot(m, basis.t1);
+    let w2 = basis.t2 - m * dot(m, basis.t2);
+    let q1 = q * w1;
+    let q2 = q * w2;
+    return vec3<f32>(dot(w1, q1), dot(w1, q2), dot(w2, q2)) * inverse_norm;
 }
 
 // mirrors contact::walls::cylinder_contact. The quadric 1 - |P(x - a)|^2/R^2 is rewritten around

@@ -167,19 +167,6 @@ impl Ellipsoid {
         }
     }
 
-    /// [`Self::principal_curvatures`] at the surface point `body` (body frame) of a
-    /// body with rotation matrix `rotation`: what a pair solve has at hand (the warm
-    /// start's body-frame point and the body's matrix), so no quaternion rotations.
-    pub fn principal_curvatures_in_body(&self, rotation: &DMat3, body: DVec3) -> Curvature {
-        let (k1, k2, dir1, dir2) = self.body_curvatures(body);
-        Curvature {
-            k1,
-            k2,
-            dir1: *rotation * dir1,
-            dir2: *rotation * dir2,
-        }
-    }
-
     /// `(k1, k2, dir1, dir2)` at the surface point `body`, directions in the body
     /// frame: the eigen-pairs of the shape operator `P H P / |grad F|` in the tangent
     /// plane (`F = x^T diag(a^-2) x - 1`).

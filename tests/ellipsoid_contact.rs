@@ -7,8 +7,8 @@ mod common;
 use common::Rng;
 use ellipdem::contact::geometry::{Quadric, SolverSettings};
 use ellipdem::contact::{
-    ellipsoid_pair, lagrange_residual, pair_contact, pair_deepest_points, sphere_pair,
-    ContactGeometry, OverlapDefinition,
+    ellipsoid_pair, lagrange_residual, pair_contact, pair_deepest_points, reduced_radius,
+    sphere_pair, ContactGeometry, OverlapDefinition,
 };
 use ellipdem::shape::{Ellipsoid, Pose};
 use glam::{DQuat, DVec3};
@@ -108,6 +108,7 @@ fn coaxial_pairs_match_closed_form_across_overlap_range() {
             rng.range(-0.2, 0.2),
             rng.range(0.0, 0.4),
         );
+        let reduced_radius = coaxial_reduced_radius(&si, qi, &sj, qj);
         for frac in [1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 5e-2, 0.1] {
             let delta = frac * minor;
             let d = si.semi_axes.x + sj.semi_axes.x - delta;
@@ -131,8 +132,66 @@ fn coaxial_pairs_match_closed_form_across_overlap_range() {
                     (g.point - 0.5 * (tip_i + tip_j)).length() < 1e-10 * size,
                     "frac {frac}"
                 );
+                // The tip's curvatures are the closed form's exactly; 1e-9 leaves the
+                // solver's last-place noise in the deepest points ample room.
+                assert!(
+                    (g.reduced_radius / reduced_radius - 1.0).abs() < 1e-9,
+                    "frac {frac}: {} vs {reduced_radius}",
+                    g.reduced_radius
+                );
             }
         }
+    }
+}
+
+/// Hertz `R*` of two ellipsoids touching at their x tips, each turned about x by its
+/// quaternion: at a tip the curvatures along the body's y and z axes are `a_x/a_y^2`
+/// and `a_x/a_z^2` (Johnson, Contact Mechanics §4.1); turned into the common y-z plane
+/// and summed, `R* = 1/sqrt(det K)`.
+fn coaxial_reduced_radius(si: &Ellipsoid, qi: DQuat, sj: &Ellipsoid, qj: DQuat) -> f64 {
+    let tensor = |s: &Ellipsoid, q: DQuat| {
+        let a = s.semi_axes;
+        let (p, r) = (a.x / (a.y * a.y), a.x / (a.z * a.z));
+        // The body's y axis in the world's y-z plane.
+        let y = q * DVec3::Y;
+        let (c, sn) = (y.y, y.z);
+        [
+            p * c * c + r * sn * sn,
+            (p - r) * c * sn,
+            p * sn * sn + r * c * c,
+        ]
+    };
+    let (ki, kj) = (tensor(si, qi), tensor(sj, qj));
+    let k = [ki[0] + kj[0], ki[1] + kj[1], ki[2] + kj[2]];
+    1.0 / (k[0] * k[2] - k[1] * k[1]).sqrt()
+}
+
+/// The pair's `R*` (`pair_reduced_radius`, from the shape operators on the contact
+/// plane) agrees with Johnson's form from each body's principal curvatures at its own
+/// deepest point and the angle between them (`reduced_radius`), an independent route
+/// through two eigen-decompositions, on 20 000 random triaxial pairs. At an overlap the
+/// bodies' tangent planes tilt from the contact plane, and the two forms answer the
+/// tilt differently at second order: the gate is `1e-9 + 0.5 (delta/a_min)^2` relative
+/// (measured: at most `0.24 (delta/a_min)^2`, and 2.4e-10 below `delta = 1e-4 a_min`).
+#[test]
+fn pair_reduced_radius_equals_johnsons_principal_curvature_form() {
+    let mut rng = Rng(17);
+    for _ in 0..20_000 {
+        let (si, sj) = (random_ellipsoid(&mut rng), random_ellipsoid(&mut rng));
+        let minor = si.semi_axes.min_element().min(sj.semi_axes.min_element());
+        let push = rng.range(1e-6, 0.05) * minor;
+        let (pi, pj) = tangent_pair(&mut rng, &si, &sj, push);
+        let (g, _) = pair_contact(&si, &pi, &sj, &pj, None, OverlapDefinition::Projected, &REF);
+        assert!(g.in_contact && g.converged);
+        let ci = si.principal_curvatures(&pi, g.deepest_i);
+        let cj = sj.principal_curvatures(&pj, g.deepest_j);
+        let johnson = reduced_radius(&ci, &cj, g.normal);
+        let gate = 1e-9 + 0.5 * (push / minor).powi(2);
+        assert!(
+            (g.reduced_radius / johnson - 1.0).abs() < gate,
+            "{} vs {johnson} at push {push:e} of minor {minor:e}",
+            g.reduced_radius
+        );
     }
 }
 

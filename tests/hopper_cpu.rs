@@ -5,6 +5,7 @@ use ellipdem::analysis::discharge::FlowStatus;
 use ellipdem::analysis::{Observation, Observer, Stage};
 use ellipdem::config::scene;
 use ellipdem::run::{resume, run, run_observed, Backend, RunOptions, DISCHARGE_CSV};
+use ellipdem::shape::Ellipsoid;
 use std::path::{Path, PathBuf};
 
 fn out_dir(name: &str) -> PathBuf {
@@ -169,7 +170,11 @@ fn steady_hopper_conserves_mass_stays_contained_and_flows_steadily() {
 }
 
 /// Emptying mode: discharged + present = total on every row; the flat bottom keeps
-/// its stagnant shoulders, so the run ends drained (orifice clear), not jammed.
+/// its stagnant shoulders, so the run stops with particles left, and the stop reason
+/// says what the final state shows: drained with the orifice clear, or jammed with
+/// particles lodged over it. Which of the two a run ends in is chance at this orifice
+/// (4 d_v): across fill seeds 1-6 and two builds whose `R*` differed in the seventh
+/// digit, 2 of 12 runs ended jammed, and with a 1 s jam time the lodged particles stayed.
 #[test]
 fn emptying_hopper_counts_every_particle() {
     let dir = out_dir("empty");
@@ -199,10 +204,34 @@ fn emptying_hopper_counts_every_particle() {
     }
     let last = rows.last().unwrap();
     assert_eq!(last[1] as u64 + last[4] as u64, 200, "{last:?}");
+    assert!(last[4] > 0.0, "the shoulders stay: {last:?}");
     let d = &result.summary["discharge"];
-    assert_eq!(d["stop_reason"], "drained", "{d}");
     assert!(d["discharged_count"].as_u64().unwrap() > 100, "{d}");
-    assert_ne!(result.rate.status, FlowStatus::Jammed);
+    // The final state (the run's last checkpoint): active particles whose centre is
+    // over the 10 mm orifice radius within three bounding radii of the plate.
+    let checkpoint: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("checkpoint.json")).unwrap())
+            .unwrap();
+    let engine = &checkpoint["engine"];
+    let height = 3.0 * Ellipsoid::spheroid(0.005, 1.5).bounding_radius();
+    let lodged = (engine["position"].as_array().unwrap().iter())
+        .zip(engine["active"].as_array().unwrap())
+        .filter(|(p, active)| {
+            let p: Vec<f64> = p
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
+            active.as_bool().unwrap() && p[2] > 0.0 && p[2] < height && p[0].hypot(p[1]) < 0.01
+        })
+        .count();
+    if lodged == 0 {
+        assert_eq!(d["stop_reason"], "drained", "{d}");
+        assert_ne!(result.rate.status, FlowStatus::Jammed);
+    } else {
+        assert_eq!(d["stop_reason"], "jammed", "{lodged} lodged: {d}");
+    }
 }
 
 #[test]

@@ -135,6 +135,44 @@ pub fn reduced_radius(ci: &Curvature, cj: &Curvature, normal: DVec3) -> f64 {
     }
 }
 
+/// Hertz reduced radius of an ellipsoid pair from the two shape operators on the contact
+/// plane (docs/PHYSICS.md §2): with `u_1`, `u_2` an orthonormal basis of the plane normal
+/// to `normal`, each body's operator is `K_ab = u_a . Q u_b / |Q x|` (`Q` its world shape
+/// matrix, `x` its deepest point from its centre: `grad F = 2 Q x`, `H = 2 Q`), and
+/// `R* = 1 / sqrt(det(K_i + K_j))`. That is Johnson's `1/(2 sqrt(A'B'))` of
+/// [`reduced_radius`] (`A'B' = det(K_i + K_j)/4`, the product of the relative principal
+/// curvatures over 4) without the two eigen-decompositions: at a solved pair the bodies'
+/// tangent planes are the contact plane. The basis comes from the normal's sign-free
+/// direction, so swapping `i` and `j` gives bitwise the same `R*`.
+pub fn pair_reduced_radius(
+    shape_matrix_i: &DMat3,
+    gradient_i: DVec3,
+    shape_matrix_j: &DMat3,
+    gradient_j: DVec3,
+    normal: DVec3,
+) -> f64 {
+    let (u1, u2) = crate::shape::tangent_basis(normal * 1.0f64.copysign(normal.z));
+    let operator = |q: &DMat3, gradient: DVec3| {
+        let inverse_norm = 1.0 / gradient.length();
+        // The basis projected onto the body's own tangent plane (`P = I - m m^T`, `m`
+        // its unit normal), which an overlap tilts from the contact plane: the operator
+        // is `P Q P`, and the projection keeps the tilt out of it to first order.
+        let m = gradient * inverse_norm;
+        let (w1, w2) = (u1 - m * m.dot(u1), u2 - m * m.dot(u2));
+        let (q1, q2) = (*q * w1, *q * w2);
+        DVec3::new(w1.dot(q1), w1.dot(q2), w2.dot(q2)) * inverse_norm
+    };
+    let k = operator(shape_matrix_i, gradient_i) + operator(shape_matrix_j, gradient_j);
+    let determinant = k.x * k.z - k.y * k.y;
+    if determinant > 0.0 {
+        1.0 / determinant.sqrt()
+    } else {
+        // Not reached by two convex bodies (both operators are positive definite); the
+        // mean-curvature radius keeps a finite answer.
+        2.0 / (k.x + k.z).max(f64::MIN_POSITIVE)
+    }
+}
+
 /// The two matrices a body's deepest-point solves read, `R` and the shape matrix
 /// `Q = R diag(a^-2) R^T`: an engine that solves many pairs builds them once per body
 /// and step. The pose-taking functions here build them the same way, so both routes
@@ -388,16 +426,20 @@ pub fn placed_ellipsoid_pair(
     }
     let deepest_i = body_i.center + point_i.offset;
     let deepest_j = body_j.center + point_j.offset;
-    let outward_i = (body_i.matrices.shape_matrix * point_i.offset).normalize();
-    let outward_j = (body_j.matrices.shape_matrix * point_j.offset).normalize();
+    // Half the surfaces' gradients at the deepest points (`grad F = 2 Q x`).
+    let gradient_i = body_i.matrices.shape_matrix * point_i.offset;
+    let gradient_j = body_j.matrices.shape_matrix * point_j.offset;
+    let (outward_i, outward_j) = (gradient_i.normalize(), gradient_j.normalize());
     // Mean of i's outward normal at C_i and j's inward normal at C_j (never C_i - C_j).
     let normal = (outward_i - outward_j).normalize();
     let overlap = overlap_definition.overlap(deepest_i, deepest_j, normal);
-    // At the body-frame points the warm start keeps anyway.
-    let curvature_i = (body_i.shape)
-        .principal_curvatures_in_body(&body_i.matrices.rotation, next_warm.i.body_offset);
-    let curvature_j = (body_j.shape)
-        .principal_curvatures_in_body(&body_j.matrices.rotation, next_warm.j.body_offset);
+    let reduced_radius = pair_reduced_radius(
+        &body_i.matrices.shape_matrix,
+        gradient_i,
+        &body_j.matrices.shape_matrix,
+        gradient_j,
+        normal,
+    );
     (
         ContactGeometry {
             in_contact: overlap > 0.0,
@@ -406,7 +448,7 @@ pub fn placed_ellipsoid_pair(
             point: 0.5 * (deepest_i + deepest_j),
             deepest_i,
             deepest_j,
-            reduced_radius: reduced_radius(&curvature_i, &curvature_j, normal),
+            reduced_radius,
             iterations,
             converged,
             cold_start: point_i.cold_start || point_j.cold_start,
