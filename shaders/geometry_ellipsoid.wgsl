@@ -102,8 +102,8 @@ fn pair_reduced_radius(
 }
 
 // One body's shape operator K_ab = w_a . Q w_b / |Q x| (as (K_11, K_12, K_22)), on the basis
-// projected onto the body's own tangent plane, w = (I - m m^T) t: the CPU's closure in
-// contact::pair_reduced_radius.
+// projected onto the body's own tangent plane, w = (I - m m^T) t: mirrors
+// contact::SurfacePoint::shape_operator.
 fn shape_operator_on(q: mat3x3<f32>, gradient: vec3<f32>, basis: TangentBasis) -> vec3<f32> {
     let inverse_norm = 1.0 / length(gradient);
     let m = gradient * inverse_norm;

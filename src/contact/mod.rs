@@ -135,34 +135,53 @@ pub fn reduced_radius(ci: &Curvature, cj: &Curvature, normal: DVec3) -> f64 {
     }
 }
 
+/// One body's surface at its deepest point, as the pair's normal and `R*` read it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SurfacePoint<'a> {
+    /// The body's world shape matrix `Q`.
+    pub shape_matrix: &'a DMat3,
+    /// Unit outward normal, `Q x / |Q x|` (`x` the point from the centre; `grad F = 2 Q x`).
+    pub outward: DVec3,
+    /// `1 / |Q x|`.
+    pub inverse_gradient: f64,
+}
+
+impl<'a> SurfacePoint<'a> {
+    /// The surface point `offset` from the centre of a body with shape matrix `q`. The
+    /// normal is bitwise `(Q x).normalize()`, which multiplies by the same reciprocal.
+    pub fn at(shape_matrix: &'a DMat3, offset: DVec3) -> Self {
+        let gradient = *shape_matrix * offset;
+        let inverse_gradient = 1.0 / gradient.length();
+        Self {
+            shape_matrix,
+            outward: gradient * inverse_gradient,
+            inverse_gradient,
+        }
+    }
+
+    /// The shape operator `K_ab = w_a . Q w_b / |Q x|` as `(K_11, K_12, K_22)`, on the
+    /// basis `u` projected onto the body's own tangent plane (`w = (I - m m^T) u`, `m`
+    /// its normal): an overlap tilts that plane from the contact plane, and the
+    /// projection keeps the tilt out of the operator to first order.
+    fn shape_operator(&self, u1: DVec3, u2: DVec3) -> DVec3 {
+        let m = self.outward;
+        let (w1, w2) = (u1 - m * m.dot(u1), u2 - m * m.dot(u2));
+        let (q1, q2) = (*self.shape_matrix * w1, *self.shape_matrix * w2);
+        DVec3::new(w1.dot(q1), w1.dot(q2), w2.dot(q2)) * self.inverse_gradient
+    }
+}
+
 /// Hertz reduced radius of an ellipsoid pair from the two shape operators on the contact
 /// plane (docs/PHYSICS.md §2): with `u_1`, `u_2` an orthonormal basis of the plane normal
-/// to `normal`, each body's operator is `K_ab = u_a . Q u_b / |Q x|` (`Q` its world shape
-/// matrix, `x` its deepest point from its centre: `grad F = 2 Q x`, `H = 2 Q`), and
+/// to `normal` and `K` each body's [`SurfacePoint::shape_operator`] on it,
 /// `R* = 1 / sqrt(det(K_i + K_j))`. That is Johnson's `1/(2 sqrt(A'B'))` of
 /// [`reduced_radius`] (`A'B' = det(K_i + K_j)/4`, the product of the relative principal
 /// curvatures over 4) without the two eigen-decompositions: at a solved pair the bodies'
 /// tangent planes are the contact plane. The basis comes from the normal's sign-free
 /// direction, so swapping `i` and `j` gives bitwise the same `R*`.
-pub fn pair_reduced_radius(
-    shape_matrix_i: &DMat3,
-    gradient_i: DVec3,
-    shape_matrix_j: &DMat3,
-    gradient_j: DVec3,
-    normal: DVec3,
-) -> f64 {
+pub fn pair_reduced_radius(i: &SurfacePoint, j: &SurfacePoint, normal: DVec3) -> f64 {
     let (u1, u2) = crate::shape::tangent_basis(normal * 1.0f64.copysign(normal.z));
-    let operator = |q: &DMat3, gradient: DVec3| {
-        let inverse_norm = 1.0 / gradient.length();
-        // The basis projected onto the body's own tangent plane (`P = I - m m^T`, `m`
-        // its unit normal), which an overlap tilts from the contact plane: the operator
-        // is `P Q P`, and the projection keeps the tilt out of it to first order.
-        let m = gradient * inverse_norm;
-        let (w1, w2) = (u1 - m * m.dot(u1), u2 - m * m.dot(u2));
-        let (q1, q2) = (*q * w1, *q * w2);
-        DVec3::new(w1.dot(q1), w1.dot(q2), w2.dot(q2)) * inverse_norm
-    };
-    let k = operator(shape_matrix_i, gradient_i) + operator(shape_matrix_j, gradient_j);
+    let k = i.shape_operator(u1, u2) + j.shape_operator(u1, u2);
     let determinant = k.x * k.z - k.y * k.y;
     if determinant > 0.0 {
         1.0 / determinant.sqrt()
@@ -426,20 +445,12 @@ pub fn placed_ellipsoid_pair(
     }
     let deepest_i = body_i.center + point_i.offset;
     let deepest_j = body_j.center + point_j.offset;
-    // Half the surfaces' gradients at the deepest points (`grad F = 2 Q x`).
-    let gradient_i = body_i.matrices.shape_matrix * point_i.offset;
-    let gradient_j = body_j.matrices.shape_matrix * point_j.offset;
-    let (outward_i, outward_j) = (gradient_i.normalize(), gradient_j.normalize());
+    let surface_i = SurfacePoint::at(&body_i.matrices.shape_matrix, point_i.offset);
+    let surface_j = SurfacePoint::at(&body_j.matrices.shape_matrix, point_j.offset);
     // Mean of i's outward normal at C_i and j's inward normal at C_j (never C_i - C_j).
-    let normal = (outward_i - outward_j).normalize();
+    let normal = (surface_i.outward - surface_j.outward).normalize();
     let overlap = overlap_definition.overlap(deepest_i, deepest_j, normal);
-    let reduced_radius = pair_reduced_radius(
-        &body_i.matrices.shape_matrix,
-        gradient_i,
-        &body_j.matrices.shape_matrix,
-        gradient_j,
-        normal,
-    );
+    let reduced_radius = pair_reduced_radius(&surface_i, &surface_j, normal);
     (
         ContactGeometry {
             in_contact: overlap > 0.0,
