@@ -84,6 +84,16 @@ fn tangent_pair(rng: &mut Rng, si: &Ellipsoid, sj: &Ellipsoid, push: f64) -> (Po
     (pi, pj)
 }
 
+/// Two random triaxial bodies touching (`tangent_pair`), pushed together by a random
+/// fraction from `min_push` to 5% of the smaller minor semi-axis; with that fraction.
+fn pushed_triaxial_pair(rng: &mut Rng, min_push: f64) -> (Ellipsoid, Ellipsoid, Pose, Pose, f64) {
+    let (si, sj) = (random_ellipsoid(rng), random_ellipsoid(rng));
+    let minor = si.semi_axes.min_element().min(sj.semi_axes.min_element());
+    let fraction = rng.range(min_push, 0.05);
+    let (pi, pj) = tangent_pair(rng, &si, &sj, fraction * minor);
+    (si, sj, pi, pj, fraction)
+}
+
 /// Coaxial pairs with a principal axis along the centre line: the deepest points are
 /// the axis tips, so delta = a_i + a_j - d exactly, the normal is the axis and the
 /// contact point is the midpoint of the tips, for overlaps from 1e-6 to 10% of the
@@ -177,19 +187,16 @@ fn coaxial_reduced_radius(si: &Ellipsoid, qi: DQuat, sj: &Ellipsoid, qj: DQuat) 
 fn pair_reduced_radius_equals_johnsons_principal_curvature_form() {
     let mut rng = Rng(17);
     for _ in 0..20_000 {
-        let (si, sj) = (random_ellipsoid(&mut rng), random_ellipsoid(&mut rng));
-        let minor = si.semi_axes.min_element().min(sj.semi_axes.min_element());
-        let push = rng.range(1e-6, 0.05) * minor;
-        let (pi, pj) = tangent_pair(&mut rng, &si, &sj, push);
+        let (si, sj, pi, pj, push_fraction) = pushed_triaxial_pair(&mut rng, 1e-6);
         let (g, _) = pair_contact(&si, &pi, &sj, &pj, None, OverlapDefinition::Projected, &REF);
         assert!(g.in_contact && g.converged);
         let ci = si.principal_curvatures(&pi, g.deepest_i);
         let cj = sj.principal_curvatures(&pj, g.deepest_j);
         let johnson = reduced_radius(&ci, &cj, g.normal);
-        let gate = 1e-9 + 0.5 * (push / minor).powi(2);
+        let gate = 1e-9 + 0.5 * push_fraction.powi(2);
         assert!(
             (g.reduced_radius / johnson - 1.0).abs() < gate,
-            "{} vs {johnson} at push {push:e} of minor {minor:e}",
+            "{} vs {johnson} at a push of {push_fraction:e} of the minor axis",
             g.reduced_radius
         );
     }
@@ -219,10 +226,7 @@ fn swapping_bodies_flips_normal_keeps_overlap() {
 fn rigid_motion_of_both_bodies_changes_nothing() {
     let mut rng = Rng(13);
     for _ in 0..2000 {
-        let (si, sj) = (random_ellipsoid(&mut rng), random_ellipsoid(&mut rng));
-        let minor = si.semi_axes.min_element().min(sj.semi_axes.min_element());
-        let push = rng.range(1e-5, 0.05) * minor;
-        let (pi, pj) = tangent_pair(&mut rng, &si, &sj, push);
+        let (si, sj, pi, pj, _) = pushed_triaxial_pair(&mut rng, 1e-5);
         let rot = rng.rotation();
         let shift = rng.unit_vector() * rng.range(0.0, 0.3);
         let moved = |p: &Pose| Pose::new(rot * p.center + shift, rot * p.orientation);
