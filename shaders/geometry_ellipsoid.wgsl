@@ -6,7 +6,8 @@
 // centre line, |diag(a) R^T u|, do not reach each other, so the plane normal to u separates them.
 // Exact-or-conservative (docs/PHYSICS.md §2) in f32 too: the sum must fall short of the distance by more than
 // the rounding of the extents and of the f32 separation (8 eps of the distance), so a pair that
-// touches within rounding still goes to the solver.
+// touches within rounding still goes to the solver. (The CPU tests the same inequality times |d|,
+// on d itself; here the unit vector keeps the margin's scale plain.)
 fn separated_along_center_line(axes_i: vec3<f32>, rot_i: mat3x3<f32>, axes_j: vec3<f32>, rot_j: mat3x3<f32>, d: vec3<f32>) -> bool {
     let distance = length(d);
     if distance == 0.0 {

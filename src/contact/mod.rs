@@ -321,18 +321,21 @@ pub fn placed_pair_contact(
 /// do not reach each other, so the plane normal to `u` separates them and they
 /// cannot touch. Never drops a real contact; rejects about half of the bounding-sphere
 /// candidates of a dense spheroid packing for the price of two matrix products.
+///
+/// The extent is homogeneous of degree one, `h(s) = |s| h(s/|s|)`, so the test runs on
+/// the separation `s` itself, `h_i(s) + h_j(s) < |s|^2`: no square root for the distance
+/// and no division for the unit vector.
 pub fn separated_along_center_line(body_i: &PlacedEllipsoid, body_j: &PlacedEllipsoid) -> bool {
     let separation = body_j.center - body_i.center;
-    let distance = separation.length();
-    if distance == 0.0 {
+    let distance_squared = separation.length_squared();
+    if distance_squared == 0.0 {
         return false;
     }
-    let u = separation / distance;
     let extent = |body: &PlacedEllipsoid| {
         body.shape
-            .support_extent(body.matrices.rotation.transpose() * u)
+            .support_extent(body.matrices.rotation.transpose() * separation)
     };
-    extent(body_i) + extent(body_j) < distance
+    extent(body_i) + extent(body_j) < distance_squared
 }
 
 /// Sphere–sphere closed form: `delta_n = r_i + r_j - |c_j - c_i|`, `R* = r_i r_j/(r_i + r_j)`.
