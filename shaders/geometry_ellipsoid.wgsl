@@ -61,13 +61,10 @@ fn pair_geometry(
     }
     let deepest_i = point_i.offset;
     let deepest_j = d + point_j.offset;
-    // Half the surfaces' gradients at the deepest points (grad F = 2 Q x).
-    let gradient_i = shape_i * point_i.offset;
-    let gradient_j = shape_j * point_j.offset;
-    let outward_i = normalize(gradient_i);
-    let outward_j = normalize(gradient_j);
+    let surface_i = surface_point(shape_i, point_i.offset);
+    let surface_j = surface_point(shape_j, point_j.offset);
     // Mean of i's outward normal at C_i and j's inward normal at C_j (never C_i - C_j).
-    let normal = normalize(outward_i - outward_j);
+    let normal = normalize(surface_i.outward - surface_j.outward);
     // C_i - C_j (world) as (C_i - d) - C_j: along the normal both subtractions are of nearly equal
     // numbers, hence exact (Sterbenz), where C_i - (d + C_j) would round at the particle's size;
     // minus what the f32 separation d rounded away (the points were solved for the rounded d,
@@ -77,24 +74,38 @@ fn pair_geometry(
     if OVERLAP_DEFINITION == OVERLAP_DEEPEST_DISTANCE {
         overlap = length(gap);
     }
-    let reduced = pair_reduced_radius(shape_i, gradient_i, shape_j, gradient_j, normal);
+    let reduced = pair_reduced_radius(shape_i, surface_i, shape_j, surface_j, normal);
     let geom = contact_some(normal, overlap, 0.5 * (deepest_i + deepest_j),
         reduced, deepest_i, deepest_j, iterations, converged,
         point_i.cold_start || point_j.cold_start, overlap > 0.0);
     return PairGeometry(geom, next_i, next_j, true);
 }
 
+// mirrors contact::SurfacePoint: a body's unit outward normal at its deepest point x and
+// 1/|Q x| (grad F = 2 Q x), computed once for the pair's normal and its R*.
+struct SurfacePoint {
+    outward: vec3<f32>,
+    inverse_gradient: f32,
+}
+
+// mirrors contact::SurfacePoint::at
+fn surface_point(q: mat3x3<f32>, offset: vec3<f32>) -> SurfacePoint {
+    let gradient = q * offset;
+    let inverse_gradient = 1.0 / length(gradient);
+    return SurfacePoint(gradient * inverse_gradient, inverse_gradient);
+}
+
 // mirrors contact::pair_reduced_radius: R* = 1/sqrt(det(K_i + K_j)) on the contact plane, the basis
 // from the normal's sign-free direction (docs/PHYSICS.md §2).
 fn pair_reduced_radius(
     shape_i: mat3x3<f32>,
-    gradient_i: vec3<f32>,
+    surface_i: SurfacePoint,
     shape_j: mat3x3<f32>,
-    gradient_j: vec3<f32>,
+    surface_j: SurfacePoint,
     normal: vec3<f32>,
 ) -> f32 {
     let basis = tangent_basis(normal * select(-1.0, 1.0, normal.z >= 0.0));
-    let k = shape_operator_on(shape_i, gradient_i, basis) + shape_operator_on(shape_j, gradient_j, basis);
+    let k = shape_operator_on(shape_i, surface_i, basis) + shape_operator_on(shape_j, surface_j, basis);
     let determinant = k.x * k.z - k.y * k.y;
     if determinant > 0.0 {
         return 1.0 / sqrt(determinant);
@@ -105,14 +116,13 @@ fn pair_reduced_radius(
 // One body's shape operator K_ab = w_a . Q w_b / |Q x| (as (K_11, K_12, K_22)), on the basis
 // projected onto the body's own tangent plane, w = (I - m m^T) t: mirrors
 // contact::SurfacePoint::shape_operator.
-fn shape_operator_on(q: mat3x3<f32>, gradient: vec3<f32>, basis: TangentBasis) -> vec3<f32> {
-    let inverse_norm = 1.0 / length(gradient);
-    let m = gradient * inverse_norm;
+fn shape_operator_on(q: mat3x3<f32>, surface: SurfacePoint, basis: TangentBasis) -> vec3<f32> {
+    let m = surface.outward;
     let w1 = basis.t1 - m * dot(m, basis.t1);
     let w2 = basis.t2 - m * dot(m, basis.t2);
     let q1 = q * w1;
     let q2 = q * w2;
-    return vec3<f32>(dot(w1, q1), dot(w1, q2), dot(w2, q2)) * inverse_norm;
+    return vec3<f32>(dot(w1, q1), dot(w1, q2), dot(w2, q2)) * surface.inverse_gradient;
 }
 
 // mirrors contact::walls::cylinder_contact. The quadric 1 - |P(x - a)|^2/R^2 is rewritten around
