@@ -4,7 +4,7 @@
 use ellipdem::analysis::discharge::FlowStatus;
 use ellipdem::analysis::{Observation, Observer, Stage};
 use ellipdem::config::scene;
-use ellipdem::run::{resume, run, run_observed, Backend, RunOptions, DISCHARGE_CSV};
+use ellipdem::run::{resume, run, run_observed, Backend, Checkpoint, RunOptions, DISCHARGE_CSV};
 use ellipdem::shape::Ellipsoid;
 use std::path::{Path, PathBuf};
 
@@ -209,22 +209,13 @@ fn emptying_hopper_counts_every_particle() {
     assert!(d["discharged_count"].as_u64().unwrap() > 100, "{d}");
     // The final state (the run's last checkpoint): active particles whose centre is
     // over the 10 mm orifice radius within three bounding radii of the plate.
-    let checkpoint: serde_json::Value =
+    let checkpoint: Checkpoint =
         serde_json::from_str(&std::fs::read_to_string(dir.join("checkpoint.json")).unwrap())
             .unwrap();
-    let engine = &checkpoint["engine"];
+    let engine = &checkpoint.engine;
     let height = 3.0 * Ellipsoid::spheroid(0.005, 1.5).bounding_radius();
-    let lodged = (engine["position"].as_array().unwrap().iter())
-        .zip(engine["active"].as_array().unwrap())
-        .filter(|(p, active)| {
-            let p: Vec<f64> = p
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|x| x.as_f64().unwrap())
-                .collect();
-            active.as_bool().unwrap() && p[2] > 0.0 && p[2] < height && p[0].hypot(p[1]) < 0.01
-        })
+    let lodged = (engine.position.iter().zip(&engine.active))
+        .filter(|(p, &active)| active && p.z > 0.0 && p.z < height && p.truncate().length() < 0.01)
         .count();
     if lodged == 0 {
         assert_eq!(d["stop_reason"], "drained", "{d}");
