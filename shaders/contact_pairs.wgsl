@@ -1,7 +1,8 @@
 // Particle pairs: narrow phase and contact law for every owned list entry (i < j). Mirrors the
 // pair loop of cpu::CpuEngine::evaluate_contacts: the history of the pair (tangential
-// displacement, both deepest points as warm starts) is carried from the previous step's state by
-// partner id and generation; the pair's force is computed once and stored in the owner's record,
+// displacement, both deepest points as warm starts) is in its record, updated in place; a build
+// carried it there by partner id (pair_search.wgsl, list_link), and it counts only while both
+// generations match; the pair's force is computed once and stored in the owner's record,
 // so j later receives exactly -force_on_i (gather.wgsl). Records exist for owned entries only,
 // in a range per particle (record_range) that the build allocated (pair_search.wgsl, list_alloc).
 //
@@ -12,25 +13,6 @@
 // One thread per particle walks its list: a thread per list slot would pay the (large, on
 // software adapters dominant) entry cost of this kernel for every empty slot.
 
-// The previous step's record of the pair (i, j): the same record when i's range is unchanged
-// (no build, or a build that left it), else a search of i's previous range, which is sorted by
-// partner; NONE when the pair had none.
-fn previous_record(record: u32, j: u32, unchanged: bool, previous: vec2<u32>) -> u32 {
-    if unchanged && pair_prev[record].partner == j {
-        return record;
-    }
-    for (var t = 0u; t < previous.y; t++) {
-        let partner = pair_prev[previous.x + t].partner;
-        if partner >= j {
-            if partner == j {
-                return previous.x + t;
-            }
-            break;
-        }
-    }
-    return NONE;
-}
-
 // The force record of a pair apart: all zero (`contact` 0, so gather_kick skips it).
 fn apart() -> PairForce {
     let zero = packed3(vec3<f32>(0.0));
@@ -39,7 +21,7 @@ fn apart() -> PairForce {
 
 // The contact of particle i with its partner j > i, whose record is `slot`.
 fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u32, pi: Particle, body_i: Body, rot_i: mat3x3<f32>,
-    unchanged: bool, previous: vec2<u32>) {
+    ) {
     let pj = particles[j];
     let body_j = bodies[pj.body];
     // History from the previous step, matched by partner id and both generations.
@@ -50,21 +32,19 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
     let reach = body_i.semi_axes.w + body_j.semi_axes.w;
     if pj.in_play == 0u || !(dot(d, d) < reach * reach) {
         pair_force[slot] = apart();
-        pair_cur[slot].partner = j;
-        pair_cur[slot].flags = 0u;
+        pair_state[slot].partner = j;
+        pair_state[slot].flags = 0u;
         return;
     }
-    let at = previous_record(slot, j, unchanged, previous);
-    if at != NONE && (pair_prev[at].flags & STATE_VALID) != 0u {
-        let s = pair_prev[at];
-        if s.generation_i == pi.generation && s.generation_j == pj.generation {
-            old = s;
-        }
+    let s = pair_state[slot];
+    if (s.flags & STATE_VALID) != 0u && s.partner == j && s.generation_i == pi.generation
+        && s.generation_j == pj.generation {
+        old = s;
     }
     var warm_i = vec4<f32>(0.0);
     var warm_j = vec4<f32>(0.0);
     if PAIR_WARM_STARTS && (old.flags & STATE_WARM) != 0u {
-        let warm = warm_prev[at];
+        let warm = warm_state[slot];
         warm_i = warm.warm_i;
         warm_j = warm.warm_j;
     }
@@ -93,14 +73,14 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
     }
     pair_force[slot] = out;
     if in_contact(geom) || pair.has_warm {
-        pair_cur[slot] = PairState(j, pi.generation, pj.generation, STATE_VALID | select(0u, STATE_WARM, pair.has_warm),
+        pair_state[slot] = PairState(j, pi.generation, pj.generation, STATE_VALID | select(0u, STATE_WARM, pair.has_warm),
             packed3(tangential));
         if PAIR_WARM_STARTS && pair.has_warm {
-            warm_cur[slot] = PairWarm(pair.warm_i, pair.warm_j);
+            warm_state[slot] = PairWarm(pair.warm_i, pair.warm_j);
         }
     } else {
-        pair_cur[slot].partner = j;
-        pair_cur[slot].flags = 0u;
+        pair_state[slot].partner = j;
+        pair_state[slot].flags = 0u;
     }
 }
 
@@ -135,18 +115,16 @@ fn particle_pair_contacts(tally: ptr<function, SolveTally>, i: u32) {
         return;
     }
     // A range past the records would come only from an overflowing build, which stops the run.
-    if range.y == 0u || range.x + range.y > arrayLength(&pair_cur) {
+    if range.y == 0u || range.x + range.y > arrayLength(&pair_state) {
         return;
     }
     // The owned partners are the tail of the sorted list; their records follow in that order.
     let first_owned = neighbour_count[i] - range.y;
-    let previous = previous_range[i];
-    let unchanged = all(previous.xy == range.xy);
     let pi = particles[i];
     let body_i = bodies[pi.body];
     let rot_i = quat_to_mat3(pi.orientation);
     for (var t = 0u; t < range.y; t++) {
         let j = neighbours[base + first_owned + t];
-        owned_pair_contact(tally, i, range.x + t, j, pi, body_i, rot_i, unchanged, previous.xy);
+        owned_pair_contact(tally, i, range.x + t, j, pi, body_i, rot_i);
     }
 }

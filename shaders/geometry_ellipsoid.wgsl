@@ -19,7 +19,7 @@ fn separated_along_center_line(axes_i: vec3<f32>, rot_i: mat3x3<f32>, axes_j: ve
     return extent_i + extent_j < distance * (1.0 - 8.0 * F32_EPSILON);
 }
 
-// Ellipsoid pairs carry their deepest points as warm starts (warm_prev / warm_cur).
+// Ellipsoid pairs carry their deepest points as warm starts (warm_state).
 const PAIR_WARM_STARTS: bool = true;
 
 // mirrors contact::pair_contact (the sphere shortcut, the centre-line prefilter) and

@@ -3,7 +3,7 @@
 // pipelines of such a scene are assembled from this file instead, so they contain no deepest-point
 // code at all (tests/shaders_validate.rs checks the naga modules).
 
-// Sphere pairs carry no warm starts: the pipelines never touch warm_prev / warm_cur.
+// Sphere pairs carry no warm starts: the pipelines never touch warm_state.
 const PAIR_WARM_STARTS: bool = false;
 
 // mirrors contact::pair_contact for two spheres (contact::sphere_pair).

@@ -40,6 +40,7 @@ fn hash_count(
     if i >= params.n_particles || stop {
         return;
     }
+    copy_out_pair_histories(i);
     let p = particles[i];
     if p.in_play == 0u || !is_finite_vec3(p.offset.xyz) {
         cell_rank[i] = vec2<u32>(NO_CELL, 0u);
@@ -47,6 +48,25 @@ fn hash_count(
     }
     let cell = linear_cell(cell_coords(p.anchor.xyz, p.offset.xyz));
     cell_rank[i] = vec2<u32>(cell, atomicAdd(&cell_counts[cell], 1u));
+}
+
+// The first half of a build's history carry (bindings.wgsl; list_link carries them in): particle
+// i's pair records and warm starts, copied to the scratch at the same indices, so that no two
+// particles' copies meet and list_link can find them through previous_range, whatever records
+// the build gives out. hash_count is the build's first per-particle kernel, so every copy is made
+// before any record is rewritten.
+fn copy_out_pair_histories(i: u32) {
+    let range = previous_range[i];
+    if range.x + range.y > arrayLength(&pair_state) {
+        return;
+    }
+    for (var t = range.x; t < range.x + range.y; t++) {
+        pair_scratch[t] = pair_state[t];
+        // Only ellipsoid pairs set STATE_WARM (sphere scenes bind a placeholder warm_state).
+        if (pair_state[t].flags & STATE_WARM) != 0u {
+            warm_scratch[t] = warm_state[t];
+        }
+    }
 }
 
 // Scatter into the cell ranges that the scan produced.

@@ -230,4 +230,35 @@ fn list_link(
             pair_record[base + s] = record_of(j, i);
         }
     }
+    carry_pair_histories(i, base + first_owned, range.xy);
+}
+
+// The second half of a build's history carry (hash.wgsl, copy_out_pair_histories): each owned
+// record of i (`range`, its partners from `owned` in the list) takes the history that the pair
+// had in i's previous range of the scratch, found by partner (both are sorted by partner), or
+// none. Whether it still counts (both generations) is pair_contacts' test, as between builds.
+fn carry_pair_histories(i: u32, owned: u32, range: vec2<u32>) {
+    let previous = previous_range[i];
+    if range.x + range.y > arrayLength(&pair_state) || previous.x + previous.y > arrayLength(&pair_scratch) {
+        return;
+    }
+    var at = previous.x;
+    let end = previous.x + previous.y;
+    for (var t = 0u; t < range.y; t++) {
+        let j = neighbours[owned + t];
+        while at < end && pair_scratch[at].partner < j {
+            at++;
+        }
+        let slot = range.x + t;
+        if at < end && pair_scratch[at].partner == j {
+            let s = pair_scratch[at];
+            pair_state[slot] = s;
+            // Only ellipsoid pairs set STATE_WARM (hash.wgsl, copy_out_pair_histories).
+            if (s.flags & STATE_WARM) != 0u {
+                warm_state[slot] = warm_scratch[at];
+            }
+        } else {
+            pair_state[slot] = PairState(j, 0u, 0u, 0u, packed3(vec3<f32>(0.0)));
+        }
+    }
 }

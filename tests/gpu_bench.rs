@@ -51,7 +51,7 @@ fn profiling_leaves_the_physics_untouched() {
 
 /// A bench row reports the device memory of every buffer: at least the per-particle records
 /// (particle, body, motion), the neighbour slots, the pair records (one per owned pair: half the
-/// slots) with their forces and two history buffers, and the counts the row shows.
+/// slots) with their forces, contacts, histories and warm starts, and the counts the row shows.
 #[test]
 fn bench_row_counts_the_device_buffers() {
     let Some(ctx) = gpu_support::context() else {
@@ -79,8 +79,8 @@ fn bench_row_counts_the_device_buffers() {
         + capacity.div_ceil(2)
             * (size_of::<PairForce>()
                 + size_of::<PairContact>()
-                + 2 * size_of::<PairState>()
-                + 2 * size_of::<PairWarm>());
+                + size_of::<PairState>()
+                + size_of::<PairWarm>());
     eprintln!(
         "{} B per particle (records and neighbour slots alone: {floor} B)",
         row.memory_bytes_per_particle

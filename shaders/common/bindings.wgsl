@@ -25,23 +25,29 @@
 @group(0) @binding(17) var<storage, read_write> build_anchor: array<vec4<i32>>;
 // Each particle's range of pair records (x first record, y count: its owned partners, the tail of
 // its sorted list) and of wall contact slots (z first slot, w the slots of each wall, 2 bits per
-// wall: wall_slot_count): this step's, for pair_cur, pair_force, wall_cur and wall_force, and the
-// previous step's, for pair_prev and wall_prev (kick_drift copies one into the other). Ranges
-// change only at builds.
+// wall: wall_slot_count): this step's, for pair_state, pair_force, wall_cur and wall_force, and
+// the previous step's, for the build's carry of pair histories and for wall_prev (kick_drift
+// copies one into the other). Ranges change only at builds.
 @group(0) @binding(18) var<storage, read_write> record_range: array<vec4<u32>>;
 @group(0) @binding(19) var<storage, read_write> previous_range: array<vec4<u32>>;
 @group(0) @binding(20) var<storage, read_write> pair_contact: array<PairContact>;
 // The pair record of each list entry (NONE: none), beside `neighbours` (pair_search.wgsl).
 @group(0) @binding(21) var<storage, read_write> pair_record: array<u32>;
 
-// Pair and wall histories, ping-ponged: step s reads what step s - 1 wrote (a build moves them
-// between records and slots).
-@group(1) @binding(0) var<storage, read> pair_prev: array<PairState>;
-@group(1) @binding(1) var<storage, read_write> pair_cur: array<PairState>;
+// Histories. A pair's history and warm start stay in its record, updated in place by
+// pair_contacts between builds. A build moves them to the new records through scratch copies
+// (hash_count copies each particle's records out, list_link carries them in by partner), and the
+// scratch is the memory of pair_contact and pair_force, which hold nothing live during a build:
+// the previous step's loads were gathered, and observers read them before the next step. So
+// pair_scratch is pair_contact's buffer (PairContact and PairState are both 28 B) and
+// warm_scratch pair_force's (44 B against PairWarm's 32); gpu::buffers asserts both sizes.
+// Wall histories are ping-ponged: step s reads what step s - 1 wrote.
+@group(1) @binding(0) var<storage, read_write> pair_scratch: array<PairState>;
+@group(1) @binding(1) var<storage, read_write> pair_state: array<PairState>;
 @group(1) @binding(2) var<storage, read_write> wall_cur: array<WallState>;
 @group(1) @binding(3) var<storage, read> wall_prev: array<WallState>;
-@group(1) @binding(4) var<storage, read> warm_prev: array<PairWarm>;
-@group(1) @binding(5) var<storage, read_write> warm_cur: array<PairWarm>;
+@group(1) @binding(4) var<storage, read_write> warm_scratch: array<PairWarm>;
+@group(1) @binding(5) var<storage, read_write> warm_state: array<PairWarm>;
 
 @group(2) @binding(0) var<uniform> step_info: StepInfo;
 

@@ -7,6 +7,11 @@ use super::shaders::SCAN_BLOCK;
 use crate::error::{Error, Result};
 use std::mem::size_of;
 
+// A build carries pair histories through the memory of the records' loads (bindings.wgsl,
+// `pair_scratch` and `warm_scratch`): each scratch element must fit in the element it borrows.
+const _: () = assert!(size_of::<PairState>() <= size_of::<PairContact>());
+const _: () = assert!(size_of::<PairWarm>() <= size_of::<PairForce>());
+
 /// What the buffer sizes depend on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Sizes {
@@ -72,12 +77,9 @@ impl Sizes {
             ),
             ("build_anchor", n * 16),
             ("rebuild_dispatch", super::list_rebuild::DISPATCH_BYTES),
+            ("pair_state", self.records() * size_of::<PairState>() as u64),
             (
-                "pair_prev / pair_cur",
-                self.records() * size_of::<PairState>() as u64,
-            ),
-            (
-                "warm_prev / warm_cur",
+                "warm_state",
                 if self.warm_starts {
                     self.records() * size_of::<PairWarm>() as u64
                 } else {

@@ -19,7 +19,7 @@ use crate::error::{Error, Result};
 pub const HOST_BYTES_PER_PARTICLE: f64 = 500.0;
 
 /// Device bytes of a scene's buffers: every storage buffer (both halves of the ping-ponged
-/// histories), the uniforms, the per-step uniform of a submit of `steps_per_submit` steps
+/// wall histories), the uniforms, the per-step uniform of a submit of `steps_per_submit` steps
 /// at `step_stride` bytes each, and the status staging buffer; each rounded up to 16 B as
 /// `buffers::storage` allocates it.
 pub fn device_bytes(sizes: &Sizes, steps_per_submit: u64, step_stride: u64) -> u64 {

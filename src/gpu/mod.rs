@@ -27,10 +27,12 @@
 //! which indexes its `Body` in the table of the scene's distinct bodies, [`bodies`]; `Motion` 64), hash and build bookkeeping (about 60 B), a list of partner ids and
 //! their pair records (8 B per slot, `neighbour_capacity` slots), and a pool of pair records,
 //! one per owned pair, [`default_pair_records`] per particle (a dense packing's mean with
-//! margin; every list full, `ceil(capacity / 2)`, for small scenes): `PairState` 28 B twice,
+//! margin; every list full, `ceil(capacity / 2)`, for small scenes): `PairState` 28 B,
 //! `PairForce` 44, `PairContact` 28 (packed, no padding), and with ellipsoids `PairWarm` 32
-//! twice (128 B spheres, 192 B ellipsoids); and a pool of wall contact slots for the particles
-//! near a wall ([`wall_pool`]; `WallForce` 60 B, `WallState` 48 twice, per slot).
+//! (100 B spheres, 132 B ellipsoids; histories in place, carried at a build through the
+//! memory of the loads: shaders/common/bindings.wgsl); and a pool of wall contact slots for
+//! the particles near a wall ([`wall_pool`]; `WallForce` 60 B, `WallState` 48 twice, per
+//! slot).
 
 pub mod anchor;
 pub mod bodies;
@@ -455,16 +457,19 @@ pub struct GpuEngine {
     previous_range: wgpu::Buffer,
     rebuild_dispatch: wgpu::Buffer,
     rebuild_group: wgpu::BindGroup,
-    pair_state: [wgpu::Buffer; 2],
-    /// Warm starts beside `pair_state` (a placeholder in sphere scenes).
-    warm_state: [wgpu::Buffer; 2],
+    /// Pair histories, one per record, updated in place (a build carries them through
+    /// `pair_contact`'s memory: shaders/common/bindings.wgsl).
+    pair_state: wgpu::Buffer,
+    /// Warm starts beside `pair_state` (a placeholder in sphere scenes), carried through
+    /// `pair_force`'s memory.
+    warm_state: wgpu::Buffer,
     pair_contact: wgpu::Buffer,
     status_staging: wgpu::Buffer,
     step_info: wgpu::Buffer,
     state_group: wgpu::BindGroup,
     history_groups: [wgpu::BindGroup; 2],
     step_group: wgpu::BindGroup,
-    /// History buffer the next step reads (`pair_state[parity]`).
+    /// Wall history buffer the next step reads (`walls.state[parity]`).
     parity: usize,
     step: u64,
     stats: SolverStats,
@@ -657,14 +662,8 @@ impl GpuEngine {
         let previous_range = storage("previous_range");
         let rebuild_dispatch =
             buffers::indirect(device, "rebuild_dispatch", list_rebuild::DISPATCH_BYTES);
-        let pair_state = [
-            storage("pair_prev / pair_cur"),
-            storage("pair_prev / pair_cur"),
-        ];
-        let warm_state = [
-            storage("warm_prev / warm_cur"),
-            storage("warm_prev / warm_cur"),
-        ];
+        let pair_state = storage("pair_state");
+        let warm_state = storage("warm_state");
         let pair_contact = storage("pair_contact");
         let status_staging = buffers::staging(device, "status staging", status_bytes);
         let out_of_memory = pollster::block_on(out_of_memory.pop());
@@ -911,12 +910,12 @@ impl GpuEngine {
                 layout: &self.pipelines.history_layout,
                 entries: &[
                     wgpu::BindGroupEntry {
-                        binding: binding::PAIR_PREV,
-                        resource: whole(&self.pair_state[prev]),
+                        binding: binding::PAIR_SCRATCH,
+                        resource: whole(&self.pair_contact),
                     },
                     wgpu::BindGroupEntry {
-                        binding: binding::PAIR_CUR,
-                        resource: whole(&self.pair_state[1 - prev]),
+                        binding: binding::PAIR_STATE,
+                        resource: whole(&self.pair_state),
                     },
                     wgpu::BindGroupEntry {
                         binding: binding::WALL_CUR,
@@ -927,12 +926,12 @@ impl GpuEngine {
                         resource: whole(&self.walls.state[prev]),
                     },
                     wgpu::BindGroupEntry {
-                        binding: binding::WARM_PREV,
-                        resource: whole(&self.warm_state[prev]),
+                        binding: binding::WARM_SCRATCH,
+                        resource: whole(&self.pair_force),
                     },
                     wgpu::BindGroupEntry {
-                        binding: binding::WARM_CUR,
-                        resource: whole(&self.warm_state[1 - prev]),
+                        binding: binding::WARM_STATE,
+                        resource: whole(&self.warm_state),
                     },
                 ],
             })
@@ -1362,10 +1361,8 @@ impl GpuEngine {
             &self.record_range,
             &self.previous_range,
             &self.rebuild_dispatch,
-            &self.pair_state[0],
-            &self.pair_state[1],
-            &self.warm_state[0],
-            &self.warm_state[1],
+            &self.pair_state,
+            &self.warm_state,
             &self.pair_contact,
             &self.status_staging,
             &self.step_info,
@@ -1783,7 +1780,7 @@ impl Engine for GpuEngine {
         let ranges = self.record_ranges()?;
         let pair_states: Vec<PairState> = read_pod(
             &self.context,
-            &self.pair_state[self.parity],
+            &self.pair_state,
             self.sizes.records() as usize,
             self.last_read,
         )?;
@@ -1791,7 +1788,7 @@ impl Engine for GpuEngine {
         {
             read_pod(
                 &self.context,
-                &self.warm_state[self.parity],
+                &self.warm_state,
                 self.sizes.records() as usize,
                 self.last_read,
             )?
@@ -1958,18 +1955,10 @@ impl Engine for GpuEngine {
             .collect();
         let queue = &self.context.queue;
         queue.write_buffer(&self.particles, 0, bytemuck::cast_slice(&records));
-        queue.write_buffer(
-            &self.pair_state[self.parity],
-            0,
-            bytemuck::cast_slice(&pair_states),
-        );
+        queue.write_buffer(&self.pair_state, 0, bytemuck::cast_slice(&pair_states));
         queue.write_buffer(&self.record_range, 0, bytemuck::cast_slice(&ranges));
         if self.specialization.variant == ShapeVariant::Ellipsoids {
-            queue.write_buffer(
-                &self.warm_state[self.parity],
-                0,
-                bytemuck::cast_slice(&warm_starts),
-            );
+            queue.write_buffer(&self.warm_state, 0, bytemuck::cast_slice(&warm_starts));
         }
         queue.write_buffer(
             &self.walls.state[self.parity],

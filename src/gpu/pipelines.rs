@@ -31,7 +31,8 @@ pub struct BindingSpec {
 
 /// Bind group of the scene's state, grid, lists and outputs.
 pub const GROUP_STATE: u32 = 0;
-/// Bind group of the ping-ponged contact histories.
+/// Bind group of the contact histories: the pair records' in place with their build scratch,
+/// the wall slots' ping-ponged.
 pub const GROUP_HISTORY: u32 = 1;
 /// Bind group of the per-step uniform (dynamic offset).
 pub const GROUP_STEP: u32 = 2;
@@ -65,12 +66,12 @@ pub mod binding {
     pub const PAIR_CONTACT: u32 = 20;
     pub const PAIR_RECORD: u32 = 21;
     pub const REBUILD_DISPATCH: u32 = 0;
-    pub const PAIR_PREV: u32 = 0;
-    pub const PAIR_CUR: u32 = 1;
+    pub const PAIR_SCRATCH: u32 = 0;
+    pub const PAIR_STATE: u32 = 1;
     pub const WALL_CUR: u32 = 2;
     pub const WALL_PREV: u32 = 3;
-    pub const WARM_PREV: u32 = 4;
-    pub const WARM_CUR: u32 = 5;
+    pub const WARM_SCRATCH: u32 = 4;
+    pub const WARM_STATE: u32 = 5;
     pub const STEP_INFO: u32 = 0;
     pub const PROBE_CASES: u32 = 0;
     pub const PROBE_RESULTS: u32 = 1;
@@ -250,15 +251,15 @@ pub const ENGINE_BINDINGS: &[BindingSpec] = &[
     ),
     spec(
         GROUP_HISTORY,
-        binding::PAIR_PREV,
-        "pair_prev",
-        Access::ReadOnly,
+        binding::PAIR_SCRATCH,
+        "pair_scratch",
+        Access::ReadWrite,
         size_of::<PairState>(),
     ),
     spec(
         GROUP_HISTORY,
-        binding::PAIR_CUR,
-        "pair_cur",
+        binding::PAIR_STATE,
+        "pair_state",
         Access::ReadWrite,
         size_of::<PairState>(),
     ),
@@ -278,15 +279,15 @@ pub const ENGINE_BINDINGS: &[BindingSpec] = &[
     ),
     spec(
         GROUP_HISTORY,
-        binding::WARM_PREV,
-        "warm_prev",
-        Access::ReadOnly,
+        binding::WARM_SCRATCH,
+        "warm_scratch",
+        Access::ReadWrite,
         size_of::<PairWarm>(),
     ),
     spec(
         GROUP_HISTORY,
-        binding::WARM_CUR,
-        "warm_cur",
+        binding::WARM_STATE,
+        "warm_state",
         Access::ReadWrite,
         size_of::<PairWarm>(),
     ),

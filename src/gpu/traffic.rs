@@ -76,13 +76,12 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
             partner_read: 0.0,
             write: particle + motion + 16.0,
         },
-        // Per owned entry: the partner id and the previous history; per contact both motions and
-        // the warm start. Out: a load record per entry, a history per contact (partner and flags
-        // otherwise), the contact point and the new warm start.
+        // Per owned entry: the partner id and its history (in place); per contact both motions
+        // and the warm start. Out: a load record per entry, a history per contact (partner and
+        // flags otherwise), the contact point and the new warm start.
         KernelTraffic {
             kernel: "pair_contacts",
             read: 16.0
-                + 16.0
                 + 4.0
                 + particle
                 + body
@@ -130,7 +129,10 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
     // A build, per particle: hash (record in, cell and rank out, one count), scatter and
     // per-cell sort of the ids, the search of 27 cells (their ranges, ids and the candidates'
     // records), the list, its sort, and the record links (a binary search of the partner's
-    // list for each entry it does not own).
+    // list for each entry it does not own); the history carry: each owned record's history
+    // (and a contact's warm start) out to the scratch and back into its new record, with the
+    // previous range.
+    let carry = 2.0 * (owned * state + pairs * warm_bytes);
     let examined = 27.0 * inputs.particles_per_cell;
     let search = 8.0 * (examined + 27.0);
     let build = KernelTraffic {
@@ -143,9 +145,11 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
             + search
             + 8.0
             + c * 4.0
-            + owned * (4.0 * c.max(2.0).log2() + 8.0),
+            + owned * (4.0 * c.max(2.0).log2() + 8.0)
+            + 16.0
+            + carry,
         partner_read: examined * (particle + body),
-        write: 8.0 + 4.0 + 4.0 + 4.0 + c * 8.0 + 4.0 + 8.0 + 16.0 + 8.0 + c * 4.0,
+        write: 8.0 + 4.0 + 4.0 + 4.0 + c * 8.0 + 4.0 + 8.0 + 16.0 + 8.0 + c * 4.0 + carry,
     };
     let rate = inputs.builds_per_step;
     kernels.push(KernelTraffic {

@@ -4,7 +4,7 @@
 //! [`slots_of`] its kind (a plate's face and two rims, one for a plane or a cylinder), in wall
 //! order after its other walls' slots; `record_range[i]` holds `(.., .., first slot, counts)`
 //! with 2 bits of count per wall. A particle near no wall costs no slot. The histories
-//! ping-pong like the pair records' (`wall_prev` / `wall_cur`): each step reads the previous
+//! ping-pong (`wall_prev` / `wall_cur`; the pair records' stay in place): each step reads the previous
 //! step's slots through its previous range, so a build that moves them carries every history
 //! by (particle, wall, contact point).
 
