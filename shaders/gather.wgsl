@@ -32,10 +32,18 @@ fn gather_kick(
     var force = vec3<f32>(0.0);
     var torque = vec3<f32>(0.0);
     let count = neighbour_count[p];
-    // Each entry's record, linked at the build (pair_search.wgsl, list_link).
+    let range = record_range[p];
+    let first_owned = count - range.y;
+    // Each entry's record: for the partners below p the link the build stored in the list
+    // (pair_search.wgsl, list_link), for the pairs p owns its place in p's range.
     for (var s = 0u; s < count; s++) {
-        let at = p * NEIGHBOUR_CAPACITY + s;
-        let record = pair_record[at];
+        let owned = s >= first_owned;
+        var record = NONE;
+        if owned {
+            record = range.x + s - first_owned;
+        } else {
+            record = neighbours[p * NEIGHBOUR_CAPACITY + s];
+        }
         if record == NONE {
             continue;
         }
@@ -43,7 +51,7 @@ fn gather_kick(
         if f.contact == 0.0 {
             continue;
         }
-        if neighbours[at] > p {
+        if owned {
             force += vec3_of(f.force_on_i);
             torque += vec3_of(f.torque_on_i);
         } else {
@@ -55,7 +63,7 @@ fn gather_kick(
     // order. A scene without walls never runs that kernel, and its masks stay 0 from the host.
     var mask = part.wall_mask;
     if mask != 0u {
-        let first = record_range[p].z;
+        let first = range.z;
         while mask != 0u {
             let w = firstTrailingBit(mask);
             mask &= mask - 1u;

@@ -182,11 +182,13 @@ fn list_alloc(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_i
     }
 }
 
-// The record of the pair (j, p), j < p, owned by j: p's place in j's sorted list by bisection,
-// counted from j's first owned entry; NONE when absent.
+// The record of the pair (j, p), j < p, owned by j: p's place in j's owned entries (the tail of
+// its sorted list, which list_link leaves as ids) by bisection, counted from the first of them;
+// NONE when absent.
 fn record_of(j: u32, p: u32) -> u32 {
     let count = neighbour_count[j];
-    var lo = 0u;
+    let range = record_range[j];
+    var lo = count - range.y;
     var hi = count;
     let base = j * NEIGHBOUR_CAPACITY;
     while lo < hi {
@@ -198,15 +200,17 @@ fn record_of(j: u32, p: u32) -> u32 {
         }
     }
     if lo < count && neighbours[base + lo] == p {
-        let range = record_range[j];
         return range.x + lo - (count - range.y);
     }
     return NONE;
 }
 
-// Each list entry's pair record, after the ranges are placed (list_alloc): an owned entry's from
-// i's own range, a partner's from its place in the owner's list. gather_kick then reads each
-// pair's force with no search.
+// Each list entry's pair record, after the ranges are placed (list_alloc). An owned entry's is
+// its place in i's own range, which gather_kick computes; a partner's (the head of the list, ids
+// below i) is found in the owner's list and stored in place of the partner's id, which nothing
+// reads after the build: gather_kick sums the list in order, and the pair kernels and the next
+// build read only the owned tail, which stays ids (record_of reads only that). gather_kick then
+// reads each pair's force with no search, and the list's links need no array of their own.
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn list_link(
     @builtin(global_invocation_id) gid: vec3<u32>,
@@ -222,13 +226,8 @@ fn list_link(
     let range = record_range[i];
     let first_owned = count - range.y;
     let base = i * NEIGHBOUR_CAPACITY;
-    for (var s = 0u; s < count; s++) {
-        let j = neighbours[base + s];
-        if j > i {
-            pair_record[base + s] = range.x + s - first_owned;
-        } else {
-            pair_record[base + s] = record_of(j, i);
-        }
+    for (var s = 0u; s < first_owned; s++) {
+        neighbours[base + s] = record_of(neighbours[base + s], i);
     }
     carry_pair_histories(i, base + first_owned, range.xy);
 }

@@ -15,6 +15,8 @@
 @group(0) @binding(8) var<storage, read_write> cell_start: array<u32>;
 @group(0) @binding(9) var<storage, read_write> block_sums: array<u32>;
 @group(0) @binding(10) var<storage, read_write> sorted_ids: array<u32>;
+// Each particle's candidate partners, NEIGHBOUR_CAPACITY slots, sorted by id; after a build's
+// list_link the head (the partners below it) holds their pair records instead (pair_search.wgsl).
 @group(0) @binding(11) var<storage, read_write> neighbours: array<u32>;
 @group(0) @binding(12) var<storage, read_write> neighbour_count: array<u32>;
 @group(0) @binding(13) var<storage, read_write> pair_force: array<PairForce>;
@@ -31,8 +33,6 @@
 @group(0) @binding(18) var<storage, read_write> record_range: array<vec4<u32>>;
 @group(0) @binding(19) var<storage, read_write> previous_range: array<vec4<u32>>;
 @group(0) @binding(20) var<storage, read_write> pair_contact: array<PairContact>;
-// The pair record of each list entry (NONE: none), beside `neighbours` (pair_search.wgsl).
-@group(0) @binding(21) var<storage, read_write> pair_record: array<u32>;
 
 // Histories. A pair's history and warm start stay in its record, updated in place by
 // pair_contacts between builds. A build moves them to the new records through scratch copies

@@ -61,7 +61,6 @@ impl Sizes {
             ("block_sums", self.scan_blocks() * 4),
             ("sorted_ids", n * 4),
             ("neighbours", slots * 4),
-            ("pair_record", slots * 4),
             ("neighbour_count", n * 4),
             ("pair_force", self.records() * size_of::<PairForce>() as u64),
             (

@@ -24,8 +24,9 @@
 //! serialise on hardware GPUs.
 //!
 //! Storage (docs/ENGINES.md, "GPU pair records"): per particle its records (`Particle` 144 B,
-//! which indexes its `Body` in the table of the scene's distinct bodies, [`bodies`]; `Motion` 64), hash and build bookkeeping (about 60 B), a list of partner ids and
-//! their pair records (8 B per slot, `neighbour_capacity` slots), and a pool of pair records,
+//! which indexes its `Body` in the table of the scene's distinct bodies, [`bodies`]; `Motion` 64), hash and build bookkeeping (about 60 B), a list of partner ids
+//! (4 B per slot, `neighbour_capacity` slots; after a build the partners below a particle are
+//! replaced by their pair records, pair_search.wgsl), and a pool of pair records,
 //! one per owned pair, [`default_pair_records`] per particle (a dense packing's mean with
 //! margin; every list full, `ceil(capacity / 2)`, for small scenes): `PairState` 28 B,
 //! `PairForce` 44, `PairContact` 28 (packed, no padding), and with ellipsoids `PairWarm` 32
@@ -447,7 +448,6 @@ pub struct GpuEngine {
     block_sums: wgpu::Buffer,
     sorted_ids: wgpu::Buffer,
     neighbours: wgpu::Buffer,
-    pair_record: wgpu::Buffer,
     neighbour_count: wgpu::Buffer,
     pair_force: wgpu::Buffer,
     status: wgpu::Buffer,
@@ -652,7 +652,6 @@ impl GpuEngine {
         let block_sums = storage("block_sums");
         let sorted_ids = storage("sorted_ids");
         let neighbours = storage("neighbours");
-        let pair_record = storage("pair_record");
         let neighbour_count = storage("neighbour_count");
         let pair_force = storage("pair_force");
         let status = storage("status");
@@ -809,7 +808,6 @@ impl GpuEngine {
             block_sums,
             sorted_ids,
             neighbours,
-            pair_record,
             neighbour_count,
             pair_force,
             status,
@@ -885,7 +883,6 @@ impl GpuEngine {
             (binding::RECORD_RANGE, whole(&self.record_range)),
             (binding::PREVIOUS_RANGE, whole(&self.previous_range)),
             (binding::PAIR_CONTACT, whole(&self.pair_contact)),
-            (binding::PAIR_RECORD, whole(&self.pair_record)),
         ];
         let entries: Vec<wgpu::BindGroupEntry> = state_entries
             .into_iter()
@@ -1352,7 +1349,6 @@ impl GpuEngine {
             &self.block_sums,
             &self.sorted_ids,
             &self.neighbours,
-            &self.pair_record,
             &self.neighbour_count,
             &self.pair_force,
             &self.status,
@@ -1558,21 +1554,45 @@ impl GpuEngine {
         read_pod(&self.context, &self.neighbour_count, self.n, self.last_read)
     }
 
-    /// Each particle's candidate partners of the last evaluation, in list order.
+    /// Each particle's candidate partners of the last evaluation, in list order. The device
+    /// keeps ids only for the pairs a particle owns (the tail of its list: the head holds the
+    /// partners' record links, pair_search.wgsl), so the head is rebuilt from the owners'
+    /// tails: `j < i` is in `i`'s list exactly when `i` is in `j`'s tail (the search's test is
+    /// symmetric), in ascending `j` as the device sorted it.
     pub fn neighbour_lists(&mut self) -> Result<Vec<Vec<u32>>> {
         let counts = self.neighbour_counts()?;
-        let lists: Vec<u32> = read_pod(
+        let ranges: Vec<[u32; 4]> =
+            read_pod(&self.context, &self.record_range, self.n, self.last_read)?;
+        let slots: Vec<u32> = read_pod(
             &self.context,
             &self.neighbours,
             self.n * self.capacity as usize,
             self.last_read,
         )?;
         let k = self.capacity as usize;
-        Ok(counts
+        let tails: Vec<&[u32]> = counts
             .iter()
+            .zip(&ranges)
             .enumerate()
-            .map(|(i, &c)| lists[i * k..i * k + c as usize].to_vec())
-            .collect())
+            .map(|(i, (&count, range))| {
+                let owned = (range[1] as usize).min(count as usize);
+                &slots[i * k + count as usize - owned..i * k + count as usize]
+            })
+            .collect();
+        let mut lists = vec![Vec::new(); self.n];
+        for (j, tail) in tails.iter().enumerate() {
+            for &i in tail.iter() {
+                lists[i as usize].push(j as u32);
+            }
+        }
+        for ((list, tail), &count) in lists.iter_mut().zip(&tails).zip(&counts) {
+            if count == 0 {
+                // Left play since the build: the device emptied its list.
+                list.clear();
+            }
+            list.extend_from_slice(tail);
+        }
+        Ok(lists)
     }
 }
 

@@ -64,7 +64,6 @@ pub mod binding {
     pub const RECORD_RANGE: u32 = 18;
     pub const PREVIOUS_RANGE: u32 = 19;
     pub const PAIR_CONTACT: u32 = 20;
-    pub const PAIR_RECORD: u32 = 21;
     pub const REBUILD_DISPATCH: u32 = 0;
     pub const PAIR_SCRATCH: u32 = 0;
     pub const PAIR_STATE: u32 = 1;
@@ -241,13 +240,6 @@ pub const ENGINE_BINDINGS: &[BindingSpec] = &[
         "pair_contact",
         Access::ReadWrite,
         size_of::<PairContact>(),
-    ),
-    spec(
-        GROUP_STATE,
-        binding::PAIR_RECORD,
-        "pair_record",
-        Access::ReadWrite,
-        4,
     ),
     spec(
         GROUP_HISTORY,
