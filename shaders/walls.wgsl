@@ -99,9 +99,15 @@ fn wall_contacts(
 // The wall contacts of particle i, into its tally.
 fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
     let range = record_range[i];
-    let previous = previous_range[i];
     let first = range.z;
     let total = wall_slot_offset(range.w, MAX_WALLS);
+    if total == 0u {
+        // Near no wall at the build (most particles): nothing to test, no slot to clear, and
+        // the record is not read, only its mask cleared (what the walls' loop would leave).
+        particles[i].wall_mask = 0u;
+        return;
+    }
+    let previous = previous_range[i];
     // A range past the pool would come only from an overflowing build, which stops the run.
     if first + total > arrayLength(&wall_force) {
         particles[i].wall_mask = 0u;

@@ -320,6 +320,7 @@ pub fn gpu_bench_row(
         particles_per_cell: m.active as f64 / engine.grid().cell_count() as f64,
         walls: setup.walls.len() as u32,
         wall_slots: engine.wall_slots_peak() as f64 / m.active as f64,
+        near_walls: engine.particles_near_walls()? as f64 / m.active as f64,
         has_cylinder: spec.has_cylinder,
         warm_starts: spec.variant == crate::gpu::shaders::ShapeVariant::Ellipsoids,
     };

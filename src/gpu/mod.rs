@@ -1470,6 +1470,13 @@ impl GpuEngine {
         self.wall_slots_peak
     }
 
+    /// Particles given wall slots by the last build (near some wall), read back.
+    pub fn particles_near_walls(&self) -> Result<usize> {
+        let ranges: Vec<[u32; 4]> =
+            read_pod(&self.context, &self.record_range, self.n, self.last_read)?;
+        Ok(ranges.iter().filter(|r| r[3] != 0).count())
+    }
+
     /// Neighbour-list builds so far (the priming evaluation's included).
     pub fn list_builds(&self) -> u64 {
         self.builds

@@ -28,6 +28,9 @@ pub struct TrafficInputs {
     pub walls: u32,
     /// Wall contact slots per particle (what the builds handed out: the particles near a wall).
     pub wall_slots: f64,
+    /// Share of the particles near some wall at the last build (those with wall slots): the
+    /// others' wall kernel reads only their range.
+    pub near_walls: f64,
     /// Whether the scene has a cylinder (its kernel reads one warm start per particle).
     pub has_cylinder: bool,
     /// Ellipsoid scenes keep deepest-point warm starts with the pair histories.
@@ -109,14 +112,14 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
         },
     ];
     if inputs.walls > 0 {
-        // Both ranges, and per slot the cylinder's warm start (at most one a particle); per
-        // contact the previous states it matches against and the law's motion. Out: the flags
-        // of every slot, a state and a force per contact.
+        // The range; for a particle near a wall its record, body and previous range, and per
+        // slot the cylinder's warm start (at most one a particle); per contact the previous
+        // states it matches against and the law's motion. Out: the mask, the flags of every
+        // slot, a state and a force per contact.
         kernels.push(KernelTraffic {
             kernel: "wall_contacts",
-            read: particle
-                + body
-                + 32.0
+            read: 16.0
+                + inputs.near_walls * (particle + body + 16.0)
                 + if inputs.has_cylinder {
                     slots.min(1.0) * wall_state
                 } else {
@@ -124,7 +127,7 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
                 }
                 + inputs.wall_contacts * (SLOTS_PER_WALL as f64 * wall_state + motion),
             partner_read: 0.0,
-            write: slots * 8.0 + inputs.wall_contacts * (wall_state + wall_force),
+            write: 4.0 + slots * 8.0 + inputs.wall_contacts * (wall_state + wall_force),
         });
     }
     // A build, per particle: hash (record in, cell and rank out, one count), scatter and
@@ -218,6 +221,7 @@ mod tests {
             particles_per_cell: 0.25,
             walls: 2,
             wall_slots: 0.25,
+            near_walls: 0.2,
             has_cylinder: true,
             warm_starts: false,
         }
@@ -261,9 +265,10 @@ mod tests {
         assert!((gather.read - (212.0 + 6.5 * 4.0 + 6.5 * 44.0 + 0.1 * 60.0)).abs() < 1e-9);
         assert!((gather.partner_read - 6.5 * 44.0).abs() < 1e-9);
         let walls = &k[3];
-        // 0.25 slots per particle: the ranges and one warm start in, the slots' flags out.
-        assert!((walls.read - (192.0 + 32.0 + 0.25 * 48.0 + 0.1 * 208.0)).abs() < 1e-9);
-        assert!((walls.write - (0.25 * 8.0 + 0.1 * 108.0)).abs() < 1e-9);
+        // 0.25 slots per particle, 20% of particles near a wall: the range, their records and
+        // previous ranges, and one warm start in; the mask and the slots' flags out.
+        assert!((walls.read - (16.0 + 0.2 * 208.0 + 0.25 * 48.0 + 0.1 * 208.0)).abs() < 1e-9);
+        assert!((walls.write - (4.0 + 0.25 * 8.0 + 0.1 * 108.0)).abs() < 1e-9);
         let (own, partner) = sums(&k);
         let unbuilt = 448.0 + (pairs.read + pairs.write) + 674.0 + (walls.read + walls.write);
         assert!(
