@@ -20,8 +20,8 @@ fn apart() -> PairForce {
 }
 
 // The contact of particle i with its partner j > i, whose record is `slot`.
-fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u32, pi: Particle, body_i: Body, rot_i: mat3x3<f32>,
-    ) {
+fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u32, pi: Particle, body_i: Body,
+    rot_i: mat3x3<f32>) {
     let pj = particles[j];
     let body_j = bodies[pj.body];
     // History from the previous step, matched by partner id and both generations.
@@ -31,9 +31,7 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
     let d = qvec_value(separation);
     let reach = body_i.semi_axes.w + body_j.semi_axes.w;
     if pj.in_play == 0u || !(dot(d, d) < reach * reach) {
-        pair_force[slot] = apart();
-        pair_state[slot].partner = j;
-        pair_state[slot].flags = 0u;
+        mark_apart(slot);
         return;
     }
     let s = pair_state[slot];
@@ -71,16 +69,38 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
         pair_contact[slot] = PairContact(packed3(point), packed3(geom.normal_overlap.xyz), geom.point_radius.w);
         (*tally).contacts += 1u;
     }
-    pair_force[slot] = out;
+    if in_contact(geom) {
+        pair_force[slot] = out;
+    } else {
+        mark_force_apart(slot);
+    }
     if in_contact(geom) || pair.has_warm {
         pair_state[slot] = PairState(j, pi.generation, pj.generation, STATE_VALID | select(0u, STATE_WARM, pair.has_warm),
             packed3(tangential));
         if PAIR_WARM_STARTS && pair.has_warm {
             warm_state[slot] = PairWarm(pair.warm_i, pair.warm_j);
         }
-    } else {
-        pair_state[slot].partner = j;
+    } else if pair_state[slot].flags != 0u {
         pair_state[slot].flags = 0u;
+    }
+}
+
+// A record whose pair is apart this step: no force, no history. Most apart pairs were apart the
+// step before, so each part is written only where it is not already so (a record's partner is
+// always its pair's: the build's carry wrote it, and nothing else does). Whatever else a record
+// marked apart holds (an earlier step's zeros, or a build's scratch: bindings.wgsl) is read by
+// no one: the gather and the host read a force only where `contact` is 1, a history only where
+// its flags say valid.
+fn mark_apart(slot: u32) {
+    mark_force_apart(slot);
+    if pair_state[slot].flags != 0u {
+        pair_state[slot].flags = 0u;
+    }
+}
+
+fn mark_force_apart(slot: u32) {
+    if pair_force[slot].contact != 0.0 {
+        pair_force[slot] = apart();
     }
 }
 

@@ -80,8 +80,9 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
             write: particle + motion + 16.0,
         },
         // Per owned entry: the partner id and its history (in place); per contact both motions
-        // and the warm start. Out: a load record per entry, a history per contact (partner and
-        // flags otherwise), the contact point and the new warm start.
+        // and the warm start, per entry apart its load's contact flag. Out: per contact its
+        // load, history, contact point and new warm start (an entry apart writes only where it
+        // was not apart the step before: a pair's first step apart, neglected here).
         KernelTraffic {
             kernel: "pair_contacts",
             read: 16.0
@@ -89,11 +90,10 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
                 + particle
                 + body
                 + owned * (4.0 + state)
-                + pairs * (2.0 * motion + warm_bytes),
+                + pairs * (2.0 * motion + warm_bytes)
+                + (owned - pairs).max(0.0) * 4.0,
             partner_read: owned * (particle + body),
-            write: owned * force
-                + pairs * (state + contact + warm_bytes)
-                + (owned - pairs).max(0.0) * 8.0,
+            write: pairs * (force + state + contact + warm_bytes),
         },
         // Its count and ranges; per partner below it the record link in its list (an owned
         // entry's record is its place in the range); the pair load: half its own records,
@@ -257,9 +257,9 @@ mod tests {
         );
         let pairs = &k[1];
         // 6.5 owned entries, 3.2 pairs in contact.
-        assert!((pairs.read - (212.0 + 6.5 * 32.0 + 3.2 * 128.0)).abs() < 1e-9);
+        assert!((pairs.read - (212.0 + 6.5 * 32.0 + 3.2 * 128.0 + 3.3 * 4.0)).abs() < 1e-9);
         assert!((pairs.partner_read - 6.5 * 192.0).abs() < 1e-9);
-        assert!((pairs.write - (6.5 * 44.0 + 3.2 * 56.0 + 3.3 * 8.0)).abs() < 1e-9);
+        assert!((pairs.write - 3.2 * 100.0).abs() < 1e-9);
         let gather = &k[2];
         // Count and ranges, a link per partner below (6.5), the loads, the wall loads.
         assert!((gather.read - (212.0 + 6.5 * 4.0 + 6.5 * 44.0 + 0.1 * 60.0)).abs() < 1e-9);
