@@ -238,11 +238,16 @@ fn list_link(
 // none. Whether it still counts (both generations) is pair_contacts' test, as between builds.
 fn carry_pair_histories(i: u32, owned: u32, range: vec2<u32>) {
     let previous = previous_range[i];
-    if range.x + range.y > arrayLength(&pair_state) || previous.x + previous.y > arrayLength(&pair_scratch) {
+    if range.x + range.y > arrayLength(&pair_state) {
         return;
     }
     var at = previous.x;
-    let end = previous.x + previous.y;
+    var end = previous.x + previous.y;
+    if end > arrayLength(&pair_scratch) {
+        // A previous range past the pool (only after an overflowing build): no history to
+        // carry, but every new record still gets its partner.
+        end = at;
+    }
     for (var t = 0u; t < range.y; t++) {
         let j = neighbours[owned + t];
         while at < end && pair_scratch[at].partner < j {

@@ -129,3 +129,48 @@ fn sphere_pipelines_have_no_newton_path() {
         }
     }
 }
+
+/// Bindings that view one buffer under two names (shaders/common/bindings.wgsl: a build carries
+/// the pair histories through the memory of the loads). No entry point may use both names of a
+/// pair, so that no kernel reads memory through one name that it writes through the other, and
+/// no compiler that takes distinct bindings as distinct memory can be misled.
+const ALIASED_BINDINGS: [(&str, &str); 2] = [
+    ("pair_contact", "pair_scratch"),
+    ("pair_force", "warm_scratch"),
+];
+
+#[test]
+fn no_kernel_uses_both_names_of_an_aliased_buffer() {
+    let mut seen = [[false; 2]; 2];
+    for variant in VARIANTS {
+        for kernel in kernels() {
+            let m = module(kernel, variant);
+            let info = naga::valid::Validator::new(
+                naga::valid::ValidationFlags::all(),
+                naga::valid::Capabilities::empty(),
+            )
+            .validate(&m)
+            .unwrap();
+            for (index, entry) in m.entry_points.iter().enumerate() {
+                let uses = info.get_entry_point(index);
+                let used = |name: &str| {
+                    m.global_variables.iter().any(|(handle, var)| {
+                        var.name.as_deref() == Some(name) && !uses[handle].is_empty()
+                    })
+                };
+                for (k, (a, b)) in ALIASED_BINDINGS.iter().enumerate() {
+                    let (ua, ub) = (used(a), used(b));
+                    assert!(
+                        !(ua && ub),
+                        "{kernel:?} {variant:?}: `{}` uses both `{a}` and `{b}`",
+                        entry.name
+                    );
+                    seen[k][0] |= ua;
+                    seen[k][1] |= ub;
+                }
+            }
+        }
+    }
+    // Each name is used somewhere, so the test looks at the real bindings.
+    assert_eq!(seen, [[true; 2]; 2], "{ALIASED_BINDINGS:?}");
+}

@@ -1589,6 +1589,12 @@ impl GpuEngine {
         let mut lists = vec![Vec::new(); self.n];
         for (j, tail) in tails.iter().enumerate() {
             for &i in tail.iter() {
+                if !(i as usize > j && (i as usize) < self.n) {
+                    return Err(Error::Gpu(format!(
+                        "particle {j}'s list holds {i} among the pairs it owns: the lists on the \
+                         device are not those of a build"
+                    )));
+                }
                 lists[i as usize].push(j as u32);
             }
         }
@@ -1917,9 +1923,10 @@ impl Engine for GpuEngine {
             p.body = self.body_of[i];
             records.push(p);
         }
+        let keeps_warm = self.specialization.variant == ShapeVariant::Ellipsoids;
         let warm4 = |w: &WarmPoint| vec4(w.body_offset, w.multiplier as f32);
-        // Records packed in id order, each particle's sorted by partner (the history search of
-        // contact_pairs.wgsl expects that), at the ranges the first step's build starts from.
+        // Records packed in id order, each particle's sorted by partner (the build's carry of
+        // pair_search.wgsl expects that), at the ranges the first step's build starts from.
         let mut pair_states = Vec::new();
         let mut warm_starts = Vec::new();
         let mut ranges = vec![[0u32; 2]; n];
@@ -1950,7 +1957,14 @@ impl Engine for GpuEngine {
                     partner: h.partner,
                     generation_i: 0,
                     generation_j: 0,
-                    flags: STATE_VALID | if h.warm.is_some() { STATE_WARM } else { 0 },
+                    // Warm starts only where the pipelines keep them (a sphere scene's
+                    // `warm_state` is a placeholder).
+                    flags: STATE_VALID
+                        | if h.warm.is_some() && keeps_warm {
+                            STATE_WARM
+                        } else {
+                            0
+                        },
                     tangential: anchor::vec3(h.tangential),
                 });
                 warm_starts.push(PairWarm {
@@ -1984,6 +1998,13 @@ impl Engine for GpuEngine {
         queue.write_buffer(&self.particles, 0, bytemuck::cast_slice(&records));
         queue.write_buffer(&self.pair_state, 0, bytemuck::cast_slice(&pair_states));
         queue.write_buffer(&self.record_range, 0, bytemuck::cast_slice(&ranges));
+        // No lists until the first step's build (which the restore forces): the lists of the
+        // state this engine held before belong to other records, and their heads hold links.
+        queue.write_buffer(
+            &self.neighbour_count,
+            0,
+            bytemuck::cast_slice(&vec![0u32; n.max(1)]),
+        );
         if self.specialization.variant == ShapeVariant::Ellipsoids {
             queue.write_buffer(&self.warm_state, 0, bytemuck::cast_slice(&warm_starts));
         }
