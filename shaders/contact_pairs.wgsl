@@ -52,7 +52,6 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
     let geom = pair.geom;
     record_solve(tally, geom);
 
-    var out = apart();
     var tangential = vec3<f32>(0.0);
     if in_contact(geom) {
         let overlap = geom.normal_overlap.w;
@@ -65,12 +64,10 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
         let f = contact_force(geom, params.particle_params, body_motion(i), point, body_motion(j),
             point - qvec_value(separation), vec3_of(old.tangential), history_dt, dt);
         tangential = f.history;
-        out = PairForce(packed3(f.force_on_i), overlap, packed3(f.torque_on_i), 1.0, packed3(f.torque_on_j));
+        pair_force[slot] = PairForce(packed3(f.force_on_i), overlap, packed3(f.torque_on_i), 1.0,
+            packed3(f.torque_on_j));
         pair_contact[slot] = PairContact(packed3(point), packed3(geom.normal_overlap.xyz), geom.point_radius.w);
         (*tally).contacts += 1u;
-    }
-    if in_contact(geom) {
-        pair_force[slot] = out;
     } else {
         mark_force_apart(slot);
     }
@@ -80,8 +77,8 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
         if PAIR_WARM_STARTS && pair.has_warm {
             warm_state[slot] = PairWarm(pair.warm_i, pair.warm_j);
         }
-    } else if pair_state[slot].flags != 0u {
-        pair_state[slot].flags = 0u;
+    } else {
+        clear_history(slot);
     }
 }
 
@@ -89,18 +86,23 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
 // step before, so each part is written only where it is not already so (a record's partner is
 // always its pair's: the build's carry wrote it, and nothing else does). Whatever else a record
 // marked apart holds (an earlier step's zeros, or a build's scratch: bindings.wgsl) is read by
-// no one: the gather and the host read a force only where `contact` is 1, a history only where
-// its flags say valid.
+// no one: every load whose `contact` is not 0 is rewritten here, so the gather (which skips 0)
+// and the host (which reads 1) see only this step's loads, and a history counts only where its
+// flags say valid.
 fn mark_apart(slot: u32) {
     mark_force_apart(slot);
-    if pair_state[slot].flags != 0u {
-        pair_state[slot].flags = 0u;
-    }
+    clear_history(slot);
 }
 
 fn mark_force_apart(slot: u32) {
     if pair_force[slot].contact != 0.0 {
         pair_force[slot] = apart();
+    }
+}
+
+fn clear_history(slot: u32) {
+    if pair_state[slot].flags != 0u {
+        pair_state[slot].flags = 0u;
     }
 }
 

@@ -61,9 +61,10 @@ fn copy_out_pair_histories(i: u32) {
         return;
     }
     for (var t = range.x; t < range.x + range.y; t++) {
-        pair_scratch[t] = pair_state[t];
+        let state = pair_state[t];
+        pair_scratch[t] = state;
         // Only ellipsoid pairs set STATE_WARM (sphere scenes bind a placeholder warm_state).
-        if (pair_state[t].flags & STATE_WARM) != 0u {
+        if (state.flags & STATE_WARM) != 0u {
             warm_scratch[t] = warm_state[t];
         }
     }

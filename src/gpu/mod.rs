@@ -487,32 +487,147 @@ pub struct GpuEngine {
     forces_ready: bool,
 }
 
+/// The setup's counts and the options' workgroup size against what the GPU engine can run.
+fn check_setup(setup: &EngineSetup, context: &GpuContext, options: &GpuOptions) -> Result<()> {
+    if setup.particles.is_empty() {
+        return Err(Error::config("particles", 0, "at least one particle"));
+    }
+    if setup.walls.len() > MAX_WALLS as usize {
+        return Err(Error::config(
+            "walls",
+            setup.walls.len(),
+            format!("at most {MAX_WALLS} walls on the GPU engine"),
+        ));
+    }
+    if !(options.workgroup_size >= 1
+        && options.workgroup_size <= context.limits.max_compute_invocations_per_workgroup
+        && options.workgroup_size <= context.limits.max_compute_workgroup_size_x)
+    {
+        return Err(Error::config(
+            "workgroup_size",
+            options.workgroup_size,
+            format!(
+                "1 to {} (the adapter's max_compute_invocations_per_workgroup)",
+                context.limits.max_compute_invocations_per_workgroup
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The list capacity, pair records per particle and wall slots: the options' where set, the
+/// defaults for the shapes and the skin otherwise; none may be 0.
+fn pool_sizes(
+    setup: &EngineSetup,
+    options: &GpuOptions,
+    shapes: &[Ellipsoid],
+    skin: f64,
+) -> Result<(u32, u32, u64)> {
+    let n = setup.particles.len();
+    let capacity = options
+        .neighbour_capacity
+        .unwrap_or_else(|| default_neighbour_capacity(shapes, skin));
+    if capacity == 0 {
+        return Err(Error::config("neighbour_capacity", 0, "at least 1"));
+    }
+    let pair_records = options
+        .pair_records
+        .unwrap_or_else(|| default_pair_records(shapes, skin, capacity, n));
+    if pair_records == 0 {
+        return Err(Error::config("pair_records", 0, "at least 1"));
+    }
+    let wall_slots = options
+        .wall_slots
+        .unwrap_or_else(|| wall_pool::default_wall_slots(setup, skin));
+    if wall_slots == 0 {
+        return Err(Error::config("wall_slots", 0, "at least 1"));
+    }
+    Ok((capacity, pair_records, wall_slots))
+}
+
+/// The scene's uniform parameters: gravity and dt, the anchored grid and sink, the counts and
+/// the particles' contact law.
+fn sim_params(setup: &EngineSetup, quantum: &Quantum, grid: &GridSpec, sizes: &Sizes) -> SimParams {
+    let (sink_quanta, sink_rem) = quantum.split(setup.sink_height.unwrap_or(0.0));
+    let (origin, origin_rem) = quantum.split_vec(grid.origin);
+    SimParams {
+        gravity_dt: [
+            setup.gravity.x as f32,
+            setup.gravity.y as f32,
+            setup.gravity.z as f32,
+            setup.dt as f32,
+        ],
+        grid_origin: origin,
+        grid_origin_rem: [
+            origin_rem[0],
+            origin_rem[1],
+            origin_rem[2],
+            (1.0 / grid.cell_size) as f32,
+        ],
+        grid_dims: [grid.dims[0], grid.dims[1], grid.dims[2], sizes.cells as u32],
+        sink_quanta,
+        sink_rem,
+        has_sink: setup.sink_height.is_some() as u32,
+        n_particles: setup.particles.len() as u32,
+        n_walls: setup.walls.len() as u32,
+        scan_blocks: sizes.scan_blocks() as u32,
+        events_capacity: sizes.events_capacity as u32,
+        _pad0: 0,
+        particle_params: contact_params(&setup.particle_params),
+    }
+}
+
+/// The particles' device records at the start: anchored positions, unit orientations and
+/// body-frame angular momenta `I (q^-1 omega)`, each pointing at its body in the table.
+fn particle_records(
+    setup: &EngineSetup,
+    quantum: &Quantum,
+    inertia: &[DVec3],
+    body_of: &[u32],
+) -> Vec<Particle> {
+    setup
+        .particles
+        .iter()
+        .zip(inertia)
+        .zip(body_of)
+        .map(|((p, i), &body)| {
+            let q = p.orientation.normalize();
+            Particle {
+                body,
+                ..particle_record(
+                    quantum,
+                    p.position,
+                    q,
+                    p.velocity,
+                    (q.inverse() * p.angular_velocity) * *i,
+                    0,
+                )
+            }
+        })
+        .collect()
+}
+
+/// The per-step uniforms of a submit, `step_stride` bytes apart: steps 0 to
+/// `steps_per_submit - 1`, then the priming evaluation's (`initial`).
+fn step_infos(step_stride: u64, steps_per_submit: u64) -> Vec<u8> {
+    let mut infos = vec![0u8; (step_stride * (steps_per_submit + 1)) as usize];
+    for k in 0..=steps_per_submit {
+        let info = StepInfo {
+            step: if k == steps_per_submit { 0 } else { k as u32 },
+            initial: (k == steps_per_submit) as u32,
+            _pad0: 0,
+            _pad1: 0,
+        };
+        let at = (k * step_stride) as usize;
+        infos[at..at + size_of::<StepInfo>()].copy_from_slice(bytemuck::bytes_of(&info));
+    }
+    infos
+}
+
 impl GpuEngine {
     pub fn new(setup: &EngineSetup, context: Arc<GpuContext>, options: GpuOptions) -> Result<Self> {
+        check_setup(setup, &context, &options)?;
         let n = setup.particles.len();
-        if n == 0 {
-            return Err(Error::config("particles", 0, "at least one particle"));
-        }
-        if setup.walls.len() > MAX_WALLS as usize {
-            return Err(Error::config(
-                "walls",
-                setup.walls.len(),
-                format!("at most {MAX_WALLS} walls on the GPU engine"),
-            ));
-        }
-        if !(options.workgroup_size >= 1
-            && options.workgroup_size <= context.limits.max_compute_invocations_per_workgroup
-            && options.workgroup_size <= context.limits.max_compute_workgroup_size_x)
-        {
-            return Err(Error::config(
-                "workgroup_size",
-                options.workgroup_size,
-                format!(
-                    "1 to {} (the adapter's max_compute_invocations_per_workgroup)",
-                    context.limits.max_compute_invocations_per_workgroup
-                ),
-            ));
-        }
         let shapes: Vec<Ellipsoid> = setup.particles.iter().map(|p| p.shape).collect();
         let largest = shapes
             .iter()
@@ -534,24 +649,7 @@ impl GpuEngine {
             (4 * n as u64).max(64),
         );
         let cells = grid.cell_count() as u64;
-        let capacity = options
-            .neighbour_capacity
-            .unwrap_or_else(|| default_neighbour_capacity(&shapes, skin));
-        if capacity == 0 {
-            return Err(Error::config("neighbour_capacity", 0, "at least 1"));
-        }
-        let pair_records = options
-            .pair_records
-            .unwrap_or_else(|| default_pair_records(&shapes, skin, capacity, n));
-        if pair_records == 0 {
-            return Err(Error::config("pair_records", 0, "at least 1"));
-        }
-        let wall_slots = options
-            .wall_slots
-            .unwrap_or_else(|| wall_pool::default_wall_slots(setup, skin));
-        if wall_slots == 0 {
-            return Err(Error::config("wall_slots", 0, "at least 1"));
-        }
+        let (capacity, pair_records, wall_slots) = pool_sizes(setup, &options, &shapes, skin)?;
         let events_capacity = 2 * n as u64;
         let base = options.specialization(&shapes, quantum, setup.overlap, &setup.solver);
         let (mass, inertia) = setup.mass_properties();
@@ -681,33 +779,7 @@ impl GpuEngine {
             ));
         }
 
-        let (sink_quanta, sink_rem) = quantum.split(setup.sink_height.unwrap_or(0.0));
-        let (origin, origin_rem) = quantum.split_vec(grid.origin);
-        let sim = SimParams {
-            gravity_dt: [
-                setup.gravity.x as f32,
-                setup.gravity.y as f32,
-                setup.gravity.z as f32,
-                setup.dt as f32,
-            ],
-            grid_origin: origin,
-            grid_origin_rem: [
-                origin_rem[0],
-                origin_rem[1],
-                origin_rem[2],
-                (1.0 / grid.cell_size) as f32,
-            ],
-            grid_dims: [grid.dims[0], grid.dims[1], grid.dims[2], cells as u32],
-            sink_quanta,
-            sink_rem,
-            has_sink: setup.sink_height.is_some() as u32,
-            n_particles: n as u32,
-            n_walls: setup.walls.len() as u32,
-            scan_blocks: sizes.scan_blocks() as u32,
-            events_capacity: events_capacity as u32,
-            _pad0: 0,
-            particle_params: contact_params(&setup.particle_params),
-        };
+        let sim = sim_params(setup, &quantum, &grid, &sizes);
         let queue = &context.queue;
         queue.write_buffer(&params, 0, bytemuck::bytes_of(&sim));
         queue.write_buffer(
@@ -721,38 +793,9 @@ impl GpuEngine {
             )),
         );
         queue.write_buffer(&bodies, 0, bytemuck::cast_slice(&body_table));
-        let particle_records: Vec<Particle> = setup
-            .particles
-            .iter()
-            .zip(&inertia)
-            .zip(&body_of)
-            .map(|((p, i), &body)| {
-                let q = p.orientation.normalize();
-                Particle {
-                    body,
-                    ..particle_record(
-                        &quantum,
-                        p.position,
-                        q,
-                        p.velocity,
-                        (q.inverse() * p.angular_velocity) * *i,
-                        0,
-                    )
-                }
-            })
-            .collect();
+        let particle_records = particle_records(setup, &quantum, &inertia, &body_of);
         queue.write_buffer(&particles, 0, bytemuck::cast_slice(&particle_records));
-        let mut infos = vec![0u8; (step_stride * (steps_per_submit + 1)) as usize];
-        for k in 0..=steps_per_submit {
-            let info = StepInfo {
-                step: if k == steps_per_submit { 0 } else { k as u32 },
-                initial: (k == steps_per_submit) as u32,
-                _pad0: 0,
-                _pad1: 0,
-            };
-            let at = (k * step_stride) as usize;
-            infos[at..at + size_of::<StepInfo>()].copy_from_slice(bytemuck::bytes_of(&info));
-        }
+        let infos = step_infos(step_stride, steps_per_submit);
         queue.write_buffer(&step_info, 0, &infos);
 
         let step_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
@@ -1472,8 +1515,7 @@ impl GpuEngine {
 
     /// Particles given wall slots by the last build (near some wall), read back.
     pub fn particles_near_walls(&self) -> Result<usize> {
-        let ranges: Vec<[u32; 4]> =
-            read_pod(&self.context, &self.record_range, self.n, self.last_read)?;
+        let ranges = self.raw_record_ranges()?;
         Ok(ranges.iter().filter(|r| r[3] != 0).count())
     }
 
@@ -1527,10 +1569,14 @@ impl GpuEngine {
         })
     }
 
+    /// Each particle's `record_range` at the last evaluation, as the device holds it.
+    fn raw_record_ranges(&self) -> Result<Vec<[u32; 4]>> {
+        read_pod(&self.context, &self.record_range, self.n, self.last_read)
+    }
+
     /// Each particle's `record_range` at the last evaluation, checked against the wall pool.
     fn wall_ranges(&self) -> Result<Vec<[u32; 4]>> {
-        let ranges: Vec<[u32; 4]> =
-            read_pod(&self.context, &self.record_range, self.n, self.last_read)?;
+        let ranges = self.raw_record_ranges()?;
         wall_pool::check_ranges(&ranges, self.scene_walls.len(), self.sizes.wall_slots)?;
         Ok(ranges)
     }
@@ -1538,8 +1584,11 @@ impl GpuEngine {
     /// Each particle's range of pair records at the last evaluation (its owned partners, the
     /// tail of its list, in list order).
     fn record_ranges(&self) -> Result<Vec<std::ops::Range<usize>>> {
-        let ranges: Vec<[u32; 4]> =
-            read_pod(&self.context, &self.record_range, self.n, self.last_read)?;
+        self.pair_ranges(&self.raw_record_ranges()?)
+    }
+
+    /// [`Self::record_ranges`] from `record_range` as read back.
+    fn pair_ranges(&self, ranges: &[[u32; 4]]) -> Result<Vec<std::ops::Range<usize>>> {
         let pool = self.sizes.records() as usize;
         let ranges: Vec<_> = ranges
             .iter()
@@ -1567,9 +1616,13 @@ impl GpuEngine {
     /// tails: `j < i` is in `i`'s list exactly when `i` is in `j`'s tail (the search's test is
     /// symmetric), in ascending `j` as the device sorted it.
     pub fn neighbour_lists(&mut self) -> Result<Vec<Vec<u32>>> {
+        let ranges = self.raw_record_ranges()?;
+        self.lists_with(&ranges)
+    }
+
+    /// [`Self::neighbour_lists`] with `record_range` as read back.
+    fn lists_with(&mut self, ranges: &[[u32; 4]]) -> Result<Vec<Vec<u32>>> {
         let counts = self.neighbour_counts()?;
-        let ranges: Vec<[u32; 4]> =
-            read_pod(&self.context, &self.record_range, self.n, self.last_read)?;
         let slots: Vec<u32> = read_pod(
             &self.context,
             &self.neighbours,
@@ -1579,7 +1632,7 @@ impl GpuEngine {
         let k = self.capacity as usize;
         let tails: Vec<&[u32]> = counts
             .iter()
-            .zip(&ranges)
+            .zip(ranges)
             .enumerate()
             .map(|(i, (&count, range))| {
                 let owned = (range[1] as usize).min(count as usize);
@@ -1766,8 +1819,10 @@ impl Engine for GpuEngine {
 
     fn pair_loads(&mut self) -> Result<Vec<PairLoad>> {
         let records = self.read_particles()?;
-        let lists = self.neighbour_lists()?;
-        let ranges = self.record_ranges()?;
+        // One read of the ranges serves the lists and the records.
+        let raw_ranges = self.raw_record_ranges()?;
+        let lists = self.lists_with(&raw_ranges)?;
+        let ranges = self.pair_ranges(&raw_ranges)?;
         let forces: Vec<PairForce> = read_pod(
             &self.context,
             &self.pair_force,

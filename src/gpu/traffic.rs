@@ -133,9 +133,9 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
     // A build, per particle: hash (record in, cell and rank out, one count), scatter and
     // per-cell sort of the ids, the search of 27 cells (their ranges, ids and the candidates'
     // records), the list, its sort, and the record links (a binary search of the partner's
-    // list for each entry it does not own, stored over that entry's id); the history carry: each owned record's history
-    // (and a contact's warm start) out to the scratch and back into its new record, with the
-    // previous range.
+    // list for each entry it does not own, stored over that entry's id); the history carry:
+    // each owned record's history (and a contact's warm start) out to the scratch and back
+    // into its new record, with the previous range.
     let carry = 2.0 * (owned * state + pairs * warm_bytes);
     let examined = 27.0 * inputs.particles_per_cell;
     let search = 8.0 * (examined + 27.0);
