@@ -338,6 +338,31 @@ pub fn separated_along_center_line(body_i: &PlacedEllipsoid, body_j: &PlacedElli
     extent(body_i) + extent(body_j) < distance_squared
 }
 
+/// The gap between the slabs of two bodies along their centre line,
+/// `G = |s| - h_i(u) - h_j(u)` with `s = c_j - c_i`, `u = s/|s|` and `h` the support extent
+/// of [`separated_along_center_line`], and `|s|` itself: `G > 0` is that test's
+/// "separated". Built from the orientations directly, for list builds (docs/ENGINES.md,
+/// "Orientation margin"); a coincident pair has `|s| = 0` and no gap (`-inf`).
+pub fn center_line_gap(
+    shape_i: &Ellipsoid,
+    pose_i: &Pose,
+    shape_j: &Ellipsoid,
+    pose_j: &Pose,
+) -> (f64, f64) {
+    let separation = pose_j.center - pose_i.center;
+    let distance = separation.length();
+    if distance == 0.0 {
+        return (0.0, f64::NEG_INFINITY);
+    }
+    let u = separation / distance;
+    let extent =
+        |shape: &Ellipsoid, pose: &Pose| shape.support_extent(pose.orientation.inverse() * u);
+    (
+        distance,
+        distance - extent(shape_i, pose_i) - extent(shape_j, pose_j),
+    )
+}
+
 /// Sphere–sphere closed form: `delta_n = r_i + r_j - |c_j - c_i|`, `R* = r_i r_j/(r_i + r_j)`.
 pub fn sphere_pair(radius_i: f64, pose_i: &Pose, radius_j: f64, pose_j: &Pose) -> ContactGeometry {
     let separation = pose_j.center - pose_i.center;

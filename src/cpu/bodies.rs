@@ -52,6 +52,9 @@ pub struct Particles {
     pub fresh: Vec<bool>,
     /// Position at the last list build (for the skin criterion).
     pub built_at: Vec<DVec3>,
+    /// Orientation at the last list build, for the rotation part of the skin criterion
+    /// (docs/ENGINES.md, "Orientation margin"); empty when every particle is a sphere.
+    pub built_orientation: Vec<DQuat>,
 }
 
 impl Particles {
@@ -84,6 +87,9 @@ impl Particles {
         apply(&mut self.active, order);
         apply(&mut self.fresh, order);
         apply(&mut self.built_at, order);
+        if !self.built_orientation.is_empty() {
+            apply(&mut self.built_orientation, order);
+        }
         for (k, &id) in self.id.iter().enumerate() {
             self.slot[id as usize] = k as u32;
         }

@@ -22,14 +22,25 @@ fn pair_bytes(shape: &Ellipsoid) -> f64 {
     }
 }
 
+/// Of the bounding-sphere candidates, the share an ellipsoid's lists keep at most: those
+/// not left out by the orientation margin (docs/ENGINES.md, "Orientation margin"). Of
+/// the bound below, the bench keeps 0.52 at AR 0.5 and 0.25 at AR 2, a discharging AR 2
+/// hopper 0.25.
+const ELLIPSOID_KEPT: f64 = 0.6;
+
 /// Estimated host bytes per particle for `shape` with neighbour skin `skin`: candidate
 /// pairs are the neighbours within `2 a_max + skin`, at most about `(reach / r_v)^3` of
-/// them in a dense packing (the bench measures 0.6 to 0.95 of that), half of them
-/// owned.
+/// them in a dense packing (the bench measures 0.6 to 0.95 of that for spheres), half
+/// of them owned.
 pub fn estimated_bytes_per_particle(shape: &Ellipsoid, skin: f64) -> f64 {
     let r_v = 0.5 * shape.equivalent_diameter();
     let reach = 2.0 * shape.bounding_radius() + skin;
-    PARTICLE_BYTES + 0.5 * (reach / r_v).powi(3) * pair_bytes(shape)
+    let kept = if shape.is_sphere() {
+        1.0
+    } else {
+        ELLIPSOID_KEPT
+    };
+    PARTICLE_BYTES + 0.5 * (reach / r_v).powi(3) * kept * pair_bytes(shape)
 }
 
 /// Memory the system can give this process now (Linux `MemAvailable`), if known.
@@ -70,14 +81,14 @@ mod tests {
     use super::*;
 
     /// The estimate covers what the engine measures (`CpuEngine::memory_per_particle`
-    /// in the bench: 1.1-1.3 KB spheres, 1.9 KB AR 0.5, 3.0-3.5 KB AR 2, skin 0.2 d_v)
-    /// without overstating it by more than 2x.
+    /// in the bench: 1.1-1.3 KB spheres, 1.8 KB AR 0.5, 1.65 KB AR 2, and 1.75 KB in a
+    /// discharging AR 2 hopper, skin 0.2 d_v) without overstating it by more than 2x.
     #[test]
     fn estimate_brackets_the_measured_footprint() {
         for (shape, measured) in [
             (Ellipsoid::sphere(0.0025), 1300.0),
-            (Ellipsoid::spheroid(0.005, 0.5), 1900.0),
-            (Ellipsoid::spheroid(0.005, 2.0), 3500.0),
+            (Ellipsoid::spheroid(0.005, 0.5), 1800.0),
+            (Ellipsoid::spheroid(0.005, 2.0), 1750.0),
         ] {
             let skin = 0.2 * shape.equivalent_diameter();
             let estimate = estimated_bytes_per_particle(&shape, skin);

@@ -210,6 +210,11 @@ impl CpuEngine {
             slot: (0..n as u32).collect(),
             min_semi_axis: shape.iter().map(|s| s.semi_axes.min_element()).collect(),
             built_at: body.iter().map(|b| b.position).collect(),
+            built_orientation: if shape.iter().all(|s| s.is_sphere()) {
+                Vec::new()
+            } else {
+                body.iter().map(|b| b.orientation).collect()
+            },
             shape,
             bounding_radius,
             inverse_mass: mass.iter().map(|m| 1.0 / m).collect(),
@@ -333,6 +338,7 @@ impl CpuEngine {
             + p.body.capacity() * size_of::<Body>()
             + p.active.capacity() * 2
             + p.built_at.capacity() * 24
+            + p.built_orientation.capacity() * 32
             + self.motions.capacity() * size_of::<Motion>()
             + self.inverse_inertia.capacity() * size_of::<DMat3>()
             + self.matrices.capacity() * size_of::<BodyMatrices>()
@@ -471,8 +477,8 @@ impl CpuEngine {
     /// same pass the motions the contact stage reads at the new positions (what
     /// [`Self::update_motions`] with `predicted` computes, the same arithmetic on the same
     /// state): one sweep over the bodies instead of two. Returns the largest squared
-    /// displacement since the last list build and whether some centre went below the
-    /// sink. A list build that follows reorders the slots, so it stores the motions
+    /// displacement since the last list build (of a surface point, for ellipsoids) and
+    /// whether some centre went below the sink. A list build that follows reorders the slots, so it stores the motions
     /// again.
     fn drift_and_store_motions(&mut self) -> (f64, bool) {
         let (kick, exits, rolling) = (self.kick, self.exits(), self.rolling);
@@ -482,7 +488,9 @@ impl CpuEngine {
             inverse_inertia,
             active,
             built_at,
+            built_orientation,
             bounding_radius,
+            min_semi_axis,
             ..
         } = &mut self.particles;
         let motion = |k: usize, b: &mut Body| {
@@ -493,7 +501,21 @@ impl CpuEngine {
             kick.first_half_and_drift(b, inverse_mass[k], inverse_inertia[k]);
             let full = kick.predicted_motion(b, inverse_mass[k], inverse_inertia[k], rolling);
             let leaves = exits.of(b.position).is_some();
-            (full, ((b.position - built_at[k]).length_squared(), leaves))
+            let travel = b.position - built_at[k];
+            let moved = match built_orientation.get(k) {
+                // An ellipsoid's lists also hold while its centre's travel plus what
+                // its rotation by `theta` since the build can do to a support extent,
+                // `(a_max - a_min) theta`, stay below half the skin (docs/ENGINES.md,
+                // "Orientation margin").
+                Some(q) => {
+                    let half_turn = (b.orientation * q.conjugate()).xyz().length().min(1.0);
+                    let excess = bounding_radius[k] - min_semi_axis[k];
+                    let farthest = travel.length() + 2.0 * half_turn.asin() * excess;
+                    farthest * farthest
+                }
+                None => travel.length_squared(),
+            };
+            (full, (moved, leaves))
         };
         let arrays = (
             &mut self.motions,
@@ -528,6 +550,9 @@ impl CpuEngine {
         let p = &mut self.particles;
         for (at, b) in p.built_at.iter_mut().zip(&p.body) {
             *at = b.position;
+        }
+        for (at, b) in p.built_orientation.iter_mut().zip(&p.body) {
+            *at = b.orientation;
         }
         p.fresh.iter_mut().for_each(|f| *f = false);
         self.needs_build = false;
@@ -720,6 +745,7 @@ impl CpuEngine {
         self.evaluate_contacts(kick.dt)?;
         self.apply_forces(true)?;
         self.step += 1;
+
         Ok(())
     }
 
@@ -768,7 +794,22 @@ impl CpuEngine {
         let mut missing = None;
         cells.for_each_candidate(&self.grid, &positions, &p.bounding_radius, |a, b| {
             let (lo, hi) = if p.id[a] < p.id[b] { (a, b) } else { (b, a) };
-            if missing.is_none() && self.lists.find_pair(lo, p.id[hi], &p.id).is_none() {
+            // A pair of ellipsoids may be left out while it is separated along its
+            // centre line (docs/ENGINES.md, "Orientation margin").
+            let separated = || {
+                self.keep_warm
+                    && crate::contact::center_line_gap(
+                        &p.shape[a],
+                        &p.pose(a),
+                        &p.shape[b],
+                        &p.pose(b),
+                    )
+                    .1 > 0.0
+            };
+            if missing.is_none()
+                && self.lists.find_pair(lo, p.id[hi], &p.id).is_none()
+                && !separated()
+            {
                 missing = Some(format!("pair ({}, {})", p.id[lo], p.id[hi]));
             }
         });

@@ -4,7 +4,10 @@
 //! lists are rebuilt only when some particle has moved more than half the skin since
 //! the last build (then no pair can have closed the skin: each end moved less than
 //! half of it), when a particle is placed, when a wall changes, and after a restore.
-//! Bounding spheres are centred on the particle centre, so rotation never changes them.
+//! Bounding spheres are centred on the particle centre, so rotation never changes them;
+//! with ellipsoids, a pair that stays separated along its centre line until the next
+//! build is left out, and rotation counts towards the half skin (docs/ENGINES.md,
+//! "Orientation margin").
 //!
 //! Contact histories live in the lists, one record per candidate, and are carried
 //! across rebuilds by particle id. Every step tests the exact bounding-sphere overlap
@@ -13,7 +16,7 @@
 
 use super::bodies::Particles;
 use super::broadphase::{CellList, GridSpec};
-use crate::contact::PairWarmStart;
+use crate::contact::{center_line_gap, PairWarmStart};
 use crate::engine::{Wall, WallHistory, WallSpec};
 use glam::DVec3;
 use rayon::prelude::*;
@@ -115,6 +118,79 @@ pub fn near_wall(wall: &Wall, center: DVec3, reach: f64, skin: f64) -> bool {
 /// Slots per chunk of parallel work in list building.
 const BUILD_CHUNK: usize = 256;
 
+/// Relative slack on the orientation margin, far above the rounding of the gap (a few
+/// units in the last place of `|s|`), so that the step's own centre-line test, computed
+/// from the body matrices rather than the quaternions, agrees.
+const MARGIN_SLACK: f64 = 1e-9;
+
+/// The centre-line gap above which a pair of ellipsoids stays separated along its
+/// centre line until the next build, while each particle's centre travel plus
+/// `(a_max - a_min)` times its rotation angle stays below `skin/2` (docs/ENGINES.md,
+/// "Orientation margin"): `m = skin + (e_i + e_j) asin(skin/|s|)`, with `e = a_max - a_min`
+/// each body's departure from a sphere and `|s|` the centre distance at the build. The
+/// first term is what the bodies' travel and rotation can take from the gap, the
+/// second what turning the centre line can. `None` when `skin >= |s|` (no bound: such a
+/// pair is always kept).
+pub fn orientation_margin(skin: f64, excess_i: f64, excess_j: f64, distance: f64) -> Option<f64> {
+    let x = skin / distance;
+    if !(x < 1.0) {
+        return None;
+    }
+    Some(skin + (excess_i + excess_j) * x.asin() + MARGIN_SLACK * distance)
+}
+
+/// The history a pair `(a, b)` (slots) carries from the previous build by id: none for
+/// a first build or a particle placed since.
+fn carried(
+    particles: &Particles,
+    previous: Option<&Previous>,
+    a: usize,
+    b: usize,
+) -> (PairState, Option<PairWarmStart>) {
+    let none = (PairState::default(), None);
+    let Some(prev) = previous else { return none };
+    if particles.fresh[a] || particles.fresh[b] {
+        return none;
+    }
+    let (ida, idb) = (particles.id[a], particles.id[b]);
+    let old_owner = prev.slot[ida as usize] as usize;
+    match prev.lists.find_pair(old_owner, idb, prev.id) {
+        Some(p) => (
+            prev.lists.pairs[p],
+            prev.lists.warm.get(p).copied().flatten(),
+        ),
+        None => none,
+    }
+}
+
+/// Whether a pair of bounding-sphere candidates, at least one an ellipsoid, can be left
+/// out of the lists: it stays separated along its centre line until the next build, so
+/// every step would find it so and give it no force, and it carries no history. Each
+/// step then treats it exactly as if it were listed (a separated pair keeps only the
+/// warm start it has, and it has none), so leaving it out changes no result.
+fn separated_beyond_margin(
+    particles: &Particles,
+    skin: f64,
+    previous: Option<&Previous>,
+    a: usize,
+    b: usize,
+) -> bool {
+    let (shape_a, shape_b) = (&particles.shape[a], &particles.shape[b]);
+    if shape_a.is_sphere() && shape_b.is_sphere() {
+        return false;
+    }
+    let (distance, gap) = center_line_gap(shape_a, &particles.pose(a), shape_b, &particles.pose(b));
+    let excess = |k: usize| particles.bounding_radius[k] - particles.min_semi_axis[k];
+    let Some(margin) = orientation_margin(skin, excess(a), excess(b), distance) else {
+        return false;
+    };
+    if !(gap > margin) {
+        return false;
+    }
+    let (state, warm) = carried(particles, previous, a, b);
+    !state.touching && warm.is_none()
+}
+
 impl NeighbourLists {
     /// Pairs of slot `k` (as owner).
     /// (Empty before the first build.)
@@ -181,7 +257,9 @@ pub fn cell_order(particles: &Particles, grid: &GridSpec) -> Vec<u32> {
 }
 
 /// Builds the lists for the particles as they are now (`skin` wide), carrying contact
-/// histories from `previous` by particle id (none for fresh particles).
+/// histories from `previous` by particle id (none for fresh particles). `keep_warm`
+/// (some particle is not a sphere) keeps deepest-point warm starts and leaves out the
+/// pairs [`separated_beyond_margin`].
 pub fn build(
     particles: &Particles,
     grid: &GridSpec,
@@ -190,6 +268,7 @@ pub fn build(
     keep_warm: bool,
     previous: Option<Previous>,
 ) -> NeighbourLists {
+    let previous = previous.as_ref();
     let n = particles.len();
     // Cell list over slots: the active slots of each cell, ascending.
     let positions: Vec<DVec3> = particles.body.iter().map(|b| b.position).collect();
@@ -218,9 +297,13 @@ pub fn build(
                             continue;
                         }
                         let reach = ra + particles.bounding_radius[b];
-                        if (particles.body[b].position - pa).length_squared() < reach * reach {
-                            out.push([a as u32, b as u32]);
+                        if (particles.body[b].position - pa).length_squared() >= reach * reach
+                            || (keep_warm
+                                && separated_beyond_margin(particles, skin, previous, a, b))
+                        {
+                            continue;
                         }
+                        out.push([a as u32, b as u32]);
                     }
                 }
             }
@@ -245,23 +328,7 @@ pub fn build(
     // Histories carried over by id.
     let carried: Vec<(PairState, Option<PairWarmStart>)> = ends
         .par_iter()
-        .map(|&[a, b]| {
-            let (a, b) = (a as usize, b as usize);
-            let none = (PairState::default(), None);
-            let Some(prev) = &previous else { return none };
-            if particles.fresh[a] || particles.fresh[b] {
-                return none;
-            }
-            let (ida, idb) = (particles.id[a], particles.id[b]);
-            let old_owner = prev.slot[ida as usize] as usize;
-            match prev.lists.find_pair(old_owner, idb, prev.id) {
-                Some(p) => (
-                    prev.lists.pairs[p],
-                    prev.lists.warm.get(p).copied().flatten(),
-                ),
-                None => none,
-            }
-        })
+        .map(|&[a, b]| carried(particles, previous, a as usize, b as usize))
         .collect();
     let (pairs, warm): (Vec<PairState>, Vec<Option<PairWarmStart>>) = carried.into_iter().unzip();
     let warm = if keep_warm { warm } else { Vec::new() };
@@ -297,7 +364,7 @@ pub fn build(
                     continue;
                 }
                 let mut entries = Vec::with_capacity(spec.wall.max_contacts());
-                if let Some(prev) = &previous {
+                if let Some(prev) = previous {
                     if !particles.fresh[k] {
                         let old = prev.slot[particles.id[k] as usize] as usize;
                         if let Some(r) = prev.lists.walls[prev.lists.walls_of(old)]
