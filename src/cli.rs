@@ -300,6 +300,10 @@ pub fn provide_runtime_dir() {
     }
 }
 
+/// Stack of each worker thread: the command runs on one (below), so it gets what a
+/// main thread gets on Linux.
+const WORKER_STACK_BYTES: usize = 8 << 20;
+
 pub fn run(cli: Cli) -> Result<()> {
     if let Some(threads) = cli.threads {
         if !(1..=1024).contains(&threads) {
@@ -309,15 +313,29 @@ pub fn run(cli: Cli) -> Result<()> {
                 allowed: "1 to 1024".into(),
             });
         }
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build_global()
-            .map_err(|e| Error::Input {
-                context: "--threads".into(),
-                message: e.to_string(),
-            })?;
     }
-    match cli.command {
+    let built = rayon::ThreadPoolBuilder::new()
+        .num_threads(cli.threads.unwrap_or(0))
+        .stack_size(WORKER_STACK_BYTES)
+        .build_global();
+    // Without `--threads`, a pool that already exists (a second call in one process)
+    // serves as it is.
+    if let (Err(e), Some(_)) = (built, cli.threads) {
+        return Err(Error::Input {
+            context: "--threads".into(),
+            message: e.to_string(),
+        });
+    }
+    // The whole command runs on a worker of the pool: the engines' parallel stages
+    // (several per time step) then start from inside it, instead of each being handed
+    // over from this thread and waited for through a lock, which cost a small run more
+    // in thread wake-ups than in work (docs/ENGINES.md, "Threads").
+    let command = cli.command;
+    rayon::scope(move |_| run_command(command))
+}
+
+fn run_command(command: Command) -> Result<()> {
+    match command {
         Command::Run {
             scene,
             backend,
