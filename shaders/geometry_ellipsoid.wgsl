@@ -48,8 +48,15 @@ fn pair_geometry(
     let shape_i = shape_matrix(rot_i, axes_i);
     let shape_j = shape_matrix(rot_j, axes_j);
     let point_i = deepest_point(axes_i, rot_i, quadric_ellipsoid(shape_j, d), warm_i);
-    let point_j = deepest_point(axes_j, rot_j, quadric_ellipsoid(shape_i, -d), warm_j);
     let next_i = vec4<f32>(transpose(rot_i) * point_i.offset, point_i.multiplier);
+    if !(point_i.potential < 0.0) {
+        // mirrors contact::placed_ellipsoid_pair: no point of i lies inside j, so the bodies do
+        // not overlap; j's solve is left out and its warm start kept (zero without one: cold).
+        var none = contact_none(point_i.iterations, point_i.converged);
+        none.solve.z = select(0u, 1u, point_i.cold_start);
+        return PairGeometry(none, next_i, warm_j, true);
+    }
+    let point_j = deepest_point(axes_j, rot_j, quadric_ellipsoid(shape_i, -d), warm_j);
     let next_j = vec4<f32>(transpose(rot_j) * point_j.offset, point_j.multiplier);
     let iterations = point_i.iterations + point_j.iterations;
     let converged = point_i.converged && point_j.converged;

@@ -413,19 +413,26 @@ fn placed_deepest_points(
     // pair sees exactly negated offsets and returns bitwise-mirrored points.
     let potential_j = Quadric::ellipsoid(body_j.matrices.shape_matrix, separation);
     let potential_i = Quadric::ellipsoid(body_i.matrices.shape_matrix, -separation);
-    let solve = |body: &PlacedEllipsoid, other: &Quadric, warm: Option<WarmPoint>| {
-        deepest_point_with(
-            body.shape,
-            &body.matrices.rotation,
-            &body.matrices.shape_matrix,
-            other,
-            warm,
-            settings,
-        )
-    };
-    let point_i = solve(body_i, &potential_j, warm.map(|w| w.i));
-    let point_j = solve(body_j, &potential_i, warm.map(|w| w.j));
+    let point_i = deepest_point_of(body_i, &potential_j, warm.map(|w| w.i), settings);
+    let point_j = deepest_point_of(body_j, &potential_i, warm.map(|w| w.j), settings);
     (point_i, point_j)
+}
+
+/// The deepest point of `body` with respect to the other body's potential `other`.
+fn deepest_point_of(
+    body: &PlacedEllipsoid,
+    other: &Quadric,
+    warm: Option<WarmPoint>,
+    settings: &SolverSettings,
+) -> DeepestPoint {
+    deepest_point_with(
+        body.shape,
+        &body.matrices.rotation,
+        &body.matrices.shape_matrix,
+        other,
+        warm,
+        settings,
+    )
 }
 
 /// The general ellipsoid path (two deepest-point solves), also for spheres; the
@@ -452,16 +459,47 @@ pub fn placed_ellipsoid_pair(
     overlap_definition: OverlapDefinition,
     settings: &SolverSettings,
 ) -> (ContactGeometry, Option<PairWarmStart>) {
-    let (point_i, point_j) = placed_deepest_points(body_i, body_j, warm, settings);
+    let separation = body_j.center - body_i.center;
+    let point_i = deepest_point_of(
+        body_i,
+        &Quadric::ellipsoid(body_j.matrices.shape_matrix, separation),
+        warm.map(|w| w.i),
+        settings,
+    );
+    let warm_point = |body: &PlacedEllipsoid, point: &DeepestPoint| WarmPoint {
+        body_offset: body.matrices.rotation.transpose() * point.offset,
+        multiplier: point.multiplier,
+    };
+    if !(point_i.potential < 0.0) {
+        // No point of i lies inside j, so the bodies do not overlap, whatever j's
+        // deepest point (docs/PHYSICS.md §2): j's solve is left out, and its warm start
+        // kept as it was (none: a zero multiplier, which starts cold).
+        let kept_j = warm.map_or(
+            WarmPoint {
+                body_offset: DVec3::ZERO,
+                multiplier: 0.0,
+            },
+            |w| w.j,
+        );
+        let mut none = ContactGeometry::none(point_i.iterations, point_i.converged);
+        none.cold_start = point_i.cold_start;
+        return (
+            none,
+            Some(PairWarmStart {
+                i: warm_point(body_i, &point_i),
+                j: kept_j,
+            }),
+        );
+    }
+    let point_j = deepest_point_of(
+        body_j,
+        &Quadric::ellipsoid(body_i.matrices.shape_matrix, -separation),
+        warm.map(|w| w.j),
+        settings,
+    );
     let next_warm = PairWarmStart {
-        i: WarmPoint {
-            body_offset: body_i.matrices.rotation.transpose() * point_i.offset,
-            multiplier: point_i.multiplier,
-        },
-        j: WarmPoint {
-            body_offset: body_j.matrices.rotation.transpose() * point_j.offset,
-            multiplier: point_j.multiplier,
-        },
+        i: warm_point(body_i, &point_i),
+        j: warm_point(body_j, &point_j),
     };
     let iterations = point_i.iterations + point_j.iterations;
     let converged = point_i.converged && point_j.converged;
