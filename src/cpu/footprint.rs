@@ -81,14 +81,14 @@ mod tests {
     use super::*;
 
     /// The estimate covers what the engine measures (`CpuEngine::memory_per_particle`
-    /// in the bench: 1.1-1.3 KB spheres, 1.8 KB AR 0.5, 1.65 KB AR 2, and 1.75 KB in a
+    /// in the bench: 1.2-1.3 KB spheres, 1.8 KB AR 0.5, 1.7 KB AR 2, and 1.8 KB in a
     /// discharging AR 2 hopper, skin 0.2 d_v) without overstating it by more than 2x.
     #[test]
     fn estimate_brackets_the_measured_footprint() {
         for (shape, measured) in [
             (Ellipsoid::sphere(0.0025), 1300.0),
             (Ellipsoid::spheroid(0.005, 0.5), 1800.0),
-            (Ellipsoid::spheroid(0.005, 2.0), 1750.0),
+            (Ellipsoid::spheroid(0.005, 2.0), 1800.0),
         ] {
             let skin = 0.2 * shape.equivalent_diameter();
             let estimate = estimated_bytes_per_particle(&shape, skin);

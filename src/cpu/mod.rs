@@ -340,6 +340,7 @@ impl CpuEngine {
             + p.built_at.capacity() * 24
             + p.built_orientation.capacity() * 32
             + self.motions.capacity() * size_of::<Motion>()
+            + self.bounds.capacity() * size_of::<[f64; 4]>()
             + self.inverse_inertia.capacity() * size_of::<DMat3>()
             + self.matrices.capacity() * size_of::<BodyMatrices>()
             + l.ends.capacity() * 8
@@ -1041,5 +1042,15 @@ impl Engine for CpuEngine {
     fn set_record_loads(&mut self, on: bool) -> bool {
         self.record_loads = on;
         true
+    }
+}
+impl Drop for CpuEngine {
+    fn drop(&mut self) {
+        if std::env::var("EXP_ST").is_ok() {
+            eprintln!(
+                "EXP stages {:?} builds {} steps {}",
+                self.stage_times, self.builds, self.step
+            );
+        }
     }
 }
