@@ -132,7 +132,8 @@ pub struct PairLoad {
 /// Deepest-point solver statistics since the engine started.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SolverStats {
-    /// Ellipsoid contact solves (pairs count once, each with two deepest points).
+    /// Ellipsoid contact solves (pairs count once: two deepest points, or one when the
+    /// first lies outside the other body).
     pub solves: u64,
     pub total_iterations: u64,
     pub max_iterations: u32,

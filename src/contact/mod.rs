@@ -66,7 +66,8 @@ pub struct ContactGeometry {
     pub deepest_j: DVec3,
     /// Hertz reduced radius `R*` (m).
     pub reduced_radius: f64,
-    /// Solver iterations spent on this contact (both deepest points).
+    /// Solver iterations spent on this contact (its deepest points: one when the first
+    /// lies outside the other body).
     pub iterations: u32,
     pub converged: bool,
     /// Whether any deepest point needed the exact cold solve.
@@ -254,7 +255,7 @@ enum Prefilter {
     Spheres(ContactGeometry),
     /// Separated along the centre line: no contact, the warm start kept.
     Separated,
-    /// Solve both deepest points.
+    /// Solve the deepest points (the second only when the first is inside the other body).
     Solve,
 }
 
@@ -280,8 +281,9 @@ fn prefilter(body_i: &PlacedEllipsoid, body_j: &PlacedEllipsoid) -> Prefilter {
     Prefilter::Solve
 }
 
-/// Contact between two ellipsoids. Spheres take the closed form; others solve both
-/// deepest points (warm-started when `warm` is given). Returns the geometry and the
+/// Contact between two ellipsoids. Spheres take the closed form; others solve the
+/// deepest points (warm-started when `warm` is given; `j`'s only when `i`'s lies inside
+/// `j`). Returns the geometry and the
 /// warm start for the next step (`None` when the bounding spheres are apart).
 pub fn pair_contact(
     shape_i: &Ellipsoid,

@@ -22,11 +22,16 @@ fn pair_bytes(shape: &Ellipsoid) -> f64 {
     }
 }
 
-/// Of the bounding-sphere candidates, the share an ellipsoid's lists keep at most: those
-/// not left out by the orientation margin (docs/ENGINES.md, "Orientation margin"). Of
-/// the bound below, the bench keeps 0.52 at AR 0.5 and 0.25 at AR 2, a discharging AR 2
-/// hopper 0.25.
-const ELLIPSOID_KEPT: f64 = 0.6;
+/// Of the bounding-sphere candidates, the share an ellipsoid's lists keep: those not
+/// left out by the orientation margin (docs/ENGINES.md, "Orientation margin"). The
+/// margin leaves out little near AR 1 (`a_max - a_min` small) and most of what it can at
+/// `(a_max - a_min)/a_max >= 0.5` (AR 2 or 0.5 and beyond), where the bench keeps 0.39 of
+/// the candidates at AR 2 and 0.87 at AR 0.5, and a discharging AR 2 hopper 0.55; so
+/// the share falls linearly from 1 to 0.6 there, an estimate on the side of more.
+fn kept_share(shape: &Ellipsoid) -> f64 {
+    let departure = 1.0 - shape.semi_axes.min_element() / shape.bounding_radius();
+    1.0 - 0.8 * departure.min(0.5)
+}
 
 /// Estimated host bytes per particle for `shape` with neighbour skin `skin`: candidate
 /// pairs are the neighbours within `2 a_max + skin`, at most about `(reach / r_v)^3` of
@@ -35,11 +40,7 @@ const ELLIPSOID_KEPT: f64 = 0.6;
 pub fn estimated_bytes_per_particle(shape: &Ellipsoid, skin: f64) -> f64 {
     let r_v = 0.5 * shape.equivalent_diameter();
     let reach = 2.0 * shape.bounding_radius() + skin;
-    let kept = if shape.is_sphere() {
-        1.0
-    } else {
-        ELLIPSOID_KEPT
-    };
+    let kept = kept_share(shape);
     PARTICLE_BYTES + 0.5 * (reach / r_v).powi(3) * kept * pair_bytes(shape)
 }
 

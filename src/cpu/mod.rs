@@ -1044,13 +1044,3 @@ impl Engine for CpuEngine {
         true
     }
 }
-impl Drop for CpuEngine {
-    fn drop(&mut self) {
-        if std::env::var("EXP_ST").is_ok() {
-            eprintln!(
-                "EXP stages {:?} builds {} steps {}",
-                self.stage_times, self.builds, self.step
-            );
-        }
-    }
-}

@@ -179,6 +179,12 @@ fn separated_beyond_margin(
     if shape_a.is_sphere() && shape_b.is_sphere() {
         return false;
     }
+    // The bound needs unit orientations (to 1e-12, far inside the slack); a restored
+    // f32 orientation is not, until the first drift renormalises it.
+    let unit = |k: usize| (particles.body[k].orientation.length_squared() - 1.0).abs() <= 1e-12;
+    if !(unit(a) && unit(b)) {
+        return false;
+    }
     let (distance, gap) = center_line_gap(shape_a, &particles.pose(a), shape_b, &particles.pose(b));
     let excess = |k: usize| particles.bounding_radius[k] - particles.min_semi_axis[k];
     let Some(margin) = orientation_margin(skin, excess(a), excess(b), distance) else {
@@ -188,7 +194,7 @@ fn separated_beyond_margin(
         return false;
     }
     let (state, warm) = carried(particles, previous, a, b);
-    !state.touching && warm.is_none()
+    state == PairState::default() && warm.is_none()
 }
 
 impl NeighbourLists {
