@@ -478,9 +478,9 @@ impl CpuEngine {
     /// same pass the motions the contact stage reads at the new positions (what
     /// [`Self::update_motions`] with `predicted` computes, the same arithmetic on the same
     /// state): one sweep over the bodies instead of two. Returns the largest squared
-    /// displacement since the last list build (of a surface point, for ellipsoids) and
-    /// whether some centre went below the sink. A list build that follows reorders the slots, so it stores the motions
-    /// again.
+    /// displacement since the last list build (for ellipsoids, with what the rotation
+    /// can do to a support extent) and whether some centre went below the sink. A list
+    /// build that follows reorders the slots, so it stores the motions again.
     fn drift_and_store_motions(&mut self) -> (f64, bool) {
         let (kick, exits, rolling) = (self.kick, self.exits(), self.rolling);
         let Particles {
@@ -746,7 +746,6 @@ impl CpuEngine {
         self.evaluate_contacts(kick.dt)?;
         self.apply_forces(true)?;
         self.step += 1;
-
         Ok(())
     }
 

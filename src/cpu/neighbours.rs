@@ -123,6 +123,11 @@ const BUILD_CHUNK: usize = 256;
 /// from the body matrices rather than the quaternions, agrees.
 const MARGIN_SLACK: f64 = 1e-9;
 
+/// How far from 1 an orientation's `|q|^2` may be for the margin to apply: far inside
+/// [`MARGIN_SLACK`]. A restored f32 orientation is about 1e-7 off until the first drift
+/// renormalises it, and its pairs are kept until then.
+const UNIT_ORIENTATION: f64 = 1e-12;
+
 /// The centre-line gap above which a pair of ellipsoids stays separated along its
 /// centre line until the next build, while each particle's centre travel plus
 /// `(a_max - a_min)` times its rotation angle stays below `skin/2` (docs/ENGINES.md,
@@ -179,9 +184,8 @@ fn separated_beyond_margin(
     if shape_a.is_sphere() && shape_b.is_sphere() {
         return false;
     }
-    // The bound needs unit orientations (to 1e-12, far inside the slack); a restored
-    // f32 orientation is not, until the first drift renormalises it.
-    let unit = |k: usize| (particles.body[k].orientation.length_squared() - 1.0).abs() <= 1e-12;
+    let unit =
+        |k: usize| (particles.body[k].orientation.length_squared() - 1.0).abs() <= UNIT_ORIENTATION;
     if !(unit(a) && unit(b)) {
         return false;
     }
