@@ -13,6 +13,9 @@
 //!    velocities ([`contacts`]);
 //! 5. second half kick with the new forces.
 //!
+//! Within one `advance`, step 5 and the next step's step 1 share one parallel pass
+//! ([`drift`]): the same arithmetic per body in the same order.
+//!
 //! Every stage runs on the current rayon pool. Each candidate writes only its own
 //! record and each particle sums its contacts in a fixed order (partners by ascending
 //! id, then walls), so a run is bitwise the same for any thread count and any memory
@@ -21,6 +24,7 @@
 pub mod bodies;
 pub mod broadphase;
 pub mod contacts;
+mod drift;
 pub mod footprint;
 pub mod gather;
 pub mod instability;
@@ -32,7 +36,7 @@ mod state;
 pub use instability::{overlap_error, OverlapExcess, MAX_OVERLAP_FRACTION};
 
 use crate::contact::geometry::SolverSettings;
-use crate::contact::law::{BodyMotion, PairParams};
+use crate::contact::law::PairParams;
 use crate::contact::{BodyMatrices, OverlapDefinition};
 use crate::engine::{
     Discharge, Engine, EngineSetup, EngineState, PairLoad, SolverStats, Wall, WallLoad, WallSpec,
@@ -42,6 +46,7 @@ use crate::shape::Ellipsoid;
 use bodies::{Body, Kick, Motion, Particles};
 use broadphase::GridSpec;
 use contacts::{ChunkReport, ContactContext};
+use drift::{finish_step, store_motions, Drift, DriftReport};
 use glam::{DMat3, DQuat, DVec3};
 use integrate::momentum_of;
 use neighbours::{NeighbourLists, Previous};
@@ -58,7 +63,9 @@ pub struct StageTimes {
     pub pairs: f64,
     /// Wall geometry and contact law (s).
     pub walls: f64,
-    /// Summing each particle's contacts in canonical order, and the second kick (s).
+    /// Summing each particle's contacts in canonical order and the second kick, with,
+    /// within an `advance`, the next step's first kick and drift fused into the same
+    /// pass (s; docs/ENGINES.md, "One pass between contact stages").
     pub gather: f64,
 }
 
@@ -444,7 +451,7 @@ impl CpuEngine {
             } else {
                 bodies::body_motion(b, b.velocity, b.momentum, m, i, rolling)
             };
-            (full, (0.0, false))
+            (full, DriftReport::default())
         };
         let arrays = (
             &mut self.motions,
@@ -477,14 +484,20 @@ impl CpuEngine {
     /// The first half kick, drift and free rotation of every active slot, and in the
     /// same pass the motions the contact stage reads at the new positions (what
     /// [`Self::update_motions`] with `predicted` computes, the same arithmetic on the same
-    /// state): one sweep over the bodies instead of two. Returns the largest squared
-    /// displacement since the last list build (for ellipsoids, with what the rotation
-    /// can do to a support extent) and whether some centre went below the sink. A list
-    /// build that follows reorders the slots, so it stores the motions again.
-    fn drift_and_store_motions(&mut self) -> (f64, bool) {
-        let (kick, exits, rolling) = (self.kick, self.exits(), self.rolling);
+    /// state): one sweep over the bodies instead of two. With `finish_previous`, each
+    /// slot first gets the previous step's gather and second half kick
+    /// ([`Self::apply_forces`]), so that consecutive steps touch each body once between
+    /// their contact stages instead of twice. Reports the largest squared displacement
+    /// since the last list build (for ellipsoids, with what the rotation can do to a
+    /// support extent), whether some centre went below the sink, and the lowest id the
+    /// second half kick left non-finite. A list build that follows reorders the slots,
+    /// so it stores the motions again.
+    fn drift_pass(&mut self, finish_previous: bool) -> DriftReport {
+        let (kick, rolling, exits) = (self.kick, self.rolling, self.exits());
+        let lists = &self.lists;
         let Particles {
             body,
+            id,
             inverse_mass,
             inverse_inertia,
             active,
@@ -494,29 +507,29 @@ impl CpuEngine {
             min_semi_axis,
             ..
         } = &mut self.particles;
+        let drift = Drift {
+            kick,
+            exits,
+            rolling,
+            inverse_mass,
+            inverse_inertia,
+            active,
+            built_at,
+            built_orientation,
+            bounding_radius,
+            min_semi_axis,
+        };
         let motion = |k: usize, b: &mut Body| {
-            if !active[k] {
-                let full = kick.predicted_motion(b, inverse_mass[k], inverse_inertia[k], rolling);
-                return (full, (0.0, false));
-            }
-            kick.first_half_and_drift(b, inverse_mass[k], inverse_inertia[k]);
-            let full = kick.predicted_motion(b, inverse_mass[k], inverse_inertia[k], rolling);
-            let leaves = exits.of(b.position).is_some();
-            let travel = b.position - built_at[k];
-            let moved = match built_orientation.get(k) {
-                // An ellipsoid's lists also hold while its centre's travel plus what
-                // its rotation by `theta` since the build can do to a support extent,
-                // `(a_max - a_min) theta`, stay below half the skin (docs/ENGINES.md,
-                // "Orientation margin").
-                Some(q) => {
-                    let half_turn = (b.orientation * q.conjugate()).xyz().length().min(1.0);
-                    let excess = bounding_radius[k] - min_semi_axis[k];
-                    let farthest = travel.length() + 2.0 * half_turn.asin() * excess;
-                    farthest * farthest
-                }
-                None => travel.length_squared(),
+            let failed = if finish_previous {
+                let (m, i) = (inverse_mass[k], inverse_inertia[k]);
+                let finite = finish_step(lists, Some(kick), k, b, active[k], m, i);
+                (!finite).then_some(id[k])
+            } else {
+                None
             };
-            (full, (moved, leaves))
+            let (full, mut report) = drift.advance(k, b);
+            report.failed = failed;
+            (full, report)
         };
         let arrays = (
             &mut self.motions,
@@ -679,46 +692,80 @@ impl CpuEngine {
             id,
             ..
         } = &mut self.particles;
-        let step_kick = self.kick;
+        let step_kick = kick.then_some(self.kick);
         let failed = body
             .par_iter_mut()
             .enumerate()
             .with_min_len(PARTICLE_GRAIN)
             .filter_map(|(k, b)| {
-                if !active[k] {
-                    b.force = DVec3::ZERO;
-                    b.torque = DVec3::ZERO;
-                    return None;
-                }
-                let (f, t) = gather::gather(lists, k);
-                b.force = f;
-                b.torque = t;
-                let i = inverse_inertia[k];
-                (kick && !step_kick.second_half(b, inverse_mass[k], i)).then_some(id[k])
+                let (m, i) = (inverse_mass[k], inverse_inertia[k]);
+                let finite = finish_step(lists, step_kick, k, b, active[k], m, i);
+                (!finite).then_some(id[k])
             })
             .min();
         self.stage_times.gather += clock.elapsed().as_secs_f64();
-        if let Some(particle) = failed {
-            let dt = self.kick.dt;
-            return Err(Error::Unstable {
-                step: self.step + 1,
-                particle,
-                cause: format!(
-                    "position or velocity is no longer finite: the time step dt = {dt:.3e} s is \
-                     likely too large for the stiffness (use dt \"auto\" or a smaller dt_fraction)"
-                ),
-            });
+        match failed {
+            Some(particle) => Err(self.unstable(particle)),
+            None => Ok(()),
         }
-        Ok(())
+    }
+
+    /// The error of a second half kick that left `particle`'s state non-finite.
+    fn unstable(&self, particle: u32) -> Error {
+        let dt = self.kick.dt;
+        Error::Unstable {
+            step: self.step + 1,
+            particle,
+            cause: format!(
+                "position or velocity is no longer finite: the time step dt = {dt:.3e} s is \
+                 likely too large for the stiffness (use dt \"auto\" or a smaller dt_fraction)"
+            ),
+        }
     }
 
     /// One time step.
     pub fn step(&mut self) -> Result<()> {
+        self.advance_steps(1)
+    }
+
+    /// `steps` time steps. Within them each step's gather and second half kick share
+    /// one pass over the bodies with the next step's first half kick and drift
+    /// ([`Self::drift_pass`]): the same arithmetic on each body in the same order as
+    /// separate passes, so the trajectory is bitwise that of `steps` calls of
+    /// [`Self::step`]. Only the last step ends on its own gather, so between calls the
+    /// state is always that of a whole step.
+    fn advance_steps(&mut self, steps: u64) -> Result<()> {
+        if steps == 0 {
+            return Ok(());
+        }
         self.prime_forces()?;
+        let clock = std::time::Instant::now();
+        let mut drift = self.drift_pass(false);
+        self.stage_times.integrate += clock.elapsed().as_secs_f64();
+        for done in 1..=steps {
+            self.contact_stage(drift)?;
+            if done == steps {
+                self.apply_forces(true)?;
+            } else {
+                let clock = std::time::Instant::now();
+                drift = self.drift_pass(true);
+                self.stage_times.gather += clock.elapsed().as_secs_f64();
+                if let Some(particle) = drift.failed {
+                    return Err(self.unstable(particle));
+                }
+            }
+            self.step += 1;
+        }
+        Ok(())
+    }
+
+    /// What a step does between its drift and its gather: parking the particles that
+    /// left, the skin test and any list build, the motions and body matrices the
+    /// contacts read, and the contacts themselves.
+    fn contact_stage(&mut self, drift: DriftReport) -> Result<()> {
         let kick = self.kick;
         let clock = std::time::Instant::now();
-        let (moved, leaving) = self.drift_and_store_motions();
-        if leaving {
+        if drift.leaving {
             // Parked slots are inactive: no contact reads the motions just stored.
             self.park_leaving();
         }
@@ -726,7 +773,7 @@ impl CpuEngine {
 
         let clock = std::time::Instant::now();
         let half_skin = 0.5 * self.skin;
-        let rebuilt = self.needs_build || moved > half_skin * half_skin;
+        let rebuilt = self.needs_build || drift.farthest > half_skin * half_skin;
         if rebuilt {
             self.rebuild();
         }
@@ -743,10 +790,7 @@ impl CpuEngine {
         }
         self.stage_times.integrate += clock.elapsed().as_secs_f64();
 
-        self.evaluate_contacts(kick.dt)?;
-        self.apply_forces(true)?;
-        self.step += 1;
-        Ok(())
+        self.evaluate_contacts(kick.dt)
     }
 
     /// The sink plane and the grid's box, as the drift and the parking test them.
@@ -873,64 +917,13 @@ impl Exits {
     }
 }
 
-/// For every slot in one parallel pass: `motion` (which may advance the body first)
-/// gives the motion the contact law reads and a travel record, the largest squared
-/// displacement since the last list build and whether the centre is below the sink.
-/// The motion is split into the compact arrays the contact stage reads (the world
-/// inverse inertia only with rolling friction), with each slot's centre and bounding
-/// radius. Returns the farthest travel over all slots.
-fn store_motions(
-    body: &mut [Body],
-    arrays: (&mut Vec<Motion>, &mut Vec<DMat3>, &mut Vec<[f64; 4]>),
-    rolling: bool,
-    bounding_radius: &[f64],
-    motion: impl Fn(usize, &mut Body) -> (BodyMotion, (f64, bool)) + Sync,
-) -> (f64, bool) {
-    let (motions, inverse_inertia, bounds) = arrays;
-    let n = body.len();
-    motions.resize(n, Motion::default());
-    bounds.resize(n, [0.0; 4]);
-    let store = |k: usize, b: &mut Body, m: &mut Motion, bound: &mut [f64; 4]| {
-        let (full, travel) = motion(k, b);
-        *m = Motion::of(&full);
-        let x = full.center;
-        *bound = [x.x, x.y, x.z, bounding_radius[k]];
-        (full.inverse_inertia, travel)
-    };
-    let slots = body
-        .par_iter_mut()
-        .zip(motions.par_iter_mut())
-        .zip(bounds.par_iter_mut())
-        .enumerate()
-        .with_min_len(PARTICLE_GRAIN);
-    let farthest = |x: (f64, bool), y: (f64, bool)| (x.0.max(y.0), x.1 || y.1);
-    if rolling {
-        inverse_inertia.resize(n, DMat3::ZERO);
-        slots
-            .zip(inverse_inertia.par_iter_mut())
-            .map(|((k, ((b, m), bound)), world)| {
-                let (inverse, travel) = store(k, b, m, bound);
-                *world = inverse;
-                travel
-            })
-            .reduce(|| (0.0, false), farthest)
-    } else {
-        slots
-            .map(|(k, ((b, m), bound))| store(k, b, m, bound).1)
-            .reduce(|| (0.0, false), farthest)
-    }
-}
-
 impl Engine for CpuEngine {
     fn describe(&self) -> String {
         "cpu (f64 reference)".to_string()
     }
 
     fn advance(&mut self, steps: u64) -> Result<()> {
-        for _ in 0..steps {
-            self.step()?;
-        }
-        Ok(())
+        self.advance_steps(steps)
     }
 
     fn step_count(&self) -> u64 {
