@@ -29,6 +29,59 @@ pub struct Body {
     pub torque: DVec3,
 }
 
+/// What the particles of one kind share: shape and mass properties. Most scenes have
+/// one kind, so a slot keeps only its kind's index (4 bytes instead of 96), and the
+/// loops read these numbers from a table that stays in cache.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Kind {
+    pub shape: Ellipsoid,
+    pub min_semi_axis: f64,
+    pub mass: f64,
+    /// Principal moments (body frame).
+    pub inertia: DVec3,
+    /// `1/m` and the principal `1/I`: the integration multiplies by them (a step
+    /// would otherwise take about 17 divisions per particle).
+    pub inverse_mass: f64,
+    pub inverse_inertia: DVec3,
+}
+
+impl Kind {
+    pub fn new(shape: Ellipsoid, mass: f64, inertia: DVec3) -> Self {
+        Self {
+            shape,
+            min_semi_axis: shape.semi_axes.min_element(),
+            mass,
+            inertia,
+            inverse_mass: 1.0 / mass,
+            inverse_inertia: DVec3::ONE / inertia,
+        }
+    }
+
+    /// The bits that make two kinds the same (shape, mass and moments; the rest is
+    /// derived from them).
+    fn key(&self) -> [u64; 7] {
+        let (a, i) = (self.shape.semi_axes, self.inertia);
+        [a.x, a.y, a.z, self.mass, i.x, i.y, i.z].map(f64::to_bits)
+    }
+}
+
+/// The distinct kinds of `kinds` in order of first appearance, and each entry's
+/// index among them.
+pub fn distinct_kinds(kinds: impl IntoIterator<Item = Kind>) -> (Vec<Kind>, Vec<u32>) {
+    let mut table = Vec::new();
+    let mut index = std::collections::HashMap::new();
+    let of = kinds
+        .into_iter()
+        .map(|k| {
+            *index.entry(k.key()).or_insert_with(|| {
+                table.push(k);
+                table.len() as u32 - 1
+            })
+        })
+        .collect();
+    (table, of)
+}
+
 /// Every particle, in slot order.
 #[derive(Clone, Debug, Default)]
 pub struct Particles {
@@ -36,16 +89,11 @@ pub struct Particles {
     pub id: Vec<u32>,
     /// Slot of each particle id.
     pub slot: Vec<u32>,
-    pub shape: Vec<Ellipsoid>,
+    /// Index into `kinds` of each slot.
+    pub kind: Vec<u32>,
+    pub kinds: Vec<Kind>,
+    /// Bounding radius of each slot: the broad phase reads it slot by slot.
     pub bounding_radius: Vec<f64>,
-    pub min_semi_axis: Vec<f64>,
-    pub mass: Vec<f64>,
-    /// Principal moments (body frame).
-    pub inertia: Vec<DVec3>,
-    /// `1/m` and the principal `1/I`: the integration multiplies by them (a step
-    /// would otherwise take about 17 divisions per particle).
-    pub inverse_mass: Vec<f64>,
-    pub inverse_inertia: Vec<DVec3>,
     pub body: Vec<Body>,
     pub active: Vec<bool>,
     /// Placed since the last list build: starts with no contact history.
@@ -66,6 +114,16 @@ impl Particles {
         self.id.is_empty()
     }
 
+    /// Shape and mass properties of slot `k`.
+    #[inline]
+    pub fn kind(&self, k: usize) -> &Kind {
+        &self.kinds[self.kind[k] as usize]
+    }
+
+    pub fn shape(&self, k: usize) -> &Ellipsoid {
+        &self.kind(k).shape
+    }
+
     pub fn pose(&self, k: usize) -> Pose {
         Pose::new(self.body[k].position, self.body[k].orientation)
     }
@@ -76,13 +134,8 @@ impl Particles {
             *v = order.iter().map(|&k| v[k as usize]).collect();
         }
         apply(&mut self.id, order);
-        apply(&mut self.shape, order);
+        apply(&mut self.kind, order);
         apply(&mut self.bounding_radius, order);
-        apply(&mut self.min_semi_axis, order);
-        apply(&mut self.mass, order);
-        apply(&mut self.inertia, order);
-        apply(&mut self.inverse_mass, order);
-        apply(&mut self.inverse_inertia, order);
         apply(&mut self.body, order);
         apply(&mut self.active, order);
         apply(&mut self.fresh, order);
@@ -98,7 +151,7 @@ impl Particles {
     /// World angular velocity of slot `k`.
     pub fn angular_velocity(&self, k: usize) -> DVec3 {
         let b = &self.body[k];
-        angular_velocity(b.orientation, b.momentum, self.inverse_inertia[k])
+        angular_velocity(b.orientation, b.momentum, self.kind(k).inverse_inertia)
     }
 }
 
@@ -223,5 +276,32 @@ pub fn body_motion(
         mid_angular_velocity: omega(b.momentum),
         inverse_mass,
         inverse_inertia,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Particles with the same shape and mass properties share one kind, in order of
+    /// first appearance; any difference, even in the last bit of a moment, makes a new one.
+    #[test]
+    fn equal_particles_share_a_kind() {
+        let sphere = Kind::new(Ellipsoid::sphere(0.0025), 1e-4, DVec3::splat(2.5e-10));
+        let prolate = Kind::new(
+            Ellipsoid::spheroid(0.005, 2.0),
+            3e-4,
+            DVec3::new(1.0, 1.0, 2.0),
+        );
+        let mut nudged = sphere;
+        nudged.inertia.z = f64::from_bits(nudged.inertia.z.to_bits() + 1);
+        let (table, of) = distinct_kinds([sphere, prolate, sphere, nudged, prolate]);
+        assert_eq!(of, vec![0, 1, 0, 2, 1]);
+        assert_eq!(table, vec![sphere, prolate, nudged]);
+        assert_eq!(table[1].inverse_mass, 1.0 / 3e-4);
+        assert_eq!(
+            table[1].min_semi_axis,
+            prolate.shape.semi_axes.min_element()
+        );
     }
 }

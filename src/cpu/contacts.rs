@@ -142,7 +142,7 @@ impl ContactContext<'_> {
             (sphere_pair(ba[3], &pose(ba), bb[3], &pose(bb)), None)
         } else {
             let placed = |k: usize, b: [f64; 4]| PlacedEllipsoid {
-                shape: &p.shape[k],
+                shape: p.shape(k),
                 center: DVec3::new(b[0], b[1], b[2]),
                 matrices: &self.matrices[k],
             };
@@ -175,7 +175,7 @@ impl ContactContext<'_> {
         state.touching = true;
         state.tangential = history;
         report.stats.pair_contacts += 1;
-        let scale = p.min_semi_axis[a].min(p.min_semi_axis[b]);
+        let scale = p.kind(a).min_semi_axis.min(p.kind(b).min_semi_axis);
         if report.excess.is_none() && geometry.overlap > self.max_overlap_fraction * scale {
             report.excess = Some((index, geometry));
         }
@@ -251,7 +251,7 @@ impl ContactContext<'_> {
         prefetch_element(self.bounds, j);
         prefetch_element(self.motions, j);
         if !SPHERES {
-            prefetch_element(&self.particles.shape, j);
+            prefetch_element(&self.particles.kind, j);
             prefetch_element(self.matrices, j);
         }
     }
@@ -270,7 +270,7 @@ impl ContactContext<'_> {
             return;
         }
         let old = &old[..];
-        let shape = &p.shape[k];
+        let shape = p.shape(k);
         let pose = p.pose(k);
         let mut visit = |geometry: ContactGeometry, warm: Option<WarmPoint>, newton: bool| {
             // The rim is solved by bracketed root finding, not Newton: kept out of the
@@ -311,7 +311,7 @@ impl ContactContext<'_> {
                 entry.load = Some((f.force_on_i, f.torque_on_i, geometry.normal));
                 report.stats.wall_contacts += 1;
                 if report.excess.is_none()
-                    && geometry.overlap > self.max_overlap_fraction * p.min_semi_axis[k]
+                    && geometry.overlap > self.max_overlap_fraction * p.kind(k).min_semi_axis
                 {
                     report.excess = Some((index, geometry));
                 }

@@ -5,7 +5,7 @@
 //! and written once between two contact stages (docs/ENGINES.md, "One pass between
 //! contact stages").
 
-use super::bodies::{Body, Kick, Motion};
+use super::bodies::{Body, Kick, Kind, Motion};
 use super::gather;
 use super::neighbours::NeighbourLists;
 use super::{Exits, PARTICLE_GRAIN};
@@ -44,14 +44,13 @@ pub struct Drift<'a> {
     pub kick: Kick,
     pub exits: Exits,
     pub rolling: bool,
-    pub inverse_mass: &'a [f64],
-    pub inverse_inertia: &'a [DVec3],
+    pub kind: &'a [u32],
+    pub kinds: &'a [Kind],
     pub active: &'a [bool],
     pub built_at: &'a [DVec3],
     /// Empty when every particle is a sphere.
     pub built_orientation: &'a [DQuat],
     pub bounding_radius: &'a [f64],
-    pub min_semi_axis: &'a [f64],
 }
 
 impl Drift<'_> {
@@ -60,7 +59,8 @@ impl Drift<'_> {
     #[inline]
     pub fn advance(&self, k: usize, b: &mut Body) -> (BodyMotion, DriftReport) {
         let (kick, rolling) = (self.kick, self.rolling);
-        let (inverse_mass, inverse_inertia) = (self.inverse_mass[k], self.inverse_inertia[k]);
+        let of = &self.kinds[self.kind[k] as usize];
+        let (inverse_mass, inverse_inertia) = (of.inverse_mass, of.inverse_inertia);
         if !self.active[k] {
             let full = kick.predicted_motion(b, inverse_mass, inverse_inertia, rolling);
             return (full, DriftReport::default());
@@ -76,7 +76,7 @@ impl Drift<'_> {
             // "Orientation margin").
             Some(q) => {
                 let half_turn = (b.orientation * q.conjugate()).xyz().length().min(1.0);
-                let excess = self.bounding_radius[k] - self.min_semi_axis[k];
+                let excess = self.bounding_radius[k] - of.min_semi_axis;
                 let farthest = travel.length() + 2.0 * half_turn.asin() * excess;
                 farthest * farthest
             }

@@ -6,10 +6,9 @@ use crate::error::{Error, Result};
 use crate::shape::Ellipsoid;
 
 /// Bytes per particle besides its candidate pairs: the engine's particle arrays (body
-/// 152, mass properties with their reciprocals and bookkeeping about 140, bounds and
-/// motions 136, own load
-/// 48, body matrices 144 for ellipsoids) and the run's host copies (snapshot about 110,
-/// height band, setup), rounded up.
+/// 152, kind index, bounding radius and bookkeeping about 60, bounds and motions 136,
+/// own load 48, body matrices 144 and last-build orientation 32 for ellipsoids) and the
+/// run's host copies (snapshot about 110, height band, setup), rounded up.
 const PARTICLE_BYTES: f64 = 800.0;
 
 /// Bytes per candidate pair: ends, state, partner load and incidence (92), plus the

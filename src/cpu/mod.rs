@@ -43,7 +43,7 @@ use crate::engine::{
 };
 use crate::error::{Error, Result};
 use crate::shape::Ellipsoid;
-use bodies::{Body, Kick, Motion, Particles};
+use bodies::{distinct_kinds, Body, Kick, Kind, Motion, Particles};
 use broadphase::GridSpec;
 use contacts::{ChunkReport, ContactContext};
 use drift::{finish_step, store_motions, Drift, DriftReport};
@@ -186,9 +186,13 @@ impl CpuEngine {
     pub fn with_options(setup: &EngineSetup, options: CpuOptions) -> Result<Self> {
         let n = setup.particles.len();
         let skin = resolve_skin(setup, options.skin)?;
-        let shape: Vec<Ellipsoid> = setup.particles.iter().map(|p| p.shape).collect();
         let (mass, inertia) = setup.mass_properties();
-        let bounding_radius: Vec<f64> = shape.iter().map(|s| s.bounding_radius()).collect();
+        let kinds = setup.particles.iter().zip(mass.iter().zip(&inertia));
+        let (kinds, kind) = distinct_kinds(kinds.map(|(p, (&m, &i))| Kind::new(p.shape, m, i)));
+        let bounding_radius: Vec<f64> = kind
+            .iter()
+            .map(|&k| kinds[k as usize].shape.bounding_radius())
+            .collect();
         let largest = bounding_radius.iter().cloned().fold(0.0, f64::max);
         let grid = GridSpec::covering(
             setup.domain_min,
@@ -212,22 +216,19 @@ impl CpuEngine {
                 }
             })
             .collect();
+        let all_spheres = kinds.iter().all(|k| k.shape.is_sphere());
         let mut particles = Particles {
             id: (0..n as u32).collect(),
             slot: (0..n as u32).collect(),
-            min_semi_axis: shape.iter().map(|s| s.semi_axes.min_element()).collect(),
             built_at: body.iter().map(|b| b.position).collect(),
-            built_orientation: if shape.iter().all(|s| s.is_sphere()) {
+            built_orientation: if all_spheres {
                 Vec::new()
             } else {
                 body.iter().map(|b| b.orientation).collect()
             },
-            shape,
+            kind,
+            kinds,
             bounding_radius,
-            inverse_mass: mass.iter().map(|m| 1.0 / m).collect(),
-            inverse_inertia: inertia.iter().map(|i| DVec3::ONE / *i).collect(),
-            mass,
-            inertia,
             body,
             active: vec![true; n],
             fresh: vec![false; n],
@@ -248,7 +249,7 @@ impl CpuEngine {
         let rolling = setup.particle_params.rolling_friction > 0.0
             || setup.walls.iter().any(|w| w.params.rolling_friction > 0.0);
         Ok(Self {
-            keep_warm: particles.shape.iter().any(|s| !s.is_sphere()),
+            keep_warm: !all_spheres,
             particles,
             lists: NeighbourLists::default(),
             motions: Vec::new(),
@@ -336,12 +337,9 @@ impl CpuEngine {
         let p = &self.particles;
         let l = &self.lists;
         let bytes = p.id.capacity() * 8
-            + p.shape.capacity() * size_of::<Ellipsoid>()
-            + p.bounding_radius.capacity() * 16
-            + p.mass.capacity() * 8
-            + p.inertia.capacity() * 24
-            + p.inverse_mass.capacity() * 8
-            + p.inverse_inertia.capacity() * 24
+            + p.kind.capacity() * 4
+            + p.kinds.capacity() * size_of::<Kind>()
+            + p.bounding_radius.capacity() * 8
             + p.body.capacity() * size_of::<Body>()
             + p.active.capacity() * 2
             + p.built_at.capacity() * 24
@@ -379,15 +377,15 @@ impl CpuEngine {
     }
 
     pub fn mass(&self, i: usize) -> f64 {
-        self.particles.mass[self.slot(i)]
+        self.particles.kind(self.slot(i)).mass
     }
 
     pub fn inertia(&self, i: usize) -> DVec3 {
-        self.particles.inertia[self.slot(i)]
+        self.particles.kind(self.slot(i)).inertia
     }
 
     pub fn shape(&self, i: usize) -> &Ellipsoid {
-        &self.particles.shape[self.slot(i)]
+        self.particles.shape(self.slot(i))
     }
 
     /// Contact force (excluding gravity) on particle `i` at the last step.
@@ -407,7 +405,7 @@ impl CpuEngine {
     /// Overrides a particle's motion (for tests that set up impacts).
     pub fn set_motion(&mut self, i: usize, velocity: DVec3, angular_velocity: DVec3) {
         let k = self.slot(i);
-        let inertia = self.particles.inertia[k];
+        let inertia = self.particles.kind(k).inertia;
         let b = &mut self.particles.body[k];
         b.velocity = velocity;
         b.momentum = momentum_of(b.orientation, angular_velocity, inertia);
@@ -426,9 +424,9 @@ impl CpuEngine {
             .map(|&k| k as usize)
             .filter(|&k| p.active[k])
             .map(|k| {
-                let b = &p.body[k];
-                let omega_body = b.momentum / p.inertia[k];
-                0.5 * p.mass[k] * b.velocity.length_squared() + 0.5 * b.momentum.dot(omega_body)
+                let (b, kind) = (&p.body[k], p.kind(k));
+                let omega_body = b.momentum / kind.inertia;
+                0.5 * kind.mass * b.velocity.length_squared() + 0.5 * b.momentum.dot(omega_body)
             })
             .sum()
     }
@@ -439,13 +437,14 @@ impl CpuEngine {
         let (kick, rolling) = (self.kick, self.rolling);
         let Particles {
             body,
-            inverse_mass,
-            inverse_inertia,
+            kind,
+            kinds,
             bounding_radius,
             ..
         } = &mut self.particles;
         let motion = |k: usize, b: &mut Body| {
-            let (m, i) = (inverse_mass[k], inverse_inertia[k]);
+            let of = &kinds[kind[k] as usize];
+            let (m, i) = (of.inverse_mass, of.inverse_inertia);
             let full = if predicted {
                 kick.predicted_motion(b, m, i, rolling)
             } else {
@@ -478,7 +477,7 @@ impl CpuEngine {
             .par_iter_mut()
             .enumerate()
             .with_min_len(PARTICLE_GRAIN)
-            .for_each(|(k, m)| *m = BodyMatrices::new(&p.shape[k], &p.pose(k)));
+            .for_each(|(k, m)| *m = BodyMatrices::new(p.shape(k), &p.pose(k)));
     }
 
     /// The first half kick, drift and free rotation of every active slot, and in the
@@ -498,30 +497,29 @@ impl CpuEngine {
         let Particles {
             body,
             id,
-            inverse_mass,
-            inverse_inertia,
+            kind,
+            kinds,
             active,
             built_at,
             built_orientation,
             bounding_radius,
-            min_semi_axis,
             ..
         } = &mut self.particles;
         let drift = Drift {
             kick,
             exits,
             rolling,
-            inverse_mass,
-            inverse_inertia,
+            kind,
+            kinds,
             active,
             built_at,
             built_orientation,
             bounding_radius,
-            min_semi_axis,
         };
         let motion = |k: usize, b: &mut Body| {
             let failed = if finish_previous {
-                let (m, i) = (inverse_mass[k], inverse_inertia[k]);
+                let of = &kinds[kind[k] as usize];
+                let (m, i) = (of.inverse_mass, of.inverse_inertia);
                 let finite = finish_step(lists, Some(kick), k, b, active[k], m, i);
                 (!finite).then_some(id[k])
             } else {
@@ -650,16 +648,16 @@ impl CpuEngine {
         let other = partner.unwrap_or(0);
         let (reduced_mass, approach, scale, params) = if is_pair {
             (
-                1.0 / (1.0 / p.mass[a] + 1.0 / p.mass[other]),
+                1.0 / (1.0 / p.kind(a).mass + 1.0 / p.kind(other).mass),
                 (self.motions[other].velocity - self.motions[a].velocity).dot(geometry.normal),
-                p.min_semi_axis[a].min(p.min_semi_axis[other]),
+                p.kind(a).min_semi_axis.min(p.kind(other).min_semi_axis),
                 self.particle_params,
             )
         } else {
             (
-                p.mass[a],
+                p.kind(a).mass,
                 -self.motions[a].velocity.dot(geometry.normal),
-                p.min_semi_axis[a],
+                p.kind(a).min_semi_axis,
                 self.walls[other].params,
             )
         };
@@ -686,8 +684,8 @@ impl CpuEngine {
         let lists = &self.lists;
         let Particles {
             body,
-            inverse_mass,
-            inverse_inertia,
+            kind,
+            kinds,
             active,
             id,
             ..
@@ -698,7 +696,8 @@ impl CpuEngine {
             .enumerate()
             .with_min_len(PARTICLE_GRAIN)
             .filter_map(|(k, b)| {
-                let (m, i) = (inverse_mass[k], inverse_inertia[k]);
+                let of = &kinds[kind[k] as usize];
+                let (m, i) = (of.inverse_mass, of.inverse_inertia);
                 let finite = finish_step(lists, step_kick, k, b, active[k], m, i);
                 (!finite).then_some(id[k])
             })
@@ -843,9 +842,9 @@ impl CpuEngine {
             let separated = || {
                 self.keep_warm
                     && crate::contact::center_line_gap(
-                        &p.shape[a],
+                        p.shape(a),
                         &p.pose(a),
-                        &p.shape[b],
+                        p.shape(b),
                         &p.pose(b),
                     )
                     .1 > 0.0

@@ -180,7 +180,7 @@ fn separated_beyond_margin(
     a: usize,
     b: usize,
 ) -> bool {
-    let (shape_a, shape_b) = (&particles.shape[a], &particles.shape[b]);
+    let (shape_a, shape_b) = (particles.shape(a), particles.shape(b));
     if shape_a.is_sphere() && shape_b.is_sphere() {
         return false;
     }
@@ -190,7 +190,7 @@ fn separated_beyond_margin(
         return false;
     }
     let (distance, gap) = center_line_gap(shape_a, &particles.pose(a), shape_b, &particles.pose(b));
-    let excess = |k: usize| particles.bounding_radius[k] - particles.min_semi_axis[k];
+    let excess = |k: usize| particles.bounding_radius[k] - particles.kind(k).min_semi_axis;
     let Some(margin) = orientation_margin(skin, excess(a), excess(b), distance) else {
         return false;
     };

@@ -71,7 +71,9 @@ impl CpuEngine {
         // Back to id order, then the saved histories as lists in id space.
         let by_id: Vec<u32> = self.particles.slot.clone();
         self.particles.permute(&by_id);
-        let state = state.in_momentum_frame(MomentumFrame::IsotropicWorld, &self.particles.inertia);
+        let p = &self.particles;
+        let inertia: Vec<glam::DVec3> = (0..n).map(|k| p.kind(k).inertia).collect();
+        let state = state.in_momentum_frame(MomentumFrame::IsotropicWorld, &inertia);
         let p = &mut self.particles;
         for i in 0..n {
             p.body[i] = Body {
