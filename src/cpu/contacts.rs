@@ -103,7 +103,8 @@ impl ContactContext<'_> {
         self.motions[k].with(DVec3::new(b[0], b[1], b[2]), inverse_inertia)
     }
 
-    /// One candidate pair: geometry and law, its history updated in `state`; the
+    /// One candidate pair: geometry and law, its history updated in `state` and
+    /// `touching`; the
     /// forces when it touches. `SPHERES` is `spheres_only`, a constant so that the
     /// sphere scenes' loop holds only the closed form (no Newton, no warm start, and
     /// its geometry kept in registers rather than merged with the ellipsoid branch's
@@ -112,7 +113,7 @@ impl ContactContext<'_> {
         &self,
         owner: &Owner,
         b: usize,
-        state: &mut PairState,
+        (state, touching): (&mut PairState, &mut bool),
         warm: Option<&mut Option<PairWarmStart>>,
         report: &mut ChunkReport,
         index: usize,
@@ -129,8 +130,8 @@ impl ContactContext<'_> {
             if let Some(w) = warm {
                 *w = None;
             }
-            if state.touching {
-                state.touching = false;
+            if *touching {
+                *touching = false;
                 state.tangential = DVec3::ZERO;
             }
             return None;
@@ -159,7 +160,7 @@ impl ContactContext<'_> {
         }
         report.record_solve(&geometry);
         if !geometry.in_contact {
-            state.touching = false;
+            *touching = false;
             state.tangential = DVec3::ZERO;
             return None;
         }
@@ -172,7 +173,7 @@ impl ContactContext<'_> {
             self.history_dt,
             self.dt,
         );
-        state.touching = true;
+        *touching = true;
         state.tangential = history;
         report.stats.pair_contacts += 1;
         let scale = p.kind(a).min_semi_axis.min(p.kind(b).min_semi_axis);
@@ -211,20 +212,21 @@ impl ContactContext<'_> {
             active: self.particles.active[slot],
             body: self.body(slot),
         };
-        let candidates = view.ends.iter().zip(view.pairs).zip(view.partner_loads);
-        for (q, ((e, s), load)) in candidates.enumerate() {
+        let states = view.pairs.iter_mut().zip(view.touching.iter_mut());
+        let candidates = view.ends.iter().zip(states).zip(view.partner_loads);
+        for (q, ((e, (s, touching)), load)) in candidates.enumerate() {
             debug_assert_eq!(e[0] as usize, slot);
             if let Some(&[_, j]) = ahead.get(q) {
                 self.prefetch_partner::<SPHERES>(j as usize);
             }
-            let was_touching = s.touching;
+            let was_touching = *touching;
             // Sphere lists keep no warm starts: known at compile time.
             let w = if SPHERES {
                 None
             } else {
                 warm.as_mut().map(|w| &mut w[q])
             };
-            match self.pair::<SPHERES>(&owner, e[1] as usize, s, w, report, first + q) {
+            match self.pair::<SPHERES>(&owner, e[1] as usize, (s, touching), w, report, first + q) {
                 Some(f) => {
                     own.force += f.force_on_i;
                     own.torque += f.torque_on_i;
@@ -361,6 +363,7 @@ struct Owner {
 struct SlotPairs<'a> {
     ends: &'a [[u32; 2]],
     pairs: &'a mut [PairState],
+    touching: &'a mut [bool],
     partner_loads: &'a mut [PartnerLoad],
     /// `None` when the lists keep no warm starts (spheres only).
     warm: Option<&'a mut [Option<PairWarmStart>]>,
@@ -371,6 +374,7 @@ impl<'a> SlotPairs<'a> {
     fn split_at(self, mid: usize) -> (SlotPairs<'a>, SlotPairs<'a>) {
         let (e0, e1) = self.ends.split_at(mid);
         let (p0, p1) = self.pairs.split_at_mut(mid);
+        let (t0, t1) = self.touching.split_at_mut(mid);
         let (l0, l1) = self.partner_loads.split_at_mut(mid);
         let (w0, w1) = match self.warm {
             Some(w) => {
@@ -379,13 +383,14 @@ impl<'a> SlotPairs<'a> {
             }
             None => (None, None),
         };
-        let view = |ends, pairs, partner_loads, warm| SlotPairs {
+        let view = |ends, pairs, touching, partner_loads, warm| SlotPairs {
             ends,
             pairs,
+            touching,
             partner_loads,
             warm,
         };
-        (view(e0, p0, l0, w0), view(e1, p1, l1, w1))
+        (view(e0, p0, t0, l0, w0), view(e1, p1, t1, l1, w1))
     }
 }
 
@@ -402,6 +407,7 @@ pub fn evaluate_pairs(
         ends,
         pair_start,
         pairs,
+        touching,
         partner_loads,
         own_loads,
         warm,
@@ -410,6 +416,7 @@ pub fn evaluate_pairs(
     let view = SlotPairs {
         ends,
         pairs,
+        touching,
         partner_loads,
         warm: (!warm.is_empty()).then_some(&mut warm[..]),
     };
@@ -435,6 +442,7 @@ fn evaluate_slots<const SPHERES: bool>(
         let SlotPairs {
             ends,
             pairs,
+            touching,
             partner_loads,
             mut warm,
         } = view;
@@ -445,6 +453,7 @@ fn evaluate_slots<const SPHERES: bool>(
             let view = SlotPairs {
                 ends: &ends[mine.clone()],
                 pairs: &mut pairs[mine.clone()],
+                touching: &mut touching[mine.clone()],
                 partner_loads: &mut partner_loads[mine.clone()],
                 warm: warm.as_deref_mut().map(|w| &mut w[mine.clone()]),
             };

@@ -11,13 +11,14 @@ use crate::shape::Ellipsoid;
 /// run's host copies (snapshot about 110, height band, setup), rounded up.
 const PARTICLE_BYTES: f64 = 800.0;
 
-/// Bytes per candidate pair: ends, state, partner load and incidence (92), plus the
-/// deepest-point warm start (72) for ellipsoids (docs/ENGINES.md, "Contact records").
+/// Bytes per candidate pair: ends, history, touching flag, partner load and incidence
+/// (85), plus the deepest-point warm start (72) for ellipsoids (docs/ENGINES.md,
+/// "Contact records").
 fn pair_bytes(shape: &Ellipsoid) -> f64 {
     if shape.is_sphere() {
-        92.0
+        85.0
     } else {
-        164.0
+        157.0
     }
 }
 

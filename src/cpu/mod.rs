@@ -351,6 +351,7 @@ impl CpuEngine {
             + l.ends.capacity() * 8
             + l.pair_start.capacity() * 4
             + l.pairs.capacity() * size_of::<neighbours::PairState>()
+            + l.touching.capacity()
             + l.partner_loads.capacity() * size_of::<neighbours::PartnerLoad>()
             + l.own_loads.capacity() * size_of::<neighbours::OwnLoad>()
             + l.warm.capacity() * size_of::<Option<crate::contact::PairWarmStart>>()

@@ -21,13 +21,12 @@ use crate::engine::{Wall, WallHistory, WallSpec};
 use glam::DVec3;
 use rayon::prelude::*;
 
-/// Per-pair state that survives from step to step.
+/// Per-pair history that survives from step to step. Whether the pair touched is kept
+/// apart ([`NeighbourLists::touching`]): a flag here would pad 24 bytes to 32.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PairState {
     /// Accumulated tangential displacement (m); zero when not touching.
     pub tangential: DVec3,
-    /// In contact at the last evaluation.
-    pub touching: bool,
 }
 
 /// What a pair's second particle `j` receives, kept for its gather: `-force_on_i` and
@@ -82,6 +81,8 @@ pub struct NeighbourLists {
     pub ends: Vec<[u32; 2]>,
     pub pair_start: Vec<u32>,
     pub pairs: Vec<PairState>,
+    /// Whether each pair was in contact at the last evaluation, parallel to `pairs`.
+    pub touching: Vec<bool>,
     /// What each pair's `j` receives, parallel to `pairs`.
     pub partner_loads: Vec<PartnerLoad>,
     /// Each slot's own-pair sum of the last evaluation.
@@ -144,15 +145,14 @@ pub fn orientation_margin(skin: f64, excess_i: f64, excess_j: f64, distance: f64
     Some(skin + (excess_i + excess_j) * x.asin() + MARGIN_SLACK * distance)
 }
 
+/// What a pair carries from the previous build by id: its history, whether it touched
+/// and its warm start.
+type Carried = (PairState, bool, Option<PairWarmStart>);
+
 /// The history a pair `(a, b)` (slots) carries from the previous build by id: none for
 /// a first build or a particle placed since.
-fn carried(
-    particles: &Particles,
-    previous: Option<&Previous>,
-    a: usize,
-    b: usize,
-) -> (PairState, Option<PairWarmStart>) {
-    let none = (PairState::default(), None);
+fn carried(particles: &Particles, previous: Option<&Previous>, a: usize, b: usize) -> Carried {
+    let none = (PairState::default(), false, None);
     let Some(prev) = previous else { return none };
     if particles.fresh[a] || particles.fresh[b] {
         return none;
@@ -162,6 +162,7 @@ fn carried(
     match prev.lists.find_pair(old_owner, idb, prev.id) {
         Some(p) => (
             prev.lists.pairs[p],
+            prev.lists.touching[p],
             prev.lists.warm.get(p).copied().flatten(),
         ),
         None => none,
@@ -197,8 +198,8 @@ fn separated_beyond_margin(
     if !(gap > margin) {
         return false;
     }
-    let (state, warm) = carried(particles, previous, a, b);
-    state == PairState::default() && warm.is_none()
+    let (state, touching, warm) = carried(particles, previous, a, b);
+    state == PairState::default() && !touching && warm.is_none()
 }
 
 impl NeighbourLists {
@@ -336,12 +337,17 @@ pub fn build(
     }
 
     // Histories carried over by id.
-    let carried: Vec<(PairState, Option<PairWarmStart>)> = ends
+    let carried: Vec<Carried> = ends
         .par_iter()
         .map(|&[a, b]| carried(particles, previous, a as usize, b as usize))
         .collect();
-    let (pairs, warm): (Vec<PairState>, Vec<Option<PairWarmStart>>) = carried.into_iter().unzip();
-    let warm = if keep_warm { warm } else { Vec::new() };
+    let pairs = carried.iter().map(|c| c.0).collect();
+    let touching = carried.iter().map(|c| c.1).collect();
+    let warm = if keep_warm {
+        carried.iter().map(|c| c.2).collect()
+    } else {
+        Vec::new()
+    };
 
     // Incidence: the pairs in which each slot is the second particle, by the first
     // particle's id (all below the slot's own id): the first half of its force sum.
@@ -401,6 +407,7 @@ pub fn build(
         ends,
         pair_start,
         pairs,
+        touching,
         warm,
         incidence_start,
         incidence,
@@ -417,7 +424,7 @@ mod tests {
     #[test]
     fn record_sizes_are_as_documented() {
         use std::mem::size_of;
-        assert_eq!(size_of::<PairState>(), 32);
+        assert_eq!(size_of::<PairState>(), 24);
         assert_eq!(size_of::<PartnerLoad>(), 48);
         assert_eq!(size_of::<OwnLoad>(), 48);
         assert_eq!(size_of::<Option<PairWarmStart>>(), 72);

@@ -16,13 +16,10 @@ impl CpuEngine {
         let n = p.len();
         let slots: Vec<usize> = p.slot.iter().map(|&k| k as usize).collect();
         let mut pair_history = vec![Vec::new(); n];
-        for (e, (s, w)) in l.ends.iter().zip(
-            l.pairs
-                .iter()
-                .zip((0..l.ends.len()).map(|q| l.warm.get(q).copied().flatten())),
-        ) {
+        for (q, (e, s)) in l.ends.iter().zip(&l.pairs).enumerate() {
+            let w = l.warm.get(q).copied().flatten();
             let (a, b) = (e[0] as usize, e[1] as usize);
-            if p.fresh[a] || p.fresh[b] || !(s.touching || w.is_some()) {
+            if p.fresh[a] || p.fresh[b] || !(l.touching[q] || w.is_some()) {
                 continue;
             }
             pair_history[p.id[a] as usize].push(PairHistory {
@@ -106,8 +103,8 @@ impl CpuEngine {
                 saved.ends.push([i as u32, h.partner]);
                 saved.pairs.push(PairState {
                     tangential: h.tangential,
-                    ..Default::default()
                 });
+                saved.touching.push(false);
                 saved.warm.push(h.warm);
             }
             saved.pair_start[i + 1] = saved.ends.len() as u32;
