@@ -7,14 +7,16 @@
 //! and the pair's `j` receives exactly `-f` (action equals reaction bitwise).
 
 use super::bodies::{Motion, Particles};
-use super::neighbours::{NeighbourLists, OwnLoad, PairState, PartnerLoad, WallEntry, WallRecord};
+use super::neighbours::{
+    NeighbourLists, OwnLoad, PairState, PartnerLoad, StoredWarm, WallEntry, WallRecord,
+};
 use super::prefetch::prefetch_element;
 use crate::contact::geometry::{SolverSettings, WarmPoint};
 use crate::contact::law::{contact_force, BodyMotion, ContactForce, PairParams};
 use crate::contact::walls::{cylinder_contact, for_each_plate_contact, plane_contact};
 use crate::contact::{
     placed_pair_contact, sphere_pair, BodyMatrices, ContactGeometry, OverlapDefinition,
-    PairWarmStart, PlacedEllipsoid,
+    PlacedEllipsoid,
 };
 use crate::engine::{PairLoad, SolverStats, Wall, WallHistory, WallLoad, WallSpec};
 use crate::shape::Pose;
@@ -114,7 +116,7 @@ impl ContactContext<'_> {
         owner: &Owner,
         b: usize,
         (state, touching): (&mut PairState, &mut bool),
-        warm: Option<&mut Option<PairWarmStart>>,
+        warm: Option<&mut StoredWarm>,
         report: &mut ChunkReport,
         index: usize,
     ) -> Option<ContactForce> {
@@ -128,7 +130,7 @@ impl ContactContext<'_> {
         let apart = separation.length_squared() >= reach * reach;
         if apart || !(owner.active && p.active[b]) {
             if let Some(w) = warm {
-                *w = None;
+                *w = StoredWarm::NONE;
             }
             if *touching {
                 *touching = false;
@@ -150,13 +152,13 @@ impl ContactContext<'_> {
             placed_pair_contact(
                 &placed(a, ba),
                 &placed(b, bb),
-                warm.as_ref().and_then(|w| **w),
+                warm.as_ref().and_then(|w| w.get()),
                 self.overlap,
                 self.solver,
             )
         };
         if let Some(w) = warm {
-            *w = next_warm;
+            *w = StoredWarm::of(next_warm);
         }
         report.record_solve(&geometry);
         if !geometry.in_contact {
@@ -366,7 +368,7 @@ struct SlotPairs<'a> {
     touching: &'a mut [bool],
     partner_loads: &'a mut [PartnerLoad],
     /// `None` when the lists keep no warm starts (spheres only).
-    warm: Option<&'a mut [Option<PairWarmStart>]>,
+    warm: Option<&'a mut [StoredWarm]>,
 }
 
 impl<'a> SlotPairs<'a> {

@@ -12,13 +12,13 @@ use crate::shape::Ellipsoid;
 const PARTICLE_BYTES: f64 = 800.0;
 
 /// Bytes per candidate pair: ends, history, touching flag, partner load and incidence
-/// (85), plus the deepest-point warm start (72) for ellipsoids (docs/ENGINES.md,
+/// (85), plus the deepest-point warm start (64) for ellipsoids (docs/ENGINES.md,
 /// "Contact records").
 fn pair_bytes(shape: &Ellipsoid) -> f64 {
     if shape.is_sphere() {
         85.0
     } else {
-        157.0
+        149.0
     }
 }
 

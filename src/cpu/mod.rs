@@ -354,7 +354,7 @@ impl CpuEngine {
             + l.touching.capacity()
             + l.partner_loads.capacity() * size_of::<neighbours::PartnerLoad>()
             + l.own_loads.capacity() * size_of::<neighbours::OwnLoad>()
-            + l.warm.capacity() * size_of::<Option<crate::contact::PairWarmStart>>()
+            + l.warm.capacity() * size_of::<neighbours::StoredWarm>()
             + l.incidence_start.capacity() * 4
             + l.incidence.capacity() * 4
             + l.wall_start.capacity() * 4

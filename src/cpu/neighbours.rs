@@ -16,6 +16,7 @@
 
 use super::bodies::Particles;
 use super::broadphase::{CellList, GridSpec};
+use crate::contact::geometry::WarmPoint;
 use crate::contact::{center_line_gap, PairWarmStart};
 use crate::engine::{Wall, WallHistory, WallSpec};
 use glam::DVec3;
@@ -27,6 +28,37 @@ use rayon::prelude::*;
 pub struct PairState {
     /// Accumulated tangential displacement (m); zero when not touching.
     pub tangential: DVec3,
+}
+
+/// A pair's deepest-point warm start as the lists keep it: the [`PairWarmStart`]
+/// itself, with "none" marked by a NaN of its own payload in `i`'s multiplier, a value
+/// no solve produces. 64 bytes where an `Option` takes 72.
+#[derive(Clone, Copy, Debug)]
+pub struct StoredWarm(PairWarmStart);
+
+/// The bits of [`StoredWarm::NONE`]'s multiplier: a quiet NaN with payload "WARM".
+const NO_WARM: u64 = 0x7ff8_0000_5741_524d;
+
+impl StoredWarm {
+    pub const NONE: StoredWarm = StoredWarm(PairWarmStart {
+        i: WarmPoint {
+            body_offset: DVec3::ZERO,
+            multiplier: f64::from_bits(NO_WARM),
+        },
+        j: WarmPoint {
+            body_offset: DVec3::ZERO,
+            multiplier: 0.0,
+        },
+    });
+
+    pub fn of(warm: Option<PairWarmStart>) -> Self {
+        warm.map_or(Self::NONE, StoredWarm)
+    }
+
+    #[inline]
+    pub fn get(&self) -> Option<PairWarmStart> {
+        (self.0.i.multiplier.to_bits() != NO_WARM).then_some(self.0)
+    }
 }
 
 /// What a pair's second particle `j` receives, kept for its gather: `-force_on_i` and
@@ -89,7 +121,7 @@ pub struct NeighbourLists {
     pub own_loads: Vec<OwnLoad>,
     /// Warm starts of the deepest-point solver, parallel to `pairs`; empty when every
     /// particle is a sphere (the closed form needs none).
-    pub warm: Vec<Option<PairWarmStart>>,
+    pub warm: Vec<StoredWarm>,
     /// For each slot, the pairs in which it is `j`, by ascending `id(i)`. A slot's force
     /// is its own-pair sum, then these, then its walls: each part in ascending partner
     /// id, so a sum never depends on memory order or thread count.
@@ -163,7 +195,7 @@ fn carried(particles: &Particles, previous: Option<&Previous>, a: usize, b: usiz
         Some(p) => (
             prev.lists.pairs[p],
             prev.lists.touching[p],
-            prev.lists.warm.get(p).copied().flatten(),
+            prev.lists.warm.get(p).and_then(StoredWarm::get),
         ),
         None => none,
     }
@@ -344,7 +376,7 @@ pub fn build(
     let pairs = carried.iter().map(|c| c.0).collect();
     let touching = carried.iter().map(|c| c.1).collect();
     let warm = if keep_warm {
-        carried.iter().map(|c| c.2).collect()
+        carried.iter().map(|c| StoredWarm::of(c.2)).collect()
     } else {
         Vec::new()
     };
@@ -420,6 +452,27 @@ pub fn build(
 mod tests {
     use super::*;
 
+    /// A stored warm start gives back what was stored, `None` included, whatever the
+    /// multipliers hold (a solve's own NaN too); only the marker reads as none.
+    #[test]
+    fn stored_warm_starts_round_trip() {
+        let point = |x: f64, m: f64| WarmPoint {
+            body_offset: DVec3::new(x, -x, 0.5 * x),
+            multiplier: m,
+        };
+        for m in [0.0, -0.0, 1e-3, f64::NAN, f64::INFINITY, -2.0] {
+            let warm = PairWarmStart {
+                i: point(1e-3, m),
+                j: point(-2e-3, 0.25),
+            };
+            let back = StoredWarm::of(Some(warm)).get().expect("stored warm start");
+            assert_eq!(back.i.multiplier.to_bits(), m.to_bits());
+            assert_eq!((back.i.body_offset, back.j), (warm.i.body_offset, warm.j));
+        }
+        assert!(StoredWarm::of(None).get().is_none());
+        assert!(StoredWarm::NONE.get().is_none());
+    }
+
     /// The record sizes docs/ENGINES.md quotes.
     #[test]
     fn record_sizes_are_as_documented() {
@@ -427,7 +480,7 @@ mod tests {
         assert_eq!(size_of::<PairState>(), 24);
         assert_eq!(size_of::<PartnerLoad>(), 48);
         assert_eq!(size_of::<OwnLoad>(), 48);
-        assert_eq!(size_of::<Option<PairWarmStart>>(), 72);
+        assert_eq!(size_of::<StoredWarm>(), 64);
         assert_eq!(size_of::<WallEntry>(), 176);
         assert_eq!(size_of::<WallRecord>(), 32);
         assert_eq!(size_of::<super::super::bodies::Body>(), 152);

@@ -2,7 +2,7 @@
 //! from the slot-ordered storage and restored into it.
 
 use super::bodies::Body;
-use super::neighbours::{NeighbourLists, PairState, WallEntry, WallRecord};
+use super::neighbours::{NeighbourLists, PairState, StoredWarm, WallEntry, WallRecord};
 use super::CpuEngine;
 use crate::engine::{EngineState, MomentumFrame, PairHistory};
 use crate::error::{Error, Result};
@@ -17,7 +17,7 @@ impl CpuEngine {
         let slots: Vec<usize> = p.slot.iter().map(|&k| k as usize).collect();
         let mut pair_history = vec![Vec::new(); n];
         for (q, (e, s)) in l.ends.iter().zip(&l.pairs).enumerate() {
-            let w = l.warm.get(q).copied().flatten();
+            let w = l.warm.get(q).and_then(StoredWarm::get);
             let (a, b) = (e[0] as usize, e[1] as usize);
             if p.fresh[a] || p.fresh[b] || !(l.touching[q] || w.is_some()) {
                 continue;
@@ -105,7 +105,7 @@ impl CpuEngine {
                     tangential: h.tangential,
                 });
                 saved.touching.push(false);
-                saved.warm.push(h.warm);
+                saved.warm.push(StoredWarm::of(h.warm));
             }
             saved.pair_start[i + 1] = saved.ends.len() as u32;
         }
