@@ -6,7 +6,7 @@
 //! (in scene order). So results are bitwise the same for any thread count and any memory order,
 //! and the pair's `j` receives exactly `-f` (action equals reaction bitwise).
 
-use super::bodies::{Motion, Particles};
+use super::bodies::{Body, Motion, Particles};
 use super::neighbours::{
     NeighbourLists, OwnLoad, PairState, PartnerLoad, StoredWarm, WallEntry, WallRecord,
 };
@@ -397,13 +397,16 @@ impl<'a> SlotPairs<'a> {
 }
 
 /// Evaluates every candidate pair, [`SLOT_CHUNK`] owner slots to a chunk, chunks in
-/// parallel (split in halves without allocating).
+/// parallel (split in halves without allocating). Each slot's own-pair sum goes into
+/// its body's force and torque (`bodies`, in slot order), where the gather goes on
+/// from it: no per-slot array in between.
 pub fn evaluate_pairs(
     ctx: &ContactContext,
     lists: &mut NeighbourLists,
+    bodies: &mut [Body],
     reports: &mut Vec<ChunkReport>,
 ) {
-    let n = lists.own_loads.len();
+    let n = bodies.len();
     reports.resize_with(n.div_ceil(SLOT_CHUNK), ChunkReport::default);
     let NeighbourLists {
         ends,
@@ -411,7 +414,6 @@ pub fn evaluate_pairs(
         pairs,
         touching,
         partner_loads,
-        own_loads,
         warm,
         ..
     } = lists;
@@ -423,20 +425,20 @@ pub fn evaluate_pairs(
         warm: (!warm.is_empty()).then_some(&mut warm[..]),
     };
     if ctx.spheres_only {
-        evaluate_slots::<true>(ctx, pair_start, 0, view, own_loads, reports);
+        evaluate_slots::<true>(ctx, pair_start, 0, view, bodies, reports);
     } else {
-        evaluate_slots::<false>(ctx, pair_start, 0, view, own_loads, reports);
+        evaluate_slots::<false>(ctx, pair_start, 0, view, bodies, reports);
     }
 }
 
-/// Slots `first_slot..first_slot + own.len()`, whose pairs are `view`, one chunk per
+/// Slots `first_slot..first_slot + bodies.len()`, whose pairs are `view`, one chunk per
 /// report: a single chunk in sequence, more by halves in parallel.
 fn evaluate_slots<const SPHERES: bool>(
     ctx: &ContactContext,
     pair_start: &[u32],
     first_slot: usize,
     view: SlotPairs,
-    own: &mut [OwnLoad],
+    bodies: &mut [Body],
     reports: &mut [ChunkReport],
 ) {
     if let [report] = reports {
@@ -449,7 +451,7 @@ fn evaluate_slots<const SPHERES: bool>(
             mut warm,
         } = view;
         let base = pair_start[first_slot] as usize;
-        for (k, own) in (first_slot..).zip(own.iter_mut()) {
+        for (k, body) in (first_slot..).zip(bodies.iter_mut()) {
             // Slot k's pairs, as offsets into this chunk's share of the lists.
             let mine = pair_start[k] as usize - base..pair_start[k + 1] as usize - base;
             let view = SlotPairs {
@@ -460,7 +462,9 @@ fn evaluate_slots<const SPHERES: bool>(
                 warm: warm.as_deref_mut().map(|w| &mut w[mine.clone()]),
             };
             let ahead = ends.get(mine.start + PREFETCH_AHEAD..).unwrap_or(&[]);
-            *own = ctx.slot_pairs::<SPHERES>(k, base + mine.start, view, ahead, report);
+            let own = ctx.slot_pairs::<SPHERES>(k, base + mine.start, view, ahead, report);
+            body.force = own.force;
+            body.torque = own.torque;
         }
         return;
     }
@@ -470,7 +474,7 @@ fn evaluate_slots<const SPHERES: bool>(
     let half = reports.len() / 2;
     let mid_slot = first_slot + half * SLOT_CHUNK;
     let (r0, r1) = reports.split_at_mut(half);
-    let (o0, o1) = own.split_at_mut(half * SLOT_CHUNK);
+    let (o0, o1) = bodies.split_at_mut(half * SLOT_CHUNK);
     let (v0, v1) = view.split_at((pair_start[mid_slot] - pair_start[first_slot]) as usize);
     rayon::join(
         || evaluate_slots::<SPHERES>(ctx, pair_start, first_slot, v0, o0, r0),

@@ -92,7 +92,8 @@ impl Drift<'_> {
 }
 
 /// The end of a step for slot `k`: its force and torque summed from its contacts
-/// ([`gather::gather`]; zero for a parked slot) and, with `kick`, its second half kick.
+/// ([`gather::gather`], on from the own-pair sum the pair stage left in `b`; zero for a
+/// parked slot) and, with `kick`, its second half kick.
 /// False when the kick left the state non-finite.
 #[inline]
 pub fn finish_step(
@@ -109,7 +110,7 @@ pub fn finish_step(
         b.torque = DVec3::ZERO;
         return true;
     }
-    let (f, t) = gather::gather(lists, k);
+    let (f, t) = gather::gather(lists, k, (b.force, b.torque));
     b.force = f;
     b.torque = t;
     kick.is_none_or(|kick| kick.second_half(b, inverse_mass, inverse_inertia))

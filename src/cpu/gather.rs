@@ -2,7 +2,7 @@
 //! from its contacts in a fixed order, so that sums never depend on memory order or
 //! thread count (docs/ENGINES.md, "Determinism").
 
-use super::neighbours::{NeighbourLists, OwnLoad};
+use super::neighbours::NeighbourLists;
 use super::prefetch::prefetch_element;
 use glam::DVec3;
 
@@ -10,14 +10,11 @@ use glam::DVec3;
 pub const GATHER_AHEAD: usize = 8;
 
 /// Force and torque on slot `k` from its contacts: its own pairs (partners of higher
-/// id, ascending, summed as they were evaluated), then the loads its partners of lower
-/// id left it (ascending), then walls in scene order, each wall's contacts in the
-/// order the wall gave them.
-pub fn gather(lists: &NeighbourLists, k: usize) -> (DVec3, DVec3) {
-    let OwnLoad {
-        mut force,
-        mut torque,
-    } = lists.own_loads[k];
+/// id, ascending, summed as they were evaluated: `own`, which the pair stage left in
+/// the body), then the loads its partners of lower id left it (ascending), then walls
+/// in scene order, each wall's contacts in the order the wall gave them.
+pub fn gather(lists: &NeighbourLists, k: usize, own: (DVec3, DVec3)) -> (DVec3, DVec3) {
+    let (mut force, mut torque) = own;
     let range = lists.incidence_start[k] as usize..lists.incidence_start[k + 1] as usize;
     // The loads are spread over the whole pair array, and waiting for them was most of
     // the gather's time: each entry asks for the load [`GATHER_AHEAD`] entries on in

@@ -353,7 +353,6 @@ impl CpuEngine {
             + l.pairs.capacity() * size_of::<neighbours::PairState>()
             + l.touching.capacity()
             + l.partner_loads.capacity() * size_of::<neighbours::PartnerLoad>()
-            + l.own_loads.capacity() * size_of::<neighbours::OwnLoad>()
             + l.warm.capacity() * size_of::<neighbours::StoredWarm>()
             + l.incidence_start.capacity() * 4
             + l.incidence.capacity() * 4
@@ -576,24 +575,37 @@ impl CpuEngine {
     /// `history_dt` is the time over which tangential displacement accrues.
     fn evaluate_contacts(&mut self, history_dt: f64) -> Result<()> {
         let clock = std::time::Instant::now();
-        let ctx = ContactContext {
-            particles: &self.particles,
-            motions: &self.motions,
-            inverse_inertia: &self.inverse_inertia,
-            bounds: &self.bounds,
-            matrices: &self.matrices,
-            params: &self.particle_params,
-            walls: &self.walls,
-            overlap: self.overlap,
-            solver: &self.solver,
-            history_dt,
-            dt: self.kick.dt,
-            max_overlap_fraction: MAX_OVERLAP_FRACTION,
-            record_loads: self.record_loads,
-            spheres_only: !self.keep_warm,
-        };
-        contacts::evaluate_pairs(&ctx, &mut self.lists, &mut self.pair_reports);
+        // The pair stage writes each slot's own-pair sum into its body and reads no
+        // body (its positions and velocities come from `bounds` and `motions`), so the
+        // bodies are lent to it apart from the rest of the particles.
+        // One context for each stage: the pairs' sees the particles without their
+        // bodies.
+        macro_rules! context {
+            ($particles:expr) => {
+                ContactContext {
+                    particles: $particles,
+                    motions: &self.motions,
+                    inverse_inertia: &self.inverse_inertia,
+                    bounds: &self.bounds,
+                    matrices: &self.matrices,
+                    params: &self.particle_params,
+                    walls: &self.walls,
+                    overlap: self.overlap,
+                    solver: &self.solver,
+                    history_dt,
+                    dt: self.kick.dt,
+                    max_overlap_fraction: MAX_OVERLAP_FRACTION,
+                    record_loads: self.record_loads,
+                    spheres_only: !self.keep_warm,
+                }
+            };
+        }
+        let mut bodies = std::mem::take(&mut self.particles.body);
+        let ctx = context!(&self.particles);
+        contacts::evaluate_pairs(&ctx, &mut self.lists, &mut bodies, &mut self.pair_reports);
+        self.particles.body = bodies;
         let t_pairs = clock.elapsed().as_secs_f64();
+        let ctx = context!(&self.particles);
         contacts::evaluate_walls(&ctx, &mut self.lists, &mut self.wall_reports);
         self.stage_times.pairs += t_pairs;
         self.stage_times.walls += clock.elapsed().as_secs_f64() - t_pairs;

@@ -79,7 +79,8 @@ impl PartnerLoad {
 }
 
 /// The sum of a slot's own pairs (those where it is `i`), by the partner's ascending
-/// id, accumulated while they are evaluated.
+/// id, accumulated while they are evaluated and left in the slot's body force and
+/// torque for the gather.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct OwnLoad {
     pub force: DVec3,
@@ -117,8 +118,6 @@ pub struct NeighbourLists {
     pub touching: Vec<bool>,
     /// What each pair's `j` receives, parallel to `pairs`.
     pub partner_loads: Vec<PartnerLoad>,
-    /// Each slot's own-pair sum of the last evaluation.
-    pub own_loads: Vec<OwnLoad>,
     /// Warm starts of the deepest-point solver, parallel to `pairs`; empty when every
     /// particle is a sphere (the closed form needs none).
     pub warm: Vec<StoredWarm>,
@@ -435,7 +434,6 @@ pub fn build(
 
     NeighbourLists {
         partner_loads: vec![PartnerLoad::IDLE; ends.len()],
-        own_loads: vec![OwnLoad::default(); n],
         ends,
         pair_start,
         pairs,
@@ -479,7 +477,6 @@ mod tests {
         use std::mem::size_of;
         assert_eq!(size_of::<PairState>(), 24);
         assert_eq!(size_of::<PartnerLoad>(), 48);
-        assert_eq!(size_of::<OwnLoad>(), 48);
         assert_eq!(size_of::<StoredWarm>(), 64);
         assert_eq!(size_of::<WallEntry>(), 176);
         assert_eq!(size_of::<WallRecord>(), 32);
