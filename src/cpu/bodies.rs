@@ -156,15 +156,15 @@ impl Particles {
 }
 
 /// The velocities of a body that the contact law reads, without its centre (kept in
-/// the engine's compact bounds) or world inverse inertia (kept apart, and only with
-/// rolling friction): 104 bytes instead of `BodyMotion`'s 200 for the pair loop.
+/// the engine's compact bounds), inverse mass (its kind's) or world inverse inertia
+/// (kept apart, and only with rolling friction): 96 bytes instead of `BodyMotion`'s
+/// 200 for the pair loop.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Motion {
     pub velocity: DVec3,
     pub angular_velocity: DVec3,
     pub mid_velocity: DVec3,
     pub mid_angular_velocity: DVec3,
-    pub inverse_mass: f64,
 }
 
 impl Motion {
@@ -174,19 +174,19 @@ impl Motion {
             angular_velocity: m.angular_velocity,
             mid_velocity: m.mid_velocity,
             mid_angular_velocity: m.mid_angular_velocity,
-            inverse_mass: m.inverse_mass,
         }
     }
 
-    /// The full `BodyMotion` again, with its centre and world inverse inertia.
-    pub fn with(&self, center: DVec3, inverse_inertia: DMat3) -> BodyMotion {
+    /// The full `BodyMotion` again, with its centre, inverse mass and world inverse
+    /// inertia.
+    pub fn with(&self, center: DVec3, inverse_mass: f64, inverse_inertia: DMat3) -> BodyMotion {
         BodyMotion {
             center,
             velocity: self.velocity,
             angular_velocity: self.angular_velocity,
             mid_velocity: self.mid_velocity,
             mid_angular_velocity: self.mid_angular_velocity,
-            inverse_mass: self.inverse_mass,
+            inverse_mass,
             inverse_inertia,
         }
     }

@@ -102,7 +102,8 @@ impl ContactContext<'_> {
     fn body(&self, k: usize) -> BodyMotion {
         let b = self.bounds[k];
         let inverse_inertia = self.inverse_inertia.get(k).copied().unwrap_or(DMat3::ZERO);
-        self.motions[k].with(DVec3::new(b[0], b[1], b[2]), inverse_inertia)
+        let inverse_mass = self.particles.kind(k).inverse_mass;
+        self.motions[k].with(DVec3::new(b[0], b[1], b[2]), inverse_mass, inverse_inertia)
     }
 
     /// One candidate pair: geometry and law, its history updated in `state` and
@@ -244,18 +245,18 @@ impl ContactContext<'_> {
         own
     }
 
-    /// Asks the cache for what a pair reads of its partner `j` (bounds and motion),
+    /// Asks the cache for what a pair reads of its partner `j` (bounds, motion, kind),
     /// [`PREFETCH_AHEAD`] candidates before the pair needs it: the partners are spread
     /// over the slots around the owner (docs/ENGINES.md, "Memory order"), and their
     /// reads were the pair loop's longest waits. A hint only: no result depends on it.
-    /// Ellipsoids add the partner's shape and body matrices, the first reads of the
-    /// centre-line test.
+    /// Ellipsoids add the partner's body matrices, the first reads of the centre-line
+    /// test.
     #[inline(always)]
     fn prefetch_partner<const SPHERES: bool>(&self, j: usize) {
         prefetch_element(self.bounds, j);
         prefetch_element(self.motions, j);
+        prefetch_element(&self.particles.kind, j);
         if !SPHERES {
-            prefetch_element(&self.particles.kind, j);
             prefetch_element(self.matrices, j);
         }
     }
@@ -289,7 +290,7 @@ impl ContactContext<'_> {
                     tangential: DVec3::ZERO,
                     warm,
                 },
-                load: None,
+                load: WallEntry::IDLE,
             };
             if geometry.in_contact {
                 // Nearest previous contact with this wall within the particle size.
@@ -312,7 +313,7 @@ impl ContactContext<'_> {
                     self.dt,
                 );
                 entry.history.tangential = tangential;
-                entry.load = Some((f.force_on_i, f.torque_on_i, geometry.normal));
+                entry.load = (f.force_on_i, f.torque_on_i);
                 report.stats.wall_contacts += 1;
                 if report.excess.is_none()
                     && geometry.overlap > self.max_overlap_fraction * p.kind(k).min_semi_axis

@@ -6,7 +6,7 @@ use crate::error::{Error, Result};
 use crate::shape::Ellipsoid;
 
 /// Bytes per particle besides its candidate pairs: the engine's particle arrays (body
-/// 152, kind index, bounding radius and bookkeeping about 60, bounds and motions 136,
+/// 152, kind index, bounding radius and bookkeeping about 60, bounds and motions 128,
 /// body matrices 144 and last-build orientation 32 for ellipsoids) and the
 /// run's host copies (snapshot about 110, height band, setup), rounded up.
 const PARTICLE_BYTES: f64 = 800.0;

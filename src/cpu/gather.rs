@@ -34,10 +34,10 @@ pub fn gather(lists: &NeighbourLists, k: usize, own: (DVec3, DVec3)) -> (DVec3, 
     }
     for record in &lists.walls[lists.walls_of(k)] {
         for entry in &record.entries {
-            if let Some((f, t, _)) = entry.load {
-                force += f;
-                torque += t;
-            }
+            // An idle entry holds -0, which changes no sum: no branch.
+            let (f, t) = entry.load;
+            force += f;
+            torque += t;
         }
     }
     (force, torque)

@@ -87,12 +87,19 @@ pub struct OwnLoad {
     pub torque: DVec3,
 }
 
-/// One contact of a particle with a wall: its history and, when touching, its load.
+/// One contact of a particle with a wall: its history and this step's load.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WallEntry {
     pub history: WallHistory,
-    /// Force and torque on the particle, and the normal into the wall, when touching.
-    pub load: Option<(DVec3, DVec3, DVec3)>,
+    /// Force and torque on the particle; [`WallEntry::IDLE`] when not touching.
+    pub load: (DVec3, DVec3),
+}
+
+impl WallEntry {
+    /// The load of an entry that does not touch: `-0` force and torque, which the
+    /// gather's `x + (-0)` leaves bitwise unchanged for every `x`, signed zeros
+    /// included (as [`PartnerLoad::IDLE`] does for pairs), so it needs no tag.
+    pub const IDLE: (DVec3, DVec3) = (DVec3::splat(-0.0), DVec3::splat(-0.0));
 }
 
 /// A particle near a wall, with the contacts it has with it.
@@ -478,7 +485,7 @@ mod tests {
         assert_eq!(size_of::<PairState>(), 24);
         assert_eq!(size_of::<PartnerLoad>(), 48);
         assert_eq!(size_of::<StoredWarm>(), 64);
-        assert_eq!(size_of::<WallEntry>(), 176);
+        assert_eq!(size_of::<WallEntry>(), 144);
         assert_eq!(size_of::<WallRecord>(), 32);
         assert_eq!(size_of::<super::super::bodies::Body>(), 152);
         assert_eq!(size_of::<crate::contact::law::BodyMotion>(), 200);

@@ -123,7 +123,7 @@ impl CpuEngine {
                 }
                 let entry = WallEntry {
                     history: *h,
-                    load: None,
+                    load: WallEntry::IDLE,
                 };
                 match saved.walls.last_mut() {
                     Some(r) if r.slot as usize == i && r.wall == h.wall => r.entries.push(entry),
