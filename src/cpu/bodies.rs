@@ -157,8 +157,8 @@ impl Particles {
 
 /// The velocities of a body that the contact law reads, without its centre (kept in
 /// the engine's compact bounds), inverse mass (its kind's) or world inverse inertia
-/// (kept apart, and only with rolling friction): 96 bytes instead of `BodyMotion`'s
-/// 200 for the pair loop.
+/// (computed where rolling friction needs it, [`world_inverse_inertia`]): 96 bytes
+/// instead of `BodyMotion`'s 200 for the pair loop.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Motion {
     pub velocity: DVec3,
@@ -247,6 +247,23 @@ impl Kick {
     }
 }
 
+/// The world inverse inertia `R I^-1 R^T` from the principal `1/I` and the body's
+/// rotation matrix (asked for only when the body is not isotropic). The contact stage
+/// computes it where rolling friction needs it, from the rotation the body matrices
+/// already hold (the same `DMat3::from_quat` of the same orientation, so the same
+/// bits), rather than keeping 72 bytes per particle.
+#[inline]
+pub fn world_inverse_inertia(principal: DVec3, rotation: impl FnOnce() -> DMat3) -> DMat3 {
+    let d = principal;
+    if d.x == d.y && d.y == d.z {
+        // Isotropic: R I^-1 R^T is I^-1 itself, exactly.
+        DMat3::from_diagonal(d)
+    } else {
+        let r = rotation();
+        r * DMat3::from_diagonal(d) * r.transpose()
+    }
+}
+
 /// The contact law's view of a body moving with `velocity` and angular momentum
 /// `momentum` (in the body's momentum frame, see [`Body`]).
 pub fn body_motion(
@@ -258,15 +275,12 @@ pub fn body_motion(
     with_inertia: bool,
 ) -> BodyMotion {
     let omega = |pi: DVec3| angular_velocity(b.orientation, pi, principal_inverse_inertia);
-    let d = principal_inverse_inertia;
-    let inverse_inertia = if !with_inertia {
-        DMat3::ZERO
-    } else if d.x == d.y && d.y == d.z {
-        // Isotropic: R I^-1 R^T is I^-1 itself, exactly.
-        DMat3::from_diagonal(d)
+    let inverse_inertia = if with_inertia {
+        world_inverse_inertia(principal_inverse_inertia, || {
+            DMat3::from_quat(b.orientation)
+        })
     } else {
-        let r = DMat3::from_quat(b.orientation);
-        r * DMat3::from_diagonal(d) * r.transpose()
+        DMat3::ZERO
     };
     BodyMotion {
         center: b.position,

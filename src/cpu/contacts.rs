@@ -6,7 +6,7 @@
 //! (in scene order). So results are bitwise the same for any thread count and any memory order,
 //! and the pair's `j` receives exactly `-f` (action equals reaction bitwise).
 
-use super::bodies::{Body, Motion, Particles};
+use super::bodies::{world_inverse_inertia, Body, Motion, Particles};
 use super::neighbours::{
     NeighbourLists, OwnLoad, PairState, PartnerLoad, StoredWarm, WallEntry, WallRecord,
 };
@@ -76,8 +76,9 @@ impl ChunkReport {
 pub struct ContactContext<'a> {
     pub particles: &'a Particles,
     pub motions: &'a [Motion],
-    /// World inverse inertia by slot; empty without rolling friction (nothing reads it).
-    pub inverse_inertia: &'a [DMat3],
+    /// Some pair type has rolling friction: the contact law reads the bodies' world
+    /// inverse inertia (computed here, [`world_inverse_inertia`]).
+    pub rolling: bool,
     /// Centre and bounding radius by slot (the same numbers as the particles').
     pub bounds: &'a [[f64; 4]],
     /// Rotation and shape matrix by slot; empty when every particle is a sphere.
@@ -101,8 +102,13 @@ impl ContactContext<'_> {
     /// The contact law's view of slot `k`.
     fn body(&self, k: usize) -> BodyMotion {
         let b = self.bounds[k];
-        let inverse_inertia = self.inverse_inertia.get(k).copied().unwrap_or(DMat3::ZERO);
-        let inverse_mass = self.particles.kind(k).inverse_mass;
+        let kind = self.particles.kind(k);
+        let inverse_inertia = if self.rolling {
+            world_inverse_inertia(kind.inverse_inertia, || self.matrices[k].rotation)
+        } else {
+            DMat3::ZERO
+        };
+        let inverse_mass = kind.inverse_mass;
         self.motions[k].with(DVec3::new(b[0], b[1], b[2]), inverse_mass, inverse_inertia)
     }
 

@@ -10,7 +10,7 @@ use super::gather;
 use super::neighbours::NeighbourLists;
 use super::{Exits, PARTICLE_GRAIN};
 use crate::contact::law::BodyMotion;
-use glam::{DMat3, DQuat, DVec3};
+use glam::{DQuat, DVec3};
 use rayon::prelude::*;
 
 /// What a drift pass finds over all slots: the largest squared travel since the last
@@ -43,7 +43,6 @@ impl DriftReport {
 pub struct Drift<'a> {
     pub kick: Kick,
     pub exits: Exits,
-    pub rolling: bool,
     pub kind: &'a [u32],
     pub kinds: &'a [Kind],
     pub active: &'a [bool],
@@ -58,15 +57,15 @@ impl Drift<'_> {
     /// motion the contact law reads at the end of the drift.
     #[inline]
     pub fn advance(&self, k: usize, b: &mut Body) -> (BodyMotion, DriftReport) {
-        let (kick, rolling) = (self.kick, self.rolling);
+        let kick = self.kick;
         let of = &self.kinds[self.kind[k] as usize];
         let (inverse_mass, inverse_inertia) = (of.inverse_mass, of.inverse_inertia);
         if !self.active[k] {
-            let full = kick.predicted_motion(b, inverse_mass, inverse_inertia, rolling);
+            let full = kick.predicted_motion(b, inverse_mass, inverse_inertia, false);
             return (full, DriftReport::default());
         }
         kick.first_half_and_drift(b, inverse_mass, inverse_inertia);
-        let full = kick.predicted_motion(b, inverse_mass, inverse_inertia, rolling);
+        let full = kick.predicted_motion(b, inverse_mass, inverse_inertia, false);
         let leaving = self.exits.of(b.position).is_some();
         let travel = b.position - self.built_at[k];
         let farthest = match self.built_orientation.get(k) {
@@ -118,17 +117,15 @@ pub fn finish_step(
 
 /// For every slot in one parallel pass: `motion` (which may advance the body first)
 /// gives the motion the contact law reads and what the slot reports ([`DriftReport`]).
-/// The motion is split into the compact arrays the contact stage reads (the world
-/// inverse inertia only with rolling friction), with each slot's centre and bounding
-/// radius. Returns the reports merged over all slots.
+/// The motion is split into the compact arrays the contact stage reads, with each
+/// slot's centre and bounding radius. Returns the reports merged over all slots.
 pub fn store_motions(
     body: &mut [Body],
-    arrays: (&mut Vec<Motion>, &mut Vec<DMat3>, &mut Vec<[f64; 4]>),
-    rolling: bool,
+    arrays: (&mut Vec<Motion>, &mut Vec<[f64; 4]>),
     bounding_radius: &[f64],
     motion: impl Fn(usize, &mut Body) -> (BodyMotion, DriftReport) + Sync,
 ) -> DriftReport {
-    let (motions, inverse_inertia, bounds) = arrays;
+    let (motions, bounds) = arrays;
     let n = body.len();
     motions.resize(n, Motion::default());
     bounds.resize(n, [0.0; 4]);
@@ -137,27 +134,13 @@ pub fn store_motions(
         *m = Motion::of(&full);
         let x = full.center;
         *bound = [x.x, x.y, x.z, bounding_radius[k]];
-        (full.inverse_inertia, travel)
+        travel
     };
-    let slots = body
-        .par_iter_mut()
+    body.par_iter_mut()
         .zip(motions.par_iter_mut())
         .zip(bounds.par_iter_mut())
         .enumerate()
-        .with_min_len(PARTICLE_GRAIN);
-    if rolling {
-        inverse_inertia.resize(n, DMat3::ZERO);
-        slots
-            .zip(inverse_inertia.par_iter_mut())
-            .map(|((k, ((b, m), bound)), world)| {
-                let (inverse, travel) = store(k, b, m, bound);
-                *world = inverse;
-                travel
-            })
-            .reduce(DriftReport::default, DriftReport::merge)
-    } else {
-        slots
-            .map(|(k, ((b, m), bound))| store(k, b, m, bound).1)
-            .reduce(DriftReport::default, DriftReport::merge)
-    }
+        .with_min_len(PARTICLE_GRAIN)
+        .map(|(k, ((b, m), bound))| store(k, b, m, bound))
+        .reduce(DriftReport::default, DriftReport::merge)
 }

@@ -141,8 +141,6 @@ pub struct CpuEngine {
     particles: Particles,
     lists: NeighbourLists,
     motions: Vec<Motion>,
-    /// World inverse inertia by slot, only with rolling friction.
-    inverse_inertia: Vec<DMat3>,
     /// Centre and bounding radius of each slot, compact for the candidates' first test.
     bounds: Vec<[f64; 4]>,
     /// Rotation and shape matrix of each slot, built once per step for the pairs'
@@ -162,7 +160,7 @@ pub struct CpuEngine {
     check_lists: bool,
     /// Some particle is not a sphere: pairs keep deepest-point warm starts.
     keep_warm: bool,
-    /// Some pair type has rolling friction: motions carry the world inverse inertia.
+    /// Some pair type has rolling friction: contacts compute the world inverse inertia.
     rolling: bool,
     step: u64,
     stats: SolverStats,
@@ -253,7 +251,6 @@ impl CpuEngine {
             particles,
             lists: NeighbourLists::default(),
             motions: Vec::new(),
-            inverse_inertia: Vec::new(),
             bounds: Vec::new(),
             matrices: Vec::new(),
             pair_reports: Vec::new(),
@@ -346,7 +343,6 @@ impl CpuEngine {
             + p.built_orientation.capacity() * 32
             + self.motions.capacity() * size_of::<Motion>()
             + self.bounds.capacity() * size_of::<[f64; 4]>()
-            + self.inverse_inertia.capacity() * size_of::<DMat3>()
             + self.matrices.capacity() * size_of::<BodyMatrices>()
             + l.ends.capacity() * 8
             + l.pair_start.capacity() * 4
@@ -434,7 +430,7 @@ impl CpuEngine {
     /// The motions the contact law reads: with `predicted`, velocities predicted to the
     /// end of the step (a step); without, the current ones (priming the first forces).
     fn update_motions(&mut self, predicted: bool) {
-        let (kick, rolling) = (self.kick, self.rolling);
+        let kick = self.kick;
         let Particles {
             body,
             kind,
@@ -446,18 +442,14 @@ impl CpuEngine {
             let of = &kinds[kind[k] as usize];
             let (m, i) = (of.inverse_mass, of.inverse_inertia);
             let full = if predicted {
-                kick.predicted_motion(b, m, i, rolling)
+                kick.predicted_motion(b, m, i, false)
             } else {
-                bodies::body_motion(b, b.velocity, b.momentum, m, i, rolling)
+                bodies::body_motion(b, b.velocity, b.momentum, m, i, false)
             };
             (full, DriftReport::default())
         };
-        let arrays = (
-            &mut self.motions,
-            &mut self.inverse_inertia,
-            &mut self.bounds,
-        );
-        store_motions(body, arrays, rolling, bounding_radius, motion);
+        let arrays = (&mut self.motions, &mut self.bounds);
+        store_motions(body, arrays, bounding_radius, motion);
         self.store_matrices();
     }
 
@@ -492,7 +484,7 @@ impl CpuEngine {
     /// second half kick left non-finite. A list build that follows reorders the slots,
     /// so it stores the motions again.
     fn drift_pass(&mut self, finish_previous: bool) -> DriftReport {
-        let (kick, rolling, exits) = (self.kick, self.rolling, self.exits());
+        let (kick, exits) = (self.kick, self.exits());
         let lists = &self.lists;
         let Particles {
             body,
@@ -508,7 +500,6 @@ impl CpuEngine {
         let drift = Drift {
             kick,
             exits,
-            rolling,
             kind,
             kinds,
             active,
@@ -529,12 +520,8 @@ impl CpuEngine {
             report.failed = failed;
             (full, report)
         };
-        let arrays = (
-            &mut self.motions,
-            &mut self.inverse_inertia,
-            &mut self.bounds,
-        );
-        store_motions(body, arrays, rolling, bounding_radius, motion)
+        let arrays = (&mut self.motions, &mut self.bounds);
+        store_motions(body, arrays, bounding_radius, motion)
     }
 
     /// Rebuilds the neighbour lists at the current positions, reordering memory by cell
@@ -585,7 +572,7 @@ impl CpuEngine {
                 ContactContext {
                     particles: $particles,
                     motions: &self.motions,
-                    inverse_inertia: &self.inverse_inertia,
+                    rolling: self.rolling,
                     bounds: &self.bounds,
                     matrices: &self.matrices,
                     params: &self.particle_params,
