@@ -209,12 +209,12 @@ impl ContactContext<'_> {
         slot: usize,
         first: usize,
         view: SlotPairs,
-        ahead: &[[u32; 2]],
+        ahead: &[u32],
         report: &mut ChunkReport,
     ) -> OwnLoad {
         let mut own = OwnLoad::default();
         let mut warm = view.warm;
-        // Every pair of the slot has it as `i` (`NeighbourLists::ends`).
+        // Every pair of the slot has it as `i` (`NeighbourLists::partner`).
         let owner = Owner {
             slot,
             bounds: self.bounds[slot],
@@ -222,11 +222,10 @@ impl ContactContext<'_> {
             body: self.body(slot),
         };
         let states = view.pairs.iter_mut().zip(view.touching.iter_mut());
-        let candidates = view.ends.iter().zip(states).zip(view.partner_loads);
-        for (q, ((e, (s, touching)), load)) in candidates.enumerate() {
-            debug_assert_eq!(e[0] as usize, slot);
-            if let Some(&[_, j]) = ahead.get(q) {
-                self.prefetch_partner::<SPHERES>(j as usize);
+        let candidates = view.partner.iter().zip(states).zip(view.partner_loads);
+        for (q, ((&j, (s, touching)), load)) in candidates.enumerate() {
+            if let Some(&later) = ahead.get(q) {
+                self.prefetch_partner::<SPHERES>(later as usize);
             }
             let was_touching = *touching;
             // Sphere lists keep no warm starts: known at compile time.
@@ -235,7 +234,7 @@ impl ContactContext<'_> {
             } else {
                 warm.as_mut().map(|w| &mut w[q])
             };
-            match self.pair::<SPHERES>(&owner, e[1] as usize, (s, touching), w, report, first + q) {
+            match self.pair::<SPHERES>(&owner, j as usize, (s, touching), w, report, first + q) {
                 Some(f) => {
                     own.force += f.force_on_i;
                     own.torque += f.torque_on_i;
@@ -370,7 +369,7 @@ struct Owner {
 
 /// A run of slots' share of the pair arrays (their pairs are contiguous).
 struct SlotPairs<'a> {
-    ends: &'a [[u32; 2]],
+    partner: &'a [u32],
     pairs: &'a mut [PairState],
     touching: &'a mut [bool],
     partner_loads: &'a mut [PartnerLoad],
@@ -381,7 +380,7 @@ struct SlotPairs<'a> {
 impl<'a> SlotPairs<'a> {
     /// The first `mid` pairs, and the rest.
     fn split_at(self, mid: usize) -> (SlotPairs<'a>, SlotPairs<'a>) {
-        let (e0, e1) = self.ends.split_at(mid);
+        let (e0, e1) = self.partner.split_at(mid);
         let (p0, p1) = self.pairs.split_at_mut(mid);
         let (t0, t1) = self.touching.split_at_mut(mid);
         let (l0, l1) = self.partner_loads.split_at_mut(mid);
@@ -392,8 +391,8 @@ impl<'a> SlotPairs<'a> {
             }
             None => (None, None),
         };
-        let view = |ends, pairs, touching, partner_loads, warm| SlotPairs {
-            ends,
+        let view = |partner, pairs, touching, partner_loads, warm| SlotPairs {
+            partner,
             pairs,
             touching,
             partner_loads,
@@ -416,7 +415,7 @@ pub fn evaluate_pairs(
     let n = bodies.len();
     reports.resize_with(n.div_ceil(SLOT_CHUNK), ChunkReport::default);
     let NeighbourLists {
-        ends,
+        partner,
         pair_start,
         pairs,
         touching,
@@ -425,7 +424,7 @@ pub fn evaluate_pairs(
         ..
     } = lists;
     let view = SlotPairs {
-        ends,
+        partner,
         pairs,
         touching,
         partner_loads,
@@ -451,7 +450,7 @@ fn evaluate_slots<const SPHERES: bool>(
     if let [report] = reports {
         report.reset();
         let SlotPairs {
-            ends,
+            partner,
             pairs,
             touching,
             partner_loads,
@@ -462,13 +461,13 @@ fn evaluate_slots<const SPHERES: bool>(
             // Slot k's pairs, as offsets into this chunk's share of the lists.
             let mine = pair_start[k] as usize - base..pair_start[k + 1] as usize - base;
             let view = SlotPairs {
-                ends: &ends[mine.clone()],
+                partner: &partner[mine.clone()],
                 pairs: &mut pairs[mine.clone()],
                 touching: &mut touching[mine.clone()],
                 partner_loads: &mut partner_loads[mine.clone()],
                 warm: warm.as_deref_mut().map(|w| &mut w[mine.clone()]),
             };
-            let ahead = ends.get(mine.start + PREFETCH_AHEAD..).unwrap_or(&[]);
+            let ahead = partner.get(mine.start + PREFETCH_AHEAD..).unwrap_or(&[]);
             let own = ctx.slot_pairs::<SPHERES>(k, base + mine.start, view, ahead, report);
             body.force = own.force;
             body.torque = own.torque;

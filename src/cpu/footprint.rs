@@ -11,14 +11,14 @@ use crate::shape::Ellipsoid;
 /// run's host copies (snapshot about 110, height band, setup), rounded up.
 const PARTICLE_BYTES: f64 = 800.0;
 
-/// Bytes per candidate pair: ends, history, touching flag, partner load and incidence
-/// (85), plus the deepest-point warm start (64) for ellipsoids (docs/ENGINES.md,
+/// Bytes per candidate pair: partner slot, history, touching flag, partner load and
+/// incidence (81), plus the deepest-point warm start (64) for ellipsoids (docs/ENGINES.md,
 /// "Contact records").
 fn pair_bytes(shape: &Ellipsoid) -> f64 {
     if shape.is_sphere() {
-        85.0
+        81.0
     } else {
-        149.0
+        145.0
     }
 }
 
@@ -82,14 +82,15 @@ mod tests {
     use super::*;
 
     /// The estimate covers what the engine measures (`CpuEngine::memory_per_particle`
-    /// in the bench: 1.2-1.3 KB spheres, 1.8 KB AR 0.5, 1.7 KB AR 2, and 1.8 KB in a
-    /// discharging AR 2 hopper, skin 0.2 d_v) without overstating it by more than 2x.
+    /// in the bench at N = 1e4 to 1e6, skin 0.2 d_v: about 0.9-1.0 KB spheres, 1.5 KB
+    /// AR 0.5, 1.4 KB AR 2, and a discharging AR 2 hopper's lists hold about 1.5x the
+    /// bench's kept share) without overstating it by more than 2x.
     #[test]
     fn estimate_brackets_the_measured_footprint() {
         for (shape, measured) in [
-            (Ellipsoid::sphere(0.0025), 1300.0),
-            (Ellipsoid::spheroid(0.005, 0.5), 1800.0),
-            (Ellipsoid::spheroid(0.005, 2.0), 1800.0),
+            (Ellipsoid::sphere(0.0025), 1000.0),
+            (Ellipsoid::spheroid(0.005, 0.5), 1550.0),
+            (Ellipsoid::spheroid(0.005, 2.0), 1500.0),
         ] {
             let skin = 0.2 * shape.equivalent_diameter();
             let estimate = estimated_bytes_per_particle(&shape, skin);

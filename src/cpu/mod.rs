@@ -319,7 +319,7 @@ impl CpuEngine {
 
     /// Candidate pairs in the current lists.
     pub fn candidate_pairs(&self) -> usize {
-        self.lists.ends.len()
+        self.lists.partner.len()
     }
 
     /// Particle–wall candidates in the current lists.
@@ -344,7 +344,7 @@ impl CpuEngine {
             + self.motions.capacity() * size_of::<Motion>()
             + self.bounds.capacity() * size_of::<[f64; 4]>()
             + self.matrices.capacity() * size_of::<BodyMatrices>()
-            + l.ends.capacity() * 8
+            + l.partner.capacity() * 4
             + l.pair_start.capacity() * 4
             + l.pairs.capacity() * size_of::<neighbours::PairState>()
             + l.touching.capacity()
@@ -617,15 +617,12 @@ impl CpuEngine {
     /// the pair with the lowest ids first, then the wall contact of the lowest id.
     fn check_overlaps(&self) -> Result<()> {
         let p = &self.particles;
-        let ends = &self.lists.ends;
+        let lists = &self.lists;
         let pair = self
             .pair_reports
             .iter()
             .filter_map(|r| r.excess)
-            .map(|(c, g)| {
-                let [a, b] = ends[c];
-                (a as usize, Some(b as usize), g)
-            })
+            .map(|(c, g)| (lists.owner_of(c), Some(lists.partner[c] as usize), g))
             .min_by_key(|(a, b, _)| (p.id[*a], b.map(|b| p.id[b])));
         // For a wall contact the "partner" slot is the wall index.
         let wall = || {

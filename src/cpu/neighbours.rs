@@ -115,10 +115,11 @@ pub struct WallRecord {
 /// The candidate lists of one build.
 #[derive(Clone, Debug, Default)]
 pub struct NeighbourLists {
-    /// Slots `(i, j)` of each candidate pair, `id(i) < id(j)`, grouped by `i` in slot
-    /// order, each group by ascending `id(j)`: the pairs of slot `k` are
-    /// `pair_start[k]..pair_start[k+1]`.
-    pub ends: Vec<[u32; 2]>,
+    /// The second slot `j` of each candidate pair `(i, j)`, `id(i) < id(j)`, grouped
+    /// by `i` in slot order, each group by ascending `id(j)`: the pairs of slot `i` are
+    /// `pair_start[i]..pair_start[i+1]`, so `i` itself is not stored
+    /// ([`NeighbourLists::owner_of`]).
+    pub partner: Vec<u32>,
     pub pair_start: Vec<u32>,
     pub pairs: Vec<PairState>,
     /// Whether each pair was in contact at the last evaluation, parallel to `pairs`.
@@ -261,7 +262,14 @@ impl NeighbourLists {
     /// The stored state of pair `(id_i, id_j)`, `id_i < id_j`, if it is a candidate.
     pub fn find_pair(&self, particles_slot_of_i: usize, id_j: u32, id: &[u32]) -> Option<usize> {
         self.pairs_of(particles_slot_of_i)
-            .find(|&p| id[self.ends[p][1] as usize] == id_j)
+            .find(|&p| id[self.partner[p] as usize] == id_j)
+    }
+
+    /// The slot `i` that owns pair `p`: the slot whose range holds it.
+    pub fn owner_of(&self, p: usize) -> usize {
+        self.pair_start
+            .partition_point(|&start| start as usize <= p)
+            - 1
     }
 }
 
@@ -441,7 +449,7 @@ pub fn build(
 
     NeighbourLists {
         partner_loads: vec![PartnerLoad::IDLE; ends.len()],
-        ends,
+        partner: ends.iter().map(|e| e[1]).collect(),
         pair_start,
         pairs,
         touching,
@@ -456,6 +464,17 @@ pub fn build(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A pair's owner is the slot whose range holds it, empty ranges skipped.
+    #[test]
+    fn owner_of_finds_the_range_holding_a_pair() {
+        let lists = NeighbourLists {
+            pair_start: vec![0, 2, 2, 5, 5],
+            ..Default::default()
+        };
+        let owners: Vec<usize> = (0..5).map(|p| lists.owner_of(p)).collect();
+        assert_eq!(owners, vec![0, 0, 2, 2, 2]);
+    }
 
     /// A stored warm start gives back what was stored, `None` included, whatever the
     /// multipliers hold (a solve's own NaN too); only the marker reads as none.

@@ -16,9 +16,9 @@ impl CpuEngine {
         let n = p.len();
         let slots: Vec<usize> = p.slot.iter().map(|&k| k as usize).collect();
         let mut pair_history = vec![Vec::new(); n];
-        for (q, (e, s)) in l.ends.iter().zip(&l.pairs).enumerate() {
+        for (a, q) in (0..n).flat_map(|a| l.pairs_of(a).map(move |q| (a, q))) {
+            let (b, s) = (l.partner[q] as usize, &l.pairs[q]);
             let w = l.warm.get(q).and_then(StoredWarm::get);
-            let (a, b) = (e[0] as usize, e[1] as usize);
             if p.fresh[a] || p.fresh[b] || !(l.touching[q] || w.is_some()) {
                 continue;
             }
@@ -100,14 +100,14 @@ impl CpuEngine {
                         ),
                     });
                 }
-                saved.ends.push([i as u32, h.partner]);
+                saved.partner.push(h.partner);
                 saved.pairs.push(PairState {
                     tangential: h.tangential,
                 });
                 saved.touching.push(false);
                 saved.warm.push(StoredWarm::of(h.warm));
             }
-            saved.pair_start[i + 1] = saved.ends.len() as u32;
+            saved.pair_start[i + 1] = saved.partner.len() as u32;
         }
         for (i, list) in state.wall_history.iter().enumerate() {
             for h in list {
