@@ -12,13 +12,13 @@ use crate::shape::Ellipsoid;
 const PARTICLE_BYTES: f64 = 800.0;
 
 /// Bytes per candidate pair: partner slot, history, touching flag, partner load and
-/// incidence (81), plus the deepest-point warm start (64) for ellipsoids (docs/ENGINES.md,
+/// incidence (81), plus the deepest-point warm start (32, in f32) for ellipsoids (docs/ENGINES.md,
 /// "Contact records").
 fn pair_bytes(shape: &Ellipsoid) -> f64 {
     if shape.is_sphere() {
         81.0
     } else {
-        145.0
+        113.0
     }
 }
 
@@ -82,15 +82,15 @@ mod tests {
     use super::*;
 
     /// The estimate covers what the engine measures (`CpuEngine::memory_per_particle`
-    /// in the bench at N = 1e4 to 1e6, skin 0.2 d_v: about 0.9-1.0 KB spheres, 1.5 KB
-    /// AR 0.5, 1.4 KB AR 2, and a discharging AR 2 hopper's lists hold about 1.5x the
+    /// in the bench at N = 1e4 to 1e6, skin 0.2 d_v: about 0.9 KB spheres, 1.3 KB
+    /// AR 0.5, 1.2 KB AR 2, and a discharging AR 2 hopper's lists hold about 1.5x the
     /// bench's kept share) without overstating it by more than 2x.
     #[test]
     fn estimate_brackets_the_measured_footprint() {
         for (shape, measured) in [
-            (Ellipsoid::sphere(0.0025), 1000.0),
-            (Ellipsoid::spheroid(0.005, 0.5), 1550.0),
-            (Ellipsoid::spheroid(0.005, 2.0), 1500.0),
+            (Ellipsoid::sphere(0.0025), 950.0),
+            (Ellipsoid::spheroid(0.005, 0.5), 1400.0),
+            (Ellipsoid::spheroid(0.005, 2.0), 1300.0),
         ] {
             let skin = 0.2 * shape.equivalent_diameter();
             let estimate = estimated_bytes_per_particle(&shape, skin);

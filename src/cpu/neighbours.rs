@@ -30,34 +30,54 @@ pub struct PairState {
     pub tangential: DVec3,
 }
 
-/// A pair's deepest-point warm start as the lists keep it: the [`PairWarmStart`]
-/// itself, with "none" marked by a NaN of its own payload in `i`'s multiplier, a value
-/// no solve produces. 64 bytes where an `Option` takes 72.
+/// A pair's deepest-point warm start as the lists keep it: both points' body-frame
+/// offsets and multipliers in f32, 32 bytes where an `Option<PairWarmStart>` takes 72.
+/// A warm start is only where the f64 Newton solve starts (docs/PHYSICS.md §2): it
+/// converges to the same tolerance from the rounded start, so the rounding (6e-8 of the
+/// offset, far below one step's motion of the deepest point) changes where the solve
+/// starts, not what it finds. "None" is a NaN of its own payload in `i`'s multiplier,
+/// a value no conversion of a solve's multiplier produces.
 #[derive(Clone, Copy, Debug)]
-pub struct StoredWarm(PairWarmStart);
+pub struct StoredWarm([f32; 8]);
 
-/// The bits of [`StoredWarm::NONE`]'s multiplier: a quiet NaN with payload "WARM".
-const NO_WARM: u64 = 0x7ff8_0000_5741_524d;
+/// The bits of [`StoredWarm::NONE`]'s `i` multiplier: a quiet NaN with payload "WM".
+const NO_WARM: u32 = 0x7fc0_574d;
 
 impl StoredWarm {
-    pub const NONE: StoredWarm = StoredWarm(PairWarmStart {
-        i: WarmPoint {
-            body_offset: DVec3::ZERO,
-            multiplier: f64::from_bits(NO_WARM),
-        },
-        j: WarmPoint {
-            body_offset: DVec3::ZERO,
-            multiplier: 0.0,
-        },
-    });
+    pub const NONE: StoredWarm =
+        StoredWarm([0.0, 0.0, 0.0, f32::from_bits(NO_WARM), 0.0, 0.0, 0.0, 0.0]);
 
     pub fn of(warm: Option<PairWarmStart>) -> Self {
-        warm.map_or(Self::NONE, StoredWarm)
+        let Some(w) = warm else { return Self::NONE };
+        let (a, b) = (w.i.body_offset.as_vec3(), w.j.body_offset.as_vec3());
+        let mut multiplier_i = w.i.multiplier as f32;
+        if multiplier_i.to_bits() == NO_WARM {
+            // A solve's own NaN of this payload (never seen) starts cold either way.
+            multiplier_i = f32::NAN;
+        }
+        Self([
+            a.x,
+            a.y,
+            a.z,
+            multiplier_i,
+            b.x,
+            b.y,
+            b.z,
+            w.j.multiplier as f32,
+        ])
     }
 
     #[inline]
     pub fn get(&self) -> Option<PairWarmStart> {
-        (self.0.i.multiplier.to_bits() != NO_WARM).then_some(self.0)
+        let v = self.0;
+        let point = |k: usize| WarmPoint {
+            body_offset: DVec3::new(v[k] as f64, v[k + 1] as f64, v[k + 2] as f64),
+            multiplier: v[k + 3] as f64,
+        };
+        (v[3].to_bits() != NO_WARM).then(|| PairWarmStart {
+            i: point(0),
+            j: point(4),
+        })
     }
 }
 
@@ -476,22 +496,30 @@ mod tests {
         assert_eq!(owners, vec![0, 0, 2, 2, 2]);
     }
 
-    /// A stored warm start gives back what was stored, `None` included, whatever the
-    /// multipliers hold (a solve's own NaN too); only the marker reads as none.
+    /// A stored warm start gives back what was stored rounded to f32, `None` included,
+    /// whatever the multipliers hold (a solve's own NaN reads as a NaN, which starts
+    /// cold like none); only the marker reads as none.
     #[test]
     fn stored_warm_starts_round_trip() {
         let point = |x: f64, m: f64| WarmPoint {
             body_offset: DVec3::new(x, -x, 0.5 * x),
             multiplier: m,
         };
-        for m in [0.0, -0.0, 1e-3, f64::NAN, f64::INFINITY, -2.0] {
+        let rounded = |v: f64| v as f32 as f64;
+        for m in [0.0, -0.0, 1.234_567_89e-3, f64::NAN, f64::INFINITY, -2.0] {
             let warm = PairWarmStart {
-                i: point(1e-3, m),
+                i: point(1.234_567_891e-3, m),
                 j: point(-2e-3, 0.25),
             };
             let back = StoredWarm::of(Some(warm)).get().expect("stored warm start");
-            assert_eq!(back.i.multiplier.to_bits(), m.to_bits());
-            assert_eq!((back.i.body_offset, back.j), (warm.i.body_offset, warm.j));
+            assert!(back.i.multiplier.is_nan() == m.is_nan());
+            if !m.is_nan() {
+                assert_eq!(back.i.multiplier.to_bits(), rounded(m).to_bits());
+            }
+            assert_eq!(back.i.body_offset, warm.i.body_offset.as_vec3().as_dvec3());
+            let gap = (back.i.body_offset - warm.i.body_offset).length();
+            assert!(gap <= 1e-7 * warm.i.body_offset.length());
+            assert_eq!(back.j.multiplier, 0.25);
         }
         assert!(StoredWarm::of(None).get().is_none());
         assert!(StoredWarm::NONE.get().is_none());
@@ -503,7 +531,7 @@ mod tests {
         use std::mem::size_of;
         assert_eq!(size_of::<PairState>(), 24);
         assert_eq!(size_of::<PartnerLoad>(), 48);
-        assert_eq!(size_of::<StoredWarm>(), 64);
+        assert_eq!(size_of::<StoredWarm>(), 32);
         assert_eq!(size_of::<WallEntry>(), 144);
         assert_eq!(size_of::<WallRecord>(), 32);
         assert_eq!(size_of::<super::super::bodies::Body>(), 152);
