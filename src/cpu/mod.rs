@@ -486,32 +486,23 @@ impl CpuEngine {
     fn drift_pass(&mut self, finish_previous: bool) -> DriftReport {
         let (kick, exits) = (self.kick, self.exits());
         let lists = &self.lists;
-        let Particles {
-            body,
-            id,
-            kind,
-            kinds,
-            active,
-            built_at,
-            built_orientation,
-            bounding_radius,
-            ..
-        } = &mut self.particles;
+        let p = &mut self.particles;
         let drift = Drift {
             kick,
             exits,
-            kind,
-            kinds,
-            active,
-            built_at,
-            built_orientation,
-            bounding_radius,
+            kind: &p.kind,
+            kinds: &p.kinds,
+            active: &p.active,
+            built_at: &p.built_at,
+            built_orientation: &p.built_orientation,
+            bounding_radius: &p.bounding_radius,
         };
+        let id = &p.id;
         let motion = |k: usize, b: &mut Body| {
             let failed = if finish_previous {
-                let of = &kinds[kind[k] as usize];
+                let of = &drift.kinds[drift.kind[k] as usize];
                 let (m, i) = (of.inverse_mass, of.inverse_inertia);
-                let finite = finish_step(lists, Some(kick), k, b, active[k], m, i);
+                let finite = finish_step(lists, Some(kick), k, b, drift.active[k], m, i);
                 (!finite).then_some(id[k])
             } else {
                 None
@@ -521,7 +512,7 @@ impl CpuEngine {
             (full, report)
         };
         let arrays = (&mut self.motions, &mut self.bounds);
-        store_motions(body, arrays, bounding_radius, motion)
+        store_motions(&mut p.body, arrays, &p.bounding_radius, motion)
     }
 
     /// Rebuilds the neighbour lists at the current positions, reordering memory by cell
