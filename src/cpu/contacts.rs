@@ -104,7 +104,11 @@ impl ContactContext<'_> {
         let b = self.bounds[k];
         let kind = self.particles.kind(k);
         let inverse_inertia = if self.rolling {
-            world_inverse_inertia(kind.inverse_inertia, || self.matrices[k].rotation)
+            // Only a body that is not isotropic asks for its rotation, and such a body
+            // makes the scene keep matrices; a non-finite inertia (which no validated
+            // scene has) gets NaN, which the kick then reports as a non-finite state.
+            let rotation = || self.matrices.get(k).map_or(DMat3::NAN, |m| m.rotation);
+            world_inverse_inertia(kind.inverse_inertia, rotation)
         } else {
             DMat3::ZERO
         };

@@ -35,7 +35,8 @@ pub struct PairState {
 /// A warm start is only where the f64 Newton solve starts (docs/PHYSICS.md §2): it
 /// converges to the same tolerance from the rounded start, so the rounding (6e-8 of the
 /// offset, far below one step's motion of the deepest point) changes where the solve
-/// starts, not what it finds. "None" is a NaN of its own payload in `i`'s multiplier,
+/// starts, and what it finds only within that tolerance (trajectories differ in their
+/// last bits from an f64 start). "None" is a NaN of its own payload in `i`'s multiplier,
 /// a value no conversion of a solve's multiplier produces.
 #[derive(Clone, Copy, Debug)]
 pub struct StoredWarm([f32; 8]);
