@@ -10,7 +10,9 @@ use super::gather;
 use super::neighbours::NeighbourLists;
 use super::{Exits, PARTICLE_GRAIN};
 use crate::contact::law::BodyMotion;
-use glam::{DQuat, DVec3};
+use crate::contact::BodyMatrices;
+use crate::shape::Pose;
+use glam::{DMat3, DQuat, DVec3};
 use rayon::prelude::*;
 
 /// What a drift pass finds over all slots: the largest squared travel since the last
@@ -118,10 +120,14 @@ pub fn finish_step(
 /// For every slot in one parallel pass: `motion` (which may advance the body first)
 /// gives the motion the contact law reads and what the slot reports ([`DriftReport`]).
 /// The motion is split into the compact arrays the contact stage reads, with each
-/// slot's centre and bounding radius. Returns the reports merged over all slots.
+/// slot's centre and bounding radius, and, with `shapes` (the matrices to fill, the kind
+/// table and each slot's kind; ellipsoid scenes), each slot's rotation and shape
+/// matrix at the pose it ends with: the same `BodyMatrices::new` of the same pose as a
+/// pass of its own would compute. Returns the reports merged over all slots.
 pub fn store_motions(
     body: &mut [Body],
     arrays: (&mut Vec<Motion>, &mut Vec<[f64; 4]>),
+    shapes: Option<(&mut Vec<BodyMatrices>, &[Kind], &[u32])>,
     bounding_radius: &[f64],
     motion: impl Fn(usize, &mut Body) -> (BodyMotion, DriftReport) + Sync,
 ) -> DriftReport {
@@ -136,11 +142,31 @@ pub fn store_motions(
         *bound = [x.x, x.y, x.z, bounding_radius[k]];
         travel
     };
-    body.par_iter_mut()
+    let slots = body
+        .par_iter_mut()
         .zip(motions.par_iter_mut())
         .zip(bounds.par_iter_mut())
         .enumerate()
-        .with_min_len(PARTICLE_GRAIN)
-        .map(|(k, ((b, m), bound))| store(k, b, m, bound))
-        .reduce(DriftReport::default, DriftReport::merge)
+        .with_min_len(PARTICLE_GRAIN);
+    match shapes {
+        Some((matrices, kinds, kind)) => {
+            let zero = BodyMatrices {
+                rotation: DMat3::ZERO,
+                shape_matrix: DMat3::ZERO,
+            };
+            matrices.resize(n, zero);
+            slots
+                .zip(matrices.par_iter_mut())
+                .map(|((k, ((b, m), bound)), matrix)| {
+                    let travel = store(k, b, m, bound);
+                    let shape = &kinds[kind[k] as usize].shape;
+                    *matrix = BodyMatrices::new(shape, &Pose::new(b.position, b.orientation));
+                    travel
+                })
+                .reduce(DriftReport::default, DriftReport::merge)
+        }
+        None => slots
+            .map(|(k, ((b, m), bound))| store(k, b, m, bound))
+            .reduce(DriftReport::default, DriftReport::merge),
+    }
 }

@@ -47,7 +47,7 @@ use bodies::{distinct_kinds, Body, Kick, Kind, Motion, Particles};
 use broadphase::GridSpec;
 use contacts::{ChunkReport, ContactContext};
 use drift::{finish_step, store_motions, Drift, DriftReport};
-use glam::{DMat3, DQuat, DVec3};
+use glam::{DQuat, DVec3};
 use integrate::momentum_of;
 use neighbours::{NeighbourLists, Previous};
 use rayon::prelude::*;
@@ -449,27 +449,10 @@ impl CpuEngine {
             (full, DriftReport::default())
         };
         let arrays = (&mut self.motions, &mut self.bounds);
-        store_motions(body, arrays, bounding_radius, motion);
-        self.store_matrices();
-    }
-
-    /// Each slot's rotation and shape matrix at its current pose, for the deepest-point
-    /// solves (nothing when every particle is a sphere).
-    fn store_matrices(&mut self) {
-        if !self.keep_warm {
-            return;
-        }
-        let p = &self.particles;
-        let zero = BodyMatrices {
-            rotation: DMat3::ZERO,
-            shape_matrix: DMat3::ZERO,
-        };
-        self.matrices.resize(p.len(), zero);
-        self.matrices
-            .par_iter_mut()
-            .enumerate()
-            .with_min_len(PARTICLE_GRAIN)
-            .for_each(|(k, m)| *m = BodyMatrices::new(p.shape(k), &p.pose(k)));
+        let shapes = self
+            .keep_warm
+            .then_some((&mut self.matrices, &kinds[..], &kind[..]));
+        store_motions(body, arrays, shapes, bounding_radius, motion);
     }
 
     /// The first half kick, drift and free rotation of every active slot, and in the
@@ -512,7 +495,10 @@ impl CpuEngine {
             (full, report)
         };
         let arrays = (&mut self.motions, &mut self.bounds);
-        store_motions(&mut p.body, arrays, &p.bounding_radius, motion)
+        let shapes = self
+            .keep_warm
+            .then_some((&mut self.matrices, &p.kinds[..], &p.kind[..]));
+        store_motions(&mut p.body, arrays, shapes, &p.bounding_radius, motion)
     }
 
     /// Rebuilds the neighbour lists at the current positions, reordering memory by cell
@@ -769,13 +755,13 @@ impl CpuEngine {
         }
         self.stage_times.broad_phase += clock.elapsed().as_secs_f64();
 
-        let clock = std::time::Instant::now();
+        // The drift stored the motions and body matrices; a build reordered the slots
+        // since, so they are stored again.
         if rebuilt {
+            let clock = std::time::Instant::now();
             self.update_motions(true);
-        } else {
-            self.store_matrices();
+            self.stage_times.integrate += clock.elapsed().as_secs_f64();
         }
-        self.stage_times.integrate += clock.elapsed().as_secs_f64();
 
         self.evaluate_contacts(kick.dt)
     }
