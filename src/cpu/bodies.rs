@@ -57,6 +57,14 @@ impl Kind {
         }
     }
 
+    /// How far the shape departs from a sphere, `a_max - a_min`: what a rotation by
+    /// `theta` can change a support extent by, at most `(a_max - a_min) theta`
+    /// (docs/ENGINES.md, "Orientation margin").
+    #[inline]
+    pub fn departure(&self) -> f64 {
+        self.shape.bounding_radius() - self.min_semi_axis
+    }
+
     /// The bits that make two kinds the same (shape, mass and moments; the rest is
     /// derived from them).
     fn key(&self) -> [u64; 7] {
@@ -65,12 +73,28 @@ impl Kind {
     }
 }
 
+/// The kinds of the slots: a table of the distinct ones and each slot's index into it.
+#[derive(Clone, Debug, Default)]
+pub struct Kinds {
+    /// Index into `table` of each slot.
+    pub of_slot: Vec<u32>,
+    pub table: Vec<Kind>,
+}
+
+impl Kinds {
+    /// Shape and mass properties of slot `k`.
+    #[inline]
+    pub fn get(&self, k: usize) -> &Kind {
+        &self.table[self.of_slot[k] as usize]
+    }
+}
+
 /// The distinct kinds of `kinds` in order of first appearance, and each entry's
 /// index among them.
-pub fn distinct_kinds(kinds: impl IntoIterator<Item = Kind>) -> (Vec<Kind>, Vec<u32>) {
+pub fn distinct_kinds(kinds: impl IntoIterator<Item = Kind>) -> Kinds {
     let mut table = Vec::new();
     let mut index = std::collections::HashMap::new();
-    let of = kinds
+    let of_slot = kinds
         .into_iter()
         .map(|k| {
             *index.entry(k.key()).or_insert_with(|| {
@@ -79,7 +103,7 @@ pub fn distinct_kinds(kinds: impl IntoIterator<Item = Kind>) -> (Vec<Kind>, Vec<
             })
         })
         .collect();
-    (table, of)
+    Kinds { of_slot, table }
 }
 
 /// Every particle, in slot order.
@@ -89,9 +113,7 @@ pub struct Particles {
     pub id: Vec<u32>,
     /// Slot of each particle id.
     pub slot: Vec<u32>,
-    /// Index into `kinds` of each slot.
-    pub kind: Vec<u32>,
-    pub kinds: Vec<Kind>,
+    pub kinds: Kinds,
     /// Bounding radius of each slot: the broad phase reads it slot by slot.
     pub bounding_radius: Vec<f64>,
     pub body: Vec<Body>,
@@ -117,7 +139,7 @@ impl Particles {
     /// Shape and mass properties of slot `k`.
     #[inline]
     pub fn kind(&self, k: usize) -> &Kind {
-        &self.kinds[self.kind[k] as usize]
+        self.kinds.get(k)
     }
 
     pub fn shape(&self, k: usize) -> &Ellipsoid {
@@ -134,7 +156,7 @@ impl Particles {
             *v = order.iter().map(|&k| v[k as usize]).collect();
         }
         apply(&mut self.id, order);
-        apply(&mut self.kind, order);
+        apply(&mut self.kinds.of_slot, order);
         apply(&mut self.bounding_radius, order);
         apply(&mut self.body, order);
         apply(&mut self.active, order);
@@ -309,8 +331,8 @@ mod tests {
         );
         let mut nudged = sphere;
         nudged.inertia.z = f64::from_bits(nudged.inertia.z.to_bits() + 1);
-        let (table, of) = distinct_kinds([sphere, prolate, sphere, nudged, prolate]);
-        assert_eq!(of, vec![0, 1, 0, 2, 1]);
+        let Kinds { of_slot, table } = distinct_kinds([sphere, prolate, sphere, nudged, prolate]);
+        assert_eq!(of_slot, vec![0, 1, 0, 2, 1]);
         assert_eq!(table, vec![sphere, prolate, nudged]);
         assert_eq!(table[1].inverse_mass, 1.0 / 3e-4);
         assert_eq!(

@@ -264,7 +264,7 @@ impl ContactContext<'_> {
     fn prefetch_partner<const SPHERES: bool>(&self, j: usize) {
         prefetch_element(self.bounds, j);
         prefetch_element(self.motions, j);
-        prefetch_element(&self.particles.kind, j);
+        prefetch_element(&self.particles.kinds.of_slot, j);
         if !SPHERES {
             prefetch_element(self.matrices, j);
         }

@@ -5,7 +5,7 @@
 //! and written once between two contact stages (docs/ENGINES.md, "One pass between
 //! contact stages").
 
-use super::bodies::{Body, Kick, Kind, Motion};
+use super::bodies::{Body, Kick, Kind, Kinds, Motion};
 use super::gather;
 use super::neighbours::NeighbourLists;
 use super::{Exits, PARTICLE_GRAIN};
@@ -45,13 +45,11 @@ impl DriftReport {
 pub struct Drift<'a> {
     pub kick: Kick,
     pub exits: Exits,
-    pub kind: &'a [u32],
-    pub kinds: &'a [Kind],
+    pub kinds: &'a Kinds,
     pub active: &'a [bool],
     pub built_at: &'a [DVec3],
     /// Empty when every particle is a sphere.
     pub built_orientation: &'a [DQuat],
-    pub bounding_radius: &'a [f64],
 }
 
 impl Drift<'_> {
@@ -60,7 +58,7 @@ impl Drift<'_> {
     #[inline]
     pub fn advance(&self, k: usize, b: &mut Body) -> (BodyMotion, DriftReport) {
         let kick = self.kick;
-        let of = &self.kinds[self.kind[k] as usize];
+        let of = self.kinds.get(k);
         let (inverse_mass, inverse_inertia) = (of.inverse_mass, of.inverse_inertia);
         if !self.active[k] {
             let full = kick.predicted_motion(b, inverse_mass, inverse_inertia, false);
@@ -77,8 +75,7 @@ impl Drift<'_> {
             // "Orientation margin").
             Some(q) => {
                 let half_turn = (b.orientation * q.conjugate()).xyz().length().min(1.0);
-                let excess = self.bounding_radius[k] - of.min_semi_axis;
-                let farthest = travel.length() + 2.0 * half_turn.asin() * excess;
+                let farthest = travel.length() + 2.0 * half_turn.asin() * of.departure();
                 farthest * farthest
             }
             None => travel.length_squared(),
@@ -103,8 +100,7 @@ pub fn finish_step(
     k: usize,
     b: &mut Body,
     active: bool,
-    inverse_mass: f64,
-    inverse_inertia: DVec3,
+    kind: &Kind,
 ) -> bool {
     if !active {
         b.force = DVec3::ZERO;
@@ -114,20 +110,20 @@ pub fn finish_step(
     let (f, t) = gather::gather(lists, k, (b.force, b.torque));
     b.force = f;
     b.torque = t;
-    kick.is_none_or(|kick| kick.second_half(b, inverse_mass, inverse_inertia))
+    kick.is_none_or(|kick| kick.second_half(b, kind.inverse_mass, kind.inverse_inertia))
 }
 
 /// For every slot in one parallel pass: `motion` (which may advance the body first)
 /// gives the motion the contact law reads and what the slot reports ([`DriftReport`]).
 /// The motion is split into the compact arrays the contact stage reads, with each
-/// slot's centre and bounding radius, and, with `shapes` (the matrices to fill, the kind
-/// table and each slot's kind; ellipsoid scenes), each slot's rotation and shape
+/// slot's centre and bounding radius, and, with `shapes` (the matrices to fill and the
+/// slots' kinds; ellipsoid scenes), each slot's rotation and shape
 /// matrix at the pose it ends with: the same `BodyMatrices::new` of the same pose as a
 /// pass of its own would compute. Returns the reports merged over all slots.
 pub fn store_motions(
     body: &mut [Body],
     arrays: (&mut Vec<Motion>, &mut Vec<[f64; 4]>),
-    shapes: Option<(&mut Vec<BodyMatrices>, &[Kind], &[u32])>,
+    shapes: Option<(&mut Vec<BodyMatrices>, &Kinds)>,
     bounding_radius: &[f64],
     motion: impl Fn(usize, &mut Body) -> (BodyMotion, DriftReport) + Sync,
 ) -> DriftReport {
@@ -149,7 +145,7 @@ pub fn store_motions(
         .enumerate()
         .with_min_len(PARTICLE_GRAIN);
     match shapes {
-        Some((matrices, kinds, kind)) => {
+        Some((matrices, kinds)) => {
             let zero = BodyMatrices {
                 rotation: DMat3::ZERO,
                 shape_matrix: DMat3::ZERO,
@@ -159,7 +155,7 @@ pub fn store_motions(
                 .zip(matrices.par_iter_mut())
                 .map(|((k, ((b, m), bound)), matrix)| {
                     let travel = store(k, b, m, bound);
-                    let shape = &kinds[kind[k] as usize].shape;
+                    let shape = &kinds.get(k).shape;
                     *matrix = BodyMatrices::new(shape, &Pose::new(b.position, b.orientation));
                     travel
                 })

@@ -186,10 +186,9 @@ impl CpuEngine {
         let skin = resolve_skin(setup, options.skin)?;
         let (mass, inertia) = setup.mass_properties();
         let kinds = setup.particles.iter().zip(mass.iter().zip(&inertia));
-        let (kinds, kind) = distinct_kinds(kinds.map(|(p, (&m, &i))| Kind::new(p.shape, m, i)));
-        let bounding_radius: Vec<f64> = kind
-            .iter()
-            .map(|&k| kinds[k as usize].shape.bounding_radius())
+        let kinds = distinct_kinds(kinds.map(|(p, (&m, &i))| Kind::new(p.shape, m, i)));
+        let bounding_radius: Vec<f64> = (0..n)
+            .map(|k| kinds.get(k).shape.bounding_radius())
             .collect();
         let largest = bounding_radius.iter().cloned().fold(0.0, f64::max);
         let grid = GridSpec::covering(
@@ -214,7 +213,7 @@ impl CpuEngine {
                 }
             })
             .collect();
-        let all_spheres = kinds.iter().all(|k| k.shape.is_sphere());
+        let all_spheres = kinds.table.iter().all(|k| k.shape.is_sphere());
         let mut particles = Particles {
             id: (0..n as u32).collect(),
             slot: (0..n as u32).collect(),
@@ -224,7 +223,6 @@ impl CpuEngine {
             } else {
                 body.iter().map(|b| b.orientation).collect()
             },
-            kind,
             kinds,
             bounding_radius,
             body,
@@ -334,8 +332,8 @@ impl CpuEngine {
         let p = &self.particles;
         let l = &self.lists;
         let bytes = p.id.capacity() * 8
-            + p.kind.capacity() * 4
-            + p.kinds.capacity() * size_of::<Kind>()
+            + p.kinds.of_slot.capacity() * 4
+            + p.kinds.table.capacity() * size_of::<Kind>()
             + p.bounding_radius.capacity() * 8
             + p.body.capacity() * size_of::<Body>()
             + p.active.capacity() * 2
@@ -433,13 +431,12 @@ impl CpuEngine {
         let kick = self.kick;
         let Particles {
             body,
-            kind,
             kinds,
             bounding_radius,
             ..
         } = &mut self.particles;
         let motion = |k: usize, b: &mut Body| {
-            let of = &kinds[kind[k] as usize];
+            let of = kinds.get(k);
             let (m, i) = (of.inverse_mass, of.inverse_inertia);
             let full = if predicted {
                 kick.predicted_motion(b, m, i, false)
@@ -449,9 +446,7 @@ impl CpuEngine {
             (full, DriftReport::default())
         };
         let arrays = (&mut self.motions, &mut self.bounds);
-        let shapes = self
-            .keep_warm
-            .then_some((&mut self.matrices, &kinds[..], &kind[..]));
+        let shapes = self.keep_warm.then_some((&mut self.matrices, &*kinds));
         store_motions(body, arrays, shapes, bounding_radius, motion);
     }
 
@@ -473,19 +468,16 @@ impl CpuEngine {
         let drift = Drift {
             kick,
             exits,
-            kind: &p.kind,
             kinds: &p.kinds,
             active: &p.active,
             built_at: &p.built_at,
             built_orientation: &p.built_orientation,
-            bounding_radius: &p.bounding_radius,
         };
         let id = &p.id;
         let motion = |k: usize, b: &mut Body| {
             let failed = if finish_previous {
-                let of = &drift.kinds[drift.kind[k] as usize];
-                let (m, i) = (of.inverse_mass, of.inverse_inertia);
-                let finite = finish_step(lists, Some(kick), k, b, drift.active[k], m, i);
+                let finite =
+                    finish_step(lists, Some(kick), k, b, drift.active[k], drift.kinds.get(k));
                 (!finite).then_some(id[k])
             } else {
                 None
@@ -495,9 +487,7 @@ impl CpuEngine {
             (full, report)
         };
         let arrays = (&mut self.motions, &mut self.bounds);
-        let shapes = self
-            .keep_warm
-            .then_some((&mut self.matrices, &p.kinds[..], &p.kind[..]));
+        let shapes = self.keep_warm.then_some((&mut self.matrices, &p.kinds));
         store_motions(&mut p.body, arrays, shapes, &p.bounding_radius, motion)
     }
 
@@ -541,9 +531,8 @@ impl CpuEngine {
         let clock = std::time::Instant::now();
         // The pair stage writes each slot's own-pair sum into its body and reads no
         // body (its positions and velocities come from `bounds` and `motions`), so the
-        // bodies are lent to it apart from the rest of the particles.
-        // One context for each stage: the pairs' sees the particles without their
-        // bodies.
+        // bodies are lent to it apart from the rest of the particles: each stage gets
+        // its own context, and the pairs' sees the particles without their bodies.
         macro_rules! context {
             ($particles:expr) => {
                 ContactContext {
@@ -658,7 +647,6 @@ impl CpuEngine {
         let lists = &self.lists;
         let Particles {
             body,
-            kind,
             kinds,
             active,
             id,
@@ -670,9 +658,7 @@ impl CpuEngine {
             .enumerate()
             .with_min_len(PARTICLE_GRAIN)
             .filter_map(|(k, b)| {
-                let of = &kinds[kind[k] as usize];
-                let (m, i) = (of.inverse_mass, of.inverse_inertia);
-                let finite = finish_step(lists, step_kick, k, b, active[k], m, i);
+                let finite = finish_step(lists, step_kick, k, b, active[k], kinds.get(k));
                 (!finite).then_some(id[k])
             })
             .min();
@@ -736,7 +722,6 @@ impl CpuEngine {
     /// left, the skin test and any list build, the motions and body matrices the
     /// contacts read, and the contacts themselves.
     fn contact_stage(&mut self, drift: DriftReport) -> Result<()> {
-        let kick = self.kick;
         let clock = std::time::Instant::now();
         if drift.leaving {
             // Parked slots are inactive: no contact reads the motions just stored.
@@ -763,7 +748,7 @@ impl CpuEngine {
             self.stage_times.integrate += clock.elapsed().as_secs_f64();
         }
 
-        self.evaluate_contacts(kick.dt)
+        self.evaluate_contacts(self.kick.dt)
     }
 
     /// The sink plane and the grid's box, as the drift and the parking test them.

@@ -251,7 +251,7 @@ fn separated_beyond_margin(
         return false;
     }
     let (distance, gap) = center_line_gap(shape_a, &particles.pose(a), shape_b, &particles.pose(b));
-    let excess = |k: usize| particles.bounding_radius[k] - particles.kind(k).min_semi_axis;
+    let excess = |k: usize| particles.kind(k).departure();
     let Some(margin) = orientation_margin(skin, excess(a), excess(b), distance) else {
         return false;
     };
