@@ -66,7 +66,9 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
         tangential = f.history;
         pair_force[slot] = PairForce(packed3(f.force_on_i), overlap, packed3(f.torque_on_i), 1.0,
             packed3(f.torque_on_j));
-        pair_contact[slot] = PairContact(packed3(point), packed3(geom.normal_overlap.xyz), geom.point_radius.w);
+        if PAIR_CONTACT_RECORDS {
+            pair_contact[slot] = PairContact(packed3(point), packed3(geom.normal_overlap.xyz), geom.point_radius.w);
+        }
         (*tally).contacts += 1u;
     } else {
         mark_force_apart(slot);

@@ -19,8 +19,11 @@ fn separated_along_center_line(axes_i: vec3<f32>, rot_i: mat3x3<f32>, axes_j: ve
     return extent_i + extent_j < distance * (1.0 - 8.0 * F32_EPSILON);
 }
 
-// Ellipsoid pairs carry their deepest points as warm starts (warm_state).
+// Ellipsoid pairs carry their deepest points as warm starts (warm_state), and keep where they
+// touch (pair_contact) for observers and error reports: their point and normal come from the
+// solve, which the host cannot redo bit for bit.
 const PAIR_WARM_STARTS: bool = true;
+const PAIR_CONTACT_RECORDS: bool = true;
 
 // mirrors contact::pair_contact (the sphere shortcut, the centre-line prefilter) and
 // contact::ellipsoid_pair. Each deepest point is solved relative to its own body's centre, as on

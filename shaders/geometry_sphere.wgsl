@@ -6,6 +6,11 @@
 // Sphere pairs carry no warm starts: the pipelines never touch warm_state.
 const PAIR_WARM_STARTS: bool = false;
 
+// Nor do they keep where they touch: a sphere pair's point and normal follow from the two centres
+// and radii, which the host reads back anyway (GpuEngine::pair_loads), so a sphere scene binds a
+// placeholder pair_contact that its pipelines never write (docs/ENGINES.md "GPU pair records").
+const PAIR_CONTACT_RECORDS: bool = false;
+
 // mirrors contact::pair_contact for two spheres (contact::sphere_pair).
 fn pair_geometry(
     body_i: Body,

@@ -642,6 +642,103 @@ fn one_step_forces_and_torques_on_a_dense_packing() {
     );
 }
 
+/// The pair loads observers read (contact point, normal, overlap, force), pair by pair against
+/// the CPU's, on a primed packing: spheres, whose point and normal the host derives from the
+/// read-back centres and radii (a sphere scene keeps no contact records on the device), and
+/// spheroids, whose records hold the f32 solve's. Tolerances: a sphere's centres are the CPU's to
+/// the f32 remainder of an anchored position (2^-24 of a quantum), so its point must agree to
+/// 1e-9 of the size and its normal to 1e-7; a spheroid's point and normal carry the solve's f32
+/// rounding, 8 eps ar^2 (contact_geometry_of_random_pairs), taken here as 1e-5 of the size and
+/// 1e-5 rad. The overlap is good to 8 eps x size (as there), and the Hertz force to 1.5 times
+/// that over the overlap, plus 1e-5 for the f32 law.
+#[test]
+fn pair_loads_match_the_cpu() {
+    let Some(ctx) = context() else { return };
+    let (loose, _) = dense_packing(33, [5, 4, 3], 0.2, 1e8);
+    let mut compress = CpuEngine::new(&loose).unwrap();
+    compress.advance(300).unwrap();
+    let state = compress.snapshot().unwrap();
+    let mut spheroids = loose.clone();
+    for (i, p) in spheroids.particles.iter_mut().enumerate() {
+        p.position = state.position[i];
+        p.orientation = state.orientation[i];
+    }
+    // Spheres on a jittered cubic lattice, pressed together by 2e-3 of the diameter, so that
+    // each touches its six lattice neighbours.
+    let mut spheres = spheroids.clone();
+    let radius = 0.002;
+    let mut rng = Rng(7);
+    for (k, p) in spheres.particles.iter_mut().enumerate() {
+        let (x, y, z) = (k % 5, (k / 5) % 4, k / 20);
+        let jitter = DVec3::new(
+            rng.range(-1.0, 1.0),
+            rng.range(-1.0, 1.0),
+            rng.range(-1.0, 1.0),
+        );
+        p.shape = Ellipsoid::sphere(radius);
+        p.position = DVec3::new(x as f64, y as f64, z as f64) * (2.0 * radius * (1.0 - 2e-3))
+            + jitter * 1e-4 * radius;
+    }
+    for (name, setup, point_tol, normal_tol, touching) in [
+        ("spheres", spheres, 1e-9, 1e-7, 120),
+        ("spheroids", spheroids, 1e-5, 1e-5, 40),
+    ] {
+        let mut cpu = CpuEngine::new(&setup).unwrap();
+        let mut gpu = GpuEngine::new(&setup, ctx.clone(), GpuOptions::default()).unwrap();
+        cpu.prime_forces().unwrap();
+        gpu.prime_forces().unwrap();
+        let key = |l: &ellipdem::engine::PairLoad| (l.i, l.j);
+        let mut c = cpu.pair_loads().unwrap();
+        let mut g = gpu.pair_loads().unwrap();
+        c.sort_by_key(key);
+        g.sort_by_key(key);
+        assert_eq!(
+            c.iter().map(key).collect::<Vec<_>>(),
+            g.iter().map(key).collect::<Vec<_>>(),
+            "{name}: the same pairs touch"
+        );
+        assert!(c.len() >= touching, "{name}: {} contacts", c.len());
+        let (mut worst_point, mut worst_normal) = (0.0f64, 0.0f64);
+        for (c, g) in c.iter().zip(&g) {
+            let size = setup.particles[c.i as usize].shape.bounding_radius();
+            let point = (g.point - c.point).length() / size;
+            let normal = angle(g.normal, c.normal);
+            worst_point = worst_point.max(point);
+            worst_normal = worst_normal.max(normal);
+            assert!(
+                point <= point_tol,
+                "{name} {:?}: point off by {point:e} of the size",
+                key(c)
+            );
+            assert!(
+                normal <= normal_tol,
+                "{name} {:?}: normal off by {normal:e} rad",
+                key(c)
+            );
+            let overlap_tol = 8.0 * EPS * size;
+            assert!(
+                (g.overlap - c.overlap).abs() <= overlap_tol,
+                "{name} {:?}: overlap {} vs {}",
+                key(c),
+                g.overlap,
+                c.overlap
+            );
+            let force = (g.force_on_i - c.force_on_i).length() / c.force_on_i.length();
+            let force_tol = 1.5 * overlap_tol / c.overlap + 1e-5;
+            assert!(
+                force <= force_tol,
+                "{name} {:?}: force off by {force:e}",
+                key(c)
+            );
+        }
+        eprintln!(
+            "{name}: {} contacts, worst point {worst_point:.2e} of the size, worst normal \
+             {worst_normal:.2e} rad",
+            c.len()
+        );
+    }
+}
+
 /// 121 ellipsoids (AR 0.3 to 3, 4 mm) at rest in a 0.3 m hopper (cylinder R = 0.15 m, plate at
 /// z = 0 with a rim at 8 cm radius): half straddling the rim, a quarter on the plate face, a
 /// quarter dipping into the side wall. `orifice` is the plate's orifice radius (0: closed).

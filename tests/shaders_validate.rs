@@ -134,15 +134,26 @@ fn sphere_pipelines_have_no_newton_path() {
 /// the pair histories through the memory of the loads). No entry point may use both names of a
 /// pair, so that no kernel reads memory through one name that it writes through the other, and
 /// no compiler that takes distinct bindings as distinct memory can be misled.
-const ALIASED_BINDINGS: [(&str, &str); 2] = [
-    ("pair_contact", "pair_scratch"),
-    ("pair_force", "warm_scratch"),
-];
+/// With ellipsoids the histories borrow the contact records and the warm starts the loads; a
+/// sphere scene has neither contact records nor warm starts, so its histories borrow the loads
+/// and `warm_scratch` is the placeholder `pair_contact` (gpu::GpuEngine::bind).
+fn aliased_bindings(variant: ShapeVariant) -> [(&'static str, &'static str); 2] {
+    match variant {
+        ShapeVariant::Ellipsoids => [
+            ("pair_contact", "pair_scratch"),
+            ("pair_force", "warm_scratch"),
+        ],
+        ShapeVariant::Spheres => [
+            ("pair_force", "pair_scratch"),
+            ("pair_contact", "warm_scratch"),
+        ],
+    }
+}
 
 #[test]
 fn no_kernel_uses_both_names_of_an_aliased_buffer() {
-    let mut seen = [[false; 2]; 2];
     for variant in VARIANTS {
+        let mut seen = [[false; 2]; 2];
         for kernel in kernels() {
             let m = module(kernel, variant);
             let info = naga::valid::Validator::new(
@@ -158,7 +169,7 @@ fn no_kernel_uses_both_names_of_an_aliased_buffer() {
                         var.name.as_deref() == Some(name) && !uses[handle].is_empty()
                     })
                 };
-                for (k, (a, b)) in ALIASED_BINDINGS.iter().enumerate() {
+                for (k, (a, b)) in aliased_bindings(variant).iter().enumerate() {
                     let (ua, ub) = (used(a), used(b));
                     assert!(
                         !(ua && ub),
@@ -170,7 +181,12 @@ fn no_kernel_uses_both_names_of_an_aliased_buffer() {
                 }
             }
         }
+        // Each name is used somewhere, so the test looks at the real bindings.
+        assert_eq!(
+            seen,
+            [[true; 2]; 2],
+            "{variant:?}: {:?}",
+            aliased_bindings(variant)
+        );
     }
-    // Each name is used somewhere, so the test looks at the real bindings.
-    assert_eq!(seen, [[true; 2]; 2], "{ALIASED_BINDINGS:?}");
 }

@@ -38,9 +38,11 @@
 // pair_contacts between builds. A build moves them to the new records through scratch copies
 // (hash_count copies each particle's records out, list_link carries them in by partner), and the
 // scratch is the memory of pair_contact and pair_force, which hold nothing live during a build:
-// the previous step's loads were gathered, and observers read them before the next step. So
-// pair_scratch is pair_contact's buffer (PairContact and PairState are both 28 B) and
-// warm_scratch pair_force's (44 B against PairWarm's 32); gpu::buffers asserts both sizes.
+// the previous step's loads were gathered, and observers read them before the next step. With
+// ellipsoids, pair_scratch is pair_contact's buffer (PairContact and PairState are both 28 B) and
+// warm_scratch pair_force's (44 B against PairWarm's 32). A sphere scene keeps no contact records
+// and no warm starts (geometry_sphere.wgsl), so there pair_scratch is pair_force's buffer and
+// warm_scratch the placeholder pair_contact. gpu::buffers asserts the sizes.
 // Wall histories are ping-ponged: step s reads what step s - 1 wrote.
 @group(1) @binding(0) var<storage, read_write> pair_scratch: array<PairState>;
 @group(1) @binding(1) var<storage, read_write> pair_state: array<PairState>;

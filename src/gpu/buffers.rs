@@ -8,9 +8,12 @@ use crate::error::{Error, Result};
 use std::mem::size_of;
 
 // A build carries pair histories through the memory of the records' loads (bindings.wgsl,
-// `pair_scratch` and `warm_scratch`): each scratch element must fit in the element it borrows.
+// `pair_scratch` and `warm_scratch`): each scratch element must fit in the element it borrows,
+// `pair_contact`'s and `pair_force`'s with ellipsoids, `pair_force`'s in a sphere scene (whose
+// `warm_scratch` is the placeholder `pair_contact`, never touched).
 const _: () = assert!(size_of::<PairState>() <= size_of::<PairContact>());
 const _: () = assert!(size_of::<PairWarm>() <= size_of::<PairForce>());
+const _: () = assert!(size_of::<PairState>() <= size_of::<PairForce>());
 
 /// What the buffer sizes depend on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -25,7 +28,8 @@ pub struct Sizes {
     /// particles near a wall ([`crate::gpu::wall_pool`]).
     pub wall_slots: u64,
     pub events_capacity: u64,
-    /// Whether pairs carry deepest-point warm starts (a scene with ellipsoids).
+    /// Whether pairs carry deepest-point warm starts and their contact records (a scene with
+    /// ellipsoids; a sphere scene has neither: `shaders/geometry_sphere.wgsl`).
     pub warm_starts: bool,
     /// Distinct bodies in the scene's table ([`crate::gpu::bodies`]).
     pub body_types: u64,
@@ -65,7 +69,12 @@ impl Sizes {
             ("pair_force", self.records() * size_of::<PairForce>() as u64),
             (
                 "pair_contact",
-                self.records() * size_of::<PairContact>() as u64,
+                if self.warm_starts {
+                    self.records() * size_of::<PairContact>() as u64
+                } else {
+                    // The placeholder, also bound as `warm_scratch` (one PairWarm).
+                    size_of::<PairWarm>() as u64
+                },
             ),
             ("wall_force", wall_slots * size_of::<WallForce>() as u64),
             ("status", size_of::<Status>() as u64),

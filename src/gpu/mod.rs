@@ -28,10 +28,11 @@
 //! (4 B per slot, `neighbour_capacity` slots; after a build the partners below a particle are
 //! replaced by their pair records, pair_search.wgsl), and a pool of pair records,
 //! one per owned pair, [`default_pair_records`] per particle (a dense packing's mean with
-//! margin; every list full, `ceil(capacity / 2)`, for small scenes): `PairState` 28 B,
-//! `PairForce` 44, `PairContact` 28 (packed, no padding), and with ellipsoids `PairWarm` 32
-//! (100 B spheres, 132 B ellipsoids; histories in place, carried at a build through the
-//! memory of the loads: shaders/common/bindings.wgsl); and a pool of wall contact slots for
+//! margin; every list full, `ceil(capacity / 2)`, for small scenes): `PairState` 28 B and
+//! `PairForce` 44 (packed, no padding), and with ellipsoids `PairWarm` 32 and `PairContact` 28
+//! (72 B spheres, whose contact point and normal the host derives from the centres; 132 B
+//! ellipsoids; histories in place, carried at a build through the memory of the loads:
+//! shaders/common/bindings.wgsl); and a pool of wall contact slots for
 //! the particles near a wall ([`wall_pool`]; `WallForce` 60 B, `WallState` 48 twice, per
 //! slot).
 
@@ -944,6 +945,14 @@ impl GpuEngine {
                 resource: whole(&self.rebuild_dispatch),
             }],
         });
+        // The build's scratch (shaders/common/bindings.wgsl): with ellipsoids the memory of the
+        // contact records and the loads, in a sphere scene (no contact records, no warm starts)
+        // the loads' for the histories and the placeholder for the warm starts never copied.
+        let (pair_scratch, warm_scratch) = if self.sizes.warm_starts {
+            (&self.pair_contact, &self.pair_force)
+        } else {
+            (&self.pair_force, &self.pair_contact)
+        };
         let history = |prev: usize| {
             device.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some("history"),
@@ -951,7 +960,7 @@ impl GpuEngine {
                 entries: &[
                     wgpu::BindGroupEntry {
                         binding: binding::PAIR_SCRATCH,
-                        resource: whole(&self.pair_contact),
+                        resource: whole(pair_scratch),
                     },
                     wgpu::BindGroupEntry {
                         binding: binding::PAIR_STATE,
@@ -967,7 +976,7 @@ impl GpuEngine {
                     },
                     wgpu::BindGroupEntry {
                         binding: binding::WARM_SCRATCH,
-                        resource: whole(&self.pair_force),
+                        resource: whole(warm_scratch),
                     },
                     wgpu::BindGroupEntry {
                         binding: binding::WARM_STATE,
@@ -1273,18 +1282,27 @@ impl GpuEngine {
         let [first, owned, ..] = self.read_range::<[u32; 4]>(&self.record_range, i, 1)?[0];
         let (first, owned) = (first as usize, (owned as usize).min(count));
         let forces: Vec<PairForce> = self.read_range(&self.pair_force, first, owned)?;
-        let contacts: Vec<PairContact> = self.read_range(&self.pair_contact, first, owned)?;
+        let contacts: Vec<PairContact> = if self.sizes.warm_starts {
+            self.read_range(&self.pair_contact, first, owned)?
+        } else {
+            Vec::new()
+        };
         // The owned partners are the tail of the sorted list, in the order of the records.
         let owned_partners = partners[count - owned..].iter();
-        for ((&j, f), c) in owned_partners.zip(&forces).zip(&contacts) {
+        for (t, (&j, f)) in owned_partners.zip(&forces).enumerate() {
             let scale = self.min_semi_axis[i].min(self.min_semi_axis[j as usize]);
             if j > particle && f.contact == 1.0 && f.overlap > limit(scale) {
-                let n = dvec3(c.normal);
+                let record = |k: usize| -> Result<Particle> {
+                    Ok(self.read_range::<Particle>(&self.particles, k, 1)?[0])
+                };
+                let pair = (&record(i)?, &record(j as usize)?);
+                let (_, n, reduced_radius) =
+                    self.touching_geometry(pair, i, j as usize, contacts.get(t));
                 return Ok(crate::cpu::overlap_error(&crate::cpu::OverlapExcess {
                     reduced_mass: 1.0 / (1.0 / self.mass[i] + 1.0 / self.mass[j as usize]),
                     approach: (motion_of(j as usize)? - motion_of(i)?).dot(n),
                     effective_modulus: self.particle_params.effective_modulus,
-                    ..excess(Some(j), f.overlap, c.reduced_radius, scale)
+                    ..excess(Some(j), f.overlap, reduced_radius as f32, scale)
                 }));
             }
         }
@@ -1477,6 +1495,31 @@ impl GpuEngine {
 
     fn position_of(&self, p: &Particle) -> DVec3 {
         self.quantum.join_vec(p.anchor, p.offset)
+    }
+
+    /// Where the owned pair (i, j) touches, as (contact point relative to i's centre, unit
+    /// normal from i into j, reduced radius R*). With ellipsoids the pair's contact record
+    /// (`stored`) holds it, from the solve. A sphere scene keeps no contact records
+    /// (shaders/geometry_sphere.wgsl): its pair touches where `contact::sphere_pair` says, which
+    /// takes only the two centres (read back exactly, quanta plus f32 remainder) and radii, so
+    /// it is computed here in f64. The kernel computed the same in f32 for the force: the two
+    /// agree to f32 rounding of the normal (tests/gpu_kernels.rs compares both with the CPU).
+    fn touching_geometry(
+        &self,
+        (record_i, record_j): (&Particle, &Particle),
+        i: usize,
+        j: usize,
+        stored: Option<&PairContact>,
+    ) -> (DVec3, DVec3, f64) {
+        if let Some(c) = stored {
+            return (dvec3(c.lever_i), dvec3(c.normal), c.reduced_radius as f64);
+        }
+        let separation = self.position_of(record_j) - self.position_of(record_i);
+        let (radius_i, radius_j) = (self.min_semi_axis[i], self.min_semi_axis[j]);
+        let normal = separation.normalize_or_zero();
+        // The midpoint of the deepest points c_i + r_i n and c_j - r_j n, relative to c_i.
+        let lever = 0.5 * (normal * radius_i + separation - normal * radius_j);
+        (lever, normal, radius_i * radius_j / (radius_i + radius_j))
     }
 
     pub fn context(&self) -> &Arc<GpuContext> {
@@ -1829,27 +1872,32 @@ impl Engine for GpuEngine {
             self.sizes.records() as usize,
             self.last_read,
         )?;
-        let contacts: Vec<PairContact> = read_pod(
-            &self.context,
-            &self.pair_contact,
-            self.sizes.records() as usize,
-            self.last_read,
-        )?;
+        let contacts: Vec<PairContact> = if self.sizes.warm_starts {
+            read_pod(
+                &self.context,
+                &self.pair_contact,
+                self.sizes.records() as usize,
+                self.last_read,
+            )?
+        } else {
+            Vec::new()
+        };
         let mut loads = Vec::new();
         for (i, list) in lists.iter().enumerate() {
             let centre = self.position_of(&records[i]);
             let owned = &list[list.len() - ranges[i].len()..];
-            let records = forces[ranges[i].clone()]
-                .iter()
-                .zip(&contacts[ranges[i].clone()]);
-            for (&j, (f, c)) in owned.iter().zip(records) {
+            for (&j, r) in owned.iter().zip(ranges[i].clone()) {
+                let f = &forces[r];
                 if f.contact == 1.0 {
+                    let pair = (&records[i], &records[j as usize]);
+                    let (lever, normal, _) =
+                        self.touching_geometry(pair, i, j as usize, contacts.get(r));
                     loads.push(PairLoad {
                         i: i as u32,
                         j,
-                        point: centre + dvec3(c.lever_i),
+                        point: centre + lever,
                         force_on_i: dvec3(f.force_on_i),
-                        normal: dvec3(c.normal),
+                        normal,
                         overlap: f.overlap as f64,
                     });
                 }

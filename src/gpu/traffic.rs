@@ -33,7 +33,8 @@ pub struct TrafficInputs {
     pub near_walls: f64,
     /// Whether the scene has a cylinder (its kernel reads one warm start per particle).
     pub has_cylinder: bool,
-    /// Ellipsoid scenes keep deepest-point warm starts with the pair histories.
+    /// Ellipsoid scenes keep deepest-point warm starts with the pair histories, and a contact
+    /// record (point and normal) per pair in contact; a sphere scene neither.
     pub warm_starts: bool,
 }
 
@@ -69,6 +70,7 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
     let owned = 0.5 * c;
     let pairs = 0.5 * inputs.pair_contacts;
     let warm_bytes = if inputs.warm_starts { warm } else { 0.0 };
+    let contact_bytes = if inputs.warm_starts { contact } else { 0.0 };
     let slots = inputs.wall_slots;
     let mut kernels = vec![
         // The record, body, build anchor and ranges (pair records and wall slots) in; the
@@ -81,8 +83,9 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
         },
         // Per owned entry: the partner id and its history (in place); per contact both motions
         // and the warm start, per entry apart its load's contact flag. Out: per contact its
-        // load, history, contact point and new warm start (an entry apart writes only where it
-        // was not apart the step before: a pair's first step apart, neglected here).
+        // load, history, contact point (ellipsoid scenes) and new warm start (an entry apart
+        // writes only where it was not apart the step before: a pair's first step apart,
+        // neglected here).
         KernelTraffic {
             kernel: "pair_contacts",
             read: 16.0
@@ -93,7 +96,7 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
                 + pairs * (2.0 * motion + warm_bytes)
                 + (owned - pairs).max(0.0) * 4.0,
             partner_read: owned * (particle + body),
-            write: pairs * (force + state + contact + warm_bytes),
+            write: pairs * (force + state + contact_bytes + warm_bytes),
         },
         // Its count and ranges; per partner below it the record link in its list (an owned
         // entry's record is its place in the range); the pair load: half its own records,
@@ -259,7 +262,8 @@ mod tests {
         // 6.5 owned entries, 3.2 pairs in contact.
         assert!((pairs.read - (212.0 + 6.5 * 32.0 + 3.2 * 128.0 + 3.3 * 4.0)).abs() < 1e-9);
         assert!((pairs.partner_read - 6.5 * 192.0).abs() < 1e-9);
-        assert!((pairs.write - 3.2 * 100.0).abs() < 1e-9);
+        // The load and the history: a sphere scene keeps no contact points.
+        assert!((pairs.write - 3.2 * 72.0).abs() < 1e-9);
         let gather = &k[2];
         // Count and ranges, a link per partner below (6.5), the loads, the wall loads.
         assert!((gather.read - (212.0 + 6.5 * 4.0 + 6.5 * 44.0 + 0.1 * 60.0)).abs() < 1e-9);
@@ -282,7 +286,8 @@ mod tests {
             k[4]
         );
         assert!((partner - (6.5 * 192.0 + 6.5 * 44.0 + 0.01 * 6.75 * 192.0)).abs() < 1e-9);
-        // Without walls the wall kernel is gone; warm starts add to ellipsoid scenes.
+        // Without walls the wall kernel is gone; warm starts and contact points add to
+        // ellipsoid scenes.
         let bare = TrafficInputs {
             walls: 0,
             has_cylinder: false,
@@ -296,6 +301,8 @@ mod tests {
             ..sphere_hopper()
         };
         assert!(sums(&step_traffic(&warm)).0 > own);
+        // ... and with them each contact's point and warm start out.
+        assert!((step_traffic(&warm)[1].write - 3.2 * (100.0 + 32.0)).abs() < 1e-9);
         assert_eq!(bandwidth_bound(3.35e12, 3350.0), 1e9);
     }
 }
