@@ -191,10 +191,25 @@ fn contact_force(
 }
 
 // The motion of particle i as the law sees it (engine kernels: reads bindings.wgsl), as
-// cpu::CpuEngine::motion: velocities from kick_drift's Motion record.
+// cpu::CpuEngine::predicted_motions: computed here from the particle's record as kick_drift left
+// it, where gather_kick has not yet replaced last step's forces, rather than stored by
+// kick_drift and read back (64 B per particle less to keep, and to write and read every step).
+// At the priming evaluation the current velocities for both sets; otherwise the mid-step values
+// and those predicted to the end of the step from last step's forces, v + dt/2 a_old,
+// pi + dt/2 R^T tau_old. Angular velocities use the orientation after the drift, for both.
 fn body_motion(i: u32) -> BodyMotion {
-    let m = motion[i];
-    let b = bodies[particles[i].body];
-    return BodyMotion(m.velocity.xyz, m.angular_velocity.xyz, m.mid_velocity.xyz, m.mid_angular_velocity.xyz,
-        m.velocity.w, particles[i].orientation, 1.0 / b.inertia_inv_mass.xyz);
+    let p = particles[i];
+    let b = bodies[p.body];
+    let half = 0.5 * params.gravity_dt.w;
+    let inverse_mass = b.inertia_inv_mass.w;
+    let inertia = b.inertia_inv_mass.xyz;
+    var velocity = p.velocity.xyz;
+    let current_momentum = split_value(SplitVec(p.momentum.xyz, p.momentum_fine.xyz));
+    var momentum = current_momentum;
+    if step_info.initial == 0u {
+        velocity += half * (p.force.xyz * inverse_mass + params.gravity_dt.xyz);
+        momentum += half * quat_rotate_inverse(p.orientation, p.torque.xyz);
+    }
+    return BodyMotion(velocity, quat_rotate(p.orientation, momentum / inertia), p.velocity.xyz,
+        quat_rotate(p.orientation, current_momentum / inertia), inverse_mass, p.orientation, 1.0 / inertia);
 }

@@ -1,8 +1,8 @@
 // Motion (docs/PHYSICS.md §4), first half of the step. Mirrors cpu::CpuEngine::step and src/cpu/integrate.rs:
 // half kick of velocity and body angular momentum with last step's forces, drift of the anchored
 // position, free rotation by the Dullweber–Leimkuhler–McLachlan splitting, sink parking, the
-// neighbour skin check, and the velocities of the contact law (mid-step and predicted to the end
-// of the step).
+// neighbour skin check. The contact law's velocities (mid-step and predicted to the end of the
+// step) follow from the record it leaves (contact_force.wgsl, body_motion).
 
 struct RotationState {
     orientation: vec4<f32>,
@@ -156,18 +156,5 @@ fn particle_kick_drift(i: u32) -> bool {
         moved_far = !REBUILD_EVERY_STEP && p.in_play != 0u && dot(moved, moved) > SKIN_TRIGGER * SKIN_TRIGGER;
         particles[i] = p;
     }
-    // Velocities for the contact law (cpu::CpuEngine::predicted_motions): at the priming
-    // evaluation the current ones for both sets; otherwise the mid-step values just computed and
-    // the values predicted to the end of the step from last step's forces, v + dt/2 a_old,
-    // pi + dt/2 R^T tau_old. Angular velocities use the orientation after the drift, for both.
-    var velocity = p.velocity.xyz;
-    let current_momentum = split_value(SplitVec(p.momentum.xyz, p.momentum_fine.xyz));
-    var momentum = current_momentum;
-    if step_info.initial == 0u {
-        velocity += half * (p.force.xyz * inverse_mass + gravity);
-        momentum += half * quat_rotate_inverse(p.orientation, p.torque.xyz);
-    }
-    motion[i] = Motion(vec4<f32>(velocity, inverse_mass), vec4<f32>(quat_rotate(p.orientation, momentum / inertia), 0.0),
-        vec4<f32>(p.velocity.xyz, 0.0), vec4<f32>(quat_rotate(p.orientation, current_momentum / inertia), 0.0));
     return moved_far;
 }

@@ -7,7 +7,7 @@ mod gpu_support;
 
 use ellipdem::bench::{bench_setup, gpu_bench_row, BenchScene, BenchShape};
 use ellipdem::engine::Engine;
-use ellipdem::gpu::layout::{Body, Motion, PairContact, PairForce, PairState, PairWarm, Particle};
+use ellipdem::gpu::layout::{Body, PairContact, PairForce, PairState, PairWarm, Particle};
 use ellipdem::gpu::{GpuEngine, GpuOptions, SpherePath};
 use std::mem::size_of;
 
@@ -50,7 +50,7 @@ fn profiling_leaves_the_physics_untouched() {
 }
 
 /// A bench row reports the device memory of every buffer: at least the per-particle records
-/// (particle, body, motion), the neighbour slots, the pair records (one per owned pair: half the
+/// (particle, body), the neighbour slots, the pair records (one per owned pair: half the
 /// slots) with their forces, contacts, histories and warm starts, and the counts the row shows.
 #[test]
 fn bench_row_counts_the_device_buffers() {
@@ -74,7 +74,6 @@ fn bench_row_counts_the_device_buffers() {
     let capacity = ellipdem::gpu::default_neighbour_capacity(&shapes, skin) as usize;
     let floor = size_of::<Particle>()
         + size_of::<Body>()
-        + size_of::<Motion>()
         + capacity * 4
         + capacity.div_ceil(2)
             * (size_of::<PairForce>()

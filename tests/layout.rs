@@ -106,15 +106,6 @@ fn gpu_structs_match_wgsl() {
     );
     assert_mirrors!(
         m,
-        Motion {
-            velocity,
-            angular_velocity,
-            mid_velocity,
-            mid_angular_velocity
-        }
-    );
-    assert_mirrors!(
-        m,
         PairState {
             partner,
             generation_i,

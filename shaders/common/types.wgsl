@@ -90,16 +90,6 @@ struct Particle {
     body: u32,               // its entry in `bodies`, the table of the scene's distinct bodies
 }
 
-// Velocities the contact law sees (contact::law::BodyMotion, cpu::CpuEngine::motion): predicted to
-// the end of the step for the normal damping, mid-step (after the first half kick) for the
-// tangential terms and rolling friction.
-struct Motion {
-    velocity: vec4<f32>,              // xyz predicted (m/s); w 1/m
-    angular_velocity: vec4<f32>,      // xyz predicted, world (rad/s); w unused
-    mid_velocity: vec4<f32>,          // xyz mid-step (m/s); w unused
-    mid_angular_velocity: vec4<f32>,  // xyz mid-step, world (rad/s); w unused
-}
-
 // A packed vector of a pair or wall record and back: plain copies, no arithmetic.
 fn packed3(v: vec3<f32>) -> array<f32, 3> {
     return array<f32, 3>(v.x, v.y, v.z);

@@ -58,7 +58,6 @@ impl Sizes {
                 self.body_types.clamp(1, n) * size_of::<Body>() as u64,
             ),
             ("particles", n * size_of::<Particle>() as u64),
-            ("motion", n * size_of::<Motion>() as u64),
             ("cell_rank", n * 8),
             ("cell_counts", (self.cells + 1) * 4),
             ("cell_start", (self.cells + 1) * 4),

@@ -127,15 +127,6 @@ pub struct Particle {
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct Motion {
-    pub velocity: [f32; 4],
-    pub angular_velocity: [f32; 4],
-    pub mid_velocity: [f32; 4],
-    pub mid_angular_velocity: [f32; 4],
-}
-
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct PairState {
     pub partner: u32,
     pub generation_i: u32,
@@ -333,7 +324,6 @@ pub const MIRRORED_STRUCTS: &[&str] = &[
     "SimParams",
     "Body",
     "Particle",
-    "Motion",
     "PairState",
     "PairWarm",
     "PairForce",

@@ -24,7 +24,9 @@
 //! serialise on hardware GPUs.
 //!
 //! Storage (docs/ENGINES.md, "GPU pair records"): per particle its records (`Particle` 144 B,
-//! which indexes its `Body` in the table of the scene's distinct bodies, [`bodies`]; `Motion` 64), hash and build bookkeeping (about 60 B), a list of partner ids
+//! which indexes its `Body` in the table of the scene's distinct bodies, [`bodies`]; the
+//! contact law's velocities are computed from it where needed, not stored), hash and build
+//! bookkeeping (about 60 B), a list of partner ids
 //! (4 B per slot, `neighbour_capacity` slots; after a build the partners below a particle are
 //! replaced by their pair records, pair_search.wgsl), and a pool of pair records,
 //! one per owned pair, [`default_pair_records`] per particle (a dense packing's mean with
@@ -442,7 +444,6 @@ pub struct GpuEngine {
     chunk: wgpu::Buffer,
     bodies: wgpu::Buffer,
     particles: wgpu::Buffer,
-    motion: wgpu::Buffer,
     cell_rank: wgpu::Buffer,
     cell_counts: wgpu::Buffer,
     cell_start: wgpu::Buffer,
@@ -744,7 +745,6 @@ impl GpuEngine {
         );
         let bodies = storage("bodies");
         let particles = storage("particles");
-        let motion = storage("motion");
         let cell_rank = storage("cell_rank");
         let cell_counts = storage("cell_counts");
         let cell_start = storage("cell_start");
@@ -845,7 +845,6 @@ impl GpuEngine {
             chunk,
             bodies,
             particles,
-            motion,
             cell_rank,
             cell_counts,
             cell_start,
@@ -911,7 +910,6 @@ impl GpuEngine {
             (binding::CHUNK, whole(&self.chunk)),
             (binding::BODIES, whole(&self.bodies)),
             (binding::PARTICLES, whole(&self.particles)),
-            (binding::MOTION, whole(&self.motion)),
             (binding::CELL_RANK, whole(&self.cell_rank)),
             (binding::CELL_COUNTS, whole(&self.cell_counts)),
             (binding::CELL_START, whole(&self.cell_start)),
@@ -1253,14 +1251,16 @@ impl GpuEngine {
     /// The overlap failure of `particle`, named as the CPU names it (cpu::overlap_error), from
     /// what the failing step left in the buffers: the particle's owned pairs in list order, then
     /// its wall contacts in wall order (the CPU checks pairs before walls), with the velocities
-    /// that step's contact law saw.
+    /// at the end of that step. (The law's own, predicted from the step before, are not kept:
+    /// contact_force.wgsl computes them where it needs them. They differ from these by half a
+    /// step's change of acceleration, far below the approach speeds such a report is about.)
     fn overlap_error(&self, particle: u32, initial: bool, done: u64) -> Result<Error> {
         let i = particle as usize;
         let k = self.capacity as usize;
         let limit = |scale: f64| crate::cpu::MAX_OVERLAP_FRACTION as f32 * scale as f32;
         let motion_of = |p: usize| -> Result<DVec3> {
-            let m: Vec<Motion> = self.read_range(&self.motion, p, 1)?;
-            Ok(dvec3(m[0].velocity))
+            let record: Vec<Particle> = self.read_range(&self.particles, p, 1)?;
+            Ok(dvec3(record[0].velocity))
         };
         let excess = |partner: Option<u32>, overlap: f32, reduced_radius: f32, scale: f64| {
             crate::cpu::OverlapExcess {
@@ -1403,7 +1403,6 @@ impl GpuEngine {
             &self.chunk,
             &self.bodies,
             &self.particles,
-            &self.motion,
             &self.cell_rank,
             &self.cell_counts,
             &self.cell_start,

@@ -2,13 +2,13 @@
 //! and writes, counted from the records it touches (`shaders/*.wgsl`) at the sizes of their
 //! `gpu::layout` twins, with the touch counts a run measured (list entries, contacts, builds).
 //! It is a model, not a measurement: every touch of a record counts its bytes once, with no
-//! cache between kernels, and reads of a partner's records (its particle, body and motion in
-//! the pair kernel, its pair loads in the gather) are counted apart, since they are served by
+//! cache between kernels, and reads of a partner's records (its particle and body in the pair
+//! kernel, its pair loads in the gather) are counted apart, since they are served by
 //! caches when storage follows the cells and by memory when the ids are mixed. A bandwidth
 //! turns the sum into a bound on particle-steps per second (`ellipdem bench --bandwidth`).
 
 use super::layout::{
-    Body, Motion, PairContact, PairForce, PairState, PairWarm, Particle, WallForce, WallState,
+    Body, PairContact, PairForce, PairState, PairWarm, Particle, WallForce, WallState,
     SLOTS_PER_WALL,
 };
 use std::mem::size_of;
@@ -58,11 +58,7 @@ impl KernelTraffic {
 /// The model's kernels for a step of a run with `inputs`; list builds weighted by their rate.
 pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
     let b = |bytes: usize| bytes as f64;
-    let (particle, body, motion) = (
-        b(size_of::<Particle>()),
-        b(size_of::<Body>()),
-        b(size_of::<Motion>()),
-    );
+    let (particle, body) = (b(size_of::<Particle>()), b(size_of::<Body>()));
     let (state, force) = (b(size_of::<PairState>()), b(size_of::<PairForce>()));
     let (warm, contact) = (b(size_of::<PairWarm>()), b(size_of::<PairContact>()));
     let (wall_state, wall_force) = (b(size_of::<WallState>()), b(size_of::<WallForce>()));
@@ -74,18 +70,19 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
     let slots = inputs.wall_slots;
     let mut kernels = vec![
         // The record, body, build anchor and ranges (pair records and wall slots) in; the
-        // record, the law's motion and the ranges' copy out.
+        // record and the ranges' copy out (the law's velocities are computed from the record
+        // where a contact needs them: contact_force.wgsl, body_motion).
         KernelTraffic {
             kernel: "kick_drift",
             read: particle + body + 16.0 + 16.0,
             partner_read: 0.0,
-            write: particle + motion + 16.0,
+            write: particle + 16.0,
         },
-        // Per owned entry: the partner id and its history (in place); per contact both motions
-        // and the warm start, per entry apart its load's contact flag. Out: per contact its
-        // load, history, contact point (ellipsoid scenes) and new warm start (an entry apart
-        // writes only where it was not apart the step before: a pair's first step apart,
-        // neglected here).
+        // Per owned entry: the partner id and its history (in place); per contact the warm
+        // start (both bodies' velocities come from the records read already), per entry apart
+        // its load's contact flag. Out: per contact its load, history, contact point
+        // (ellipsoid scenes) and new warm start (an entry apart writes only where it was not
+        // apart the step before: a pair's first step apart, neglected here).
         KernelTraffic {
             kernel: "pair_contacts",
             read: 16.0
@@ -93,7 +90,7 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
                 + particle
                 + body
                 + owned * (4.0 + state)
-                + pairs * (2.0 * motion + warm_bytes)
+                + pairs * warm_bytes
                 + (owned - pairs).max(0.0) * 4.0,
             partner_read: owned * (particle + body),
             write: pairs * (force + state + contact_bytes + warm_bytes),
@@ -117,8 +114,8 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
     if inputs.walls > 0 {
         // The range; for a particle near a wall its record, body and previous range, and per
         // slot the cylinder's warm start (at most one a particle); per contact the previous
-        // states it matches against and the law's motion. Out: the mask, the flags of every
-        // slot, a state and a force per contact.
+        // states it matches against. Out: the mask, the flags of every slot, a state and a
+        // force per contact.
         kernels.push(KernelTraffic {
             kernel: "wall_contacts",
             read: 16.0
@@ -128,7 +125,7 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
                 } else {
                     0.0
                 }
-                + inputs.wall_contacts * (SLOTS_PER_WALL as f64 * wall_state + motion),
+                + inputs.wall_contacts * SLOTS_PER_WALL as f64 * wall_state,
             partner_read: 0.0,
             write: 4.0 + slots * 8.0 + inputs.wall_contacts * (wall_state + wall_force),
         });
@@ -231,18 +228,11 @@ mod tests {
     }
 
     /// The sphere hopper's sums by hand from the record sizes: 144 B particle, 48 B body,
-    /// 64 B motion, 28 B history, 44 B load, 28 B contact point (the packed records), 48 B wall
+    /// 28 B history, 44 B load, 28 B contact point (the packed records), 48 B wall
     /// state, 60 B wall force, 16 B ranges.
     #[test]
     fn the_model_counts_the_records_each_kernel_touches() {
-        assert_eq!(
-            [
-                size_of::<Particle>(),
-                size_of::<Body>(),
-                size_of::<Motion>()
-            ],
-            [144, 48, 64]
-        );
+        assert_eq!([size_of::<Particle>(), size_of::<Body>()], [144, 48]);
         assert_eq!(
             [
                 size_of::<PairState>(),
@@ -254,13 +244,10 @@ mod tests {
         assert_eq!([size_of::<WallState>(), size_of::<WallForce>()], [48, 60]);
         let k = step_traffic(&sphere_hopper());
         let kick = &k[0];
-        assert_eq!(
-            (kick.read, kick.write),
-            (144.0 + 48.0 + 32.0, 144.0 + 64.0 + 16.0)
-        );
+        assert_eq!((kick.read, kick.write), (144.0 + 48.0 + 32.0, 144.0 + 16.0));
         let pairs = &k[1];
-        // 6.5 owned entries, 3.2 pairs in contact.
-        assert!((pairs.read - (212.0 + 6.5 * 32.0 + 3.2 * 128.0 + 3.3 * 4.0)).abs() < 1e-9);
+        // 6.5 owned entries, 3.2 pairs in contact (whose velocities come from the records).
+        assert!((pairs.read - (212.0 + 6.5 * 32.0 + 3.3 * 4.0)).abs() < 1e-9);
         assert!((pairs.partner_read - 6.5 * 192.0).abs() < 1e-9);
         // The load and the history: a sphere scene keeps no contact points.
         assert!((pairs.write - 3.2 * 72.0).abs() < 1e-9);
@@ -270,11 +257,12 @@ mod tests {
         assert!((gather.partner_read - 6.5 * 44.0).abs() < 1e-9);
         let walls = &k[3];
         // 0.25 slots per particle, 20% of particles near a wall: the range, their records and
-        // previous ranges, and one warm start in; the mask and the slots' flags out.
-        assert!((walls.read - (16.0 + 0.2 * 208.0 + 0.25 * 48.0 + 0.1 * 208.0)).abs() < 1e-9);
+        // previous ranges, one warm start, and per contact the three previous states in; the
+        // mask and the slots' flags out.
+        assert!((walls.read - (16.0 + 0.2 * 208.0 + 0.25 * 48.0 + 0.1 * 144.0)).abs() < 1e-9);
         assert!((walls.write - (4.0 + 0.25 * 8.0 + 0.1 * 108.0)).abs() < 1e-9);
         let (own, partner) = sums(&k);
-        let unbuilt = 448.0 + (pairs.read + pairs.write) + 674.0 + (walls.read + walls.write);
+        let unbuilt = 384.0 + (pairs.read + pairs.write) + 674.0 + (walls.read + walls.write);
         assert!(
             (own - unbuilt - k[4].read - k[4].write).abs() < 1e-9,
             "{own}"
