@@ -554,6 +554,23 @@ fn hashing_sort_and_pair_lists_equal_the_cpu_exactly() {
     );
 }
 
+/// A dense random packing of spheroids (`dense_packing`) compressed by the CPU reference for
+/// 300 steps: the setup that starts from the compressed state.
+fn compressed_packing(seed: u64, dims: [usize; 3]) -> EngineSetup {
+    let (loose, _) = dense_packing(seed, dims, 0.2, 1e8);
+    let mut compress = CpuEngine::new(&loose).unwrap();
+    compress.advance(300).unwrap();
+    let state = compress.snapshot().unwrap();
+    let mut setup = loose;
+    for (i, p) in setup.particles.iter_mut().enumerate() {
+        p.position = state.position[i];
+        p.velocity = state.velocity[i];
+        p.orientation = state.orientation[i];
+        p.angular_velocity = state.angular_velocity[i];
+    }
+    setup
+}
+
 /// One step of forces and torques on a dense random packing of 75 spheroids (friction, damping,
 /// rolling friction, normal-offset torques), per particle. The packing is compressed by the CPU
 /// reference first; both engines then start from that state (fresh histories on both) and are
@@ -568,17 +585,7 @@ fn hashing_sort_and_pair_lists_equal_the_cpu_exactly() {
 #[test]
 fn one_step_forces_and_torques_on_a_dense_packing() {
     let Some(ctx) = context() else { return };
-    let (loose, _) = dense_packing(21, [5, 5, 3], 0.2, 1e8);
-    let mut compress = CpuEngine::new(&loose).unwrap();
-    compress.advance(300).unwrap();
-    let state = compress.snapshot().unwrap();
-    let mut setup = loose.clone();
-    for (i, p) in setup.particles.iter_mut().enumerate() {
-        p.position = state.position[i];
-        p.velocity = state.velocity[i];
-        p.orientation = state.orientation[i];
-        p.angular_velocity = state.angular_velocity[i];
-    }
+    let setup = compressed_packing(21, [5, 5, 3]);
     let mut cpu = CpuEngine::new(&setup).unwrap();
     let mut gpu = GpuEngine::new(&setup, ctx, GpuOptions::default()).unwrap();
     // The forces of the initial state (the first step would compute them before moving).
@@ -654,15 +661,7 @@ fn one_step_forces_and_torques_on_a_dense_packing() {
 #[test]
 fn pair_loads_match_the_cpu() {
     let Some(ctx) = context() else { return };
-    let (loose, _) = dense_packing(33, [5, 4, 3], 0.2, 1e8);
-    let mut compress = CpuEngine::new(&loose).unwrap();
-    compress.advance(300).unwrap();
-    let state = compress.snapshot().unwrap();
-    let mut spheroids = loose.clone();
-    for (i, p) in spheroids.particles.iter_mut().enumerate() {
-        p.position = state.position[i];
-        p.orientation = state.orientation[i];
-    }
+    let spheroids = compressed_packing(33, [5, 4, 3]);
     // Spheres on a jittered cubic lattice, pressed together by 2e-3 of the diameter, so that
     // each touches its six lattice neighbours.
     let mut spheres = spheroids.clone();
