@@ -53,6 +53,91 @@ fn near_walls(p: Particle, reach: f32) -> u32 {
     return packed;
 }
 
+// A body's departure from a sphere, a_max - a_min: the most its support extent along a direction
+// changes per radian that the direction turns in its frame (docs/ENGINES.md "Orientation margin").
+fn departure(body: Body) -> f32 {
+    let a = body.semi_axes.xyz;
+    return max(a.x, max(a.y, a.z)) - min(a.x, min(a.y, a.z));
+}
+
+// Relative slack of the margin against the f32 rounding of the gap, here and in the step's test
+// (geometry_ellipsoid.wgsl, separated_along_center_line: 8 eps of the distance), each a few
+// eps of the lengths involved (docs/ENGINES.md "Orientation margin").
+const MARGIN_SLACK: f32 = 64.0 * F32_EPSILON;
+
+// An orientation this far from unit length keeps its pairs (the bound assumes rotations).
+const UNIT_ORIENTATION: f32 = 1e-5;
+
+// Mirrors cpu::neighbours::separated_beyond_margin: a pair with an ellipsoid that stays separated
+// along its centre line until the next build, whatever the two bodies do within the skin
+// trigger (integrate.wgsl counts rotation towards it), and that carries no history, is left out
+// of both lists: every step would find it separated (no force, warm start kept, and it has
+// none), so leaving it out changes no result. Computed for (lo, hi) = (min, max) of the ids, so
+// that i's and j's lists agree bit for bit.
+fn separated_beyond_margin(i: u32, pi: Particle, j: u32, pj: Particle) -> bool {
+    let body_i = bodies[pi.body];
+    let body_j = bodies[pj.body];
+    if body_i.is_sphere != 0u && body_j.is_sphere != 0u {
+        return false;
+    }
+    if i < j {
+        return ordered_pair_separated_beyond_margin(i, pi, body_i, j, pj, body_j);
+    }
+    return ordered_pair_separated_beyond_margin(j, pj, body_j, i, pi, body_i);
+}
+
+// separated_beyond_margin for lo < hi. The gap is |s| - h_lo(u) - h_hi(u) with the support extents
+// h = |diag(a) R^T u| of the step's test; the margin skin + (e_lo + e_hi) phi bounds what the
+// bodies' travel, rotation and the centre line's turning phi <= asin(skin/|s|) can take off it
+// (docs/ENGINES.md). asin is bounded above by x / sqrt(1 - x^2), since WGSL promises asin only to
+// thousands of ulps.
+fn ordered_pair_separated_beyond_margin(lo: u32, p_lo: Particle, body_lo: Body, hi: u32, p_hi: Particle,
+    body_hi: Body) -> bool {
+    if abs(dot(p_lo.orientation, p_lo.orientation) - 1.0) > UNIT_ORIENTATION
+        || abs(dot(p_hi.orientation, p_hi.orientation) - 1.0) > UNIT_ORIENTATION {
+        return false;
+    }
+    let s = qvec_value(qvec_difference(p_lo.anchor.xyz, p_lo.offset.xyz, p_hi.anchor.xyz, p_hi.offset.xyz));
+    let distance = length(s);
+    let x = SKIN / distance;
+    if !(x < 0.5) {
+        return false;
+    }
+    let u = s / distance;
+    let extent_lo = length(body_lo.semi_axes.xyz * (transpose(quat_to_mat3(p_lo.orientation)) * u));
+    let extent_hi = length(body_hi.semi_axes.xyz * (transpose(quat_to_mat3(p_hi.orientation)) * u));
+    let gap = distance - extent_lo - extent_hi;
+    let turning = x / sqrt(1.0 - x * x);
+    let margin = SKIN + (departure(body_lo) + departure(body_hi)) * turning
+        + MARGIN_SLACK * (distance + extent_lo + extent_hi);
+    if !(gap > margin) {
+        return false;
+    }
+    return !carries_history(lo, hi);
+}
+
+// Whether the pair (lo, hi) left anything in lo's records at the step before this build (the
+// scratch copy hash_count made, sorted by partner): a history or a warm start. An unreadable range
+// counts as yes, which only keeps the pair.
+fn carries_history(lo: u32, hi: u32) -> bool {
+    let range = previous_range[lo];
+    let end = range.x + range.y;
+    if end > arrayLength(&pair_scratch) {
+        return true;
+    }
+    var first = range.x;
+    var last = end;
+    while first < last {
+        let middle = (first + last) / 2u;
+        if pair_scratch[middle].partner < hi {
+            first = middle + 1u;
+        } else {
+            last = middle;
+        }
+    }
+    return first < end && pair_scratch[first].partner == hi && pair_scratch[first].flags != 0u;
+}
+
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn pair_search(
     @builtin(global_invocation_id) gid: vec3<u32>,
@@ -95,7 +180,7 @@ fn pair_search(
                     // Symmetric in i and j bit for bit (negation is exact), so j's list holds i.
                     let d = qvec_value(qvec_difference(pi.anchor.xyz, pi.offset.xyz, pj.anchor.xyz, pj.offset.xyz));
                     let reach = reach_i + bodies[pj.body].semi_axes.w + SKIN;
-                    if dot(d, d) < reach * reach {
+                    if dot(d, d) < reach * reach && !separated_beyond_margin(i, pi, j, pj) {
                         if count < NEIGHBOUR_CAPACITY {
                             neighbours[i * NEIGHBOUR_CAPACITY + count] = j;
                             owned += select(0u, 1u, j > i);
@@ -113,6 +198,9 @@ fn pair_search(
     // and the wall slots.
     record_range[i] = vec4<u32>(0u, owned, 0u, near_walls(pi, reach_i));
     build_anchor[i] = vec4<i32>(pi.anchor.xyz, 1);
+    if bodies[pi.body].is_sphere == 0u {
+        build_orientation[i] = pi.orientation;
+    }
     if count > NEIGHBOUR_CAPACITY {
         atomicMax(&status.overflow_needed, count);
         let first = atomicMin(&status.overflow_step, step_info.step);

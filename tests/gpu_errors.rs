@@ -275,9 +275,17 @@ fn pair_record_overflow_names_the_pool_and_the_count() {
         ..Default::default()
     };
     let (mut gpu, n, text) = dense_packing_error(ctx, options);
+    // The first build that outgrows the pool: the loose start may fit (its builds leave out the
+    // pairs separated beyond the orientation margin), the compressing packing does not.
+    let step: u64 = text
+        .split("pair record overflow at step ")
+        .nth(1)
+        .and_then(|t| t.split(':').next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no overflow step in: {text}"));
+    assert!(step < 400, "{text}");
     assert!(
-        text.contains("pair record overflow at step 0")
-            && text.contains(&format!("the pool holds {n} (1 per particle"))
+        text.contains(&format!("the pool holds {n} (1 per particle"))
             && text.contains("gpu.pair_records"),
         "{text}"
     );
@@ -285,32 +293,72 @@ fn pair_record_overflow_names_the_pool_and_the_count() {
     assert!(gpu.pair_loads().is_err());
 }
 
+/// 2197 prolate AR 2 spheroids, randomly oriented on a cubic lattice of their bounding
+/// spheres and thrown at its centre, so that they pack densely with random orientations: the
+/// packing whose mean the record pool is sized for (gpu::record_pool).
+fn random_prolate_packing() -> ellipdem::engine::EngineSetup {
+    use ellipdem::engine::ParticleInit;
+    use glam::DVec3;
+    let mut rng = common::Rng(11);
+    let m = rough_material(1e8);
+    let shape = ellipdem::shape::Ellipsoid::spheroid(0.004, 2.0);
+    let spacing = 2.0 * shape.bounding_radius() * 1.001;
+    let side = 13;
+    let centre = DVec3::splat((side - 1) as f64 * 0.5 * spacing);
+    let rayleigh =
+        ellipdem::contact::material::rayleigh_time(shape.min_radius_of_curvature(), 2500.0, &m);
+    let dt = 0.2 * rayleigh;
+    // The lattice would close onto its centre in 1000 steps; contacts stop it well before.
+    let closing = 1000.0 * dt;
+    let mut particles = Vec::new();
+    for k in 0..side * side * side {
+        let position = DVec3::new(
+            (k % side) as f64,
+            ((k / side) % side) as f64,
+            (k / (side * side)) as f64,
+        ) * spacing;
+        particles.push(ParticleInit {
+            shape,
+            density: 2500.0,
+            position,
+            orientation: rng.rotation(),
+            velocity: (centre - position) / closing + rng.unit_vector() * 0.2,
+            angular_velocity: rng.unit_vector() * 20.0,
+        });
+    }
+    setup(particles, &m, vec![], DVec3::ZERO, dt)
+}
+
 /// The default pool (gpu::default_pair_records) against what dense beds use: the bench's
-/// lattice beds of 2000 spheres and prolate AR 2 spheroids (above the small-scene size, so
-/// the pool is the mean bound, below every list full) use at most 80% of it.
+/// lattice beds of 2000 spheres and prolate AR 2 spheroids, and a packing of randomly oriented
+/// prolate spheroids thrown together (above the small-scene size, so the pool is the mean
+/// bound, below every list full), use at most 80% of it.
 #[test]
 fn the_default_record_pool_holds_dense_beds_with_margin() {
     let Some(ctx) = context() else { return };
     use ellipdem::bench::{bench_setup, BenchScene, BenchShape};
-    for shape in [BenchShape::Sphere, BenchShape::ProlateAr2] {
-        let setup = bench_setup(shape, 2000, BenchScene::Bed, 7);
+    let beds = [BenchShape::Sphere, BenchShape::ProlateAr2].map(|shape| {
+        (
+            shape.name(),
+            bench_setup(shape, 2000, BenchScene::Bed, 7),
+            5,
+        )
+    });
+    let random = ("random prolate AR 2", random_prolate_packing(), 800);
+    for (name, setup, steps) in beds.into_iter().chain([random]) {
         let mut gpu = GpuEngine::new(&setup, ctx.clone(), GpuOptions::default()).unwrap();
-        gpu.advance(5).unwrap();
+        gpu.advance(steps).unwrap();
         let sizes = *gpu.sizes();
         let peak = gpu.pair_records_peak() as u64;
         eprintln!(
             "{}: {peak} records used of {} ({} per particle, every list full {})",
-            shape.name(),
+            name,
             sizes.records(),
             sizes.pair_records,
             sizes.neighbour_capacity.div_ceil(2)
         );
         assert!(sizes.pair_records < sizes.neighbour_capacity.div_ceil(2));
-        assert!(
-            peak > 0 && 5 * peak <= 4 * sizes.records(),
-            "{}",
-            shape.name()
-        );
+        assert!(peak > 0 && 5 * peak <= 4 * sizes.records(), "{name}");
     }
 }
 

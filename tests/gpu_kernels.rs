@@ -571,6 +571,72 @@ fn compressed_packing(seed: u64, dims: [usize; 3]) -> EngineSetup {
     setup
 }
 
+/// The orientation margin of the GPU build (pair_search.wgsl, docs/ENGINES.md "Orientation
+/// margin") against the rule recomputed here in f64, on a compressed packing of randomly oriented
+/// spheroids (AR 0.6 to 1.6) at its first build, where no pair carries history: every list entry
+/// is a bounding-sphere candidate; a candidate whose centre-line gap is below the margin by more
+/// than 1e-4 of the distance is in both lists, and one above it by as much is in neither. The
+/// band covers the f32 rounding of the build's gap and margin (64 eps of the lengths, 1e-5).
+#[test]
+fn the_build_leaves_out_pairs_separated_beyond_the_orientation_margin() {
+    let Some(ctx) = context() else { return };
+    let setup = compressed_packing(41, [5, 5, 4]);
+    let skin = ellipdem::cpu::default_skin(&setup);
+    let mut gpu = GpuEngine::new(&setup, ctx, GpuOptions::default()).unwrap();
+    gpu.prime_forces().unwrap();
+    let lists = gpu.neighbour_lists().unwrap();
+    let state = gpu.snapshot().unwrap();
+    let n = setup.particles.len();
+    let (mut kept, mut left_out, mut banded) = (0, 0, 0);
+    for (i, list) in lists.iter().enumerate() {
+        for j in 0..n {
+            if i == j {
+                continue;
+            }
+            let (si, sj) = (&setup.particles[i].shape, &setup.particles[j].shape);
+            let s = state.position[j] - state.position[i];
+            let listed = list.contains(&(j as u32));
+            if s.length() >= si.bounding_radius() + sj.bounding_radius() + skin {
+                assert!(!listed, "({i}, {j}) is not a bounding-sphere candidate");
+                continue;
+            }
+            let distance = s.length();
+            let u = s / distance;
+            let extent = |k: usize, shape: &Ellipsoid| {
+                shape.support_extent(state.orientation[k].inverse() * u)
+            };
+            let gap = distance - extent(i, si) - extent(j, sj);
+            let departure = |e: &Ellipsoid| e.semi_axes.max_element() - e.semi_axes.min_element();
+            let x = skin / distance;
+            let margin = if x < 0.5 {
+                skin + (departure(si) + departure(sj)) * x / (1.0 - x * x).sqrt()
+            } else {
+                f64::INFINITY
+            };
+            if gap < margin - 1e-4 * distance {
+                assert!(
+                    listed,
+                    "({i}, {j}): gap {gap:e} below the margin {margin:e}, left out"
+                );
+                kept += 1;
+            } else if gap > margin + 1e-4 * distance {
+                assert!(
+                    !listed,
+                    "({i}, {j}): gap {gap:e} beyond the margin {margin:e}, kept"
+                );
+                left_out += 1;
+            } else {
+                banded += 1;
+            }
+        }
+    }
+    eprintln!("{kept} list entries kept, {left_out} left out, {banded} within the band");
+    assert!(
+        kept > 200 && left_out > 50,
+        "{kept} kept, {left_out} left out"
+    );
+}
+
 /// One step of forces and torques on a dense random packing of 75 spheroids (friction, damping,
 /// rolling friction, normal-offset torques), per particle. The packing is compressed by the CPU
 /// reference first; both engines then start from that state (fresh histories on both) and are

@@ -9,6 +9,10 @@
 // The scene's distinct bodies, indexed by Particle::body (gpu::bodies).
 @group(0) @binding(3) var<storage, read> bodies: array<Body>;
 @group(0) @binding(4) var<storage, read_write> particles: array<Particle>;
+// Each body's orientation at the last build (pair_search.wgsl), for the rotation part of the skin
+// trigger (integrate.wgsl); written and read only for bodies that are not spheres, so a sphere
+// scene binds a placeholder.
+@group(0) @binding(5) var<storage, read_write> build_orientation: array<vec4<f32>>;
 @group(0) @binding(6) var<storage, read_write> cell_rank: array<vec2<u32>>;
 @group(0) @binding(7) var<storage, read_write> cell_counts: array<atomic<u32>>;
 @group(0) @binding(8) var<storage, read_write> cell_start: array<u32>;

@@ -83,6 +83,11 @@ impl Sizes {
                     + size_of::<DischargeEvent>() as u64 * self.events_capacity.max(1),
             ),
             ("build_anchor", n * 16),
+            (
+                "build_orientation",
+                // Read and written for bodies that are not spheres only (pair_search.wgsl).
+                if self.warm_starts { n * 16 } else { 16 },
+            ),
             ("rebuild_dispatch", super::list_rebuild::DISPATCH_BYTES),
             ("pair_state", self.records() * size_of::<PairState>() as u64),
             (

@@ -50,6 +50,7 @@ pub mod passes;
 pub mod pipelines;
 pub mod precision;
 pub mod probe;
+pub mod record_pool;
 pub mod shaders;
 pub mod traffic;
 pub mod wall_pool;
@@ -264,17 +265,19 @@ pub const SMALL_SCENE_PARTICLES: usize = 1024;
 /// allocated per build for the owned pairs, half the list entries, so the pool needs the mean
 /// count, not every list full: the lists' capacity doubles the dense-packing estimate for the
 /// fluctuations of single particles, which average out over a pool of many. The pool holds 1.5
-/// times the owned pairs of that estimate, taken as at least 12 candidates (the touching
-/// neighbours of a sphere): 9 per sphere, 14 at AR 0.5 and 24 at AR 2 with the default skin,
-/// where dense beds use 6.5, 7.4 and 14.4 (`ellipdem bench`); never more than every list full
-/// (`ceil(capacity / 2)`), which small scenes get ([`SMALL_SCENE_PARTICLES`]). A build that needs
-/// more stops the run and names the count (`gpu.pair_records`).
+/// times the owned pairs of the candidates a build keeps in a dense random packing
+/// ([`record_pool::dense_kept_candidates`]: the bounding-sphere count for spheres, fewer for
+/// ellipsoids, whose pairs separated beyond the orientation margin are left out), taken as at
+/// least 12 candidates (the touching neighbours of a sphere); never more than every list full
+/// (`ceil(capacity / 2)`), which small scenes get ([`SMALL_SCENE_PARTICLES`]). A build that
+/// needs more stops the run and names the count (`gpu.pair_records`).
 pub fn default_pair_records(shapes: &[Ellipsoid], skin: f64, capacity: u32, n: usize) -> u32 {
     let every_list_full = capacity.div_ceil(2);
     if n <= SMALL_SCENE_PARTICLES {
         return every_list_full;
     }
-    let mean = (0.75 * dense_candidates(shapes, skin).max(12.0)).ceil() as u32;
+    let kept = record_pool::dense_kept_candidates(shapes, skin);
+    let mean = (0.75 * kept.max(12.0)).ceil() as u32;
     mean.clamp(1, every_list_full)
 }
 
@@ -455,6 +458,7 @@ pub struct GpuEngine {
     status: wgpu::Buffer,
     discharge: wgpu::Buffer,
     build_anchor: wgpu::Buffer,
+    build_orientation: wgpu::Buffer,
     record_range: wgpu::Buffer,
     previous_range: wgpu::Buffer,
     rebuild_dispatch: wgpu::Buffer,
@@ -756,6 +760,7 @@ impl GpuEngine {
         let status = storage("status");
         let discharge = storage("discharge");
         let build_anchor = storage("build_anchor");
+        let build_orientation = storage("build_orientation");
         let record_range = storage("record_range");
         let previous_range = storage("previous_range");
         let rebuild_dispatch =
@@ -856,6 +861,7 @@ impl GpuEngine {
             status,
             discharge,
             build_anchor,
+            build_orientation,
             record_range,
             previous_range,
             rebuild_dispatch,
@@ -922,6 +928,7 @@ impl GpuEngine {
             (binding::STATUS, whole(&self.status)),
             (binding::DISCHARGE, whole(&self.discharge)),
             (binding::BUILD_ANCHOR, whole(&self.build_anchor)),
+            (binding::BUILD_ORIENTATION, whole(&self.build_orientation)),
             (binding::RECORD_RANGE, whole(&self.record_range)),
             (binding::PREVIOUS_RANGE, whole(&self.previous_range)),
             (binding::PAIR_CONTACT, whole(&self.pair_contact)),
@@ -1414,6 +1421,7 @@ impl GpuEngine {
             &self.status,
             &self.discharge,
             &self.build_anchor,
+            &self.build_orientation,
             &self.record_range,
             &self.previous_range,
             &self.rebuild_dispatch,

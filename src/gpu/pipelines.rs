@@ -48,6 +48,7 @@ pub mod binding {
     pub const CHUNK: u32 = 2;
     pub const BODIES: u32 = 3;
     pub const PARTICLES: u32 = 4;
+    pub const BUILD_ORIENTATION: u32 = 5;
     pub const CELL_RANK: u32 = 6;
     pub const CELL_COUNTS: u32 = 7;
     pub const CELL_START: u32 = 8;
@@ -127,6 +128,13 @@ pub const ENGINE_BINDINGS: &[BindingSpec] = &[
         "particles",
         Access::ReadWrite,
         size_of::<Particle>(),
+    ),
+    spec(
+        GROUP_STATE,
+        binding::BUILD_ORIENTATION,
+        "build_orientation",
+        Access::ReadWrite,
+        16,
     ),
     spec(
         GROUP_STATE,

@@ -33,8 +33,9 @@ pub struct TrafficInputs {
     pub near_walls: f64,
     /// Whether the scene has a cylinder (its kernel reads one warm start per particle).
     pub has_cylinder: bool,
-    /// Ellipsoid scenes keep deepest-point warm starts with the pair histories, and a contact
-    /// record (point and normal) per pair in contact; a sphere scene neither.
+    /// Ellipsoid scenes keep deepest-point warm starts with the pair histories, a contact
+    /// record (point and normal) per pair in contact and each body's orientation at the last
+    /// build; a sphere scene none of these.
     pub warm_starts: bool,
 }
 
@@ -69,12 +70,13 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
     let contact_bytes = if inputs.warm_starts { contact } else { 0.0 };
     let slots = inputs.wall_slots;
     let mut kernels = vec![
-        // The record, body, build anchor and ranges (pair records and wall slots) in; the
-        // record and the ranges' copy out (the law's velocities are computed from the record
-        // where a contact needs them: contact_force.wgsl, body_motion).
+        // The record, body, build anchor (and with ellipsoids the build orientation) and
+        // ranges (pair records and wall slots) in; the record and the ranges' copy out (the
+        // law's velocities are computed from the record where a contact needs them:
+        // contact_force.wgsl, body_motion).
         KernelTraffic {
             kernel: "kick_drift",
-            read: particle + body + 16.0 + 16.0,
+            read: particle + body + 16.0 + 16.0 + if inputs.warm_starts { 16.0 } else { 0.0 },
             partner_read: 0.0,
             write: particle + 16.0,
         },

@@ -1,0 +1,130 @@
+//! How many candidates a build keeps, on average, for a particle in a dense random packing: the
+//! estimate the default pair-record pool is sized from ([`super::default_pair_records`]).
+//!
+//! A build keeps a pair whose bounding spheres come within the skin, except a pair with an
+//! ellipsoid that stays separated along its centre line until the next build
+//! (`shaders/pair_search.wgsl`, docs/ENGINES.md "Orientation margin"). Along a direction `u` from
+//! a particle's centre, a partner's centre is kept when it lies within
+//! `rho(u) = h_i(u) + h_j(u) + m` (the two support extents and the margin), and within the
+//! bounding-sphere reach `R = r_i + r_j + skin`. The kept region is star-shaped with volume
+//! `(4 pi / 3) E_u[min(rho, R)^3]`, so a packing of solid fraction 0.7 puts
+//! `0.7 E[min(rho, R)^3] / (a1 a2 a3)` centres in it, as `0.7 R^3 / (a1 a2 a3)` in the bounding
+//! sphere. With random orientations, `u` seen from each body's frame is an independent uniform
+//! direction; the mean is taken over a fixed lattice of body-frame directions for both.
+//!
+//! An aligned packing keeps fewer (the bench's AR 2 lattice bed: 39% of its bounding-sphere
+//! candidates, against 54% in a discharging hopper filled at random), so the random packing is
+//! the one the pool's mean must hold; the pool then adds half again for what the estimate
+//! leaves out. At the default skin this gives 9 records per sphere, 12 at AR 0.5, 14 at AR 2 and
+//! 22 at AR 3 (`tests/gpu_errors.rs` holds dense beds under 80% of the pool).
+
+use crate::shape::Ellipsoid;
+use glam::DVec3;
+
+/// Solid fraction of the dense packing the estimates assume.
+const DENSE_SOLID_FRACTION: f64 = 0.7;
+
+/// Body-frame directions the mean is taken over, a Fibonacci lattice on the unit sphere.
+const DIRECTIONS: usize = 128;
+
+/// Distance (as a multiple of the skin) below which a pair is always kept: the build's test
+/// (`x = skin / |s| < 0.5`).
+const ALWAYS_KEPT_SKINS: f64 = 2.0;
+
+fn fibonacci_directions() -> Vec<DVec3> {
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    (0..DIRECTIONS)
+        .map(|k| {
+            let z = 1.0 - (2.0 * k as f64 + 1.0) / DIRECTIONS as f64;
+            let r = (1.0 - z * z).sqrt();
+            let phi = golden * k as f64;
+            DVec3::new(r * phi.cos(), r * phi.sin(), z)
+        })
+        .collect()
+}
+
+/// A body's departure from a sphere, `a_max - a_min` (`cpu::bodies::Kind::departure`).
+fn departure(shape: &Ellipsoid) -> f64 {
+    shape.semi_axes.max_element() - shape.semi_axes.min_element()
+}
+
+/// The candidates a build keeps for a particle of the largest such count among `shapes` in a
+/// dense random packing whose partners are the largest body (bounding radius) of the scene and
+/// whose smallest body sets the number density. Spheres (every pair of them is kept): the
+/// bounding-sphere count itself.
+pub fn dense_kept_candidates(shapes: &[Ellipsoid], skin: f64) -> f64 {
+    let mut distinct: Vec<Ellipsoid> = Vec::new();
+    for s in shapes {
+        if !distinct.iter().any(|d| d.semi_axes == s.semi_axes) {
+            distinct.push(*s);
+        }
+    }
+    let Some(partner) = distinct
+        .iter()
+        .copied()
+        .max_by(|a, b| a.bounding_radius().total_cmp(&b.bounding_radius()))
+    else {
+        return 0.0;
+    };
+    let v_min = distinct
+        .iter()
+        .map(|s| s.semi_axes.element_product())
+        .fold(f64::INFINITY, f64::min);
+    let directions = fibonacci_directions();
+    distinct
+        .iter()
+        .map(|s| {
+            let reach = s.bounding_radius() + partner.bounding_radius() + skin;
+            if s.is_sphere() && partner.is_sphere() {
+                return DENSE_SOLID_FRACTION * reach.powi(3) / v_min;
+            }
+            let excess = departure(s) + departure(&partner);
+            let mut sum = 0.0;
+            for &vi in &directions {
+                let hi = s.support_extent(vi);
+                for &vj in &directions {
+                    let extents = hi + partner.support_extent(vj);
+                    let x = skin / extents;
+                    let rho = if extents > ALWAYS_KEPT_SKINS * skin {
+                        extents + skin + excess * x / (1.0 - x * x).sqrt()
+                    } else {
+                        reach
+                    };
+                    sum += rho.min(reach).powi(3);
+                }
+            }
+            let mean = sum / (directions.len() * directions.len()) as f64;
+            DENSE_SOLID_FRACTION * mean / v_min
+        })
+        .fold(0.0, f64::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Spheres are all kept. A prolate AR 2 body keeps about what the GPU engine's builds keep
+    /// in a discharging AR 2 hopper filled at random, 5.5 of 10.3 records per particle (54%,
+    /// benches/RESULTS.md), and more than the aligned bench bed's 39%. The lattice's mean of a
+    /// direction's cosine squared is a third, as for uniform directions.
+    #[test]
+    fn the_estimate_keeps_spheres_and_prunes_elongated_bodies() {
+        let d = 0.004;
+        let skin = 0.2 * d;
+        let sphere = Ellipsoid::sphere(0.5 * d);
+        let reach = 2.0 * sphere.bounding_radius() + skin;
+        let all = 0.7 * reach.powi(3) / sphere.semi_axes.element_product();
+        assert!((dense_kept_candidates(&[sphere], skin) / all - 1.0).abs() < 1e-12);
+        let prolate = Ellipsoid::spheroid(d, 2.0);
+        let r = prolate.bounding_radius();
+        let bounding = 0.7 * (2.0 * r + skin).powi(3) / prolate.semi_axes.element_product();
+        let kept = dense_kept_candidates(&[prolate; 3], skin) / bounding;
+        assert!(kept > 0.45 && kept < 0.65, "{kept}");
+        let mean_z2: f64 = fibonacci_directions()
+            .iter()
+            .map(|v| v.z * v.z)
+            .sum::<f64>()
+            / DIRECTIONS as f64;
+        assert!((mean_z2 - 1.0 / 3.0).abs() < 1e-3, "{mean_z2}");
+    }
+}
