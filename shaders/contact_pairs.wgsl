@@ -25,7 +25,7 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
     let pj = particles[j];
     let body_j = bodies[pj.body];
     // History from the previous step, matched by partner id and both generations.
-    var old = PairState(j, 0u, 0u, 0u, packed3(vec3<f32>(0.0)));
+    var old = PairState(j, 0u, packed3(vec3<f32>(0.0)));
     let separation = qvec_difference(pi.anchor.xyz, pi.offset.xyz, pj.anchor.xyz, pj.offset.xyz);
     // The candidate test of a fresh search (the skin's pair_search test without the skin).
     let d = qvec_value(separation);
@@ -35,20 +35,19 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
         return;
     }
     let s = pair_state[slot];
-    if (s.flags & STATE_VALID) != 0u && s.partner == j && s.generation_i == pi.generation
-        && s.generation_j == pj.generation {
+    if (s.tag & STATE_VALID) != 0u && s.partner == j && tag_generations_match(s.tag, pi.generation, pj.generation) {
         old = s;
     }
     var warm_i = vec4<f32>(0.0);
     var warm_j = vec4<f32>(0.0);
-    if PAIR_WARM_STARTS && (old.flags & STATE_WARM) != 0u {
+    if PAIR_WARM_STARTS && (old.tag & STATE_WARM) != 0u {
         let warm = warm_state[slot];
         warm_i = warm.warm_i;
         warm_j = warm.warm_j;
     }
 
     let pair = pair_geometry(body_i, rot_i, body_j, quat_to_mat3(pj.orientation), separation, warm_i, warm_j,
-        (old.flags & STATE_WARM) != 0u);
+        (old.tag & STATE_WARM) != 0u);
     let geom = pair.geom;
     record_solve(tally, geom);
 
@@ -74,7 +73,7 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
         mark_force_apart(slot);
     }
     if in_contact(geom) || pair.has_warm {
-        pair_state[slot] = PairState(j, pi.generation, pj.generation, STATE_VALID | select(0u, STATE_WARM, pair.has_warm),
+        pair_state[slot] = PairState(j, pair_tag(STATE_VALID | select(0u, STATE_WARM, pair.has_warm), pi.generation, pj.generation),
             packed3(tangential));
         if PAIR_WARM_STARTS && pair.has_warm {
             warm_state[slot] = PairWarm(pair.warm_i, pair.warm_j);
@@ -103,8 +102,8 @@ fn mark_force_apart(slot: u32) {
 }
 
 fn clear_history(slot: u32) {
-    if pair_state[slot].flags != 0u {
-        pair_state[slot].flags = 0u;
+    if pair_state[slot].tag != 0u {
+        pair_state[slot].tag = 0u;
     }
 }
 

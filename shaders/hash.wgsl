@@ -64,7 +64,7 @@ fn copy_out_pair_histories(i: u32) {
         let state = pair_state[t];
         pair_scratch[t] = state;
         // Only ellipsoid pairs set STATE_WARM (sphere scenes bind a placeholder warm_state).
-        if (state.flags & STATE_WARM) != 0u {
+        if (state.tag & STATE_WARM) != 0u {
             warm_scratch[t] = warm_state[t];
         }
     }

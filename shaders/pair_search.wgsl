@@ -135,7 +135,8 @@ fn carries_history(lo: u32, hi: u32) -> bool {
             last = middle;
         }
     }
-    return first < end && pair_scratch[first].partner == hi && pair_scratch[first].flags != 0u;
+    return first < end && pair_scratch[first].partner == hi
+        && (pair_scratch[first].tag & (STATE_VALID | STATE_WARM)) != 0u;
 }
 
 @compute @workgroup_size(WORKGROUP_SIZE)
@@ -346,11 +347,11 @@ fn carry_pair_histories(i: u32, owned: u32, range: vec2<u32>) {
             let s = pair_scratch[at];
             pair_state[slot] = s;
             // Only ellipsoid pairs set STATE_WARM (hash.wgsl, copy_out_pair_histories).
-            if (s.flags & STATE_WARM) != 0u {
+            if (s.tag & STATE_WARM) != 0u {
                 warm_state[slot] = warm_scratch[at];
             }
         } else {
-            pair_state[slot] = PairState(j, 0u, 0u, 0u, packed3(vec3<f32>(0.0)));
+            pair_state[slot] = PairState(j, 0u, packed3(vec3<f32>(0.0)));
         }
     }
 }

@@ -108,9 +108,7 @@ fn gpu_structs_match_wgsl() {
         m,
         PairState {
             partner,
-            generation_i,
-            generation_j,
-            flags,
+            tag,
             tangential
         }
     );

@@ -42,7 +42,7 @@
 // (hash_count copies each particle's records out, list_link carries them in by partner), and the
 // scratch is the memory of pair_contact and pair_force, which hold nothing live during a build:
 // the previous step's loads were gathered, and observers read them before the next step. With
-// ellipsoids, pair_scratch is pair_contact's buffer (PairContact and PairState are both 28 B) and
+// ellipsoids, pair_scratch is pair_contact's buffer (28 B against PairState's 20) and
 // warm_scratch pair_force's (44 B against PairWarm's 32). A sphere scene keeps no contact records
 // and no warm starts (geometry_sphere.wgsl), so there pair_scratch is pair_force's buffer and
 // warm_scratch the placeholder pair_contact. gpu::buffers asserts the sizes.

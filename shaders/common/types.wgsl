@@ -100,13 +100,28 @@ fn vec3_of(a: array<f32, 3>) -> vec3<f32> {
 }
 
 // Contact history of an owned pair (i < j), in i's range of pair records (record_range[i]: first
-// record, count), in the order of i's list: partner ids ascending. Packed: 28 B.
+// record, count), in the order of i's list: partner ids ascending. Packed: 20 B.
 struct PairState {
     partner: u32,
-    generation_i: u32,
-    generation_j: u32,
-    flags: u32,                  // STATE_VALID | STATE_WARM
+    tag: u32,                    // pair_tag: STATE_VALID | STATE_WARM and both generations
     tangential: array<f32, 3>,   // accumulated tangential displacement (m), world
+}
+
+// The low bits of a generation a pair history keeps (mirrors gpu::layout::GENERATION_MASK).
+const GENERATION_MASK: u32 = 0x7fffu;
+
+// A history's tag: its flags in bits 0-1 and the low 15 bits of both particles' generations in
+// bits 2-16 (i) and 17-31 (j). A history is read only at the step after it was written (or carried
+// by that step's build), and a particle's generation grows by one per place(): the low bits then
+// tell a stale history exactly as the whole counters would, unless 32768 places fall between two
+// steps (docs/ENGINES.md "GPU pair records"). 0 is "no history".
+fn pair_tag(flags: u32, generation_i: u32, generation_j: u32) -> u32 {
+    return flags | ((generation_i & GENERATION_MASK) << 2u) | ((generation_j & GENERATION_MASK) << 17u);
+}
+
+// Whether a tag was written with these generations (its flags aside).
+fn tag_generations_match(tag: u32, generation_i: u32, generation_j: u32) -> bool {
+    return (tag >> 2u) == (pair_tag(0u, generation_i, generation_j) >> 2u);
 }
 
 // Warm starts of an owned pair's two deepest points, at the pair's record (scenes with

@@ -49,6 +49,7 @@ pub const MIRRORED_CONSTANTS: &[(&str, u32)] = &[
     ("AXIS_NONE", AXIS_NONE),
     ("STATE_VALID", STATE_VALID),
     ("STATE_WARM", STATE_WARM),
+    ("GENERATION_MASK", GENERATION_MASK),
     ("CAUSE_NON_FINITE", CAUSE_NON_FINITE),
     ("CAUSE_OVERLAP", CAUSE_OVERLAP),
     ("OVERLAP_PROJECTED", OVERLAP_PROJECTED),
@@ -129,10 +130,23 @@ pub struct Particle {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct PairState {
     pub partner: u32,
-    pub generation_i: u32,
-    pub generation_j: u32,
-    pub flags: u32,
+    /// [`pair_tag`]: the flags and the low bits of both generations.
+    pub tag: u32,
     pub tangential: [f32; 3],
+}
+
+/// The low bits of a generation a pair history keeps (shaders/common/types.wgsl).
+pub const GENERATION_MASK: u32 = 0x7fff;
+
+/// A pair history's tag, as `pair_tag` in shaders/common/types.wgsl: the flags in bits 0-1,
+/// the low 15 bits of the generations of i and j in bits 2-16 and 17-31.
+pub fn pair_tag(flags: u32, generation_i: u32, generation_j: u32) -> u32 {
+    flags | ((generation_i & GENERATION_MASK) << 2) | ((generation_j & GENERATION_MASK) << 17)
+}
+
+/// Whether `tag` was written with these generations (its flags aside).
+pub fn tag_generations_match(tag: u32, generation_i: u32, generation_j: u32) -> bool {
+    tag >> 2 == pair_tag(0, generation_i, generation_j) >> 2
 }
 
 #[repr(C)]
@@ -340,3 +354,30 @@ pub const MIRRORED_STRUCTS: &[&str] = &[
     "Pose",
     "ProbeCase",
 ];
+
+#[cfg(test)]
+mod tag_tests {
+    use super::*;
+
+    /// A tag tells the generations it was written with from the next ones (one `place` of
+    /// either particle), whatever the flags, and keeps the flags in its low bits; only a jump of
+    /// 2^15 places between two steps would alias (docs/ENGINES.md "GPU pair records").
+    #[test]
+    fn a_pair_tag_tells_the_next_generation_of_either_particle() {
+        for (gi, gj) in [(0, 0), (1, 7), (GENERATION_MASK, 3), (70_000, u32::MAX)] {
+            for flags in [STATE_VALID, STATE_VALID | STATE_WARM, STATE_WARM] {
+                let tag = pair_tag(flags, gi, gj);
+                assert_eq!(tag & 3, flags);
+                assert!(tag_generations_match(tag, gi, gj));
+                assert!(!tag_generations_match(tag, gi.wrapping_add(1), gj));
+                assert!(!tag_generations_match(tag, gi, gj.wrapping_add(1)));
+                assert!(tag_generations_match(tag, gi.wrapping_add(1 << 15), gj));
+            }
+        }
+        assert_ne!(
+            pair_tag(STATE_VALID, 0, 0),
+            0,
+            "a valid history is never `none`"
+        );
+    }
+}

@@ -30,9 +30,9 @@
 //! (4 B per slot, `neighbour_capacity` slots; after a build the partners below a particle are
 //! replaced by their pair records, pair_search.wgsl), and a pool of pair records,
 //! one per owned pair, [`default_pair_records`] per particle (a dense packing's mean with
-//! margin; every list full, `ceil(capacity / 2)`, for small scenes): `PairState` 28 B and
+//! margin; every list full, `ceil(capacity / 2)`, for small scenes): `PairState` 20 B and
 //! `PairForce` 44 (packed, no padding), and with ellipsoids `PairWarm` 32 and `PairContact` 28
-//! (72 B spheres, whose contact point and normal the host derives from the centres; 132 B
+//! (64 B spheres, whose contact point and normal the host derives from the centres; 124 B
 //! ellipsoids; histories in place, carried at a build through the memory of the loads:
 //! shaders/common/bindings.wgsl); and a pool of wall contact slots for
 //! the particles near a wall ([`wall_pool`]; `WallForce` 60 B, `WallState` 48 twice, per
@@ -1955,16 +1955,19 @@ impl Engine for GpuEngine {
                     .zip(&warm_starts[ranges[i].clone()])
                     .filter(|(s, _)| {
                         let j = s.partner as usize;
-                        s.flags & STATE_VALID != 0
+                        s.tag & STATE_VALID != 0
                             && j > i
                             && j < n
-                            && s.generation_i == records[i].generation
-                            && s.generation_j == records[j].generation
+                            && tag_generations_match(
+                                s.tag,
+                                records[i].generation,
+                                records[j].generation,
+                            )
                     })
                     .map(|(s, w)| PairHistory {
                         partner: s.partner,
                         tangential: dvec3(s.tangential),
-                        warm: (s.flags & STATE_WARM != 0).then(|| PairWarmStart {
+                        warm: (s.tag & STATE_WARM != 0).then(|| PairWarmStart {
                             i: warm_point(w.warm_i),
                             j: warm_point(w.warm_j),
                         }),
@@ -2063,18 +2066,18 @@ impl Engine for GpuEngine {
                     });
                 }
                 let warm = h.warm.unwrap_or_default();
+                // Warm starts only where the pipelines keep them (a sphere scene's
+                // `warm_state` is a placeholder); generation 0 on both sides, as the restored
+                // particles have.
+                let flags = STATE_VALID
+                    | if h.warm.is_some() && keeps_warm {
+                        STATE_WARM
+                    } else {
+                        0
+                    };
                 pair_states.push(PairState {
                     partner: h.partner,
-                    generation_i: 0,
-                    generation_j: 0,
-                    // Warm starts only where the pipelines keep them (a sphere scene's
-                    // `warm_state` is a placeholder).
-                    flags: STATE_VALID
-                        | if h.warm.is_some() && keeps_warm {
-                            STATE_WARM
-                        } else {
-                            0
-                        },
+                    tag: pair_tag(flags, 0, 0),
                     tangential: anchor::vec3(h.tangential),
                 });
                 warm_starts.push(PairWarm {

@@ -230,7 +230,7 @@ mod tests {
     }
 
     /// The sphere hopper's sums by hand from the record sizes: 144 B particle, 48 B body,
-    /// 28 B history, 44 B load, 28 B contact point (the packed records), 48 B wall
+    /// 20 B history, 44 B load, 28 B contact point (the packed records), 48 B wall
     /// state, 60 B wall force, 16 B ranges.
     #[test]
     fn the_model_counts_the_records_each_kernel_touches() {
@@ -241,7 +241,7 @@ mod tests {
                 size_of::<PairForce>(),
                 size_of::<PairContact>()
             ],
-            [28, 44, 28]
+            [20, 44, 28]
         );
         assert_eq!([size_of::<WallState>(), size_of::<WallForce>()], [48, 60]);
         let k = step_traffic(&sphere_hopper());
@@ -249,10 +249,10 @@ mod tests {
         assert_eq!((kick.read, kick.write), (144.0 + 48.0 + 32.0, 144.0 + 16.0));
         let pairs = &k[1];
         // 6.5 owned entries, 3.2 pairs in contact (whose velocities come from the records).
-        assert!((pairs.read - (212.0 + 6.5 * 32.0 + 3.3 * 4.0)).abs() < 1e-9);
+        assert!((pairs.read - (212.0 + 6.5 * 24.0 + 3.3 * 4.0)).abs() < 1e-9);
         assert!((pairs.partner_read - 6.5 * 192.0).abs() < 1e-9);
         // The load and the history: a sphere scene keeps no contact points.
-        assert!((pairs.write - 3.2 * 72.0).abs() < 1e-9);
+        assert!((pairs.write - 3.2 * 64.0).abs() < 1e-9);
         let gather = &k[2];
         // Count and ranges, a link per partner below (6.5), the loads, the wall loads.
         assert!((gather.read - (212.0 + 6.5 * 4.0 + 6.5 * 44.0 + 0.1 * 60.0)).abs() < 1e-9);
@@ -292,7 +292,7 @@ mod tests {
         };
         assert!(sums(&step_traffic(&warm)).0 > own);
         // ... and with them each contact's point and warm start out.
-        assert!((step_traffic(&warm)[1].write - 3.2 * (100.0 + 32.0)).abs() < 1e-9);
+        assert!((step_traffic(&warm)[1].write - 3.2 * (92.0 + 32.0)).abs() < 1e-9);
         assert_eq!(bandwidth_bound(3.35e12, 3350.0), 1e9);
     }
 }
