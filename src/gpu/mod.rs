@@ -1500,6 +1500,16 @@ impl GpuEngine {
         Ok(records)
     }
 
+    /// Every pair record of `buffer` (one per record of the pool), as of the last step.
+    fn read_records<T: bytemuck::Pod>(&self, buffer: &wgpu::Buffer) -> Result<Vec<T>> {
+        read_pod(
+            &self.context,
+            buffer,
+            self.sizes.records() as usize,
+            self.last_read,
+        )
+    }
+
     fn position_of(&self, p: &Particle) -> DVec3 {
         self.quantum.join_vec(p.anchor, p.offset)
     }
@@ -1873,19 +1883,9 @@ impl Engine for GpuEngine {
         let raw_ranges = self.raw_record_ranges()?;
         let lists = self.lists_with(&raw_ranges)?;
         let ranges = self.pair_ranges(&raw_ranges)?;
-        let forces: Vec<PairForce> = read_pod(
-            &self.context,
-            &self.pair_force,
-            self.sizes.records() as usize,
-            self.last_read,
-        )?;
+        let forces: Vec<PairForce> = self.read_records(&self.pair_force)?;
         let contacts: Vec<PairContact> = if self.sizes.warm_starts {
-            read_pod(
-                &self.context,
-                &self.pair_contact,
-                self.sizes.records() as usize,
-                self.last_read,
-            )?
+            self.read_records(&self.pair_contact)?
         } else {
             Vec::new()
         };
@@ -1921,20 +1921,10 @@ impl Engine for GpuEngine {
         let records = self.read_particles()?;
         let n = self.n;
         let ranges = self.record_ranges()?;
-        let pair_states: Vec<PairState> = read_pod(
-            &self.context,
-            &self.pair_state,
-            self.sizes.records() as usize,
-            self.last_read,
-        )?;
+        let pair_states: Vec<PairState> = self.read_records(&self.pair_state)?;
         let warm_starts: Vec<PairWarm> = if self.specialization.variant == ShapeVariant::Ellipsoids
         {
-            read_pod(
-                &self.context,
-                &self.warm_state,
-                self.sizes.records() as usize,
-                self.last_read,
-            )?
+            self.read_records(&self.warm_state)?
         } else {
             vec![PairWarm::default(); self.sizes.records() as usize]
         };
