@@ -48,17 +48,26 @@ fn departure(shape: &Ellipsoid) -> f64 {
     shape.semi_axes.max_element() - shape.semi_axes.min_element()
 }
 
+/// Distinct shapes evaluated at most: the count of a shape is at most its bounding-sphere
+/// count, so past this many (in decreasing bounding-sphere count) the next one's bounding count
+/// bounds the rest.
+const MAX_EVALUATED_SHAPES: usize = 64;
+
 /// The candidates a build keeps for a particle of the largest such count among `shapes` in a
 /// dense random packing whose partners are the largest body (bounding radius) of the scene and
 /// whose smallest body sets the number density. Spheres (every pair of them is kept): the
-/// bounding-sphere count itself.
+/// bounding-sphere count itself. Linear in the number of particles: distinct shapes are taken
+/// by their semi-axes' bits, visited in decreasing bounding-sphere count and left once that
+/// count falls below the best kept count (it bounds a shape's kept count from above), or
+/// after [`MAX_EVALUATED_SHAPES`] of them, when the next one's bounding count stands for the
+/// rest (an upper bound, so the pool only grows).
 pub fn dense_kept_candidates(shapes: &[Ellipsoid], skin: f64) -> f64 {
-    let mut distinct: Vec<Ellipsoid> = Vec::new();
-    for s in shapes {
-        if !distinct.iter().any(|d| d.semi_axes == s.semi_axes) {
-            distinct.push(*s);
-        }
-    }
+    let mut distinct: Vec<Ellipsoid> = shapes
+        .iter()
+        .map(|s| (s.semi_axes.to_array().map(f64::to_bits), *s))
+        .collect::<std::collections::BTreeMap<_, _>>()
+        .into_values()
+        .collect();
     let Some(partner) = distinct
         .iter()
         .copied()
@@ -70,33 +79,59 @@ pub fn dense_kept_candidates(shapes: &[Ellipsoid], skin: f64) -> f64 {
         .iter()
         .map(|s| s.semi_axes.element_product())
         .fold(f64::INFINITY, f64::min);
+    let reach = |s: &Ellipsoid| s.bounding_radius() + partner.bounding_radius() + skin;
+    let bounding = |s: &Ellipsoid| DENSE_SOLID_FRACTION * reach(s).powi(3) / v_min;
+    distinct.sort_by(|a, b| bounding(b).total_cmp(&bounding(a)));
     let directions = fibonacci_directions();
-    distinct
-        .iter()
-        .map(|s| {
-            let reach = s.bounding_radius() + partner.bounding_radius() + skin;
-            if s.is_sphere() && partner.is_sphere() {
-                return DENSE_SOLID_FRACTION * reach.powi(3) / v_min;
-            }
-            let excess = departure(s) + departure(&partner);
-            let mut sum = 0.0;
-            for &vi in &directions {
-                let hi = s.support_extent(vi);
-                for &vj in &directions {
-                    let extents = hi + partner.support_extent(vj);
-                    let x = skin / extents;
-                    let rho = if extents > ALWAYS_KEPT_SKINS * skin {
-                        extents + skin + excess * x / (1.0 - x * x).sqrt()
-                    } else {
-                        reach
-                    };
-                    sum += rho.min(reach).powi(3);
-                }
-            }
-            let mean = sum / (directions.len() * directions.len()) as f64;
-            DENSE_SOLID_FRACTION * mean / v_min
-        })
-        .fold(0.0, f64::max)
+    let mut best = 0.0f64;
+    for (k, s) in distinct.iter().enumerate() {
+        if bounding(s) <= best {
+            break;
+        }
+        if k == MAX_EVALUATED_SHAPES {
+            return bounding(s);
+        }
+        best = best.max(kept_candidates(
+            s,
+            &partner,
+            skin,
+            reach(s),
+            v_min,
+            &directions,
+        ));
+    }
+    best
+}
+
+/// [`dense_kept_candidates`] for one shape against `partner`.
+fn kept_candidates(
+    s: &Ellipsoid,
+    partner: &Ellipsoid,
+    skin: f64,
+    reach: f64,
+    v_min: f64,
+    directions: &[DVec3],
+) -> f64 {
+    if s.is_sphere() && partner.is_sphere() {
+        return DENSE_SOLID_FRACTION * reach.powi(3) / v_min;
+    }
+    let excess = departure(s) + departure(partner);
+    let mut sum = 0.0;
+    for &vi in directions {
+        let hi = s.support_extent(vi);
+        for &vj in directions {
+            let extents = hi + partner.support_extent(vj);
+            let x = skin / extents;
+            let rho = if extents > ALWAYS_KEPT_SKINS * skin {
+                extents + skin + excess * x / (1.0 - x * x).sqrt()
+            } else {
+                reach
+            };
+            sum += rho.min(reach).powi(3);
+        }
+    }
+    let mean = sum / (directions.len() * directions.len()) as f64;
+    DENSE_SOLID_FRACTION * mean / v_min
 }
 
 #[cfg(test)]
@@ -126,5 +161,32 @@ mod tests {
             .sum::<f64>()
             / DIRECTIONS as f64;
         assert!((mean_z2 - 1.0 / 3.0).abs() < 1e-3, "{mean_z2}");
+    }
+
+    /// A million distinct shapes (a size distribution) are estimated from a few of them, and
+    /// the answer stays between the largest shape's own kept count and the bounding-sphere
+    /// count of the largest.
+    #[test]
+    fn many_distinct_shapes_give_a_bounded_estimate() {
+        let skin = 0.2 * 0.004;
+        let shapes: Vec<Ellipsoid> = (0..1_000_000)
+            .map(|k| Ellipsoid::spheroid(0.004 * (1.0 + 1e-6 * k as f64), 2.0))
+            .collect();
+        let kept = dense_kept_candidates(&shapes, skin);
+        let largest = shapes[shapes.len() - 1];
+        let v_min = shapes[0].semi_axes.element_product();
+        let own = kept_candidates(
+            &largest,
+            &largest,
+            skin,
+            2.0 * largest.bounding_radius() + skin,
+            v_min,
+            &fibonacci_directions(),
+        );
+        let bounding = 0.7 * (2.0 * largest.bounding_radius() + skin).powi(3) / v_min;
+        assert!(
+            kept >= own && kept <= bounding,
+            "{own} <= {kept} <= {bounding}"
+        );
     }
 }
