@@ -102,8 +102,8 @@ var<workgroup> workgroup_rebuild_vote: atomic<u32>;
 
 // Whether particle i has gone past the skin trigger since the last build. A sphere's criterion is
 // its centre's travel. A body that is not a sphere adds its departure from a sphere, a_max - a_min,
-// times the angle it has turned, theta = 2 asin |vec(q q_build^-1)| (bounded above as in
-// pair_search.wgsl; a turn past 60 degrees rebuilds at once), since the build leaves out pairs by
+// times the angle it has turned, theta = 2 asin |vec(q q_build^-1)| (asin bounded above,
+// ellipsoid.wgsl; a turn past 60 degrees rebuilds at once), since the build leaves out pairs by
 // their orientation (docs/ENGINES.md "Orientation margin"). The f32 rounding of theta, about 1e-7
 // rad, is far inside the trigger's 0.1% of the half skin.
 fn beyond_skin_trigger(i: u32, p: Particle, body: Body, moved: vec3<f32>) -> bool {
@@ -115,10 +115,8 @@ fn beyond_skin_trigger(i: u32, p: Particle, body: Body, moved: vec3<f32>) -> boo
     if !(y < 0.5) {
         return true;
     }
-    let turned = 2.0 * y / sqrt(1.0 - y * y);
-    let a = body.semi_axes.xyz;
-    let departure = max(a.x, max(a.y, a.z)) - min(a.x, min(a.y, a.z));
-    return length(moved) + departure * turned > SKIN_TRIGGER;
+    let turned = 2.0 * asin_upper_bound(y);
+    return length(moved) + departure(body.semi_axes.xyz) * turned > SKIN_TRIGGER;
 }
 
 // One particle's first half step; whether it moved past the skin trigger since the last build.

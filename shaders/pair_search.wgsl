@@ -53,13 +53,6 @@ fn near_walls(p: Particle, reach: f32) -> u32 {
     return packed;
 }
 
-// A body's departure from a sphere, a_max - a_min: the most its support extent along a direction
-// changes per radian that the direction turns in its frame (docs/ENGINES.md "Orientation margin").
-fn departure(body: Body) -> f32 {
-    let a = body.semi_axes.xyz;
-    return max(a.x, max(a.y, a.z)) - min(a.x, min(a.y, a.z));
-}
-
 // Relative slack of the margin against the f32 rounding of the gap, here and in the step's test
 // (geometry_ellipsoid.wgsl, separated_along_center_line: 8 eps of the distance), each a few
 // eps of the lengths involved (docs/ENGINES.md "Orientation margin").
@@ -89,8 +82,7 @@ fn separated_beyond_margin(i: u32, pi: Particle, j: u32, pj: Particle) -> bool {
 // separated_beyond_margin for lo < hi. The gap is |s| - h_lo(u) - h_hi(u) with the support extents
 // h = |diag(a) R^T u| of the step's test; the margin skin + (e_lo + e_hi) phi bounds what the
 // bodies' travel, rotation and the centre line's turning phi <= asin(skin/|s|) can take off it
-// (docs/ENGINES.md). asin is bounded above by x / sqrt(1 - x^2), since WGSL promises asin only to
-// thousands of ulps.
+// (docs/ENGINES.md), with asin bounded above (ellipsoid.wgsl, asin_upper_bound).
 fn ordered_pair_separated_beyond_margin(lo: u32, p_lo: Particle, body_lo: Body, hi: u32, p_hi: Particle,
     body_hi: Body) -> bool {
     if abs(dot(p_lo.orientation, p_lo.orientation) - 1.0) > UNIT_ORIENTATION
@@ -107,8 +99,8 @@ fn ordered_pair_separated_beyond_margin(lo: u32, p_lo: Particle, body_lo: Body, 
     let extent_lo = length(body_lo.semi_axes.xyz * (transpose(quat_to_mat3(p_lo.orientation)) * u));
     let extent_hi = length(body_hi.semi_axes.xyz * (transpose(quat_to_mat3(p_hi.orientation)) * u));
     let gap = distance - extent_lo - extent_hi;
-    let turning = x / sqrt(1.0 - x * x);
-    let margin = SKIN + (departure(body_lo) + departure(body_hi)) * turning
+    let turning = asin_upper_bound(x);
+    let margin = SKIN + (departure(body_lo.semi_axes.xyz) + departure(body_hi.semi_axes.xyz)) * turning
         + MARGIN_SLACK * (distance + extent_lo + extent_hi);
     if !(gap > margin) {
         return false;

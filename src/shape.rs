@@ -67,6 +67,13 @@ impl Ellipsoid {
         Self::new(DVec3::new(equatorial, equatorial, polar))
     }
 
+    /// Departure from a sphere, `a_max - a_min`: the most a support extent changes per
+    /// radian that its direction turns in the body frame (docs/ENGINES.md, "Orientation
+    /// margin"); 0 exactly for a sphere.
+    pub fn departure(&self) -> f64 {
+        self.semi_axes.max_element() - self.semi_axes.min_element()
+    }
+
     /// Exactly equal semi-axes: the scene may take the sphere fast path.
     pub fn is_sphere(&self) -> bool {
         self.semi_axes.x == self.semi_axes.y && self.semi_axes.y == self.semi_axes.z

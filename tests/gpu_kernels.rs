@@ -606,10 +606,9 @@ fn the_build_leaves_out_pairs_separated_beyond_the_orientation_margin() {
                 shape.support_extent(state.orientation[k].inverse() * u)
             };
             let gap = distance - extent(i, si) - extent(j, sj);
-            let departure = |e: &Ellipsoid| e.semi_axes.max_element() - e.semi_axes.min_element();
             let x = skin / distance;
             let margin = if x < 0.5 {
-                skin + (departure(si) + departure(sj)) * x / (1.0 - x * x).sqrt()
+                skin + (si.departure() + sj.departure()) * x / (1.0 - x * x).sqrt()
             } else {
                 f64::INFINITY
             };

@@ -1,6 +1,18 @@
 // Ellipsoid geometry (docs/PHYSICS.md §1). Mirrors src/shape.rs. Points are offsets from the body's centre
 // in world axes; `rot` is R(q), body to world.
 
+// mirrors shape::Ellipsoid::departure: a_max - a_min, the most a support extent changes per radian
+// that its direction turns in the body frame (docs/ENGINES.md "Orientation margin").
+fn departure(semi_axes: vec3<f32>) -> f32 {
+    return max(semi_axes.x, max(semi_axes.y, semi_axes.z)) - min(semi_axes.x, min(semi_axes.y, semi_axes.z));
+}
+
+// An upper bound of asin x for 0 <= x < 1: x / sqrt(1 - x^2), the tangent of asin x. WGSL promises
+// asin only to thousands of ulps, and the orientation margin's angles must not come out short.
+fn asin_upper_bound(x: f32) -> f32 {
+    return x / sqrt(1.0 - x * x);
+}
+
 // mirrors shape::Ellipsoid::inverse_square_axes
 fn inverse_square_axes(semi_axes: vec3<f32>) -> vec3<f32> {
     return 1.0 / (semi_axes * semi_axes);

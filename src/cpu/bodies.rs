@@ -62,7 +62,7 @@ impl Kind {
     /// (docs/ENGINES.md, "Orientation margin").
     #[inline]
     pub fn departure(&self) -> f64 {
-        self.shape.bounding_radius() - self.min_semi_axis
+        self.shape.departure()
     }
 
     /// The bits that make two kinds the same (shape, mass and moments; the rest is

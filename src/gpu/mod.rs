@@ -237,24 +237,7 @@ impl Default for GpuOptions {
 /// random packing, and at least 16 (12 touching equal spheres plus margin). With the default
 /// skin (0.2 d_v): 20 for spheres, about 64 at aspect ratio 2.
 pub fn default_neighbour_capacity(shapes: &[Ellipsoid], skin: f64) -> u32 {
-    ((2.0 * dense_candidates(shapes, skin)).ceil() as u32).clamp(16, 1024)
-}
-
-/// The bounding spheres within reach and skin of a particle in a dense packing (solid
-/// fraction 0.7): `0.7 (r_b + r_b,max + skin)^3 / (a1 a2 a3)_min`, the largest over the shapes.
-fn dense_candidates(shapes: &[Ellipsoid], skin: f64) -> f64 {
-    let r_max = shapes
-        .iter()
-        .map(|s| s.bounding_radius())
-        .fold(0.0, f64::max);
-    let v_min = shapes
-        .iter()
-        .map(|s| s.semi_axes.element_product())
-        .fold(f64::INFINITY, f64::min);
-    shapes
-        .iter()
-        .map(|s| 0.7 * (s.bounding_radius() + r_max + skin).powi(3) / v_min)
-        .fold(0.0, f64::max)
+    ((2.0 * record_pool::dense_candidates(shapes, skin)).ceil() as u32).clamp(16, 1024)
 }
 
 /// Scenes up to this many particles get a record pool for every list full: there a cluster can

@@ -1,5 +1,6 @@
 //! How many candidates a build keeps, on average, for a particle in a dense random packing: the
-//! estimate the default pair-record pool is sized from ([`super::default_pair_records`]).
+//! estimate the default pair-record pool is sized from ([`super::default_pair_records`]); and
+//! the bounding-sphere count the list capacity is sized from ([`dense_candidates`]).
 //!
 //! A build keeps a pair whose bounding spheres come within the skin, except a pair with an
 //! ellipsoid that stays separated along its centre line until the next build
@@ -43,19 +44,88 @@ fn fibonacci_directions() -> Vec<DVec3> {
         .collect()
 }
 
-/// A body's departure from a sphere, `a_max - a_min` (`cpu::bodies::Kind::departure`).
-fn departure(shape: &Ellipsoid) -> f64 {
-    shape.semi_axes.max_element() - shape.semi_axes.min_element()
-}
-
 /// Distinct shapes evaluated at most: the count of a shape is at most its bounding-sphere
 /// count, so past this many (in decreasing bounding-sphere count) the next one's bounding count
 /// bounds the rest.
 const MAX_EVALUATED_SHAPES: usize = 64;
 
+/// What the dense-packing estimates take from a scene: the largest body (bounding radius),
+/// which they take as every particle's partner, and the smallest volume, which sets the number
+/// density.
+struct DensePacking {
+    partner: Ellipsoid,
+    v_min: f64,
+    skin: f64,
+}
+
+impl DensePacking {
+    fn of(shapes: &[Ellipsoid], skin: f64) -> Option<Self> {
+        let partner = shapes
+            .iter()
+            .copied()
+            .max_by(|a, b| a.bounding_radius().total_cmp(&b.bounding_radius()))?;
+        let v_min = shapes
+            .iter()
+            .map(|s| s.semi_axes.element_product())
+            .fold(f64::INFINITY, f64::min);
+        Some(Self {
+            partner,
+            v_min,
+            skin,
+        })
+    }
+
+    /// The bounding-sphere reach of a particle of `shape` and its partner, with the skin.
+    fn reach(&self, shape: &Ellipsoid) -> f64 {
+        shape.bounding_radius() + self.partner.bounding_radius() + self.skin
+    }
+
+    /// The bounding spheres within reach: `0.7 reach^3 / (a1 a2 a3)_min`.
+    fn bounding_candidates(&self, shape: &Ellipsoid) -> f64 {
+        DENSE_SOLID_FRACTION * self.reach(shape).powi(3) / self.v_min
+    }
+
+    /// Those a build keeps: the star-shaped region's mean cube over pairs of body-frame
+    /// directions (the module's header); all of them for two spheres.
+    fn kept_candidates(&self, shape: &Ellipsoid, directions: &[DVec3]) -> f64 {
+        let (partner, skin, reach) = (&self.partner, self.skin, self.reach(shape));
+        if shape.is_sphere() && partner.is_sphere() {
+            return self.bounding_candidates(shape);
+        }
+        let excess = shape.departure() + partner.departure();
+        let mut sum = 0.0;
+        for &vi in directions {
+            let hi = shape.support_extent(vi);
+            for &vj in directions {
+                let extents = hi + partner.support_extent(vj);
+                let x = skin / extents;
+                let rho = if extents > ALWAYS_KEPT_SKINS * skin {
+                    extents + skin + excess * x / (1.0 - x * x).sqrt()
+                } else {
+                    reach
+                };
+                sum += rho.min(reach).powi(3);
+            }
+        }
+        let mean = sum / (directions.len() * directions.len()) as f64;
+        DENSE_SOLID_FRACTION * mean / self.v_min
+    }
+}
+
+/// The bounding spheres within reach and skin of a particle in a dense packing (solid
+/// fraction 0.7), `0.7 (r_b + r_b,max + skin)^3 / (a1 a2 a3)_min`, the largest over the
+/// shapes: what the list capacity is sized from ([`super::default_neighbour_capacity`]).
+pub fn dense_candidates(shapes: &[Ellipsoid], skin: f64) -> f64 {
+    DensePacking::of(shapes, skin).map_or(0.0, |packing| {
+        shapes
+            .iter()
+            .map(|s| packing.bounding_candidates(s))
+            .fold(0.0, f64::max)
+    })
+}
+
 /// The candidates a build keeps for a particle of the largest such count among `shapes` in a
-/// dense random packing whose partners are the largest body (bounding radius) of the scene and
-/// whose smallest body sets the number density. Spheres (every pair of them is kept): the
+/// dense random packing ([`DensePacking`]). Spheres (every pair of them is kept): the
 /// bounding-sphere count itself. Linear in the number of particles: distinct shapes are taken
 /// by their semi-axes' bits, visited in decreasing bounding-sphere count and left once that
 /// count falls below the best kept count (it bounds a shape's kept count from above), or
@@ -68,19 +138,10 @@ pub fn dense_kept_candidates(shapes: &[Ellipsoid], skin: f64) -> f64 {
         .collect::<std::collections::BTreeMap<_, _>>()
         .into_values()
         .collect();
-    let Some(partner) = distinct
-        .iter()
-        .copied()
-        .max_by(|a, b| a.bounding_radius().total_cmp(&b.bounding_radius()))
-    else {
+    let Some(packing) = DensePacking::of(&distinct, skin) else {
         return 0.0;
     };
-    let v_min = distinct
-        .iter()
-        .map(|s| s.semi_axes.element_product())
-        .fold(f64::INFINITY, f64::min);
-    let reach = |s: &Ellipsoid| s.bounding_radius() + partner.bounding_radius() + skin;
-    let bounding = |s: &Ellipsoid| DENSE_SOLID_FRACTION * reach(s).powi(3) / v_min;
+    let bounding = |s: &Ellipsoid| packing.bounding_candidates(s);
     distinct.sort_by(|a, b| bounding(b).total_cmp(&bounding(a)));
     let directions = fibonacci_directions();
     let mut best = 0.0f64;
@@ -91,47 +152,9 @@ pub fn dense_kept_candidates(shapes: &[Ellipsoid], skin: f64) -> f64 {
         if k == MAX_EVALUATED_SHAPES {
             return bounding(s);
         }
-        best = best.max(kept_candidates(
-            s,
-            &partner,
-            skin,
-            reach(s),
-            v_min,
-            &directions,
-        ));
+        best = best.max(packing.kept_candidates(s, &directions));
     }
     best
-}
-
-/// [`dense_kept_candidates`] for one shape against `partner`.
-fn kept_candidates(
-    s: &Ellipsoid,
-    partner: &Ellipsoid,
-    skin: f64,
-    reach: f64,
-    v_min: f64,
-    directions: &[DVec3],
-) -> f64 {
-    if s.is_sphere() && partner.is_sphere() {
-        return DENSE_SOLID_FRACTION * reach.powi(3) / v_min;
-    }
-    let excess = departure(s) + departure(partner);
-    let mut sum = 0.0;
-    for &vi in directions {
-        let hi = s.support_extent(vi);
-        for &vj in directions {
-            let extents = hi + partner.support_extent(vj);
-            let x = skin / extents;
-            let rho = if extents > ALWAYS_KEPT_SKINS * skin {
-                extents + skin + excess * x / (1.0 - x * x).sqrt()
-            } else {
-                reach
-            };
-            sum += rho.min(reach).powi(3);
-        }
-    }
-    let mean = sum / (directions.len() * directions.len()) as f64;
-    DENSE_SOLID_FRACTION * mean / v_min
 }
 
 #[cfg(test)]
@@ -175,14 +198,12 @@ mod tests {
         let kept = dense_kept_candidates(&shapes, skin);
         let largest = shapes[shapes.len() - 1];
         let v_min = shapes[0].semi_axes.element_product();
-        let own = kept_candidates(
-            &largest,
-            &largest,
-            skin,
-            2.0 * largest.bounding_radius() + skin,
+        let own = DensePacking {
+            partner: largest,
             v_min,
-            &fibonacci_directions(),
-        );
+            skin,
+        }
+        .kept_candidates(&largest, &fibonacci_directions());
         let bounding = 0.7 * (2.0 * largest.bounding_radius() + skin).powi(3) / v_min;
         assert!(
             kept >= own && kept <= bounding,
