@@ -1248,9 +1248,9 @@ impl GpuEngine {
         let i = particle as usize;
         let k = self.capacity as usize;
         let limit = |scale: f64| crate::cpu::MAX_OVERLAP_FRACTION as f32 * scale as f32;
-        let motion_of = |p: usize| -> Result<DVec3> {
-            let record: Vec<Particle> = self.read_range(&self.particles, p, 1)?;
-            Ok(dvec3(record[0].velocity))
+        // A particle's record: its centre for the geometry, its velocity for the approach.
+        let record = |p: usize| -> Result<Particle> {
+            Ok(self.read_range::<Particle>(&self.particles, p, 1)?[0])
         };
         let excess = |partner: Option<u32>, overlap: f32, reduced_radius: f32, scale: f64| {
             crate::cpu::OverlapExcess {
@@ -1282,15 +1282,14 @@ impl GpuEngine {
         for (t, (&j, f)) in owned_partners.zip(&forces).enumerate() {
             let scale = self.min_semi_axis[i].min(self.min_semi_axis[j as usize]);
             if j > particle && f.contact == 1.0 && f.overlap > limit(scale) {
-                let record = |k: usize| -> Result<Particle> {
-                    Ok(self.read_range::<Particle>(&self.particles, k, 1)?[0])
-                };
-                let pair = (&record(i)?, &record(j as usize)?);
+                let (record_i, record_j) = (record(i)?, record(j as usize)?);
+                let pair = (&record_i, &record_j);
                 let (_, n, reduced_radius) =
                     self.touching_geometry(pair, i, j as usize, contacts.get(t));
+                let approach = (dvec3(record_j.velocity) - dvec3(record_i.velocity)).dot(n);
                 return Ok(crate::cpu::overlap_error(&crate::cpu::OverlapExcess {
                     reduced_mass: 1.0 / (1.0 / self.mass[i] + 1.0 / self.mass[j as usize]),
-                    approach: (motion_of(j as usize)? - motion_of(i)?).dot(n),
+                    approach,
                     effective_modulus: self.particle_params.effective_modulus,
                     ..excess(Some(j), f.overlap, reduced_radius as f32, scale)
                 }));
@@ -1308,7 +1307,7 @@ impl GpuEngine {
                 let wall = &self.scene_walls[w];
                 return Ok(crate::cpu::overlap_error(&crate::cpu::OverlapExcess {
                     reduced_mass: self.mass[i],
-                    approach: -motion_of(i)?.dot(dvec3(f.normal)),
+                    approach: -dvec3(record(i)?.velocity).dot(dvec3(f.normal)),
                     effective_modulus: wall.params.effective_modulus,
                     ..excess(None, f.overlap, f.reduced_radius, scale)
                 }));
