@@ -613,9 +613,32 @@ fn step_infos(step_stride: u64, steps_per_submit: u64) -> Vec<u8> {
     infos
 }
 
-impl GpuEngine {
-    pub fn new(setup: &EngineSetup, context: Arc<GpuContext>, options: GpuOptions) -> Result<Self> {
-        check_setup(setup, &context, &options)?;
+/// What a GPU engine is built from, checked against the setup and the adapter before any
+/// buffer exists: the position quantum, the grid, the pools and the buffer sizes, the body
+/// table, and the pipelines' specialization.
+struct ScenePlan {
+    quantum: Quantum,
+    grid: GridSpec,
+    cells: u64,
+    capacity: u32,
+    events_capacity: u64,
+    mass: Vec<f64>,
+    inertia: Vec<DVec3>,
+    min_semi_axis: Vec<f64>,
+    body_table: Vec<Body>,
+    body_of: Vec<u32>,
+    sizes: Sizes,
+    specialization: Specialization,
+    /// Bytes between the per-step uniforms of a submit, and the steps a submit holds at most.
+    step_stride: u64,
+    steps_per_submit: u64,
+    /// The device bytes of every buffer (gpu::footprint), checked against the machine.
+    estimate: u64,
+}
+
+impl ScenePlan {
+    fn new(setup: &EngineSetup, context: &GpuContext, options: &GpuOptions) -> Result<Self> {
+        check_setup(setup, context, options)?;
         let n = setup.particles.len();
         let shapes: Vec<Ellipsoid> = setup.particles.iter().map(|p| p.shape).collect();
         let largest = shapes
@@ -638,7 +661,7 @@ impl GpuEngine {
             (4 * n as u64).max(64),
         );
         let cells = grid.cell_count() as u64;
-        let (capacity, pair_records, wall_slots) = pool_sizes(setup, &options, &shapes, skin)?;
+        let (capacity, pair_records, wall_slots) = pool_sizes(setup, options, &shapes, skin)?;
         let events_capacity = 2 * n as u64;
         let base = options.specialization(&shapes, quantum, setup.overlap, &setup.solver);
         let (mass, inertia) = setup.mass_properties();
@@ -674,7 +697,6 @@ impl GpuEngine {
             )));
         }
         sizes.check(limits)?;
-
         let skin_trigger = list_rebuild::skin_trigger(skin, quantum.size());
         let specialization = with_walls(
             Specialization {
@@ -689,13 +711,6 @@ impl GpuEngine {
             },
             &setup.walls,
         );
-        let pipelines = EnginePipelines::new(&context.device, specialization)?;
-
-        let device = &context.device;
-        let sb = sizes.storage_buffers();
-        let size_of_buffer =
-            |name: &str| sb.iter().find(|(b, _)| *b == name).map_or(16, |(_, s)| *s);
-        let storage = |name: &'static str| buffers::storage(device, name, size_of_buffer(name));
         let step_stride = (size_of::<StepInfo>() as u64)
             .next_multiple_of(limits.min_uniform_buffer_offset_alignment as u64);
         let steps_per_submit = options.steps_per_submit.max(1) as u64;
@@ -708,6 +723,101 @@ impl GpuEngine {
             context.info.device_type == wgpu::DeviceType::Cpu,
             crate::cpu::footprint::available_bytes(),
         )?;
+        Ok(Self {
+            quantum,
+            grid,
+            cells,
+            capacity,
+            events_capacity,
+            mass,
+            inertia,
+            min_semi_axis: shapes.iter().map(|s| s.semi_axes.min_element()).collect(),
+            body_table,
+            body_of,
+            sizes,
+            specialization,
+            step_stride,
+            steps_per_submit,
+            estimate,
+        })
+    }
+}
+
+/// The errors the buffers' creation raised, popped from their scopes (innermost, out of
+/// memory, first): a validation error (a limit the size check missed) as such, an
+/// out-of-memory error with the scene's estimate (gpu::footprint).
+fn buffer_creation_result(
+    context: &GpuContext,
+    validation: wgpu::ErrorScopeGuard,
+    out_of_memory: wgpu::ErrorScopeGuard,
+    particles: u64,
+    estimate: u64,
+) -> Result<()> {
+    let out_of_memory = pollster::block_on(out_of_memory.pop());
+    if let Some(e) = pollster::block_on(validation.pop()) {
+        return Err(Error::Gpu(format!(
+            "creating the engine's buffers on {} failed: {e}",
+            context.describe()
+        )));
+    }
+    match out_of_memory {
+        Some(e) => Err(footprint::allocation_error(
+            particles,
+            estimate,
+            &context.describe(),
+            &e.to_string(),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// The bind group of the per-step uniform (group 2), one StepInfo at a dynamic offset.
+fn step_bind_group(
+    device: &wgpu::Device,
+    pipelines: &EnginePipelines,
+    step_info: &wgpu::Buffer,
+) -> wgpu::BindGroup {
+    device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("step"),
+        layout: &pipelines.step_layout,
+        entries: &[wgpu::BindGroupEntry {
+            binding: binding::STEP_INFO,
+            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                buffer: step_info,
+                offset: 0,
+                size: wgpu::BufferSize::new(size_of::<StepInfo>() as u64),
+            }),
+        }],
+    })
+}
+
+impl GpuEngine {
+    pub fn new(setup: &EngineSetup, context: Arc<GpuContext>, options: GpuOptions) -> Result<Self> {
+        let ScenePlan {
+            quantum,
+            grid,
+            cells,
+            capacity,
+            events_capacity,
+            mass,
+            inertia,
+            min_semi_axis,
+            body_table,
+            body_of,
+            sizes,
+            specialization,
+            step_stride,
+            steps_per_submit,
+            estimate,
+        } = ScenePlan::new(setup, &context, &options)?;
+        let n = setup.particles.len();
+        let pipelines = EnginePipelines::new(&context.device, specialization)?;
+
+        let device = &context.device;
+        let sb = sizes.storage_buffers();
+        let size_of_buffer =
+            |name: &str| sb.iter().find(|(b, _)| *b == name).map_or(16, |(_, s)| *s);
+        let storage = |name: &'static str| buffers::storage(device, name, size_of_buffer(name));
         // Validation (a limit the size check missed) and out-of-memory errors of the buffers,
         // caught here rather than surfacing later as uncaptured errors.
         let validation = device.push_error_scope(wgpu::ErrorFilter::Validation);
@@ -752,53 +862,9 @@ impl GpuEngine {
         let warm_state = storage("warm_state");
         let pair_contact = storage("pair_contact");
         let status_staging = buffers::staging(device, "status staging", status_bytes);
-        let out_of_memory = pollster::block_on(out_of_memory.pop());
-        if let Some(e) = pollster::block_on(validation.pop()) {
-            return Err(Error::Gpu(format!(
-                "creating the engine's buffers on {} failed: {e}",
-                context.describe()
-            )));
-        }
-        if let Some(e) = out_of_memory {
-            return Err(footprint::allocation_error(
-                n as u64,
-                estimate,
-                &context.describe(),
-                &e.to_string(),
-            ));
-        }
+        buffer_creation_result(&context, validation, out_of_memory, n as u64, estimate)?;
 
-        let sim = sim_params(setup, &quantum, &grid, &sizes);
-        let queue = &context.queue;
-        queue.write_buffer(&params, 0, bytemuck::bytes_of(&sim));
-        queue.write_buffer(
-            &rebuild_dispatch,
-            0,
-            bytemuck::cast_slice(&list_rebuild::dispatch_template(
-                n as u64,
-                cells,
-                options.workgroup_size,
-                limits.max_compute_workgroups_per_dimension,
-            )),
-        );
-        queue.write_buffer(&bodies, 0, bytemuck::cast_slice(&body_table));
-        let particle_records = particle_records(setup, &quantum, &inertia, &body_of);
-        queue.write_buffer(&particles, 0, bytemuck::cast_slice(&particle_records));
-        let infos = step_infos(step_stride, steps_per_submit);
-        queue.write_buffer(&step_info, 0, &infos);
-
-        let step_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("step"),
-            layout: &pipelines.step_layout,
-            entries: &[wgpu::BindGroupEntry {
-                binding: binding::STEP_INFO,
-                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                    buffer: &step_info,
-                    offset: 0,
-                    size: wgpu::BufferSize::new(size_of::<StepInfo>() as u64),
-                }),
-            }],
-        });
+        let step_group = step_bind_group(device, &pipelines, &step_info);
         // Bind groups are placeholders until `bind` below builds them from the final buffers.
         let placeholder = step_group.clone();
         let mut engine = Self {
@@ -813,7 +879,7 @@ impl GpuEngine {
             dt: setup.dt,
             mass,
             inertia,
-            min_semi_axis: shapes.iter().map(|s| s.semi_axes.min_element()).collect(),
+            min_semi_axis,
             particle_params: setup.particle_params,
             generation: vec![0; n],
             body_of,
@@ -866,9 +932,33 @@ impl GpuEngine {
             last_read: Some(0),
             forces_ready: false,
         };
+        engine.upload_scene(setup, &body_table, steps_per_submit);
         engine.write_walls();
         engine.bind();
         Ok(engine)
+    }
+
+    /// The scene's constants, the build kernels' dispatch template, the body table, the
+    /// particles' records and the per-step uniforms of a submit, written once at construction.
+    fn upload_scene(&self, setup: &EngineSetup, body_table: &[Body], steps_per_submit: u64) {
+        let sim = sim_params(setup, &self.quantum, &self.grid, &self.sizes);
+        let queue = &self.context.queue;
+        queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&sim));
+        queue.write_buffer(
+            &self.rebuild_dispatch,
+            0,
+            bytemuck::cast_slice(&list_rebuild::dispatch_template(
+                self.n as u64,
+                self.cells,
+                self.options.workgroup_size,
+                self.context.limits.max_compute_workgroups_per_dimension,
+            )),
+        );
+        queue.write_buffer(&self.bodies, 0, bytemuck::cast_slice(body_table));
+        let records = particle_records(setup, &self.quantum, &self.inertia, &self.body_of);
+        queue.write_buffer(&self.particles, 0, bytemuck::cast_slice(&records));
+        let infos = step_infos(self.step_stride, steps_per_submit);
+        queue.write_buffer(&self.step_info, 0, &infos);
     }
 
     /// Forces at the current positions for the first half kick; no tangential displacement
