@@ -793,28 +793,12 @@ fn step_bind_group(
 
 impl GpuEngine {
     pub fn new(setup: &EngineSetup, context: Arc<GpuContext>, options: GpuOptions) -> Result<Self> {
-        let ScenePlan {
-            quantum,
-            grid,
-            cells,
-            capacity,
-            events_capacity,
-            mass,
-            inertia,
-            min_semi_axis,
-            body_table,
-            body_of,
-            sizes,
-            specialization,
-            step_stride,
-            steps_per_submit,
-            estimate,
-        } = ScenePlan::new(setup, &context, &options)?;
+        let plan = ScenePlan::new(setup, &context, &options)?;
         let n = setup.particles.len();
-        let pipelines = EnginePipelines::new(&context.device, specialization)?;
+        let pipelines = EnginePipelines::new(&context.device, plan.specialization)?;
 
         let device = &context.device;
-        let sb = sizes.storage_buffers();
+        let sb = plan.sizes.storage_buffers();
         let size_of_buffer =
             |name: &str| sb.iter().find(|(b, _)| *b == name).map_or(16, |(_, s)| *s);
         let storage = |name: &'static str| buffers::storage(device, name, size_of_buffer(name));
@@ -829,16 +813,20 @@ impl GpuEngine {
             (size_of::<Wall>() * MAX_WALLS as usize) as u64,
         );
         let chunk = buffers::uniform(device, "chunk", size_of::<ChunkInfo>() as u64);
-        let step_info = buffers::uniform(device, "step info", step_stride * (steps_per_submit + 1));
+        let step_info = buffers::uniform(
+            device,
+            "step info",
+            plan.step_stride * (plan.steps_per_submit + 1),
+        );
         let status_bytes = (size_of::<Status>() + size_of::<DischargeLog>()) as u64;
         let walls = wall_pool::WallResources::new(
             device,
             setup
                 .walls
                 .iter()
-                .map(|w| wall_record(&quantum, w))
+                .map(|w| wall_record(&plan.quantum, w))
                 .collect(),
-            &sizes,
+            &plan.sizes,
         );
         let bodies = storage("bodies");
         let particles = storage("particles");
@@ -862,7 +850,7 @@ impl GpuEngine {
         let warm_state = storage("warm_state");
         let pair_contact = storage("pair_contact");
         let status_staging = buffers::staging(device, "status staging", status_bytes);
-        buffer_creation_result(&context, validation, out_of_memory, n as u64, estimate)?;
+        buffer_creation_result(&context, validation, out_of_memory, n as u64, plan.estimate)?;
 
         let step_group = step_bind_group(device, &pipelines, &step_info);
         // Bind groups are placeholders until `bind` below builds them from the final buffers.
@@ -870,27 +858,27 @@ impl GpuEngine {
         let mut engine = Self {
             context,
             options,
-            quantum,
+            quantum: plan.quantum,
             n,
-            capacity,
-            sizes,
+            capacity: plan.capacity,
+            sizes: plan.sizes,
             records_peak: 0,
             wall_slots_peak: 0,
             dt: setup.dt,
-            mass,
-            inertia,
-            min_semi_axis,
+            mass: plan.mass,
+            inertia: plan.inertia,
+            min_semi_axis: plan.min_semi_axis,
             particle_params: setup.particle_params,
             generation: vec![0; n],
-            body_of,
+            body_of: plan.body_of,
             scene_walls: setup.walls.clone(),
             walls,
-            grid,
+            grid: plan.grid,
             pacing: pacing::SubmitPacing::new(options.steps_per_submit, options.submit_target),
-            cells,
-            events_capacity,
-            step_stride,
-            specialization,
+            cells: plan.cells,
+            events_capacity: plan.events_capacity,
+            step_stride: plan.step_stride,
+            specialization: plan.specialization,
             force_rebuild: true,
             builds: 0,
             pipelines,
@@ -932,7 +920,7 @@ impl GpuEngine {
             last_read: Some(0),
             forces_ready: false,
         };
-        engine.upload_scene(setup, &body_table, steps_per_submit);
+        engine.upload_scene(setup, &plan.body_table, plan.steps_per_submit);
         engine.write_walls();
         engine.bind();
         Ok(engine)
