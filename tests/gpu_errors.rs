@@ -329,36 +329,55 @@ fn random_prolate_packing() -> ellipdem::engine::EngineSetup {
     setup(particles, &m, vec![], DVec3::ZERO, dt)
 }
 
-/// The default pool (gpu::default_pair_records) against what dense beds use: the bench's
-/// lattice beds of 2000 spheres and prolate AR 2 spheroids, and a packing of randomly oriented
+/// The default pool (gpu::default_pair_records) and list capacity
+/// (gpu::default_neighbour_capacity) against what dense beds use: the bench's lattice beds of
+/// 2000 spheres, oblate AR 0.5 and prolate AR 2 spheroids, and a packing of randomly oriented
 /// prolate spheroids thrown together (above the small-scene size, so the pool is the mean
-/// bound, below every list full), use at most 80% of it.
+/// bound, below every list full). Each uses at most 80% of the pool, and no list, at any of
+/// the checks along the way, holds more than 80% of the capacity.
 #[test]
-fn the_default_record_pool_holds_dense_beds_with_margin() {
+fn the_default_pools_hold_dense_beds_with_margin() {
     let Some(ctx) = context() else { return };
     use ellipdem::bench::{bench_setup, BenchScene, BenchShape};
-    let beds = [BenchShape::Sphere, BenchShape::ProlateAr2].map(|shape| {
+    let shapes = [
+        BenchShape::Sphere,
+        BenchShape::OblateAr05,
+        BenchShape::ProlateAr2,
+    ];
+    let beds = shapes.map(|shape| {
         (
             shape.name(),
             bench_setup(shape, 2000, BenchScene::Bed, 7),
             5,
         )
     });
-    let random = ("random prolate AR 2", random_prolate_packing(), 800);
+    let random = ("random prolate AR 2", random_prolate_packing(), 800u64);
     for (name, setup, steps) in beds.into_iter().chain([random]) {
         let mut gpu = GpuEngine::new(&setup, ctx.clone(), GpuOptions::default()).unwrap();
-        gpu.advance(steps).unwrap();
+        let mut longest = 0u64;
+        for _ in 0..steps.div_ceil(100) {
+            gpu.advance(steps.min(100)).unwrap();
+            let counts = gpu.neighbour_counts().unwrap();
+            longest = longest.max(u64::from(counts.into_iter().max().unwrap()));
+        }
         let sizes = *gpu.sizes();
         let peak = gpu.pair_records_peak() as u64;
         eprintln!(
-            "{}: {peak} records used of {} ({} per particle, every list full {})",
+            "{}: {peak} records used of {} ({} per particle, every list full {}); longest list \
+             {longest} of {}",
             name,
             sizes.records(),
             sizes.pair_records,
-            sizes.neighbour_capacity.div_ceil(2)
+            sizes.neighbour_capacity.div_ceil(2),
+            sizes.neighbour_capacity
         );
         assert!(sizes.pair_records < sizes.neighbour_capacity.div_ceil(2));
         assert!(peak > 0 && 5 * peak <= 4 * sizes.records(), "{name}");
+        assert!(
+            longest > 0 && 5 * longest <= 4 * sizes.neighbour_capacity,
+            "{name}: {longest} of {}",
+            sizes.neighbour_capacity
+        );
     }
 }
 

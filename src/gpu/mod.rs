@@ -231,13 +231,17 @@ impl Default for GpuOptions {
     }
 }
 
-/// Candidate capacity for a set of shapes and a neighbour skin: the bounding spheres within
-/// reach of a particle in a dense packing (solid fraction 0.7) number about
-/// `0.7 (r_b + r_b,max + skin)^3 / (a1 a2 a3)_min`; twice that covers the fluctuations of a
-/// random packing, and at least 16 (12 touching equal spheres plus margin). With the default
-/// skin (0.2 d_v): 20 for spheres, about 64 at aspect ratio 2.
+/// Candidate capacity for a set of shapes and a neighbour skin: twice the candidates a build
+/// keeps for a particle in a dense random packing ([`record_pool::dense_kept_candidates`]),
+/// which covers a single particle's fluctuations about that mean, and at least 16 (12
+/// touching equal spheres plus margin). A list holds only what the build keeps: bounding
+/// spheres within reach and skin, less the pairs with an ellipsoid separated beyond the
+/// orientation margin (`shaders/pair_search.wgsl`). So spheres keep every bounding sphere
+/// in reach, `0.7 (r_b + r_b,max + skin)^3 / (a1 a2 a3)_min` of them, and elongated bodies
+/// about half. With the default skin (0.2 d_v): 20 for spheres, 30 at aspect ratio 0.5, 35
+/// at 2 and 121 at 5 (the bounding-sphere count alone gives 35, 64 and 342).
 pub fn default_neighbour_capacity(shapes: &[Ellipsoid], skin: f64) -> u32 {
-    ((2.0 * record_pool::dense_candidates(shapes, skin)).ceil() as u32).clamp(16, 1024)
+    ((2.0 * record_pool::dense_kept_candidates(shapes, skin)).ceil() as u32).clamp(16, 1024)
 }
 
 /// Scenes up to this many particles get a record pool for every list full: there a cluster can

@@ -1,6 +1,6 @@
 //! How many candidates a build keeps, on average, for a particle in a dense random packing: the
-//! estimate the default pair-record pool is sized from ([`super::default_pair_records`]); and
-//! the bounding-sphere count the list capacity is sized from ([`dense_candidates`]).
+//! estimate the default pair-record pool ([`super::default_pair_records`]) and the list
+//! capacity ([`super::default_neighbour_capacity`]) are sized from.
 //!
 //! A build keeps a pair whose bounding spheres come within the skin, except a pair with an
 //! ellipsoid that stays separated along its centre line until the next build
@@ -112,18 +112,6 @@ impl DensePacking {
     }
 }
 
-/// The bounding spheres within reach and skin of a particle in a dense packing (solid
-/// fraction 0.7), `0.7 (r_b + r_b,max + skin)^3 / (a1 a2 a3)_min`, the largest over the
-/// shapes: what the list capacity is sized from ([`super::default_neighbour_capacity`]).
-pub fn dense_candidates(shapes: &[Ellipsoid], skin: f64) -> f64 {
-    DensePacking::of(shapes, skin).map_or(0.0, |packing| {
-        shapes
-            .iter()
-            .map(|s| packing.bounding_candidates(s))
-            .fold(0.0, f64::max)
-    })
-}
-
 /// The candidates a build keeps for a particle of the largest such count among `shapes` in a
 /// dense random packing ([`DensePacking`]). Spheres (every pair of them is kept): the
 /// bounding-sphere count itself. Linear in the number of particles: distinct shapes are taken
@@ -184,6 +172,29 @@ mod tests {
             .sum::<f64>()
             / DIRECTIONS as f64;
         assert!((mean_z2 - 1.0 / 3.0).abs() < 1e-3, "{mean_z2}");
+    }
+
+    /// The list capacity is twice the kept count: spheres get their bounding-sphere count twice
+    /// over (20 at the default skin, as before the lists had an orientation margin), elongated
+    /// bodies far less than theirs.
+    #[test]
+    fn the_list_capacity_is_twice_the_kept_count() {
+        let d = 0.004;
+        let skin = 0.2 * d;
+        let capacity = |s: Ellipsoid| crate::gpu::default_neighbour_capacity(&[s], skin);
+        assert_eq!(capacity(Ellipsoid::sphere(0.5 * d)), 20);
+        for ar in [0.5, 2.0, 3.0, 5.0] {
+            let s = Ellipsoid::spheroid(d, ar);
+            let kept = dense_kept_candidates(&[s], skin);
+            let bounding =
+                0.7 * (2.0 * s.bounding_radius() + skin).powi(3) / s.semi_axes.element_product();
+            eprintln!(
+                "AR {ar}: capacity {}, kept {kept:.2}, bounding {bounding:.2}",
+                capacity(s)
+            );
+            assert_eq!(capacity(s), (2.0 * kept).ceil() as u32);
+            assert!(kept < bounding, "AR {ar}: {kept} of {bounding}");
+        }
     }
 
     /// A million distinct shapes (a size distribution) are estimated from a few of them, and
