@@ -16,12 +16,24 @@
 // The force record of a pair apart: all zero (`contact` 0, so gather_kick skips it).
 fn apart() -> PairForce {
     let zero = packed3(vec3<f32>(0.0));
-    return PairForce(zero, 0.0, zero, 0.0, zero);
+    return PairForce(zero, 0.0, zero, 0.0);
 }
 
-// The contact of particle i with its partner j > i, whose record is `slot`.
+// What an owned pair adds to its owner's own load: its force and torque on i, when in contact.
+struct OwnShare {
+    force: vec3<f32>,
+    torque: vec3<f32>,
+    contact: bool,
+}
+
+fn no_share() -> OwnShare {
+    return OwnShare(vec3<f32>(0.0), vec3<f32>(0.0), false);
+}
+
+// The contact of particle i with its partner j > i, whose record is `slot`: its force on i, when
+// the pair touches.
 fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u32, pi: Particle, body_i: Body,
-    rot_i: mat3x3<f32>) {
+    rot_i: mat3x3<f32>) -> OwnShare {
     let pj = particles[j];
     let body_j = bodies[pj.body];
     // History from the previous step, matched by partner id and both generations.
@@ -32,7 +44,7 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
     let reach = body_i.semi_axes.w + body_j.semi_axes.w;
     if pj.in_play == 0u || !(dot(d, d) < reach * reach) {
         mark_apart(slot);
-        return;
+        return no_share();
     }
     let s = pair_state[slot];
     if (s.tag & STATE_VALID) != 0u && s.partner == j && tag_generations_match(s.tag, pi.generation, pj.generation) {
@@ -52,6 +64,7 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
     record_solve(tally, geom);
 
     var tangential = vec3<f32>(0.0);
+    var share = no_share();
     if in_contact(geom) {
         let overlap = geom.normal_overlap.w;
         if overlap > MAX_OVERLAP_FRACTION * min(body_i.min_semi_axis, body_j.min_semi_axis) {
@@ -63,8 +76,8 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
         let f = contact_force(geom, params.particle_params, body_motion(i), point, body_motion(j),
             point - qvec_value(separation), vec3_of(old.tangential), history_dt, dt);
         tangential = f.history;
-        pair_force[slot] = PairForce(packed3(f.force_on_i), overlap, packed3(f.torque_on_i), 1.0,
-            packed3(f.torque_on_j));
+        pair_force[slot] = PairForce(packed3(f.force_on_i), overlap, packed3(f.torque_on_j), 1.0);
+        share = OwnShare(f.force_on_i, f.torque_on_i, true);
         if PAIR_CONTACT_RECORDS {
             pair_contact[slot] = PairContact(packed3(point), packed3(geom.normal_overlap.xyz), geom.point_radius.w);
         }
@@ -81,6 +94,7 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
     } else {
         clear_history(slot);
     }
+    return share;
 }
 
 // A record whose pair is apart this step: no force, no history. Most apart pairs were apart the
@@ -135,10 +149,12 @@ fn particle_pair_contacts(tally: ptr<function, SolveTally>, i: u32) {
         }
         neighbour_count[i] = 0u;
         record_range[i].y = 0u;
+        own_load[i] = OwnLoad(packed3(vec3<f32>(0.0)), packed3(vec3<f32>(0.0)));
         return;
     }
     // A range past the records would come only from an overflowing build, which stops the run.
     if range.y == 0u || range.x + range.y > arrayLength(&pair_state) {
+        own_load[i] = OwnLoad(packed3(vec3<f32>(0.0)), packed3(vec3<f32>(0.0)));
         return;
     }
     // The owned partners are the tail of the sorted list; their records follow in that order.
@@ -146,8 +162,16 @@ fn particle_pair_contacts(tally: ptr<function, SolveTally>, i: u32) {
     let pi = particles[i];
     let body_i = bodies[pi.body];
     let rot_i = quat_to_mat3(pi.orientation);
+    // The owner's own sum, in record order (partner ids ascending), of the pairs in contact only.
+    var force = vec3<f32>(0.0);
+    var torque = vec3<f32>(0.0);
     for (var t = 0u; t < range.y; t++) {
         let j = neighbours[base + first_owned + t];
-        owned_pair_contact(tally, i, range.x + t, j, pi, body_i, rot_i);
+        let share = owned_pair_contact(tally, i, range.x + t, j, pi, body_i, rot_i);
+        if share.contact {
+            force += share.force;
+            torque += share.torque;
+        }
     }
+    own_load[i] = OwnLoad(packed3(force), packed3(torque));
 }

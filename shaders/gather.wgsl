@@ -1,9 +1,9 @@
 // Forces and torques per particle by gathering, then the second half kick (docs/PHYSICS.md §4;
-// cpu::CpuEngine::step). No float atomics: each particle sums its own list in list order (partner
-// ids ascending), taking +force_on_i from the slots it owns and exactly -force_on_i (and
-// torque_on_j) from its partners' slots, for the entries in contact only, then its wall slots in
-// wall order. Every sum has a fixed order, so runs repeat bit for bit, and the two sides of a
-// contact get negated f32 values.
+// cpu::CpuEngine::step, cpu::gather). No float atomics: each particle starts from its own load
+// (the pairs it owns, summed by pair_contacts in ascending partner id), adds exactly -force_on_i
+// and torque_on_j of its partners below it, ascending, for the entries in contact only, then its
+// wall slots in wall order: the CPU's order. Every sum has a fixed order, so runs repeat bit for
+// bit, and the two sides of a contact get negated f32 values.
 
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn gather_kick(
@@ -29,21 +29,16 @@ fn gather_kick(
         particles[p].torque = vec4<f32>(0.0);
         return;
     }
-    var force = vec3<f32>(0.0);
-    var torque = vec3<f32>(0.0);
+    let own = own_load[p];
+    var force = vec3_of(own.force);
+    var torque = vec3_of(own.torque);
     let count = neighbour_count[p];
     let range = record_range[p];
     let first_owned = count - range.y;
-    // Each entry's record: for the partners below p the link the build stored in the list
-    // (pair_search.wgsl, list_link), for the pairs p owns its place in p's range.
-    for (var s = 0u; s < count; s++) {
-        let owned = s >= first_owned;
-        var record = NONE;
-        if owned {
-            record = range.x + s - first_owned;
-        } else {
-            record = neighbours[p * NEIGHBOUR_CAPACITY + s];
-        }
+    // The partners below p, the head of its list: each entry is the link to the partner's record
+    // that the build stored in the list (pair_search.wgsl, list_link).
+    for (var s = 0u; s < first_owned; s++) {
+        let record = neighbours[p * NEIGHBOUR_CAPACITY + s];
         if record == NONE {
             continue;
         }
@@ -51,13 +46,8 @@ fn gather_kick(
         if f.contact == 0.0 {
             continue;
         }
-        if owned {
-            force += vec3_of(f.force_on_i);
-            torque += vec3_of(f.torque_on_i);
-        } else {
-            force -= vec3_of(f.force_on_i);
-            torque += vec3_of(f.torque_on_j);
-        }
+        force -= vec3_of(f.force_on_i);
+        torque += vec3_of(f.torque_on_j);
     }
     // The wall slots in contact (walls.wgsl's mask), in slot order: wall order, then contact
     // order. A scene without walls never runs that kernel, and its masks stay 0 from the host.

@@ -25,15 +25,18 @@ fn bindings_are_capped_at_four_gib_whatever_the_adapter_reports() {
     let sizes = |particles: u64| Sizes {
         particles,
         cells: 4 * particles,
-        neighbour_capacity: 16,
-        pair_records: 8,
+        neighbour_capacity: 20,
+        pair_records: 10,
         wall_slots: 5 * particles,
         events_capacity: 2 * particles,
         warm_starts: false,
         body_types: 1,
     };
-    // 8 records of 44 B per particle in the largest buffer: 13e6 particles need 4.6 GB.
-    let err = sizes(13_000_000).check(&limits).unwrap_err();
+    // 10 records of 32 B per particle in the largest buffer (the wall loads take 5 x 60 B):
+    // 14e6 particles need 4.5 GB.
+    let load = size_of::<ellipdem::gpu::layout::PairForce>() as u64;
+    assert_eq!(load, 32);
+    let err = sizes(14_000_000).check(&limits).unwrap_err();
     let text = err.to_string();
     eprintln!("{text}");
     assert!(
@@ -46,7 +49,7 @@ fn bindings_are_capped_at_four_gib_whatever_the_adapter_reports() {
     else {
         panic!("{err:?}")
     };
-    assert_eq!(largest_particles, u64::from(u32::MAX) / (8 * 44));
+    assert_eq!(largest_particles, u64::from(u32::MAX) / (10 * load));
     assert!(sizes(largest_particles).check(&limits).is_ok());
     // Under the cap nothing changes: the adapter's own figure is the limit.
     assert_eq!(
@@ -65,8 +68,8 @@ fn limits_check_names_the_limit_and_the_largest_count_that_fits() {
     let sizes = Sizes {
         particles: 100_001,
         cells: 400_004,
-        neighbour_capacity: 16,
-        pair_records: 8,
+        neighbour_capacity: 20,
+        pair_records: 10,
         wall_slots: 500_005,
         events_capacity: 200_002,
         warm_starts: true,
@@ -85,8 +88,10 @@ fn limits_check_names_the_limit_and_the_largest_count_that_fits() {
         .and_then(|t| t.split_whitespace().next())
         .and_then(|n| n.trim_end_matches(',').parse().ok())
         .unwrap_or_else(|| panic!("{text}"));
-    // The largest buffer per particle: the pair forces, 8 records x 44 B; the message names it.
-    assert_eq!(largest, (1u64 << 20) / (8 * 44));
+    // The largest buffer per particle: the pair loads, 10 records x 32 B (the warm starts take as
+    // much, and come later in the list; the wall loads 5 x 60 B); the message names it.
+    let load = size_of::<ellipdem::gpu::layout::PairForce>() as u64;
+    assert_eq!(largest, (1u64 << 20) / (10 * load));
     assert!(text.contains("set by buffer `pair_force`"), "{text}");
     // The same number reaches callers as data (the bench ladder skips such rungs).
     assert!(
@@ -112,9 +117,10 @@ fn a_scene_too_large_for_the_adapter_fails_before_the_run() {
     let Some(ctx) = context() else { return };
     let (setup, _) = dense_packing(1, [3, 3, 3], 0.2, 1e8);
     let binding = ctx.limits.max_storage_buffer_binding_size;
-    // A capacity that makes the pair-force buffer (44 B per record, one record per two list
+    // A capacity that makes the pair-force buffer (32 B per record, one record per two list
     // slots) exceed the binding limit.
-    let capacity = (2 * (binding / 44 / 27 + 1)) as u32;
+    let load = size_of::<ellipdem::gpu::layout::PairForce>() as u64;
+    let capacity = (2 * (binding / load / 27 + 1)) as u32;
     let err = GpuEngine::new(
         &setup,
         ctx.clone(),

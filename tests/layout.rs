@@ -118,11 +118,11 @@ fn gpu_structs_match_wgsl() {
         PairForce {
             force_on_i,
             overlap,
-            torque_on_i,
-            contact,
-            torque_on_j
+            torque_on_j,
+            contact
         }
     );
+    assert_mirrors!(m, OwnLoad { force, torque });
     assert_mirrors!(
         m,
         PairContact {

@@ -36,6 +36,9 @@
 @group(0) @binding(18) var<storage, read_write> record_range: array<vec4<u32>>;
 @group(0) @binding(19) var<storage, read_write> previous_range: array<vec4<u32>>;
 @group(0) @binding(20) var<storage, read_write> pair_contact: array<PairContact>;
+// Each particle's force and torque from its owned pairs this step (pair_contacts), which
+// gather_kick adds its partners' loads to.
+@group(0) @binding(21) var<storage, read_write> own_load: array<OwnLoad>;
 
 // Histories. A pair's history and warm start stay in its record, updated in place by
 // pair_contacts between builds. A build moves them to the new records through scratch copies
@@ -43,7 +46,7 @@
 // scratch is the memory of pair_contact and pair_force, which hold nothing live during a build:
 // the previous step's loads were gathered, and observers read them before the next step. With
 // ellipsoids, pair_scratch is pair_contact's buffer (28 B against PairState's 20) and
-// warm_scratch pair_force's (44 B against PairWarm's 32). A sphere scene keeps no contact records
+// warm_scratch pair_force's (32 B, as PairWarm's). A sphere scene keeps no contact records
 // and no warm starts (geometry_sphere.wgsl), so there pair_scratch is pair_force's buffer and
 // warm_scratch the placeholder pair_contact. gpu::buffers asserts the sizes.
 // Wall histories are ping-ponged: step s reads what step s - 1 wrote.

@@ -131,14 +131,22 @@ struct PairWarm {
     warm_j: vec4<f32>,       // same for j
 }
 
-// Force of an owned pair, at the pair's record; j receives -force_on_i exactly and torque_on_j.
-// What gather_kick reads. Packed: 44 B.
+// Force of an owned pair, at the pair's record: what the partner j receives, exactly -force_on_i
+// and torque_on_j (gather_kick). The owner's own side is summed into its OwnLoad instead. Packed:
+// 32 B.
 struct PairForce {
     force_on_i: array<f32, 3>,   // (N)
     overlap: f32,                // normal overlap (m), 0 when apart
-    torque_on_i: array<f32, 3>,  // (N m)
-    contact: f32,                // 1 in contact, 0 apart
     torque_on_j: array<f32, 3>,  // (N m)
+    contact: f32,                // 1 in contact, 0 apart
+}
+
+// A particle's force and torque from the pairs it owns, summed by pair_contacts in the order of
+// its records (partner ids ascending), as the CPU's pair stage sums a slot's own pairs; gather_kick
+// goes on from it. Packed: 24 B.
+struct OwnLoad {
+    force: array<f32, 3>,        // (N)
+    torque: array<f32, 3>,       // (N m)
 }
 
 // Where an owned pair touches, at the pair's record, for observers and error reports; written

@@ -66,6 +66,7 @@ impl Sizes {
             ("neighbours", slots * 4),
             ("neighbour_count", n * 4),
             ("pair_force", self.records() * size_of::<PairForce>() as u64),
+            ("own_load", n * size_of::<OwnLoad>() as u64),
             (
                 "pair_contact",
                 if self.warm_starts {

@@ -162,10 +162,18 @@ pub struct PairForce {
     pub force_on_i: [f32; 3],
     /// Normal overlap (m), 0 when apart.
     pub overlap: f32,
-    pub torque_on_i: [f32; 3],
+    pub torque_on_j: [f32; 3],
     /// 1 in contact, 0 apart.
     pub contact: f32,
-    pub torque_on_j: [f32; 3],
+}
+
+/// A particle's force and torque from the pairs it owns, summed in record order by
+/// `pair_contacts` (the CPU pair stage's own sum); `gather_kick` goes on from it.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct OwnLoad {
+    pub force: [f32; 3],
+    pub torque: [f32; 3],
 }
 
 #[repr(C)]
@@ -341,6 +349,7 @@ pub const MIRRORED_STRUCTS: &[&str] = &[
     "PairState",
     "PairWarm",
     "PairForce",
+    "OwnLoad",
     "PairContact",
     "WallState",
     "WallForce",

@@ -14,7 +14,9 @@
 //! - [`list_rebuild`]: the neighbour skin, decided on the device.
 //!
 //! Determinism without float atomics: lists sorted by partner id, each pair's force computed
-//! once by the lower id and gathered by both in list order, walls in wall order; integer atomics
+//! once by the lower id, which sums its owned pairs in partner order; the gather goes on from
+//! that sum with the partners below, ascending (the CPU's order), then the walls in wall
+//! order; integer atomics
 //! only for counters and the record allocation, whose order nothing depends on. Runs repeat bit
 //! for bit on one adapter and the two sides of a contact receive exactly negated f32 forces.
 //! No kernel has every thread touch one atomic word: the halt check is read once per workgroup
@@ -31,9 +33,10 @@
 //! replaced by their pair records, pair_search.wgsl), and a pool of pair records,
 //! one per owned pair, [`default_pair_records`] per particle (a dense packing's mean with
 //! margin; every list full, `ceil(capacity / 2)`, for small scenes): `PairState` 20 B and
-//! `PairForce` 44 (packed, no padding), and with ellipsoids `PairWarm` 32 and `PairContact` 28
-//! (64 B spheres, whose contact point and normal the host derives from the centres; 124 B
-//! ellipsoids; histories in place, carried at a build through the memory of the loads:
+//! `PairForce` 32 (packed, no padding), and with ellipsoids `PairWarm` 32 and `PairContact` 28
+//! (52 B spheres, whose contact point and normal the host derives from the centres; 112 B
+//! ellipsoids; the owner's own load summed per particle, `OwnLoad` 24 B; histories in place,
+//! carried at a build through the memory of the loads:
 //! shaders/common/bindings.wgsl); and a pool of wall contact slots for
 //! the particles near a wall ([`wall_pool`]; `WallForce` 60 B, `WallState` 48 twice, per
 //! slot).
@@ -442,6 +445,8 @@ pub struct GpuEngine {
     neighbours: wgpu::Buffer,
     neighbour_count: wgpu::Buffer,
     pair_force: wgpu::Buffer,
+    /// Each particle's force and torque from the pairs it owns (shaders/contact_pairs.wgsl).
+    own_load: wgpu::Buffer,
     status: wgpu::Buffer,
     discharge: wgpu::Buffer,
     build_anchor: wgpu::Buffer,
@@ -842,6 +847,7 @@ impl GpuEngine {
         let neighbours = storage("neighbours");
         let neighbour_count = storage("neighbour_count");
         let pair_force = storage("pair_force");
+        let own_load = storage("own_load");
         let status = storage("status");
         let discharge = storage("discharge");
         let build_anchor = storage("build_anchor");
@@ -899,6 +905,7 @@ impl GpuEngine {
             neighbours,
             neighbour_count,
             pair_force,
+            own_load,
             status,
             discharge,
             build_anchor,
@@ -997,6 +1004,7 @@ impl GpuEngine {
             (binding::RECORD_RANGE, whole(&self.record_range)),
             (binding::PREVIOUS_RANGE, whole(&self.previous_range)),
             (binding::PAIR_CONTACT, whole(&self.pair_contact)),
+            (binding::OWN_LOAD, whole(&self.own_load)),
         ];
         let entries: Vec<wgpu::BindGroupEntry> = state_entries
             .into_iter()
@@ -1482,6 +1490,7 @@ impl GpuEngine {
             &self.neighbours,
             &self.neighbour_count,
             &self.pair_force,
+            &self.own_load,
             &self.status,
             &self.discharge,
             &self.build_anchor,

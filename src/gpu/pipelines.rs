@@ -64,6 +64,7 @@ pub mod binding {
     pub const RECORD_RANGE: u32 = 18;
     pub const PREVIOUS_RANGE: u32 = 19;
     pub const PAIR_CONTACT: u32 = 20;
+    pub const OWN_LOAD: u32 = 21;
     pub const REBUILD_DISPATCH: u32 = 0;
     pub const PAIR_SCRATCH: u32 = 0;
     pub const PAIR_STATE: u32 = 1;
@@ -240,6 +241,13 @@ pub const ENGINE_BINDINGS: &[BindingSpec] = &[
         "pair_contact",
         Access::ReadWrite,
         size_of::<PairContact>(),
+    ),
+    spec(
+        GROUP_STATE,
+        binding::OWN_LOAD,
+        "own_load",
+        Access::ReadWrite,
+        size_of::<OwnLoad>(),
     ),
     spec(
         GROUP_HISTORY,

@@ -8,7 +8,7 @@
 //! turns the sum into a bound on particle-steps per second (`ellipdem bench --bandwidth`).
 
 use super::layout::{
-    Body, PairContact, PairForce, PairState, PairWarm, Particle, WallForce, WallState,
+    Body, OwnLoad, PairContact, PairForce, PairState, PairWarm, Particle, WallForce, WallState,
     SLOTS_PER_WALL,
 };
 use std::mem::size_of;
@@ -62,6 +62,7 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
     let (particle, body) = (b(size_of::<Particle>()), b(size_of::<Body>()));
     let (state, force) = (b(size_of::<PairState>()), b(size_of::<PairForce>()));
     let (warm, contact) = (b(size_of::<PairWarm>()), b(size_of::<PairContact>()));
+    let own_load = b(size_of::<OwnLoad>());
     let (wall_state, wall_force) = (b(size_of::<WallState>()), b(size_of::<WallForce>()));
     let c = inputs.list_entries;
     let owned = 0.5 * c;
@@ -84,7 +85,8 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
         // start (both bodies' velocities come from the records read already), per entry apart
         // its load's contact flag. Out: per contact its load, history, contact point
         // (ellipsoid scenes) and new warm start (an entry apart writes only where it was not
-        // apart the step before: a pair's first step apart, neglected here).
+        // apart the step before: a pair's first step apart, neglected here); the particle's
+        // own load.
         KernelTraffic {
             kernel: "pair_contacts",
             read: 16.0
@@ -95,19 +97,19 @@ pub fn step_traffic(inputs: &TrafficInputs) -> Vec<KernelTraffic> {
                 + pairs * warm_bytes
                 + (owned - pairs).max(0.0) * 4.0,
             partner_read: owned * (particle + body),
-            write: pairs * (force + state + contact_bytes + warm_bytes),
+            write: pairs * (force + state + contact_bytes + warm_bytes) + own_load,
         },
-        // Its count and ranges; per partner below it the record link in its list (an owned
-        // entry's record is its place in the range); the pair load: half its own records,
-        // half its partners'; the wall loads of the slots its mask marks.
+        // Its count, ranges and own load (its owned pairs, summed by pair_contacts); per
+        // partner below it the record link in its list and the partner's record's load; the
+        // wall loads of the slots its mask marks.
         KernelTraffic {
             kernel: "gather_kick",
             read: particle
                 + body
                 + 4.0
                 + 16.0
+                + own_load
                 + (c - owned) * 4.0
-                + owned * force
                 + inputs.wall_contacts * wall_force,
             partner_read: (c - owned) * force,
             write: particle,
@@ -230,8 +232,8 @@ mod tests {
     }
 
     /// The sphere hopper's sums by hand from the record sizes: 144 B particle, 48 B body,
-    /// 20 B history, 44 B load, 28 B contact point (the packed records), 48 B wall
-    /// state, 60 B wall force, 16 B ranges.
+    /// 20 B history, 32 B load, 28 B contact point (the packed records), 24 B own load,
+    /// 48 B wall state, 60 B wall force, 16 B ranges.
     #[test]
     fn the_model_counts_the_records_each_kernel_touches() {
         assert_eq!([size_of::<Particle>(), size_of::<Body>()], [144, 48]);
@@ -241,8 +243,9 @@ mod tests {
                 size_of::<PairForce>(),
                 size_of::<PairContact>()
             ],
-            [20, 44, 28]
+            [20, 32, 28]
         );
+        assert_eq!(size_of::<OwnLoad>(), 24);
         assert_eq!([size_of::<WallState>(), size_of::<WallForce>()], [48, 60]);
         let k = step_traffic(&sphere_hopper());
         let kick = &k[0];
@@ -251,12 +254,13 @@ mod tests {
         // 6.5 owned entries, 3.2 pairs in contact (whose velocities come from the records).
         assert!((pairs.read - (212.0 + 6.5 * 24.0 + 3.3 * 4.0)).abs() < 1e-9);
         assert!((pairs.partner_read - 6.5 * 192.0).abs() < 1e-9);
-        // The load and the history: a sphere scene keeps no contact points.
-        assert!((pairs.write - 3.2 * 64.0).abs() < 1e-9);
+        // The load and the history (a sphere scene keeps no contact points), the own load.
+        assert!((pairs.write - (3.2 * 52.0 + 24.0)).abs() < 1e-9);
         let gather = &k[2];
-        // Count and ranges, a link per partner below (6.5), the loads, the wall loads.
-        assert!((gather.read - (212.0 + 6.5 * 4.0 + 6.5 * 44.0 + 0.1 * 60.0)).abs() < 1e-9);
-        assert!((gather.partner_read - 6.5 * 44.0).abs() < 1e-9);
+        // Count, ranges and own load, a link per partner below (6.5), the wall loads; the
+        // partners' loads.
+        assert!((gather.read - (212.0 + 24.0 + 6.5 * 4.0 + 0.1 * 60.0)).abs() < 1e-9);
+        assert!((gather.partner_read - 6.5 * 32.0).abs() < 1e-9);
         let walls = &k[3];
         // 0.25 slots per particle, 20% of particles near a wall: the range, their records and
         // previous ranges, one warm start, and per contact the three previous states in; the
@@ -264,7 +268,7 @@ mod tests {
         assert!((walls.read - (16.0 + 0.2 * 208.0 + 0.25 * 48.0 + 0.1 * 144.0)).abs() < 1e-9);
         assert!((walls.write - (4.0 + 0.25 * 8.0 + 0.1 * 108.0)).abs() < 1e-9);
         let (own, partner) = sums(&k);
-        let unbuilt = 384.0 + (pairs.read + pairs.write) + 674.0 + (walls.read + walls.write);
+        let unbuilt = 384.0 + (pairs.read + pairs.write) + 412.0 + (walls.read + walls.write);
         assert!(
             (own - unbuilt - k[4].read - k[4].write).abs() < 1e-9,
             "{own}"
@@ -275,7 +279,7 @@ mod tests {
             "builds are rare: {:?}",
             k[4]
         );
-        assert!((partner - (6.5 * 192.0 + 6.5 * 44.0 + 0.01 * 6.75 * 192.0)).abs() < 1e-9);
+        assert!((partner - (6.5 * 192.0 + 6.5 * 32.0 + 0.01 * 6.75 * 192.0)).abs() < 1e-9);
         // Without walls the wall kernel is gone; warm starts and contact points add to
         // ellipsoid scenes.
         let bare = TrafficInputs {
@@ -292,7 +296,7 @@ mod tests {
         };
         assert!(sums(&step_traffic(&warm)).0 > own);
         // ... and with them each contact's point and warm start out.
-        assert!((step_traffic(&warm)[1].write - 3.2 * (92.0 + 32.0)).abs() < 1e-9);
+        assert!((step_traffic(&warm)[1].write - (3.2 * (80.0 + 32.0) + 24.0)).abs() < 1e-9);
         assert_eq!(bandwidth_bound(3.35e12, 3350.0), 1e9);
     }
 }
