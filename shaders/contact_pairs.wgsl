@@ -143,13 +143,13 @@ fn particle_pair_contacts(tally: ptr<function, SolveTally>, i: u32) {
     if particles[i].in_play == 0u {
         // Left play since the build (the sink, Engine::remove): an empty list and no records, as
         // a fresh search gives it, so that its histories end; its records say "apart", so that
-        // partners linked to them (gather.wgsl) add nothing until the next build.
+        // partners linked to them (gather.wgsl) add nothing until the next build. Its own load
+        // is left as it is: gather_kick reads none for a particle out of play.
         for (var t = 0u; t < range.y && range.x + t < arrayLength(&pair_force); t++) {
             pair_force[range.x + t] = apart();
         }
         neighbour_count[i] = 0u;
         record_range[i].y = 0u;
-        own_load[i] = OwnLoad(packed3(vec3<f32>(0.0)), packed3(vec3<f32>(0.0)));
         return;
     }
     // A range past the records would come only from an overflowing build, which stops the run.
