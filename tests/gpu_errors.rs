@@ -12,6 +12,10 @@ use ellipdem::gpu::buffers::Sizes;
 use ellipdem::gpu::{GpuContext, GpuEngine, GpuOptions};
 use gpu_support::*;
 
+/// Bytes of one pair record's load (`PairForce`), the buffer the size checks below push past
+/// the limits.
+const PAIR_LOAD_BYTES: u64 = size_of::<ellipdem::gpu::layout::PairForce>() as u64;
+
 /// No GPU needed: an adapter that offers bindings past 4 GiB (Metal reports its
 /// `maxBufferLength`) is held to `u32::MAX` bytes per binding, since the shaders' bounds
 /// checks are 32-bit; the error says so and the largest count fits under the cap.
@@ -34,7 +38,7 @@ fn bindings_are_capped_at_four_gib_whatever_the_adapter_reports() {
     };
     // 10 records of 32 B per particle in the largest buffer (the wall loads take 5 x 60 B):
     // 14e6 particles need 4.5 GB.
-    let load = size_of::<ellipdem::gpu::layout::PairForce>() as u64;
+    let load = PAIR_LOAD_BYTES;
     assert_eq!(load, 32);
     let err = sizes(14_000_000).check(&limits).unwrap_err();
     let text = err.to_string();
@@ -90,7 +94,7 @@ fn limits_check_names_the_limit_and_the_largest_count_that_fits() {
         .unwrap_or_else(|| panic!("{text}"));
     // The largest buffer per particle: the pair loads, 10 records x 32 B (the warm starts take as
     // much, and come later in the list; the wall loads 5 x 60 B); the message names it.
-    let load = size_of::<ellipdem::gpu::layout::PairForce>() as u64;
+    let load = PAIR_LOAD_BYTES;
     assert_eq!(largest, (1u64 << 20) / (10 * load));
     assert!(text.contains("set by buffer `pair_force`"), "{text}");
     // The same number reaches callers as data (the bench ladder skips such rungs).
@@ -119,7 +123,7 @@ fn a_scene_too_large_for_the_adapter_fails_before_the_run() {
     let binding = ctx.limits.max_storage_buffer_binding_size;
     // A capacity that makes the pair-force buffer (32 B per record, one record per two list
     // slots) exceed the binding limit.
-    let load = size_of::<ellipdem::gpu::layout::PairForce>() as u64;
+    let load = PAIR_LOAD_BYTES;
     let capacity = (2 * (binding / load / 27 + 1)) as u32;
     let err = GpuEngine::new(
         &setup,
@@ -361,8 +365,11 @@ fn the_default_pools_hold_dense_beds_with_margin() {
     for (name, setup, steps) in beds.into_iter().chain([random]) {
         let mut gpu = GpuEngine::new(&setup, ctx.clone(), GpuOptions::default()).unwrap();
         let mut longest = 0u64;
-        for _ in 0..steps.div_ceil(100) {
-            gpu.advance(steps.min(100)).unwrap();
+        let mut done = 0;
+        while done < steps {
+            let chunk = (steps - done).min(100);
+            gpu.advance(chunk).unwrap();
+            done += chunk;
             let counts = gpu.neighbour_counts().unwrap();
             longest = longest.max(u64::from(counts.into_iter().max().unwrap()));
         }
