@@ -6,7 +6,7 @@
 // The geometry and the next warm start of a contact.
 struct WallGeometry {
     geom: ContactGeom,
-    warm: vec4<f32>,   // xyz body-frame deepest point; w multiplier (> 0 when present)
+    warm: vec3<f32>,   // body-frame deepest point (zero: none)
     has_warm: bool,
 }
 
@@ -260,7 +260,7 @@ fn rim_tangent(frame: RimFrame, psi: f32) -> vec3<f32> {
 // The geometry of a pair and the warm starts of its two deepest points for the next step.
 struct PairGeometry {
     geom: ContactGeom,
-    warm_i: vec4<f32>,  // xyz body-frame deepest point of i; w multiplier
-    warm_j: vec4<f32>,
+    warm_i: vec3<f32>,  // body-frame deepest point of i (zero: none)
+    warm_j: vec3<f32>,
     has_warm: bool,
 }

@@ -50,12 +50,12 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
     if (s.tag & STATE_VALID) != 0u && s.partner == j && tag_generations_match(s.tag, pi.generation, pj.generation) {
         old = s;
     }
-    var warm_i = vec4<f32>(0.0);
-    var warm_j = vec4<f32>(0.0);
+    var warm_i = vec3<f32>(0.0);
+    var warm_j = vec3<f32>(0.0);
     if PAIR_WARM_STARTS && (old.tag & STATE_WARM) != 0u {
         let warm = warm_state[slot];
-        warm_i = warm.warm_i;
-        warm_j = warm.warm_j;
+        warm_i = vec3_of(warm.warm_i);
+        warm_j = vec3_of(warm.warm_j);
     }
 
     let pair = pair_geometry(body_i, rot_i, body_j, quat_to_mat3(pj.orientation), separation, warm_i, warm_j,
@@ -89,7 +89,7 @@ fn owned_pair_contact(tally: ptr<function, SolveTally>, i: u32, slot: u32, j: u3
         pair_state[slot] = PairState(j, pair_tag(STATE_VALID | select(0u, STATE_WARM, pair.has_warm), pi.generation, pj.generation),
             packed3(tangential));
         if PAIR_WARM_STARTS && pair.has_warm {
-            warm_state[slot] = PairWarm(pair.warm_i, pair.warm_j);
+            warm_state[slot] = PairWarm(packed3(pair.warm_i), packed3(pair.warm_j));
         }
     } else {
         clear_history(slot);

@@ -203,13 +203,28 @@ fn cold_deepest_point(semi_axes: vec3<f32>, rot: mat3x3<f32>, shape: mat3x3<f32>
     return DeepestPoint(x, secular.mu, quadric_value(other, x), iterations, secular.converged, true);
 }
 
-// mirrors contact::geometry::deepest_point. `warm`: xyz the previous point in the body frame,
-// w its multiplier (<= 0: no warm start).
-fn deepest_point(semi_axes: vec3<f32>, rot: mat3x3<f32>, other: Quadric, warm: vec4<f32>) -> DeepestPoint {
+// mirrors contact::geometry::warm_multiplier: the least-squares multiplier at the warm point x,
+// -(Q_G x + l).g / g.g with g = Q_i x; zero where g vanishes (x = 0: no warm start).
+fn warm_multiplier(shape: mat3x3<f32>, other: Quadric, x: vec3<f32>) -> f32 {
+    let g = shape * x;
+    let gg = dot(g, g);
+    if gg > 0.0 {
+        return -dot(quadric_half_gradient(other, x), g) / gg;
+    }
+    return 0.0;
+}
+
+// mirrors contact::geometry::deepest_point. `warm`: the previous point in the body frame (zero:
+// no warm start).
+fn deepest_point(semi_axes: vec3<f32>, rot: mat3x3<f32>, other: Quadric, warm: vec3<f32>) -> DeepestPoint {
     let shape = shape_matrix(rot, semi_axes);
     let scale = max(semi_axes.x, max(semi_axes.y, semi_axes.z));
-    if warm.w > 0.0 {
-        let newton = newton_lagrange(shape, other, rot * warm.xyz, warm.w, scale);
+    let start = rot * warm;
+    let multiplier = warm_multiplier(shape, other, start);
+    // A point where the other body's potential does not fall outwards is not near a deepest
+    // point: start cold.
+    if multiplier > 0.0 {
+        let newton = newton_lagrange(shape, other, start, multiplier, scale);
         if newton.converged && newton.multiplier > 0.0 {
             return newton;
         }

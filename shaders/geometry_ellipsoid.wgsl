@@ -35,12 +35,12 @@ fn pair_geometry(
     body_j: Body,
     rot_j: mat3x3<f32>,
     separation: QVec,
-    warm_i: vec4<f32>,
-    warm_j: vec4<f32>,
+    warm_i: vec3<f32>,
+    warm_j: vec3<f32>,
     has_warm: bool,
 ) -> PairGeometry {
     if body_i.is_sphere != 0u && body_j.is_sphere != 0u {
-        return PairGeometry(sphere_pair(body_i, body_j, separation), vec4<f32>(0.0), vec4<f32>(0.0), false);
+        return PairGeometry(sphere_pair(body_i, body_j, separation), vec3<f32>(0.0), vec3<f32>(0.0), false);
     }
     let d = qvec_value(separation);
     let axes_i = body_i.semi_axes.xyz;
@@ -51,7 +51,7 @@ fn pair_geometry(
     let shape_i = shape_matrix(rot_i, axes_i);
     let shape_j = shape_matrix(rot_j, axes_j);
     let point_i = deepest_point(axes_i, rot_i, quadric_ellipsoid(shape_j, d), warm_i);
-    let next_i = vec4<f32>(transpose(rot_i) * point_i.offset, point_i.multiplier);
+    let next_i = transpose(rot_i) * point_i.offset;
     if !(point_i.potential < 0.0) {
         // mirrors contact::placed_ellipsoid_pair: no point of i lies inside j, so the bodies do
         // not overlap; j's solve is left out and its warm start kept (zero without one: cold).
@@ -60,7 +60,7 @@ fn pair_geometry(
         return PairGeometry(none, next_i, warm_j, true);
     }
     let point_j = deepest_point(axes_j, rot_j, quadric_ellipsoid(shape_i, -d), warm_j);
-    let next_j = vec4<f32>(transpose(rot_j) * point_j.offset, point_j.multiplier);
+    let next_j = transpose(rot_j) * point_j.offset;
     let iterations = point_i.iterations + point_j.iterations;
     let converged = point_i.converged && point_j.converged;
     // Contact iff the deepest point of each lies inside the other (docs/PHYSICS.md §2).
@@ -148,14 +148,14 @@ fn cylinder_geometry(
     axis: vec3<f32>,
     radius: QScalar,
     radius_f: f32,
-    warm: vec4<f32>,
+    warm: vec3<f32>,
 ) -> WallGeometry {
     if body.is_sphere != 0u {
-        return WallGeometry(sphere_cylinder_geometry(body, rho, rho_hat, axis, radius, radius_f), vec4<f32>(0.0), false);
+        return WallGeometry(sphere_cylinder_geometry(body, rho, rho_hat, axis, radius, radius_f), vec3<f32>(0.0), false);
     }
     let gap = qscalar_value(qscalar_sub(radius, rho));
     if gap >= body.semi_axes.w {
-        return WallGeometry(contact_none(0u, true), vec4<f32>(0.0), false);
+        return WallGeometry(contact_none(0u, true), vec3<f32>(0.0), false);
     }
     let rho_f = qscalar_value(rho);
     let inv_r2 = 1.0 / (radius_f * radius_f);
@@ -164,7 +164,7 @@ fn cylinder_geometry(
     let potential = quadric_general(projector * (-inv_r2), rho_hat * (-rho_f * inv_r2), r2_minus_rho2 * inv_r2);
     let axes = body.semi_axes.xyz;
     let solved = deepest_point(axes, rot, potential, warm);
-    let next_warm = vec4<f32>(transpose(rot) * solved.offset, solved.multiplier);
+    let next_warm = transpose(rot) * solved.offset;
     let x = solved.offset;
     let px = x - axis * dot(axis, x);
     let radial = px + rho_f * rho_hat;

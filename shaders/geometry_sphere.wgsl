@@ -18,11 +18,11 @@ fn pair_geometry(
     body_j: Body,
     rot_j: mat3x3<f32>,
     separation: QVec,
-    warm_i: vec4<f32>,
-    warm_j: vec4<f32>,
+    warm_i: vec3<f32>,
+    warm_j: vec3<f32>,
     has_warm: bool,
 ) -> PairGeometry {
-    return PairGeometry(sphere_pair(body_i, body_j, separation), vec4<f32>(0.0), vec4<f32>(0.0), false);
+    return PairGeometry(sphere_pair(body_i, body_j, separation), vec3<f32>(0.0), vec3<f32>(0.0), false);
 }
 
 // mirrors contact::walls::cylinder_contact for a sphere.
@@ -34,9 +34,9 @@ fn cylinder_geometry(
     axis: vec3<f32>,
     radius: QScalar,
     radius_f: f32,
-    warm: vec4<f32>,
+    warm: vec3<f32>,
 ) -> WallGeometry {
-    return WallGeometry(sphere_cylinder_geometry(body, rho, rho_hat, axis, radius, radius_f), vec4<f32>(0.0), false);
+    return WallGeometry(sphere_cylinder_geometry(body, rho, rho_hat, axis, radius, radius_f), vec3<f32>(0.0), false);
 }
 
 // mirrors contact::walls::rim_contacts for a sphere: the rim point of largest depth is the rim

@@ -17,7 +17,7 @@ fn contact_probe(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     if pc.kind == PROBE_PAIR {
         let separation = qvec_difference(pc.pose_i.anchor.xyz, pc.pose_i.offset.xyz, pc.pose_j.anchor.xyz, pc.pose_j.offset.xyz);
         g = pair_geometry(pc.body_i, rot_i, pc.body_j, quat_to_mat3(pc.pose_j.orientation), separation,
-            vec4<f32>(0.0), vec4<f32>(0.0), false).geom;
+            vec3<f32>(0.0), vec3<f32>(0.0), false).geom;
     } else {
         let wall = pc.wall;
         let direction = wall.direction.xyz;
@@ -27,7 +27,7 @@ fn contact_probe(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
         } else if pc.kind == PROBE_CYLINDER {
             let radial = qvec_perpendicular(to_centre, direction, wall.aligned_axis);
             g = cylinder_geometry(pc.body_i, rot_i, precise_length(radial), radial_direction(radial, direction),
-                direction, QScalar(wall.radius_quanta, wall.radius_rem), wall.radius, vec4<f32>(0.0)).geom;
+                direction, QScalar(wall.radius_quanta, wall.radius_rem), wall.radius, vec3<f32>(0.0)).geom;
         }
     }
     probe_results[c] = g;

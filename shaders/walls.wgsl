@@ -9,7 +9,7 @@
 // override constants: the kinds a scene lacks compile away.
 
 fn empty_wall_state() -> WallState {
-    return WallState(vec4<f32>(0.0), packed3(vec3<f32>(0.0)), packed3(vec3<f32>(0.0)), 0u, 0u);
+    return WallState(packed3(vec3<f32>(0.0)), packed3(vec3<f32>(0.0)), packed3(vec3<f32>(0.0)), 0u, 0u);
 }
 
 fn empty_wall_force() -> WallForce {
@@ -36,7 +36,7 @@ fn finish_wall_contact(
     slot: u32,
     previous_slots: vec2<u32>,
     geom: ContactGeom,
-    warm: vec4<f32>,
+    warm: vec3<f32>,
     has_warm: bool,
     centre: vec3<f32>,
 ) -> WallOutcome {
@@ -74,7 +74,7 @@ fn finish_wall_contact(
     }
     var state = empty_wall_state();
     if in_contact(geom) || has_warm {
-        state = WallState(warm, packed3(tangential), packed3(wall_point), STATE_VALID | select(0u, STATE_WARM, has_warm),
+        state = WallState(packed3(warm), packed3(tangential), packed3(wall_point), STATE_VALID | select(0u, STATE_WARM, has_warm),
             p.generation);
     }
     wall_force[slot] = force;
@@ -154,7 +154,7 @@ fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
         var g1: ContactGeom;
         var g2: ContactGeom;
         var count = 0u;
-        var warm = vec4<f32>(0.0);
+        var warm = vec3<f32>(0.0);
         var has_warm = false;
         if HAS_PLANE && wall.kind == WALL_PLANE {
             let height = qvec_along(to_centre, direction, wall.aligned_axis);
@@ -167,7 +167,7 @@ fn particle_wall_contacts(tally: ptr<function, SolveTally>, i: u32) {
             if old.y > 0u {
                 let state = wall_prev[old.x];
                 if (state.flags & STATE_WARM) != 0u && state.generation == p.generation {
-                    warm = state.warm;
+                    warm = vec3_of(state.warm);
                 }
             }
             let wg = cylinder_geometry(body, rot, rho, radial_direction(radial, direction), direction,

@@ -5,7 +5,7 @@
 mod common;
 
 use common::Rng;
-use ellipdem::contact::geometry::{Quadric, SolverSettings};
+use ellipdem::contact::geometry::{warm_multiplier, Quadric, SolverSettings, WarmPoint};
 use ellipdem::contact::{
     ellipsoid_pair, lagrange_residual, pair_contact, pair_deepest_points, reduced_radius,
     sphere_pair, ContactGeometry, OverlapDefinition,
@@ -261,7 +261,9 @@ struct Stats {
 /// 1e-6 to 5% of the minor axis: every solve converges, the Lagrange condition holds
 /// at both deepest points (gradients antiparallel to 1e-9 rad), each deepest point
 /// lies on its surface and inside the other body, and a warm start from a perturbed
-/// point lands on the same answer. Prints iteration statistics.
+/// point lands on the same answer: with a perturbed multiplier (the CPU's warm start) and
+/// with the multiplier estimated at the point (`warm_multiplier`, the GPU's). Prints
+/// iteration statistics.
 #[test]
 fn hundred_thousand_random_pairs_converge() {
     let mut rng = Rng(2026);
@@ -272,6 +274,12 @@ fn hundred_thousand_random_pairs_converge() {
         histogram: [0; 8],
     };
     let mut warm_stats = Stats {
+        solves: 0,
+        iterations: 0,
+        max_iterations: 0,
+        histogram: [0; 8],
+    };
+    let mut estimated_stats = Stats {
         solves: 0,
         iterations: 0,
         max_iterations: 0,
@@ -335,10 +343,51 @@ fn hundred_thousand_random_pairs_converge() {
                 "pair {k}: warm and cold disagree"
             );
         }
+        // The same points, each multiplier estimated where Newton starts.
+        let estimated =
+            |w: WarmPoint, shape: &Ellipsoid, pose: &Pose, other: (&Ellipsoid, &Pose)| {
+                let quadric =
+                    Quadric::ellipsoid(other.0.shape_matrix(other.1), other.1.center - pose.center);
+                let start = pose.orientation * w.body_offset;
+                WarmPoint {
+                    multiplier: warm_multiplier(&shape.shape_matrix(pose), &quadric, start),
+                    ..w
+                }
+            };
+        let at_points = ellipdem::contact::PairWarmStart {
+            i: estimated(warm.i, &si, &pi, (&sj, &pj)),
+            j: estimated(warm.j, &sj, &pj, (&si, &pi)),
+        };
+        let (ea, eb) = pair_deepest_points(&si, &pi, &sj, &pj, Some(at_points), &REF);
+        for (w, c, size) in [(ea, a, si.bounding_radius()), (eb, b, sj.bounding_radius())] {
+            record(&mut estimated_stats, w.iterations);
+            assert!(w.converged);
+            assert!(
+                (w.offset - c.offset).length() < 1e-10 * size,
+                "pair {k}: warm (estimated multiplier) and cold disagree"
+            );
+        }
+        // At the answer itself the estimate is the solved multiplier.
+        for (p, shape, pose, other) in [(a, &si, &pi, (&sj, &pj)), (b, &sj, &pj, (&si, &pi))] {
+            let at = WarmPoint {
+                body_offset: pose.orientation.inverse() * p.offset,
+                multiplier: 0.0,
+            };
+            let m = estimated(at, shape, pose, other).multiplier;
+            assert!(
+                (m - p.multiplier).abs() <= 1e-8 * p.multiplier,
+                "pair {k}: estimate {m} against the solved multiplier {}",
+                p.multiplier
+            );
+        }
     }
     for (name, s) in [
         ("cold (secular + Newton polish)", &cold),
         ("warm (Newton, 1% perturbed start)", &warm_stats),
+        (
+            "warm (Newton, 1% perturbed point, multiplier estimated there)",
+            &estimated_stats,
+        ),
     ] {
         eprintln!(
             "{name}: {} solves, mean {:.2} iterations, max {}, histogram by 4s {:?}",

@@ -46,7 +46,7 @@
 // scratch is the memory of pair_contact and pair_force, which hold nothing live during a build:
 // the previous step's loads were gathered, and observers read them before the next step. With
 // ellipsoids, pair_scratch is pair_contact's buffer (28 B against PairState's 20) and
-// warm_scratch pair_force's (32 B, as PairWarm's). A sphere scene keeps no contact records
+// warm_scratch pair_force's (32 B against PairWarm's 24). A sphere scene keeps no contact records
 // and no warm starts (geometry_sphere.wgsl), so there pair_scratch is pair_force's buffer and
 // warm_scratch the placeholder pair_contact. gpu::buffers asserts the sizes.
 // Wall histories are ping-ponged: step s reads what step s - 1 wrote.

@@ -126,9 +126,10 @@ fn tag_generations_match(tag: u32, generation_i: u32, generation_j: u32) -> bool
 
 // Warm starts of an owned pair's two deepest points, at the pair's record (scenes with
 // ellipsoids only: sphere scenes bind a placeholder and never touch it).
+// Packed: 24 B. No multipliers: Newton starts from warm_multiplier (deepest_point.wgsl).
 struct PairWarm {
-    warm_i: vec4<f32>,       // xyz deepest point of i in its body frame (m); w multiplier
-    warm_j: vec4<f32>,       // same for j
+    warm_i: array<f32, 3>,   // deepest point of i in its body frame (m)
+    warm_j: array<f32, 3>,   // same for j
 }
 
 // Force of an owned pair, at the pair's record: what the partner j receives, exactly -force_on_i
@@ -157,10 +158,10 @@ struct PairContact {
     reduced_radius: f32,         // R* (m)
 }
 
-// Contact history of one particle-wall contact slot of the wall pool (record_range.zw): 48 B,
-// the vec4 first so that the packed vectors after it leave no padding.
+// Contact history of one particle-wall contact slot of the wall pool (record_range.zw). Packed:
+// 44 B.
 struct WallState {
-    warm: vec4<f32>,             // xyz cylinder warm start, body frame (m); w multiplier
+    warm: array<f32, 3>,         // cylinder warm start, body frame (m)
     tangential: array<f32, 3>,   // tangential displacement (m)
     point: array<f32, 3>,        // contact point relative to the grid origin (m), to match plate
                                  //   contacts across face/rim handovers and wall changes

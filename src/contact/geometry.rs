@@ -143,6 +143,25 @@ pub struct WarmPoint {
     pub multiplier: f64,
 }
 
+/// The multiplier the GPU engine starts Newton from at a warm point `x` (world axes, from
+/// the body's centre; `shaders/deepest_point.wgsl` is its f32 twin): the least-squares
+/// solution of `grad G(x) + lambda grad F_i(x) = 0`, `lambda = -(Q_G x + l) . g / (g . g)`
+/// with `g = Q_i x` (the factors of 2 cancel). At the deepest point it is the exact
+/// multiplier, and near it it is off by the order of the point's own error, as a carried
+/// multiplier is, so the GPU keeps only the points (docs/ENGINES.md, "No multipliers in a
+/// GPU warm start"). Zero (a cold start) where `g` vanishes: `x = 0`, a warm start that is
+/// not there. The CPU keeps its multipliers: here the estimate's division would sit on
+/// the solve's chain of dependent divisions.
+pub fn warm_multiplier(shape_matrix: &DMat3, other: &Quadric, x: DVec3) -> f64 {
+    let g = *shape_matrix * x;
+    let gg = g.dot(g);
+    if gg > 0.0 {
+        -other.half_gradient(x).dot(g) / gg
+    } else {
+        0.0
+    }
+}
+
 /// Deepest point of ellipsoid `shape` (rotation `rotation`, centred at the origin)
 /// with respect to the potential `other`.
 pub fn deepest_point(

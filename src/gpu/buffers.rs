@@ -72,8 +72,8 @@ impl Sizes {
                 if self.warm_starts {
                     self.records() * size_of::<PairContact>() as u64
                 } else {
-                    // The placeholder, also bound as `warm_scratch` (one PairWarm).
-                    size_of::<PairWarm>() as u64
+                    // The placeholder, also bound as `warm_scratch`: one of either record.
+                    size_of::<PairWarm>().max(size_of::<PairContact>()) as u64
                 },
             ),
             ("wall_force", wall_slots * size_of::<WallForce>() as u64),

@@ -152,8 +152,9 @@ pub fn tag_generations_match(tag: u32, generation_i: u32, generation_j: u32) -> 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct PairWarm {
-    pub warm_i: [f32; 4],
-    pub warm_j: [f32; 4],
+    /// Deepest point of i in its body frame (no multiplier: `warm_multiplier`).
+    pub warm_i: [f32; 3],
+    pub warm_j: [f32; 3],
 }
 
 #[repr(C)]
@@ -187,8 +188,8 @@ pub struct PairContact {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct WallState {
-    /// xyz cylinder warm start (body frame), w its multiplier.
-    pub warm: [f32; 4],
+    /// Cylinder warm start (body frame).
+    pub warm: [f32; 3],
     pub tangential: [f32; 3],
     pub point: [f32; 3],
     pub flags: u32,

@@ -33,12 +33,12 @@
 //! replaced by their pair records, pair_search.wgsl), and a pool of pair records,
 //! one per owned pair, [`default_pair_records`] per particle (a dense packing's mean with
 //! margin; every list full, `ceil(capacity / 2)`, for small scenes): `PairState` 20 B and
-//! `PairForce` 32 (packed, no padding), and with ellipsoids `PairWarm` 32 and `PairContact` 28
-//! (52 B spheres, whose contact point and normal the host derives from the centres; 112 B
+//! `PairForce` 32 (packed, no padding), and with ellipsoids `PairWarm` 24 and `PairContact` 28
+//! (52 B spheres, whose contact point and normal the host derives from the centres; 104 B
 //! ellipsoids; the owner's own load summed per particle, `OwnLoad` 24 B; histories in place,
 //! carried at a build through the memory of the loads:
 //! shaders/common/bindings.wgsl); and a pool of wall contact slots for
-//! the particles near a wall ([`wall_pool`]; `WallForce` 60 B, `WallState` 48 twice, per
+//! the particles near a wall ([`wall_pool`]; `WallForce` 60 B, `WallState` 44 twice, per
 //! slot).
 
 pub mod anchor;
@@ -2007,9 +2007,10 @@ impl Engine for GpuEngine {
             self.sizes.wall_slots as usize,
             self.last_read,
         )?;
-        let warm_point = |w: [f32; 4]| WarmPoint {
+        // No multipliers on the GPU (wall_pool::histories says why zero).
+        let warm_point = |w: [f32; 3]| WarmPoint {
             body_offset: dvec3(w),
-            multiplier: w[3] as f64,
+            multiplier: 0.0,
         };
         let pair_history = (0..n)
             .map(|i| {
@@ -2100,7 +2101,7 @@ impl Engine for GpuEngine {
             records.push(p);
         }
         let keeps_warm = self.specialization.variant == ShapeVariant::Ellipsoids;
-        let warm4 = |w: &WarmPoint| vec4(w.body_offset, w.multiplier as f32);
+        let warm3 = |w: &WarmPoint| anchor::vec3(w.body_offset);
         // Records packed in id order, each particle's sorted by partner (the build's carry of
         // pair_search.wgsl expects that), at the ranges the first step's build starts from.
         let mut pair_states = Vec::new();
@@ -2144,8 +2145,8 @@ impl Engine for GpuEngine {
                     tangential: anchor::vec3(h.tangential),
                 });
                 warm_starts.push(PairWarm {
-                    warm_i: warm4(&warm.i),
-                    warm_j: warm4(&warm.j),
+                    warm_i: warm3(&warm.i),
+                    warm_j: warm3(&warm.j),
                 });
             }
         }

@@ -233,7 +233,7 @@ mod tests {
 
     /// The sphere hopper's sums by hand from the record sizes: 144 B particle, 48 B body,
     /// 20 B history, 32 B load, 28 B contact point (the packed records), 24 B own load,
-    /// 48 B wall state, 60 B wall force, 16 B ranges.
+    /// 44 B wall state, 60 B wall force, 16 B ranges.
     #[test]
     fn the_model_counts_the_records_each_kernel_touches() {
         assert_eq!([size_of::<Particle>(), size_of::<Body>()], [144, 48]);
@@ -246,7 +246,7 @@ mod tests {
             [20, 32, 28]
         );
         assert_eq!(size_of::<OwnLoad>(), 24);
-        assert_eq!([size_of::<WallState>(), size_of::<WallForce>()], [48, 60]);
+        assert_eq!([size_of::<WallState>(), size_of::<WallForce>()], [44, 60]);
         let k = step_traffic(&sphere_hopper());
         let kick = &k[0];
         assert_eq!((kick.read, kick.write), (144.0 + 48.0 + 32.0, 144.0 + 16.0));
@@ -265,8 +265,8 @@ mod tests {
         // 0.25 slots per particle, 20% of particles near a wall: the range, their records and
         // previous ranges, one warm start, and per contact the three previous states in; the
         // mask and the slots' flags out.
-        assert!((walls.read - (16.0 + 0.2 * 208.0 + 0.25 * 48.0 + 0.1 * 144.0)).abs() < 1e-9);
-        assert!((walls.write - (4.0 + 0.25 * 8.0 + 0.1 * 108.0)).abs() < 1e-9);
+        assert!((walls.read - (16.0 + 0.2 * 208.0 + 0.25 * 44.0 + 0.1 * 132.0)).abs() < 1e-9);
+        assert!((walls.write - (4.0 + 0.25 * 8.0 + 0.1 * 104.0)).abs() < 1e-9);
         let (own, partner) = sums(&k);
         let unbuilt = 384.0 + (pairs.read + pairs.write) + 412.0 + (walls.read + walls.write);
         assert!(
@@ -296,7 +296,7 @@ mod tests {
         };
         assert!(sums(&step_traffic(&warm)).0 > own);
         // ... and with them each contact's point and warm start out.
-        assert!((step_traffic(&warm)[1].write - (3.2 * (80.0 + 32.0) + 24.0)).abs() < 1e-9);
+        assert!((step_traffic(&warm)[1].write - (3.2 * (80.0 + 24.0) + 24.0)).abs() < 1e-9);
         assert_eq!(bandwidth_bound(3.35e12, 3350.0), 1e9);
     }
 }

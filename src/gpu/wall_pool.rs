@@ -184,9 +184,11 @@ pub fn histories(
     origin: DVec3,
     walls: usize,
 ) -> Vec<Vec<WallHistory>> {
-    let warm_point = |w: [f32; 4]| WarmPoint {
+    // The GPU keeps no multipliers (`contact::geometry::warm_multiplier`): zero, which a
+    // CPU resuming this state reads as a cold start of that one solve.
+    let warm_point = |w: [f32; 3]| WarmPoint {
         body_offset: super::anchor::dvec3(w),
-        multiplier: w[3] as f64,
+        multiplier: 0.0,
     };
     ranges
         .iter()
@@ -220,7 +222,7 @@ pub fn restored(
     pool: u64,
     origin: DVec3,
 ) -> Result<(Vec<WallState>, Vec<[u32; 2]>)> {
-    let warm4 = |w: &WarmPoint| super::anchor::vec4(w.body_offset, w.multiplier as f32);
+    let warm3 = |w: &WarmPoint| super::anchor::vec3(w.body_offset);
     let mut states = Vec::new();
     let mut layout = Vec::with_capacity(lists.len());
     for (i, list) in lists.iter().enumerate() {
@@ -243,7 +245,7 @@ pub fn restored(
         for (w, histories) in by_wall.iter().enumerate() {
             counts |= (histories.len() as u32) << (2 * w);
             states.extend(histories.iter().map(|h| WallState {
-                warm: h.warm.as_ref().map_or([0.0; 4], warm4),
+                warm: h.warm.as_ref().map_or([0.0; 3], warm3),
                 tangential: super::anchor::vec3(h.tangential),
                 point: super::anchor::vec3(h.point - origin),
                 flags: STATE_VALID | if h.warm.is_some() { STATE_WARM } else { 0 },
