@@ -186,23 +186,90 @@ pub fn deepest_point_with(
     warm: Option<WarmPoint>,
     settings: &SolverSettings,
 ) -> DeepestPoint {
-    let shape_matrix = *shape_matrix;
     let scale = shape.bounding_radius();
-    if let Some(w) = warm {
-        if w.multiplier > 0.0 {
-            let start = *rotation * w.body_offset;
-            let newton =
-                newton_lagrange(&shape_matrix, other, start, w.multiplier, scale, settings);
-            if newton.converged && newton.multiplier > 0.0 {
-                return newton;
+    match warm.filter(|w| w.multiplier > 0.0) {
+        Some(w) => {
+            let mut newton = NewtonSolve::warm(shape_matrix, other, rotation, w);
+            while !newton.done {
+                newton.step(scale, settings);
             }
-            let mut cold =
-                cold_deepest_point(shape, rotation, &shape_matrix, other, scale, settings);
-            cold.iterations += newton.iterations;
-            return cold;
+            accept_or_cold(
+                newton.result(),
+                shape,
+                rotation,
+                shape_matrix,
+                other,
+                settings,
+            )
         }
+        None => cold_deepest_point(shape, rotation, shape_matrix, other, scale, settings),
     }
-    cold_deepest_point(shape, rotation, &shape_matrix, other, scale, settings)
+}
+
+/// A body of a pair as its deepest-point solve sees it: shape, rotation, shape matrix and
+/// the other body's potential.
+pub struct SolveInput<'a> {
+    pub shape: &'a Ellipsoid,
+    pub rotation: &'a DMat3,
+    pub shape_matrix: &'a DMat3,
+    pub other: &'a Quadric,
+}
+
+/// Both bodies' warm Newton solves of a pair in lockstep: each as [`deepest_point_with`]
+/// runs it, bit for bit, but side by side. Each solve is a chain of dependent divisions
+/// and roots; two independent chains together let the processor overlap them. Returns
+/// the Newton answers, for [`finish_warm_solve`]: the caller keeps `j`'s only where `i`'s
+/// point lies inside `j`, as it would have solved it only then.
+pub fn warm_pair_newton(
+    i: &SolveInput,
+    warm_i: WarmPoint,
+    j: &SolveInput,
+    warm_j: WarmPoint,
+    settings: &SolverSettings,
+) -> (DeepestPoint, DeepestPoint) {
+    let (scale_i, scale_j) = (i.shape.bounding_radius(), j.shape.bounding_radius());
+    let mut a = NewtonSolve::warm(i.shape_matrix, i.other, i.rotation, warm_i);
+    let mut b = NewtonSolve::warm(j.shape_matrix, j.other, j.rotation, warm_j);
+    while !(a.done && b.done) {
+        a.step(scale_i, settings);
+        b.step(scale_j, settings);
+    }
+    (a.result(), b.result())
+}
+
+/// What [`deepest_point_with`] makes of a warm Newton answer for `body`.
+pub fn finish_warm_solve(
+    newton: DeepestPoint,
+    body: &SolveInput,
+    settings: &SolverSettings,
+) -> DeepestPoint {
+    accept_or_cold(
+        newton,
+        body.shape,
+        body.rotation,
+        body.shape_matrix,
+        body.other,
+        settings,
+    )
+}
+
+/// A warm Newton answer if it converged on the `lambda > 0` branch, else the exact cold
+/// solve (with the Newton iterations counted).
+fn accept_or_cold(
+    newton: DeepestPoint,
+    shape: &Ellipsoid,
+    rotation: &DMat3,
+    shape_matrix: &DMat3,
+    other: &Quadric,
+    settings: &SolverSettings,
+) -> DeepestPoint {
+    if newton.converged && newton.multiplier > 0.0 {
+        return newton;
+    }
+    let scale = shape.bounding_radius();
+    let mut cold = cold_deepest_point(shape, rotation, shape_matrix, other, scale, settings);
+    cold.iterations += newton.iterations;
+    cold
 }
 
 /// Newton on the four Lagrange unknowns. The 4x4 KKT system
@@ -217,39 +284,98 @@ fn newton_lagrange(
     scale: f64,
     settings: &SolverSettings,
 ) -> DeepestPoint {
-    let mut x = start;
-    let mut lambda = start_multiplier;
-    let mut converged = false;
-    let mut iterations = 0;
-    while iterations < settings.max_newton_iterations {
-        iterations += 1;
-        let g = *shape_matrix * x;
+    let mut newton = NewtonSolve::new(shape_matrix, other, start, start_multiplier);
+    while !newton.done {
+        newton.step(scale, settings);
+    }
+    newton.result()
+}
+
+/// [`newton_lagrange`]'s state, one iteration per [`NewtonSolve::step`], so that two
+/// solves can run in lockstep with the same arithmetic.
+struct NewtonSolve<'a> {
+    shape_matrix: &'a DMat3,
+    other: &'a Quadric,
+    x: DVec3,
+    lambda: f64,
+    iterations: u32,
+    converged: bool,
+    done: bool,
+}
+
+impl<'a> NewtonSolve<'a> {
+    fn new(shape_matrix: &'a DMat3, other: &'a Quadric, start: DVec3, multiplier: f64) -> Self {
+        Self {
+            shape_matrix,
+            other,
+            x: start,
+            lambda: multiplier,
+            iterations: 0,
+            converged: false,
+            done: false,
+        }
+    }
+
+    /// From a warm start: its point turned into the world by the body's rotation.
+    fn warm(
+        shape_matrix: &'a DMat3,
+        other: &'a Quadric,
+        rotation: &DMat3,
+        warm: WarmPoint,
+    ) -> Self {
+        Self::new(
+            shape_matrix,
+            other,
+            *rotation * warm.body_offset,
+            warm.multiplier,
+        )
+    }
+
+    /// One iteration; `done` once converged, at the cap, or where `H` is not positive
+    /// definite or the step not finite. Nothing once done.
+    #[inline]
+    fn step(&mut self, scale: f64, settings: &SolverSettings) {
+        if self.done {
+            return;
+        }
+        if self.iterations >= settings.max_newton_iterations {
+            self.done = true;
+            return;
+        }
+        self.iterations += 1;
+        let (x, lambda, other) = (self.x, self.lambda, self.other);
+        let g = *self.shape_matrix * x;
         let r1 = other.half_gradient(x) + lambda * g;
         let r2 = x.dot(g) - 1.0;
-        let h = other.q + *shape_matrix * lambda;
+        let h = other.q + *self.shape_matrix * lambda;
         let Some(factors) = Ldlt3::factor(&h) else {
-            break;
+            self.done = true;
+            return;
         };
         let (a, b) = (factors.solve(r1), factors.solve(g));
         let d_lambda = (0.5 * r2 - g.dot(a)) / g.dot(b);
         let dx = -(a + b * d_lambda);
-        x += dx;
-        lambda += d_lambda;
-        if !(x.is_finite() && lambda.is_finite()) {
-            break;
+        self.x = x + dx;
+        self.lambda = lambda + d_lambda;
+        if !(self.x.is_finite() && self.lambda.is_finite()) {
+            self.done = true;
+            return;
         }
         if NEWTON_ERROR_CONSTANT * dx.length_squared() <= settings.tolerance * scale * scale {
-            converged = true;
-            break;
+            self.converged = true;
+            self.done = true;
         }
     }
-    DeepestPoint {
-        offset: x,
-        multiplier: lambda,
-        potential: other.value(x),
-        iterations,
-        converged,
-        cold_start: false,
+
+    fn result(&self) -> DeepestPoint {
+        DeepestPoint {
+            offset: self.x,
+            multiplier: self.lambda,
+            potential: self.other.value(self.x),
+            iterations: self.iterations,
+            converged: self.converged,
+            cold_start: false,
+        }
     }
 }
 
@@ -390,145 +516,5 @@ pub fn minimize_quadratic_on_unit_sphere(
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use glam::DQuat;
-
-    #[test]
-    fn secular_solver_finds_global_minimum_against_brute_force() {
-        let m = DMat3::from_cols(
-            DVec3::new(2.0, 0.3, -0.4),
-            DVec3::new(0.3, -1.0, 0.2),
-            DVec3::new(-0.4, 0.2, 0.5),
-        );
-        for b in [
-            DVec3::new(0.1, -0.2, 0.3),
-            DVec3::new(3.0, 1.0, -2.0),
-            DVec3::ZERO,
-        ] {
-            let s = minimize_quadratic_on_unit_sphere(&m, b, &SolverSettings::REFERENCE);
-            let f = |u: DVec3| u.dot(m * u) + 2.0 * b.dot(u);
-            let mut best = f64::INFINITY;
-            for i in 0..400 {
-                for j in 0..200 {
-                    let th = std::f64::consts::PI * (j as f64 + 0.5) / 200.0;
-                    let ph = 2.0 * std::f64::consts::PI * i as f64 / 400.0;
-                    let u = DVec3::new(th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos());
-                    best = best.min(f(u));
-                }
-            }
-            assert!(s.converged);
-            assert!(
-                f(s.u) <= best + 1e-9,
-                "b={b:?}: {} vs brute {}",
-                f(s.u),
-                best
-            );
-            assert!((s.u.length() - 1.0).abs() < 1e-14);
-        }
-    }
-
-    #[test]
-    fn warm_and_cold_starts_agree() {
-        let a = Ellipsoid::new(DVec3::new(0.003, 0.002, 0.001));
-        let b = Ellipsoid::new(DVec3::new(0.002, 0.002, 0.004));
-        let ra = DMat3::from_quat(DQuat::from_euler(glam::EulerRot::XYZ, 0.2, 0.4, -0.3));
-        let rb = DMat3::from_quat(DQuat::from_euler(glam::EulerRot::XYZ, -1.0, 0.1, 0.7));
-        let d = DVec3::new(0.0045, 0.001, 0.0005);
-        let qb = rb * DMat3::from_diagonal(b.inverse_square_axes()) * rb.transpose();
-        let other = Quadric::ellipsoid(qb, d);
-        let s = SolverSettings::REFERENCE;
-        let cold = deepest_point(&a, &ra, &other, None, &s);
-        assert!(cold.converged && cold.cold_start && cold.multiplier > 0.0);
-        let body = ra.transpose() * (cold.offset * 1.01 + DVec3::new(1e-5, 0.0, 0.0));
-        let warm = deepest_point(
-            &a,
-            &ra,
-            &other,
-            Some(WarmPoint {
-                body_offset: body,
-                multiplier: cold.multiplier * 0.9,
-            }),
-            &s,
-        );
-        assert!(warm.converged && !warm.cold_start);
-        assert!((warm.offset - cold.offset).length() < 1e-15);
-    }
-
-    /// The stopping rule against the exact point (Newton run to its fixed point) over
-    /// 20 000 random overlapping spheroid pairs spanning the validated range (aspect
-    /// ratios 0.2 to 5, overlaps 1e-4 to 5e-2 of the contact extent, warm starts from
-    /// the solution of a configuration moved by 1e-4 to 1e-2 of the size): every
-    /// answer is within `tolerance` of the largest semi-axis, and the constant behind
-    /// the rule holds (`K` stays below [`NEWTON_ERROR_CONSTANT`] wherever the error is
-    /// above rounding).
-    #[test]
-    fn newton_stops_within_tolerance_of_the_exact_point() {
-        let seed = std::cell::Cell::new(11u64);
-        let uniform = || {
-            let next = seed
-                .get()
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            seed.set(next);
-            (next >> 11) as f64 / (1u64 << 53) as f64
-        };
-        let settings = SolverSettings::REFERENCE;
-        let (mut worst_error, mut worst_constant) = (0.0f64, 0.0f64);
-        for _ in 0..20_000 {
-            let vector = || DVec3::new(uniform(), uniform(), uniform()) - DVec3::splat(0.5);
-            let body = || {
-                let shape = Ellipsoid::spheroid(0.004, 0.2 * 25f64.powf(uniform()));
-                let q = DQuat::from_xyzw(uniform(), uniform(), uniform(), uniform());
-                let r = DMat3::from_quat((q - DQuat::from_xyzw(0.5, 0.5, 0.5, 0.5)).normalize());
-                let m = r * DMat3::from_diagonal(shape.inverse_square_axes()) * r.transpose();
-                (shape, r, m)
-            };
-            let ((si, ri, mi), (sj, rj, mj)) = (body(), body());
-            let u = vector().normalize();
-            let nudge = vector() * 0.004;
-            let (overlap, size) = (
-                10f64.powf(-4.0 + 2.7 * uniform()),
-                10f64.powf(-4.0 + 2.0 * uniform()),
-            );
-            let extent = |s: &Ellipsoid, r: &DMat3| s.support_extent(r.transpose() * u);
-            let d = (extent(&si, &ri) + extent(&sj, &rj)) * (1.0 - overlap);
-            let nudge = nudge * size;
-            let previous = deepest_point(
-                &si,
-                &ri,
-                &Quadric::ellipsoid(mj, u * d + nudge),
-                None,
-                &settings,
-            );
-            let other = Quadric::ellipsoid(mj, u * d);
-            let scale = si.bounding_radius();
-            let newton = |iterations: u32, tolerance: f64| {
-                let s = SolverSettings {
-                    tolerance,
-                    max_newton_iterations: iterations,
-                    ..settings
-                };
-                newton_lagrange(&mi, &other, previous.offset, previous.multiplier, scale, &s)
-            };
-            let exact = newton(12, 0.0).offset;
-            let answer = newton(settings.max_newton_iterations, settings.tolerance);
-            assert!(answer.converged && answer.multiplier > 0.0);
-            worst_error = worst_error.max((answer.offset - exact).length() / scale);
-            let mut last = previous.offset;
-            for k in 1..6 {
-                let x = newton(k, 0.0).offset;
-                let (step, error) = ((x - last).length(), (x - exact).length());
-                if error > 1e-14 * scale && step < 1e-3 * scale {
-                    worst_constant = worst_constant.max(error * scale / (step * step));
-                }
-                last = x;
-            }
-        }
-        assert!(worst_error <= settings.tolerance, "error {worst_error:e}");
-        assert!(
-            worst_constant < NEWTON_ERROR_CONSTANT,
-            "K {worst_constant:e}"
-        );
-    }
-}
+#[path = "geometry_tests.rs"]
+mod tests;

@@ -13,7 +13,10 @@ pub mod material;
 pub mod walls;
 
 use crate::shape::{Curvature, Ellipsoid, Pose};
-use geometry::{deepest_point_with, DeepestPoint, Quadric, SolverSettings, WarmPoint};
+use geometry::{
+    deepest_point_with, finish_warm_solve, warm_pair_newton, DeepestPoint, Quadric, SolveInput,
+    SolverSettings, WarmPoint,
+};
 use glam::{DMat3, DVec3};
 
 /// Which quantity is the normal overlap `delta_n` (docs/PHYSICS.md §2).
@@ -295,8 +298,28 @@ pub fn pair_contact(
     settings: &SolverSettings,
 ) -> (ContactGeometry, Option<PairWarmStart>) {
     with_placed(shape_i, pose_i, shape_j, pose_j, |i, j| {
-        placed_pair_contact(i, j, warm, overlap_definition, settings)
+        placed_pair_contact(
+            i,
+            j,
+            warm,
+            overlap_definition,
+            settings,
+            SolveOrder::Sequential,
+        )
     })
+}
+
+/// How a pair's two warm-started Newton solves are scheduled. The answer is the same bit
+/// for bit either way; only the time differs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SolveOrder {
+    /// `j`'s solve only once `i`'s point is found inside `j`: a pair apart costs one solve.
+    Sequential,
+    /// Both solves side by side ([`geometry::warm_pair_newton`]), `j`'s kept only if
+    /// needed: each solve is a chain of dependent divisions, and two chains together let
+    /// the processor overlap them. For a pair that touched at the last step, which most
+    /// likely still does.
+    Lockstep,
 }
 
 /// [`pair_contact`] for bodies whose matrices are built already (an engine builds
@@ -307,13 +330,14 @@ pub fn placed_pair_contact(
     warm: Option<PairWarmStart>,
     overlap_definition: OverlapDefinition,
     settings: &SolverSettings,
+    order: SolveOrder,
 ) -> (ContactGeometry, Option<PairWarmStart>) {
     match prefilter(body_i, body_j) {
         Prefilter::Apart => (ContactGeometry::none(0, true), None),
         Prefilter::Spheres(g) => (g, None),
         Prefilter::Separated => (ContactGeometry::none(0, true), warm),
         Prefilter::Solve => {
-            placed_ellipsoid_pair(body_i, body_j, warm, overlap_definition, settings)
+            placed_ellipsoid_pair(body_i, body_j, warm, overlap_definition, settings, order)
         }
     }
 }
@@ -420,6 +444,16 @@ fn placed_deepest_points(
     (point_i, point_j)
 }
 
+/// What the deepest-point solve of `body` against `other` reads.
+fn solve_input<'a>(body: &'a PlacedEllipsoid, other: &'a Quadric) -> SolveInput<'a> {
+    SolveInput {
+        shape: body.shape,
+        rotation: &body.matrices.rotation,
+        shape_matrix: &body.matrices.shape_matrix,
+        other,
+    }
+}
+
 /// The deepest point of `body` with respect to the other body's potential `other`.
 fn deepest_point_of(
     body: &PlacedEllipsoid,
@@ -449,7 +483,14 @@ pub fn ellipsoid_pair(
     settings: &SolverSettings,
 ) -> (ContactGeometry, Option<PairWarmStart>) {
     with_placed(shape_i, pose_i, shape_j, pose_j, |i, j| {
-        placed_ellipsoid_pair(i, j, warm, overlap_definition, settings)
+        placed_ellipsoid_pair(
+            i,
+            j,
+            warm,
+            overlap_definition,
+            settings,
+            SolveOrder::Sequential,
+        )
     })
 }
 
@@ -460,14 +501,32 @@ pub fn placed_ellipsoid_pair(
     warm: Option<PairWarmStart>,
     overlap_definition: OverlapDefinition,
     settings: &SolverSettings,
+    order: SolveOrder,
 ) -> (ContactGeometry, Option<PairWarmStart>) {
     let separation = body_j.center - body_i.center;
-    let point_i = deepest_point_of(
-        body_i,
-        &Quadric::ellipsoid(body_j.matrices.shape_matrix, separation),
-        warm.map(|w| w.i),
-        settings,
+    let other_of_i = Quadric::ellipsoid(body_j.matrices.shape_matrix, separation);
+    let other_of_j = Quadric::ellipsoid(body_i.matrices.shape_matrix, -separation);
+    let (input_i, input_j) = (
+        solve_input(body_i, &other_of_i),
+        solve_input(body_j, &other_of_j),
     );
+    // Lockstep needs both warm starts (the same bits as one solve after the other); j's
+    // answer counts only if i's point lies inside j, below.
+    let both_warm = |w: &PairWarmStart| w.i.multiplier > 0.0 && w.j.multiplier > 0.0;
+    let lockstep = warm.filter(|w| order == SolveOrder::Lockstep && both_warm(w));
+    let (point_i, newton_j) = match lockstep {
+        Some(w) => {
+            let (newton_i, newton_j) = warm_pair_newton(&input_i, w.i, &input_j, w.j, settings);
+            (
+                finish_warm_solve(newton_i, &input_i, settings),
+                Some(newton_j),
+            )
+        }
+        None => (
+            deepest_point_of(body_i, &other_of_i, warm.map(|w| w.i), settings),
+            None,
+        ),
+    };
     let warm_point = |body: &PlacedEllipsoid, point: &DeepestPoint| WarmPoint {
         body_offset: body.matrices.rotation.transpose() * point.offset,
         multiplier: point.multiplier,
@@ -493,12 +552,10 @@ pub fn placed_ellipsoid_pair(
             }),
         );
     }
-    let point_j = deepest_point_of(
-        body_j,
-        &Quadric::ellipsoid(body_i.matrices.shape_matrix, -separation),
-        warm.map(|w| w.j),
-        settings,
-    );
+    let point_j = match newton_j {
+        Some(newton) => finish_warm_solve(newton, &input_j, settings),
+        None => deepest_point_of(body_j, &other_of_j, warm.map(|w| w.j), settings),
+    };
     let next_warm = PairWarmStart {
         i: warm_point(body_i, &point_i),
         j: warm_point(body_j, &point_j),

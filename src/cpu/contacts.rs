@@ -16,7 +16,7 @@ use crate::contact::law::{contact_force, BodyMotion, ContactForce, PairParams};
 use crate::contact::walls::{cylinder_contact, for_each_plate_contact, plane_contact};
 use crate::contact::{
     placed_pair_contact, sphere_pair, BodyMatrices, ContactGeometry, OverlapDefinition,
-    PlacedEllipsoid,
+    PlacedEllipsoid, SolveOrder,
 };
 use crate::engine::{PairLoad, SolverStats, Wall, WallHistory, WallLoad, WallSpec};
 use crate::shape::Pose;
@@ -160,12 +160,20 @@ impl ContactContext<'_> {
                 center: DVec3::new(b[0], b[1], b[2]),
                 matrices: &self.matrices[k],
             };
+            // A pair that touched at the last step most likely still does, so both of its
+            // solves are needed: side by side they take less time (the same bits).
+            let order = if *touching {
+                SolveOrder::Lockstep
+            } else {
+                SolveOrder::Sequential
+            };
             placed_pair_contact(
                 &placed(a, ba),
                 &placed(b, bb),
                 warm.as_ref().and_then(|w| w.get()),
                 self.overlap,
                 self.solver,
+                order,
             )
         };
         if let Some(w) = warm {
