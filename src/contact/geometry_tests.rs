@@ -3,6 +3,40 @@
 use super::*;
 use glam::DQuat;
 
+/// The tests' random numbers: a 64-bit LCG, uniform on [0, 1).
+struct Random(std::cell::Cell<u64>);
+
+impl Random {
+    fn new(seed: u64) -> Self {
+        Self(std::cell::Cell::new(seed))
+    }
+
+    fn uniform(&self) -> f64 {
+        let next = self
+            .0
+            .get()
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        self.0.set(next);
+        (next >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// A spheroid of aspect ratio 0.2 to 5 (log-uniform) at a random orientation: its
+    /// shape, rotation and shape matrix.
+    fn spheroid(&self) -> (Ellipsoid, DMat3, DMat3) {
+        let shape = Ellipsoid::spheroid(0.004, 0.2 * 25f64.powf(self.uniform()));
+        let q = DQuat::from_xyzw(
+            self.uniform(),
+            self.uniform(),
+            self.uniform(),
+            self.uniform(),
+        );
+        let r = DMat3::from_quat((q - DQuat::from_xyzw(0.5, 0.5, 0.5, 0.5)).normalize());
+        let m = r * DMat3::from_diagonal(shape.inverse_square_axes()) * r.transpose();
+        (shape, r, m)
+    }
+}
+
 #[test]
 fn secular_solver_finds_global_minimum_against_brute_force() {
     let m = DMat3::from_cols(
@@ -73,26 +107,13 @@ fn warm_and_cold_starts_agree() {
 /// above rounding).
 #[test]
 fn newton_stops_within_tolerance_of_the_exact_point() {
-    let seed = std::cell::Cell::new(11u64);
-    let uniform = || {
-        let next = seed
-            .get()
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        seed.set(next);
-        (next >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let random = Random::new(11);
+    let uniform = || random.uniform();
     let settings = SolverSettings::REFERENCE;
     let (mut worst_error, mut worst_constant) = (0.0f64, 0.0f64);
     for _ in 0..20_000 {
         let vector = || DVec3::new(uniform(), uniform(), uniform()) - DVec3::splat(0.5);
-        let body = || {
-            let shape = Ellipsoid::spheroid(0.004, 0.2 * 25f64.powf(uniform()));
-            let q = DQuat::from_xyzw(uniform(), uniform(), uniform(), uniform());
-            let r = DMat3::from_quat((q - DQuat::from_xyzw(0.5, 0.5, 0.5, 0.5)).normalize());
-            let m = r * DMat3::from_diagonal(shape.inverse_square_axes()) * r.transpose();
-            (shape, r, m)
-        };
+        let body = || random.spheroid();
         let ((si, ri, mi), (sj, rj, mj)) = (body(), body());
         let u = vector().normalize();
         let nudge = vector() * 0.004;
@@ -147,25 +168,12 @@ fn newton_stops_within_tolerance_of_the_exact_point() {
 /// far side) that Newton fails and the cold solve takes over, on one body or both.
 #[test]
 fn lockstep_solves_equal_sequential_ones_bitwise() {
-    let seed = std::cell::Cell::new(29u64);
-    let uniform = || {
-        let next = seed
-            .get()
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        seed.set(next);
-        (next >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let random = Random::new(29);
+    let uniform = || random.uniform();
     let settings = SolverSettings::REFERENCE;
     let (mut fallbacks, mut warm_answers) = (0, 0);
     for k in 0..4000 {
-        let body = || {
-            let shape = Ellipsoid::spheroid(0.004, 0.2 * 25f64.powf(uniform()));
-            let q = DQuat::from_xyzw(uniform(), uniform(), uniform(), uniform());
-            let r = DMat3::from_quat((q - DQuat::from_xyzw(0.5, 0.5, 0.5, 0.5)).normalize());
-            let m = r * DMat3::from_diagonal(shape.inverse_square_axes()) * r.transpose();
-            (shape, r, m)
-        };
+        let body = || random.spheroid();
         let ((si, ri, mi), (sj, rj, mj)) = (body(), body());
         let u = DVec3::new(uniform() - 0.5, uniform() - 0.5, uniform() - 0.5).normalize();
         let extent = |s: &Ellipsoid, r: &DMat3| s.support_extent(r.transpose() * u);
