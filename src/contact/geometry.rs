@@ -189,18 +189,15 @@ pub fn deepest_point_with(
     let scale = shape.bounding_radius();
     match warm.filter(|w| w.multiplier > 0.0) {
         Some(w) => {
-            let mut newton = NewtonSolve::warm(shape_matrix, other, rotation, w);
-            while !newton.done {
-                newton.step(scale, settings);
-            }
-            accept_or_cold(
-                newton.result(),
+            let start = *rotation * w.body_offset;
+            let newton = newton_lagrange(shape_matrix, other, start, w.multiplier, scale, settings);
+            let body = SolveInput {
                 shape,
                 rotation,
                 shape_matrix,
                 other,
-                settings,
-            )
+            };
+            finish_warm_solve(newton, &body, settings)
         }
         None => cold_deepest_point(shape, rotation, shape_matrix, other, scale, settings),
     }
@@ -237,37 +234,20 @@ pub fn warm_pair_newton(
     (a.result(), b.result())
 }
 
-/// What [`deepest_point_with`] makes of a warm Newton answer for `body`.
+/// What [`deepest_point_with`] makes of a warm Newton answer for `body`: the answer if it
+/// converged on the `lambda > 0` branch, else the exact cold solve (with the Newton
+/// iterations counted).
 pub fn finish_warm_solve(
     newton: DeepestPoint,
     body: &SolveInput,
     settings: &SolverSettings,
 ) -> DeepestPoint {
-    accept_or_cold(
-        newton,
-        body.shape,
-        body.rotation,
-        body.shape_matrix,
-        body.other,
-        settings,
-    )
-}
-
-/// A warm Newton answer if it converged on the `lambda > 0` branch, else the exact cold
-/// solve (with the Newton iterations counted).
-fn accept_or_cold(
-    newton: DeepestPoint,
-    shape: &Ellipsoid,
-    rotation: &DMat3,
-    shape_matrix: &DMat3,
-    other: &Quadric,
-    settings: &SolverSettings,
-) -> DeepestPoint {
     if newton.converged && newton.multiplier > 0.0 {
         return newton;
     }
-    let scale = shape.bounding_radius();
-    let mut cold = cold_deepest_point(shape, rotation, shape_matrix, other, scale, settings);
+    let scale = body.shape.bounding_radius();
+    let (shape, rotation, shape_matrix) = (body.shape, body.rotation, body.shape_matrix);
+    let mut cold = cold_deepest_point(shape, rotation, shape_matrix, body.other, scale, settings);
     cold.iterations += newton.iterations;
     cold
 }

@@ -118,6 +118,16 @@ pub fn vec4(v: DVec3, w: f32) -> [f32; 4] {
     [v.x as f32, v.y as f32, v.z as f32, w]
 }
 
+/// A warm start as the GPU stores it (a body-frame point, `PairWarm` and `WallState`) in
+/// an engine state. The GPU keeps no multipliers (`contact::geometry::warm_multiplier`):
+/// zero, which a CPU resuming this state reads as a cold start of that one solve.
+pub fn warm_point(stored: [f32; 3]) -> crate::contact::geometry::WarmPoint {
+    crate::contact::geometry::WarmPoint {
+        body_offset: dvec3(stored),
+        multiplier: 0.0,
+    }
+}
+
 /// A packed vector of the pair and wall records (`array<f32, 3>` in WGSL).
 pub fn vec3(v: DVec3) -> [f32; 3] {
     [v.x as f32, v.y as f32, v.z as f32]

@@ -2007,11 +2007,6 @@ impl Engine for GpuEngine {
             self.sizes.wall_slots as usize,
             self.last_read,
         )?;
-        // No multipliers on the GPU (wall_pool::histories says why zero).
-        let warm_point = |w: [f32; 3]| WarmPoint {
-            body_offset: dvec3(w),
-            multiplier: 0.0,
-        };
         let pair_history = (0..n)
             .map(|i| {
                 pair_states[ranges[i].clone()]
@@ -2032,8 +2027,8 @@ impl Engine for GpuEngine {
                         partner: s.partner,
                         tangential: dvec3(s.tangential),
                         warm: (s.tag & STATE_WARM != 0).then(|| PairWarmStart {
-                            i: warm_point(w.warm_i),
-                            j: warm_point(w.warm_j),
+                            i: anchor::warm_point(w.warm_i),
+                            j: anchor::warm_point(w.warm_j),
                         }),
                     })
                     .collect()

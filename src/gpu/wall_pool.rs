@@ -184,12 +184,6 @@ pub fn histories(
     origin: DVec3,
     walls: usize,
 ) -> Vec<Vec<WallHistory>> {
-    // The GPU keeps no multipliers (`contact::geometry::warm_multiplier`): zero, which a
-    // CPU resuming this state reads as a cold start of that one solve.
-    let warm_point = |w: [f32; 3]| WarmPoint {
-        body_offset: super::anchor::dvec3(w),
-        multiplier: 0.0,
-    };
     ranges
         .iter()
         .enumerate()
@@ -202,7 +196,8 @@ pub fn histories(
                             wall: w as u32,
                             point: origin + super::anchor::dvec3(s.point),
                             tangential: super::anchor::dvec3(s.tangential),
-                            warm: (s.flags & STATE_WARM != 0).then(|| warm_point(s.warm)),
+                            warm: (s.flags & STATE_WARM != 0)
+                                .then(|| super::anchor::warm_point(s.warm)),
                         });
                     }
                 }
